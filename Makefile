@@ -1,0 +1,91 @@
+# cslam-hil: `make demo` and `make test` set up everything that is missing (Debian packages,
+# .venv, the package with its C++ core) and then run. Both are idempotent: the C++ build
+# directory (build/py) persists, so a second run with nothing changed rebuilds nothing.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip --disable-pip-version-check -q
+BUILD_DIR := build/py
+export CMAKE_BUILD_PARALLEL_LEVEL ?= 2
+
+CPP_SOURCES := $(shell find cpp -name '*.cc' -o -name '*.h' -o -name 'CMakeLists.txt') CMakeLists.txt
+PY_SOURCES := python drivers tests bench
+CLANG_FORMAT_FILES := $(shell find cpp -name '*.cc' -o -name '*.h')
+
+.PHONY: all setup demo test test-cpp test-py lint stubs stubs-check bench clean distclean
+
+all: setup
+
+# --- set-up ---------------------------------------------------------------------------
+
+$(VENV)/.apt: .ci/apt-deps
+	bash .ci/apt-deps
+	@mkdir -p $(VENV) && touch $@
+
+$(PY): | $(VENV)/.apt
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --upgrade pip
+
+$(VENV)/.deps: pyproject.toml .ci/python-deps.py $(VENV)/.apt | $(PY)
+	$(PY) .ci/python-deps.py pyproject.toml test > $(VENV)/requirements.txt
+	$(PIP) install -r $(VENV)/requirements.txt
+	touch $@
+
+# The package itself, editable, built without isolation into the persistent build/py.
+$(VENV)/.installed: $(VENV)/.deps $(CPP_SOURCES) pyproject.toml
+	$(PIP) install --no-build-isolation --no-deps \
+	  -Ccmake.define.CSLAM_BUILD_TESTS=ON -e .
+	touch $@
+
+setup: $(VENV)/.installed
+
+# --- the two commands -------------------------------------------------------------------
+
+demo: setup
+	$(VENV)/bin/cslam-hil doctor
+
+test: setup lint stubs-check test-cpp test-py
+
+test-cpp: setup
+	ctest --test-dir $(BUILD_DIR) --output-on-failure --no-tests=error -j2
+
+# pytest exits 5 when it collected nothing; make treats that like any failure.
+test-py: setup
+	$(PY) -m pytest
+
+# --- quality ----------------------------------------------------------------------------
+
+lint: setup
+	$(VENV)/bin/ruff check $(PY_SOURCES)
+	$(VENV)/bin/ruff format --check $(PY_SOURCES)
+	$(VENV)/bin/mypy
+	clang-format --dry-run --Werror $(CLANG_FORMAT_FILES)
+
+format: setup
+	$(VENV)/bin/ruff format $(PY_SOURCES)
+	$(VENV)/bin/ruff check --fix $(PY_SOURCES)
+	clang-format -i $(CLANG_FORMAT_FILES)
+
+# _core.pyi is generated from the built module and committed; stubs-check fails on drift.
+stubs: setup
+	rm -rf build/stubs
+	$(VENV)/bin/pybind11-stubgen cslam_hil._core -o build/stubs --numpy-array-use-type-var
+	cp build/stubs/cslam_hil/_core.pyi python/cslam_hil/_core.pyi
+
+stubs-check: setup
+	rm -rf build/stubs
+	$(VENV)/bin/pybind11-stubgen cslam_hil._core -o build/stubs --numpy-array-use-type-var
+	@diff -u python/cslam_hil/_core.pyi build/stubs/cslam_hil/_core.pyi || \
+	  (echo "python/cslam_hil/_core.pyi is out of date: run 'make stubs' and commit it"; exit 1)
+
+# --- benchmarks (speed goals live here, never in tests) ---------------------------------
+
+bench: setup
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf build
+
+distclean: clean
+	rm -rf $(VENV)

@@ -1,0 +1,36 @@
+# The core library: every cpp/src/*.cc that is not a *_test.cc. Public headers in
+# cpp/include/cslam include Eigen and the standard library only; Ceres stays PRIVATE.
+file(GLOB CSLAM_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cc)
+list(FILTER CSLAM_CORE_SOURCES EXCLUDE REGEX ".*_test\\.cc$")
+
+add_library(cslam_core STATIC ${CSLAM_CORE_SOURCES})
+set_target_properties(cslam_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+target_include_directories(cslam_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(cslam_core PUBLIC Eigen3::Eigen PRIVATE Ceres::ceres)
+target_compile_options(cslam_core PRIVATE -Wall -Wextra)
+target_compile_definitions(cslam_core PRIVATE CSLAM_VERSION="${PROJECT_VERSION}")
+
+if(CSLAM_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+  # One executable per cpp/src/foo_test.cc, registered with ctest by gtest_discover_tests.
+  file(GLOB CSLAM_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*_test.cc)
+  include(GoogleTest)
+  foreach(test_source ${CSLAM_TEST_SOURCES})
+    get_filename_component(test_name ${test_source} NAME_WE)
+    add_executable(${test_name} ${test_source})
+    target_include_directories(${test_name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+    target_link_libraries(${test_name} PRIVATE cslam_core Ceres::ceres GTest::gtest GTest::gtest_main)
+    target_compile_options(${test_name} PRIVATE -Wall -Wextra)
+    gtest_discover_tests(${test_name} DISCOVERY_TIMEOUT 60)
+  endforeach()
+endif()
+
+if(CSLAM_BUILD_PYTHON)
+  find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 CONFIG REQUIRED)
+  file(GLOB CSLAM_BINDING_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bindings/*.cc)
+  pybind11_add_module(_core MODULE ${CSLAM_BINDING_SOURCES})
+  target_link_libraries(_core PRIVATE cslam_core)
+  target_compile_options(_core PRIVATE -Wall -Wextra)
+  install(TARGETS _core LIBRARY DESTINATION cslam_hil)
+endif()

@@ -1,0 +1,7 @@
+#include "bindings.h"
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "cslam-hil C++ core (private: import cslam_hil.core instead).";
+  cslam::bindings::BindBuildInfo(m);
+  cslam::bindings::BindSe2(m);
+}

@@ -1,0 +1,1 @@
+"""The ``cslam-hil`` command: the one place where drivers are wired to the runtime."""

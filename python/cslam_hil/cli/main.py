@@ -1,0 +1,45 @@
+"""Entry point of the ``cslam-hil`` command.
+
+Each subcommand lives in its own module under ``cslam_hil.cli`` and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` to a callable taking the
+parsed namespace and returning the exit code. Modules are imported lazily by name so that
+``cslam-hil --help`` stays fast and a broken optional dependency only breaks its command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from cslam_hil import __version__
+
+# Subcommand modules, in the order --help lists them.
+SUBCOMMAND_MODULES: tuple[str, ...] = ("cslam_hil.cli.doctor",)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cslam-hil",
+        description="Collaborative SLAM runtime for autonomous surface craft.",
+    )
+    parser.add_argument("--version", action="version", version=f"cslam-hil {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module_name in SUBCOMMAND_MODULES:
+        importlib.import_module(module_name).register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    code: int = args.func(args)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,210 @@
+"""Typed Python wrappers over the C++ core (``cslam_hil._core``).
+
+Poses are SE(2) vectors ``(x_m, y_m, psi_rad)``; points are ``(x_m, y_m)``. Functions
+accept anything numpy can turn into float64 arrays of the right shape and return new
+arrays. ``*_jacobians`` variants also return the Jacobians ``J_out_in`` of the coordinate
+maps, as in ``cpp/include/cslam/se2.h``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from cslam_hil import _core
+
+__all__ = [
+    "BuildInfo",
+    "SelfCheck",
+    "between",
+    "between_jacobians",
+    "build_info",
+    "compose",
+    "compose_jacobians",
+    "exp",
+    "exp_jacobians",
+    "inverse",
+    "inverse_jacobians",
+    "inverse_transform_point",
+    "log",
+    "log_jacobians",
+    "self_check",
+    "transform_point",
+    "transform_point_jacobians",
+    "wrap_angle",
+]
+
+FloatArray = npt.NDArray[np.float64]
+ArrayLike = npt.ArrayLike
+
+
+def _pose(value: ArrayLike, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,) as (x_m, y_m, psi_rad), got {arr.shape}")
+    return arr
+
+
+def _poses(value: ArrayLike, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def _point(value: ArrayLike, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (2,):
+        raise ValueError(f"{name} must have shape (2,) as (x_m, y_m), got {arr.shape}")
+    return arr
+
+
+def wrap_angle(angle_rad: ArrayLike) -> FloatArray:
+    """Wrap angles to (-pi, pi]; works elementwise on arrays of any shape."""
+    arr = np.asarray(angle_rad, dtype=np.float64)
+    flat = _core.se2_wrap_angles(np.ascontiguousarray(arr.reshape(-1)))
+    return np.asarray(flat, dtype=np.float64).reshape(arr.shape)
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """``a (+) b``. Either argument may be a single pose (3,) or a stack (N, 3)."""
+    a_arr = np.asarray(a, dtype=np.float64)
+    b_arr = np.asarray(b, dtype=np.float64)
+    if a_arr.ndim == 1 and b_arr.ndim == 1:
+        return np.asarray(_core.se2_compose(_pose(a_arr, "a"), _pose(b_arr, "b"))[0])
+    out = _core.se2_compose_batch(
+        _poses(np.atleast_2d(a_arr), "a"), _poses(np.atleast_2d(b_arr), "b")
+    )
+    return np.asarray(out)
+
+
+def compose_jacobians(a: ArrayLike, b: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(a (+) b, J_out_a, J_out_b)`` for single poses."""
+    out, J_out_a, J_out_b = _core.se2_compose(_pose(a, "a"), _pose(b, "b"))
+    return np.asarray(out), np.asarray(J_out_a), np.asarray(J_out_b)
+
+
+def inverse(a: ArrayLike) -> FloatArray:
+    """``(-) a`` for a single pose."""
+    return np.asarray(_core.se2_inverse(_pose(a, "a"))[0])
+
+
+def inverse_jacobians(a: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``((-) a, J_out_a)``."""
+    out, J_out_a = _core.se2_inverse(_pose(a, "a"))
+    return np.asarray(out), np.asarray(J_out_a)
+
+
+def between(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """``(-) a (+) b``: b expressed in frame a. Accepts (3,) or (N, 3) like :func:`compose`."""
+    a_arr = np.asarray(a, dtype=np.float64)
+    b_arr = np.asarray(b, dtype=np.float64)
+    if a_arr.ndim == 1 and b_arr.ndim == 1:
+        return np.asarray(_core.se2_between(_pose(a_arr, "a"), _pose(b_arr, "b"))[0])
+    out = _core.se2_between_batch(
+        _poses(np.atleast_2d(a_arr), "a"), _poses(np.atleast_2d(b_arr), "b")
+    )
+    return np.asarray(out)
+
+
+def between_jacobians(a: ArrayLike, b: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``((-) a (+) b, J_out_a, J_out_b)``."""
+    out, J_out_a, J_out_b = _core.se2_between(_pose(a, "a"), _pose(b, "b"))
+    return np.asarray(out), np.asarray(J_out_a), np.asarray(J_out_b)
+
+
+def transform_point(a: ArrayLike, point: ArrayLike) -> FloatArray:
+    """``a (+) m`` for one point (2,) or many (N, 2)."""
+    pts = np.asarray(point, dtype=np.float64)
+    if pts.ndim == 1:
+        return np.asarray(_core.se2_transform_point(_pose(a, "a"), _point(pts, "point"))[0])
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"point must have shape (2,) or (N, 2), got {pts.shape}")
+    return np.asarray(_core.se2_transform_points(_pose(a, "a"), np.ascontiguousarray(pts)))
+
+
+def transform_point_jacobians(
+    a: ArrayLike, point: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(a (+) m, J_out_a (2x3), J_out_m (2x2))``."""
+    out, J_out_a, J_out_m = _core.se2_transform_point(_pose(a, "a"), _point(point, "point"))
+    return np.asarray(out), np.asarray(J_out_a), np.asarray(J_out_m)
+
+
+def inverse_transform_point(a: ArrayLike, point: ArrayLike) -> FloatArray:
+    """``(-) a (+) p``: a point of a's parent frame expressed in frame a."""
+    return np.asarray(_core.se2_inverse_transform_point(_pose(a, "a"), _point(point, "point"))[0])
+
+
+def exp(tau: ArrayLike) -> FloatArray:
+    """Exponential map of se(2) coordinates ``(v_x, v_y, omega)`` to a pose."""
+    return np.asarray(_core.se2_exp(_pose(tau, "tau"))[0])
+
+
+def exp_jacobians(tau: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``(Exp(tau), J_out_tau)``."""
+    out, J = _core.se2_exp(_pose(tau, "tau"))
+    return np.asarray(out), np.asarray(J)
+
+
+def log(pose: ArrayLike) -> FloatArray:
+    """Logarithmic map of a pose to se(2) coordinates ``(v_x, v_y, omega)``."""
+    return np.asarray(_core.se2_log(_pose(pose, "pose"))[0])
+
+
+def log_jacobians(pose: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``(Log(pose), J_out_pose)``."""
+    out, J = _core.se2_log(_pose(pose, "pose"))
+    return np.asarray(out), np.asarray(J)
+
+
+@dataclass(frozen=True, slots=True)
+class BuildInfo:
+    """What the C++ core was built with."""
+
+    core_version: str
+    eigen_version: str
+    ceres_version: str
+    ceres_has_suitesparse: bool
+    ceres_has_eigen_sparse: bool
+
+
+def build_info() -> BuildInfo:
+    info = _core.build_info()
+    return BuildInfo(
+        core_version=info.core_version,
+        eigen_version=info.eigen_version,
+        ceres_version=info.ceres_version,
+        ceres_has_suitesparse=info.ceres_has_suitesparse,
+        ceres_has_eigen_sparse=info.ceres_has_eigen_sparse,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class SelfCheck:
+    """Outcome of the core's live Ceres check (a small SE(2) pose graph)."""
+
+    converged: bool
+    initial_cost: float
+    final_cost: float
+    max_pose_error: float
+    iterations: int
+    linear_solver: str
+    sparse_library: str
+    message: str
+
+
+def self_check() -> SelfCheck:
+    s = _core.solve_self_check()
+    return SelfCheck(
+        converged=s.converged,
+        initial_cost=s.initial_cost,
+        final_cost=s.final_cost,
+        max_pose_error=s.max_pose_error,
+        iterations=s.iterations,
+        linear_solver=s.linear_solver,
+        sparse_library=s.sparse_library,
+        message=s.message,
+    )

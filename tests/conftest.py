@@ -1,0 +1,38 @@
+"""Shared fixtures.
+
+Tests that use the real recordings in ``../shared/data`` take the ``shared_data`` fixture.
+When that folder is absent they skip with the reason, except under ``CI=true``, where a
+missing data folder is a failure (CI always has it).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _shared_data_dir() -> Path:
+    configured = os.environ.get("CSLAM_SHARED_DATA")
+    if configured:
+        return Path(configured)
+    return REPO_ROOT.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    path = _shared_data_dir()
+    if not path.is_dir():
+        message = f"shared recordings not found at {path} (set CSLAM_SHARED_DATA)"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
