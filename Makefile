@@ -13,6 +13,11 @@ CPP_SOURCES := $(shell find cpp -name '*.cc' -o -name '*.h' -o -name 'CMakeLists
 PY_SOURCES := python drivers tests bench
 CLANG_FORMAT_FILES := $(shell find cpp -name '*.cc' -o -name '*.h')
 
+# The editable install maps the Python modules it saw when installed: when the set of
+# module files changes (added, moved, removed), build/.pyfiles changes and make reinstalls.
+$(shell mkdir -p build && find python drivers -name '*.py' | sort > build/.pyfiles.new && \
+  (cmp -s build/.pyfiles.new build/.pyfiles || mv build/.pyfiles.new build/.pyfiles))
+
 .PHONY: all setup demo test test-cpp test-py lint stubs stubs-check bench clean distclean
 
 all: setup
@@ -33,7 +38,7 @@ $(VENV)/.deps: pyproject.toml .ci/python-deps.py $(VENV)/.apt | $(PY)
 	touch $@
 
 # The package itself, editable, built without isolation into the persistent build/py.
-$(VENV)/.installed: $(VENV)/.deps $(CPP_SOURCES) pyproject.toml
+$(VENV)/.installed: $(VENV)/.deps $(CPP_SOURCES) pyproject.toml build/.pyfiles
 	$(PIP) install --no-build-isolation --no-deps \
 	  -Ccmake.define.CSLAM_BUILD_TESTS=ON -e .
 	touch $@

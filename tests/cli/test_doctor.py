@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from cslam_hil import __version__
 
 

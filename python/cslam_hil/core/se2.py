@@ -1,4 +1,4 @@
-"""Typed Python wrappers over the C++ core (``cslam_hil._core``).
+"""SE(2) geometry from the C++ core (``cpp/include/cslam/se2.h``).
 
 Poses are SE(2) vectors ``(x_m, y_m, psi_rad)``; points are ``(x_m, y_m)``. Functions
 accept anything numpy can turn into float64 arrays of the right shape and return new
@@ -8,19 +8,14 @@ maps, as in ``cpp/include/cslam/se2.h``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import numpy.typing as npt
 
 from cslam_hil import _core
 
 __all__ = [
-    "BuildInfo",
-    "SelfCheck",
     "between",
     "between_jacobians",
-    "build_info",
     "compose",
     "compose_jacobians",
     "exp",
@@ -30,7 +25,6 @@ __all__ = [
     "inverse_transform_point",
     "log",
     "log_jacobians",
-    "self_check",
     "transform_point",
     "transform_point_jacobians",
     "wrap_angle",
@@ -158,53 +152,3 @@ def log_jacobians(pose: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """``(Log(pose), J_out_pose)``."""
     out, J = _core.se2_log(_pose(pose, "pose"))
     return np.asarray(out), np.asarray(J)
-
-
-@dataclass(frozen=True, slots=True)
-class BuildInfo:
-    """What the C++ core was built with."""
-
-    core_version: str
-    eigen_version: str
-    ceres_version: str
-    ceres_has_suitesparse: bool
-    ceres_has_eigen_sparse: bool
-
-
-def build_info() -> BuildInfo:
-    info = _core.build_info()
-    return BuildInfo(
-        core_version=info.core_version,
-        eigen_version=info.eigen_version,
-        ceres_version=info.ceres_version,
-        ceres_has_suitesparse=info.ceres_has_suitesparse,
-        ceres_has_eigen_sparse=info.ceres_has_eigen_sparse,
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class SelfCheck:
-    """Outcome of the core's live Ceres check (a small SE(2) pose graph)."""
-
-    converged: bool
-    initial_cost: float
-    final_cost: float
-    max_pose_error: float
-    iterations: int
-    linear_solver: str
-    sparse_library: str
-    message: str
-
-
-def self_check() -> SelfCheck:
-    s = _core.solve_self_check()
-    return SelfCheck(
-        converged=s.converged,
-        initial_cost=s.initial_cost,
-        final_cost=s.final_cost,
-        max_pose_error=s.max_pose_error,
-        iterations=s.iterations,
-        linear_solver=s.linear_solver,
-        sparse_library=s.sparse_library,
-        message=s.message,
-    )

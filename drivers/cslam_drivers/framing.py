@@ -1,0 +1,59 @@
+"""The contract between byte streams and protocol parsers.
+
+A protocol module (``gps/protocol.py``, ``dvl/protocol.py``, ...) provides pure functions
+``parse_*(frame: bytes, ...) -> message`` that raise :class:`ParseError` on bad input, and a
+:class:`StreamDecoder`: an object fed arbitrary chunks of bytes (split anywhere: one byte at
+a time or a whole file) that finds frame boundaries, resynchronizes after garbage and
+returns the decoded messages. The decoder never raises on bad input; it counts.
+
+Sources (``*/source.py``) read a byte stream (serial port, socket, pty, recorded file),
+stamp each chunk on arrival and feed it to a decoder; the recorder keeps the raw chunks with
+their stamps, so a replay feeding the same chunks to the same decoder is exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from cslam_hil.messages import Message, Stamp
+
+__all__ = ["DecoderStats", "ParseError", "StreamDecoder"]
+
+
+class ParseError(ValueError):
+    """A frame that is not valid for its protocol (bad checksum, length, field)."""
+
+
+@dataclass(slots=True)
+class DecoderStats:
+    """Counters of one decoder; monotonically increasing."""
+
+    bytes_in: int = 0  # all bytes fed
+    frames: int = 0  # frames decoded into messages
+    errors: int = 0  # framed but rejected (checksum, length, field errors)
+    resyncs: int = 0  # times the decoder discarded bytes to find the next frame start
+    skipped_bytes: int = 0  # bytes discarded while resynchronizing
+    error_kinds: dict[str, int] = field(default_factory=dict)  # error counts by reason
+
+    def count_error(self, reason: str) -> None:
+        self.errors += 1
+        self.error_kinds[reason] = self.error_kinds.get(reason, 0) + 1
+
+
+class StreamDecoder(Protocol):
+    """Turns a byte stream into messages, whatever the chunking."""
+
+    stats: DecoderStats
+
+    def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
+        """Decode what ``data`` completes; ``stamp`` is when ``data`` arrived.
+
+        Messages completed by this chunk carry this stamp. Partial frames are kept for the
+        next call. Bad frames are counted in ``stats`` and skipped, never raised.
+        """
+        ...
+
+    def flush(self, stamp: Stamp) -> list[Message]:
+        """End of stream: decode what a terminator-less protocol still holds, drop the rest."""
+        ...
