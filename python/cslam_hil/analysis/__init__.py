@@ -1,0 +1,1 @@
+"""Post-analysis: error metrics against ground truth or GPS (``metrics``)."""

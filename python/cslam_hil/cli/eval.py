@@ -1,0 +1,137 @@
+"""``cslam-hil eval``: run the estimators on recorded datasets and score them.
+
+  cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf \\
+      [--association known|unknown] [--estimate-odometry-bias] --json
+  cslam-hil eval victoria-park DIR --json
+
+``mrclam`` runs each listed robot of a UTIAS MRCLAM directory (raw or resampled layout)
+from its ground-truth start and scores it against Vicon; ``victoria-park`` runs dead
+reckoning and EKF-SLAM with unknown association on the Victoria Park files and scores both
+against GPS after a 2D rigid alignment. Both print one JSON object (``--json``) or a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+from cslam_hil.eval.mrclam import MODES
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "eval",
+        help="evaluate the estimators on MRCLAM or Victoria Park against ground truth",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    datasets = parser.add_subparsers(dest="dataset", metavar="DATASET", required=True)
+
+    mrclam = datasets.add_parser("mrclam", help="UTIAS MRCLAM, each robot against Vicon")
+    mrclam.add_argument("dir", help="dataset directory (raw MRCLAM_DatasetN or resampled)")
+    mrclam.add_argument(
+        "--robots", default="1,2,3,4,5", help="comma-separated robot numbers (default: all)"
+    )
+    mrclam.add_argument("--mode", choices=sorted(MODES), default="ekf")
+    mrclam.add_argument("--association", choices=("known", "unknown"), default="known")
+    mrclam.add_argument(
+        "--estimate-odometry-bias",
+        action="store_true",
+        help="let the filter estimate the odometry scale and delay (EKF option, off by default)",
+    )
+    mrclam.add_argument("--json", action="store_true", help="print one JSON object")
+    mrclam.set_defaults(func=run_mrclam)
+
+    victoria = datasets.add_parser("victoria-park", help="Victoria Park, against GPS")
+    victoria.add_argument("dir", help="directory with aa3_dr.mat, aa3_gpsx.mat, gtsam graph")
+    victoria.add_argument(
+        "--no-ekf", action="store_true", help="dead reckoning only (no C++ filter needed)"
+    )
+    victoria.add_argument("--json", action="store_true", help="print one JSON object")
+    victoria.set_defaults(func=run_victoria_park)
+
+
+def _robots(text: str) -> tuple[int, ...]:
+    try:
+        robots = tuple(int(r) for r in text.split(",") if r.strip())
+    except ValueError as exc:
+        raise SystemExit(f"--robots: expected numbers like 1,2,3, got {text!r}") from exc
+    if not robots or any(r not in (1, 2, 3, 4, 5) for r in robots):
+        raise SystemExit(f"--robots: robot numbers are 1..5, got {text!r}")
+    return robots
+
+
+def _clean(value: Any) -> Any:
+    """JSON has no NaN: non-finite numbers become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+def run_mrclam(args: argparse.Namespace) -> int:
+    from cslam_hil.datasets.mrclam import load_mrclam
+    from cslam_hil.eval.mrclam import evaluate
+    from cslam_hil.eval.types import EvalSettings
+
+    robots = _robots(args.robots)
+    try:
+        dataset = load_mrclam(args.dir, robots)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}")
+        return 2
+    settings = EvalSettings(
+        association=args.association, estimate_odometry_bias=args.estimate_odometry_bias
+    )
+    report = _clean(evaluate(dataset, robots, args.mode, settings))
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{report['dataset']}  mode={report['mode']}  association={report['association']}")
+    header = ("robot", "ATE [m]", "max [m]", "map [m]", "NEES", "acc", "rej")
+    widths = (5, 8, 8, 8, 7, 6, 6)
+    print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)))
+    for robot, f in report["robots"].items():
+        print(
+            f"{robot:>5} {f['ate_rmse_m']:8.3f} {f['max_error_m']:8.3f} "
+            f"{_fmt(f['landmark_rmse_m'])} {_fmt(f['mean_nees'], 7, 2)} "
+            f"{f['updates_accepted']:6d} {f['updates_rejected']:6d}"
+        )
+    print(f"team ATE RMSE: {report['team_ate_rmse_m']:.3f} m")
+    return 0
+
+
+def run_victoria_park(args: argparse.Namespace) -> int:
+    from cslam_hil.datasets.victoria_park import load_victoria_park
+    from cslam_hil.eval.victoria_park import VictoriaParkRun, dead_reckoning, evaluate_victoria_park
+
+    try:
+        dataset = load_victoria_park(args.dir)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}")
+        return 2
+    runs: dict[str, VictoriaParkRun] = {"deadreckoning": dead_reckoning(dataset)}
+    if not args.no_ekf:
+        from cslam_hil.eval.victoria_park_ekf import run_ekf
+
+        runs["ekf"] = run_ekf(dataset)
+    report = _clean(evaluate_victoria_park(dataset, runs))
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(report["dataset"])
+    for name, figures in report["methods"].items():
+        print(
+            f"{name:>14}: RMS {figures['rms_error_vs_gps_m']:7.2f} m, "
+            f"max {figures['max_error_vs_gps_m']:7.2f} m over {figures['gps_fixes_scored']} fixes"
+        )
+    return 0
+
+
+def _fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
+    return f"{'-':>{width}}" if value is None else f"{value:{width}.{digits}f}"

@@ -1,0 +1,93 @@
+"""Values shared by the evaluation modes: the noise model, the settings a run takes and the
+trajectory each robot's run produces (scored afterwards in one place, ``eval.scoring``)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "MRCLAM_NOISE",
+    "Association",
+    "EvalSettings",
+    "NoiseParameters",
+    "RobotRun",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Association = Literal["known", "unknown"]
+
+
+@dataclass(frozen=True)
+class NoiseParameters:
+    """Noise model of a unicycle robot with range-bearing sensing.
+
+    Process noise enters as white noise on the inputs: ``Q = G diag(s_v^2, s_lat^2, s_r^2)
+    G^T dt`` (algorithms.md §1), so the densities are per square-root second.
+    """
+
+    #: Forward-speed noise density [m/s/sqrt(Hz)] = [m/sqrt(s)].
+    velocity_noise_density_mps_rthz: float
+    #: Lateral (side-slip) speed noise density [m/sqrt(s)]: a unicycle commands none.
+    lateral_velocity_noise_density_mps_rthz: float
+    #: Yaw-rate noise density [rad/sqrt(s)].
+    yaw_rate_noise_density_radps_rthz: float
+    #: Range measurement standard deviation [m].
+    range_sd_m: float
+    #: Bearing measurement standard deviation [rad].
+    bearing_sd_rad: float
+    #: How they were chosen, printed with the results.
+    source: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# Fitted by ``python -m cslam_hil.eval.noise_fit`` on MRCLAM Dataset 6 (raw) and Dataset 1
+# (resampled) pooled, all ten robot logs, against Vicon: 1 s windows, SD after trimming the
+# 3 % farthest residuals; rounded to two digits. Each dataset alone gives the same figures
+# within ~20 %. Used unchanged for every robot and every MRCLAM dataset.
+MRCLAM_NOISE = NoiseParameters(
+    velocity_noise_density_mps_rthz=0.0094,
+    lateral_velocity_noise_density_mps_rthz=0.0026,
+    yaw_rate_noise_density_radps_rthz=0.036,
+    range_sd_m=0.14,
+    bearing_sd_rad=0.013,
+    source=(
+        "fitted against Vicon on MRCLAM Dataset 6 raw + Dataset 1 resampled, all robots pooled "
+        "(python -m cslam_hil.eval.noise_fit): 1 s windows, SD of the residuals after "
+        "trimming the 3 % farthest"
+    ),
+)
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """What a mode needs besides the data."""
+
+    #: Landmark association: by the dataset's labels, or by the filter's own association.
+    association: Association = "known"
+    #: The noise model (same for every robot).
+    noise: NoiseParameters = MRCLAM_NOISE
+    #: Let the filter estimate the odometry scale and delay (an option of the EKF).
+    estimate_odometry_bias: bool = False
+
+
+@dataclass
+class RobotRun:
+    """One robot's output from a mode: poses at ``t_ns`` (N, 3), their covariances when the
+    mode has them (N, 3, 3), the final map by landmark subject (``None`` when the mode keeps
+    no map), update counts and the wall-clock time the robot's run took."""
+
+    t_ns: IntArray
+    pose: FloatArray
+    pose_covariance: FloatArray | None
+    landmarks_xy: dict[int, FloatArray] | None
+    updates_accepted: int
+    updates_rejected: int
+    runtime_s: float
+    extra: dict[str, Any] = field(default_factory=dict)
