@@ -144,7 +144,7 @@ def test_matfile_compressed_element_matches_uncompressed(shared_data: Path, tmp_
     out = bytearray(raw[:128])
     offset = 128
     while offset < len(raw):
-        mi_type, size = struct.unpack_from("<II", raw, offset)
+        _, size = struct.unpack_from("<II", raw, offset)
         element = raw[offset : offset + 8 + size]
         packed = zlib.compress(element)
         out += struct.pack("<II", 15, len(packed)) + packed
