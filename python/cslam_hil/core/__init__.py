@@ -5,6 +5,16 @@ their public names so ``from cslam_hil import core; core.compose(...)`` works.
 """
 
 from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
+from cslam_hil.core.ekf import (
+    AssociationMode,
+    EkfSlam,
+    EkfSlamOptions,
+    EventKind,
+    RunResult,
+    UpdateResult,
+    chi_square_cdf,
+    chi_square_quantile,
+)
 from cslam_hil.core.se2 import (
     between,
     between_jacobians,
@@ -23,11 +33,19 @@ from cslam_hil.core.se2 import (
 )
 
 __all__ = [
+    "AssociationMode",
     "BuildInfo",
+    "EkfSlam",
+    "EkfSlamOptions",
+    "EventKind",
+    "RunResult",
     "SelfCheck",
+    "UpdateResult",
     "between",
     "between_jacobians",
     "build_info",
+    "chi_square_cdf",
+    "chi_square_quantile",
     "compose",
     "compose_jacobians",
     "exp",
