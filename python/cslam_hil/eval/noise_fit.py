@@ -9,17 +9,17 @@ Method (``python -m cslam_hil.eval.noise_fit DIR [DIR ...]`` prints the figures)
   ``s^2 T``, so ``s = robust_sd(residual) / sqrt(T)``. Robust SDs (1.4826 MAD) keep Vicon
   glitches and collisions from inflating the model. Windows where the robot neither moves
   nor is commanded to are left out (they hold no information about the noise but would
-  shrink it). The spread is the SD after trimming the ``trim_fraction`` (3 %) of residuals
-  farthest from the median: the filter's Gaussian has to cover the bulk of the errors,
-  heavy shoulders included, while the few gross errors are left for its NIS gate (a MAD
-  would model only the core and make the filter overconfident; a plain SD would let a
+  shrink it). The spread is the SD of the inliers, the residuals within ``outlier_sds``
+  (5) robust SDs (1.4826 MAD) of the median: the filter's Gaussian has to cover the bulk
+  of the errors, heavy shoulders included, while gross errors are left for its NIS gate (a
+  MAD alone models only the core and makes the filter overconfident; a plain SD lets a
   handful of collisions and Vicon glitches set the noise).
 * **Odometry bias.** The same windows give the scale and delay of the commands: the delay
   ``d`` minimizing the residual of ``scale * commanded(t - d)`` over a grid, and the
   least-squares scale at that delay, for speed and turn rate separately.
 * **Range-bearing.** Each landmark sighting is predicted from the ground-truth pose at its
-  time and the surveyed landmark position; the residuals' trimmed SDs give the measurement
-  noise, and the share beyond 5 MAD-based SDs the outlier rate.
+  time and the surveyed landmark position; the same inlier SD gives the measurement noise,
+  and the share of sightings outside the inliers in range or bearing the outlier rate.
 
 Pure computation over a loaded ``MrclamDataset``; printing happens only in ``main``.
 """
@@ -51,7 +51,7 @@ class NoiseFit:
     """Fitted figures (units in the names); ``*_windows``/``sightings`` are sample counts."""
 
     window_s: float
-    trim_fraction: float
+    outlier_sds: float
     velocity_noise_density_mps_rthz: float
     lateral_velocity_noise_density_mps_rthz: float
     yaw_rate_noise_density_radps_rthz: float
@@ -72,11 +72,14 @@ def _robust_sd(values: FloatArray) -> float:
     return float(_MAD_TO_SD * np.median(np.abs(values - np.median(values))))
 
 
-def _trimmed_sd(values: FloatArray, trim_fraction: float) -> float:
-    """SD of the values after dropping the ``trim_fraction`` farthest from the median."""
-    deviation = np.abs(values - np.median(values))
-    keep = deviation <= np.quantile(deviation, 1.0 - trim_fraction)
-    return float(np.std(values[keep]))
+def _inliers(values: FloatArray, outlier_sds: float) -> npt.NDArray[np.bool_]:
+    """Values within ``outlier_sds`` robust SDs (1.4826 MAD) of the median."""
+    return np.asarray(np.abs(values - np.median(values)) <= outlier_sds * _robust_sd(values))
+
+
+def _inlier_sd(values: FloatArray, outlier_sds: float) -> float:
+    """SD of the inliers: the spread the filter's Gaussian has to cover."""
+    return float(np.std(values[_inliers(values, outlier_sds)]))
 
 
 def _window_residuals(
@@ -172,7 +175,7 @@ def _sighting_residuals(dataset: MrclamDataset) -> tuple[FloatArray, FloatArray]
 
 
 def fit_noise(
-    datasets: Sequence[MrclamDataset], window_s: float = 1.0, trim_fraction: float = 0.03
+    datasets: Sequence[MrclamDataset], window_s: float = 1.0, outlier_sds: float = 5.0
 ) -> NoiseFit:
     """Fit the noise model to all robots of all ``datasets`` pooled."""
     if not datasets:
@@ -190,24 +193,20 @@ def fit_noise(
     sighting = [_sighting_residuals(d) for d in datasets]
     range_res = np.concatenate([r for r, _ in sighting])
     bearing_res = np.concatenate([b for _, b in sighting])
-    outlier = (np.abs(range_res - np.median(range_res)) > 5 * _robust_sd(range_res)) | (
-        np.abs(bearing_res - np.median(bearing_res)) > 5 * _robust_sd(bearing_res)
-    )
+    outlier = ~_inliers(range_res, outlier_sds) | ~_inliers(bearing_res, outlier_sds)
     return NoiseFit(
         window_s=window_s,
-        trim_fraction=trim_fraction,
-        velocity_noise_density_mps_rthz=_trimmed_sd(residual[:, 0], trim_fraction) / root_t,
-        lateral_velocity_noise_density_mps_rthz=(
-            _trimmed_sd(residual[:, 1], trim_fraction) / root_t
-        ),
-        yaw_rate_noise_density_radps_rthz=_trimmed_sd(residual[:, 2], trim_fraction) / root_t,
+        outlier_sds=outlier_sds,
+        velocity_noise_density_mps_rthz=_inlier_sd(residual[:, 0], outlier_sds) / root_t,
+        lateral_velocity_noise_density_mps_rthz=(_inlier_sd(residual[:, 1], outlier_sds) / root_t),
+        yaw_rate_noise_density_radps_rthz=_inlier_sd(residual[:, 2], outlier_sds) / root_t,
         windows=int(residual.shape[0]),
         speed_scale=float(np.mean([b[0] for b in biases])),
         speed_delay_s=float(np.mean([b[1] for b in biases])),
         yaw_rate_scale=float(np.mean([b[2] for b in biases])),
         yaw_rate_delay_s=float(np.mean([b[3] for b in biases])),
-        range_sd_m=_trimmed_sd(range_res, trim_fraction),
-        bearing_sd_rad=_trimmed_sd(bearing_res, trim_fraction),
+        range_sd_m=_inlier_sd(range_res, outlier_sds),
+        bearing_sd_rad=_inlier_sd(bearing_res, outlier_sds),
         range_bias_m=float(np.median(range_res)),
         bearing_bias_rad=float(np.median(bearing_res)),
         outlier_fraction=float(outlier.mean()),
@@ -219,10 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("dirs", nargs="+", help="MRCLAM dataset directories (pooled)")
     parser.add_argument("--window-s", type=float, default=1.0)
-    parser.add_argument("--trim-fraction", type=float, default=0.03)
+    parser.add_argument("--outlier-sds", type=float, default=5.0)
     args = parser.parse_args(argv)
     datasets = [load_mrclam(d) for d in args.dirs]
-    fit = fit_noise(datasets, window_s=args.window_s, trim_fraction=args.trim_fraction)
+    fit = fit_noise(datasets, window_s=args.window_s, outlier_sds=args.outlier_sds)
     print(json.dumps(asdict(fit), indent=2))
     return 0
 

@@ -48,19 +48,19 @@ class NoiseParameters:
 
 
 # Fitted by ``python -m cslam_hil.eval.noise_fit`` on MRCLAM Dataset 6 (raw) and Dataset 1
-# (resampled) pooled, all ten robot logs, against Vicon: 1 s windows, SD after trimming the
-# 3 % farthest residuals; rounded to two digits. Each dataset alone gives the same figures
-# within ~20 %. Used unchanged for every robot and every MRCLAM dataset.
+# (resampled) pooled, all ten robot logs, against Vicon: 1 s windows, SD of the residuals
+# within 5 robust SDs of the median; rounded to two digits. Used unchanged for every robot
+# and every MRCLAM dataset.
 MRCLAM_NOISE = NoiseParameters(
-    velocity_noise_density_mps_rthz=0.0094,
-    lateral_velocity_noise_density_mps_rthz=0.0026,
-    yaw_rate_noise_density_radps_rthz=0.036,
-    range_sd_m=0.14,
-    bearing_sd_rad=0.013,
+    velocity_noise_density_mps_rthz=0.011,
+    lateral_velocity_noise_density_mps_rthz=0.0025,
+    yaw_rate_noise_density_radps_rthz=0.031,
+    range_sd_m=0.16,
+    bearing_sd_rad=0.014,
     source=(
         "fitted against Vicon on MRCLAM Dataset 6 raw + Dataset 1 resampled, all robots pooled "
-        "(python -m cslam_hil.eval.noise_fit): 1 s windows, SD of the residuals after "
-        "trimming the 3 % farthest"
+        "(python -m cslam_hil.eval.noise_fit): 1 s windows, SD of the residuals within 5 "
+        "robust SDs (1.4826 MAD) of the median, rounded to two digits"
     ),
 )
 

@@ -61,7 +61,9 @@ def fit_odometry_noise_against_gps(dataset: VictoriaParkDataset) -> VictoriaPark
         (np.interp(tq, t_est, run.pose[:, 0]), np.interp(tq, t_est, run.pose[:, 1]))
     )
 
-    def partner(i: npt.NDArray[np.int64], T: float) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+    def partner(
+        i: npt.NDArray[np.int64], T: float
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
         j = np.clip(np.searchsorted(tq, tq[i] + T), 0, tq.shape[0] - 1)
         return j, np.abs(tq[j] - tq[i] - T) < _PAIR_TOLERANCE_S
 
@@ -83,7 +85,9 @@ def fit_odometry_noise_against_gps(dataset: VictoriaParkDataset) -> VictoriaPark
     k, ok2 = partner(j, _YAW_WINDOW_S)
     i, j, k = i[ok2], j[ok2], k[ok2]
 
-    def direction(points: FloatArray, a: npt.NDArray[np.int64], b: npt.NDArray[np.int64]) -> FloatArray:
+    def direction(
+        points: FloatArray, a: npt.NDArray[np.int64], b: npt.NDArray[np.int64]
+    ) -> FloatArray:
         d = points[b] - points[a]
         return np.asarray(np.arctan2(d[:, 1], d[:, 0]))
 

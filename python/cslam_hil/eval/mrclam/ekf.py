@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -26,7 +27,15 @@ from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
 from cslam_hil.eval.mrclam.start import start_state
 from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun
 
-__all__ = ["ODOMETRY_DELAY_S", "UNKNOWN_MATCH_RADIUS_M", "ekf_options", "run"]
+__all__ = [
+    "ODOMETRY_DELAY_S",
+    "UNKNOWN_MATCH_RADIUS_M",
+    "ekf_options",
+    "run",
+]
+
+if TYPE_CHECKING:
+    from cslam_hil.core.ekf import EkfSlamOptions
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -39,7 +48,7 @@ UNKNOWN_MATCH_RADIUS_M = 1.0
 _START_SD = (1e-3, 1e-3, 1e-3)
 
 
-def ekf_options(noise: NoiseParameters, settings: EvalSettings) -> object:
+def ekf_options(noise: NoiseParameters, settings: EvalSettings) -> EkfSlamOptions:
     """The filter options for MRCLAM from the noise model and the settings."""
     from cslam_hil.core.ekf import EkfSlamOptions
 
@@ -70,6 +79,12 @@ def ekf_options(noise: NoiseParameters, settings: EvalSettings) -> object:
         )
     options.validate()
     return options
+
+
+def _reasons() -> tuple[str, ...]:
+    from cslam_hil.core.ekf import RunResult
+
+    return tuple(RunResult.REASONS)
 
 
 def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
@@ -110,8 +125,11 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
     result = ekf.run(
         events.t_ns[use], kind, values, feature_id=feature_id, record=(EventKind.ODOMETRY,)
     )
+    outcome, nis = result.outcome, result.nis
     runtime = time.perf_counter() - started
-    counts = result.counts.get("RANGE_BEARING", {})
+    reasons = _reasons()
+    codes = outcome[kind == int(EventKind.RANGE_BEARING)]
+    counts = {r: int(np.sum(codes == i)) for i, r in enumerate(reasons)}
     accepted = counts.get("accepted", 0) + counts.get("initialized", 0)
     rejected = sum(v for k, v in counts.items() if k not in ("accepted", "initialized"))
     ids = ekf.feature_ids
@@ -121,8 +139,12 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         landmarks = {int(i): positions[k] for k, i in enumerate(ids)}
     else:
         landmarks = None  # matched against the survey in run(), which has it
+    accepted_nis = nis[
+        (kind == int(EventKind.RANGE_BEARING)) & (outcome == reasons.index("accepted"))
+    ]
     extra: dict[str, object] = {
         "update_outcomes": counts,
+        "mean_nis_accepted": float(np.mean(accepted_nis)) if accepted_nis.size else None,
         "features": int(ids.shape[0]),
         "features_confirmed": int(confirmed.sum()),
     }
