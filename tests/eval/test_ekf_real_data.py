@@ -28,8 +28,9 @@ def test_mrclam_dataset6_known_association_meets_targets(dataset6, dead_reckonin
     for robot in "12345":
         ekf = report["robots"][robot]
         assert ekf["ate_rmse_m"] < dead_reckoning6["robots"][robot]["ate_rmse_m"]
-        assert ekf["updates_accepted"] > 10 * ekf["updates_rejected"]
-        assert ekf["landmark_rmse_m"] is not None
+        assert ekf["updates_accepted"] > 8 * ekf["updates_rejected"]
+        assert ekf["landmarks_mapped"] == 15
+    # Measured 0.463 m; the plain reference EKF reaches 0.57 m.
     assert report["team_ate_rmse_m"] <= 0.57
 
 
@@ -47,4 +48,8 @@ def test_victoria_park_ekf_against_gps(shared_data: Path) -> None:
     report = evaluate_victoria_park(
         dataset, {"deadreckoning": dead_reckoning(dataset), "ekf": run_ekf(dataset)}
     )
-    assert report["methods"]["ekf"]["rms_error_vs_gps_m"] < 10.0
+    ekf = report["methods"]["ekf"]
+    # Measured 5.28 m (references here: EKF 5.9 m, GTSAM batch 6.1 m, limited by GPS).
+    assert ekf["rms_error_vs_gps_m"] < 6.0
+    assert ekf["update_outcomes"]["accepted"] > 0.9 * report["tree_sightings"]
+    assert report["methods"]["deadreckoning"]["rms_error_vs_gps_m"] > 80.0

@@ -1,8 +1,8 @@
 """``cslam-hil eval``: run the estimators on recorded datasets and score them.
 
   cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf \\
-      [--association known|unknown] [--estimate-odometry-bias] --json
-  cslam-hil eval victoria-park DIR --json
+      [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] --json
+  cslam-hil eval victoria-park DIR [--association unknown|known] --json
 
 ``mrclam`` runs each listed robot of a UTIAS MRCLAM directory (raw or resampled layout)
 from its ground-truth start and scores it against Vicon; ``victoria-park`` runs dead
@@ -37,9 +37,15 @@ def register(subparsers: Any) -> None:
     mrclam.add_argument("--mode", choices=sorted(MODES), default="ekf")
     mrclam.add_argument("--association", choices=("known", "unknown"), default="known")
     mrclam.add_argument(
-        "--estimate-odometry-bias",
+        "--odometry-delay-s",
+        type=float,
+        default=0.0,
+        help="known lead of the commanded odometry, applied by the filter (fitted: 0.15)",
+    )
+    mrclam.add_argument(
+        "--estimate-odometry-scale",
         action="store_true",
-        help="let the filter estimate the odometry scale and delay (EKF option, off by default)",
+        help="let the filter estimate the odometry scale factors (EKF option, off by default)",
     )
     mrclam.add_argument("--json", action="store_true", help="print one JSON object")
     mrclam.set_defaults(func=run_mrclam)
@@ -48,6 +54,12 @@ def register(subparsers: Any) -> None:
     victoria.add_argument("dir", help="directory with aa3_dr.mat, aa3_gpsx.mat, gtsam graph")
     victoria.add_argument(
         "--no-ekf", action="store_true", help="dead reckoning only (no C++ filter needed)"
+    )
+    victoria.add_argument(
+        "--association",
+        choices=("unknown", "known"),
+        default="unknown",
+        help="unknown: JCBB (the evaluation); known: the file's tree ids (a diagnostic)",
     )
     victoria.add_argument("--json", action="store_true", help="print one JSON object")
     victoria.set_defaults(func=run_victoria_park)
@@ -86,7 +98,9 @@ def run_mrclam(args: argparse.Namespace) -> int:
         print(f"error: {exc}")
         return 2
     settings = EvalSettings(
-        association=args.association, estimate_odometry_bias=args.estimate_odometry_bias
+        association=args.association,
+        odometry_delay_s=args.odometry_delay_s,
+        estimate_odometry_scale=args.estimate_odometry_scale,
     )
     report = _clean(evaluate(dataset, robots, args.mode, settings))
     if args.json:
@@ -119,7 +133,7 @@ def run_victoria_park(args: argparse.Namespace) -> int:
     if not args.no_ekf:
         from cslam_hil.eval.victoria_park_ekf import run_ekf
 
-        runs["ekf"] = run_ekf(dataset)
+        runs["ekf"] = run_ekf(dataset, known_association=args.association == "known")
     report = _clean(evaluate_victoria_park(dataset, runs))
     if args.json:
         print(json.dumps(report, indent=2))

@@ -73,8 +73,10 @@ class EvalSettings:
     association: Association = "known"
     #: The noise model (same for every robot).
     noise: NoiseParameters = MRCLAM_NOISE
-    #: Let the filter estimate the odometry scale and delay (an option of the EKF).
-    estimate_odometry_bias: bool = False
+    #: Known lead of the commanded odometry over the motion, applied by the filter [s].
+    odometry_delay_s: float = 0.0
+    #: Let the filter estimate the odometry scale factors (an option of the EKF).
+    estimate_odometry_scale: bool = False
 
 
 @dataclass

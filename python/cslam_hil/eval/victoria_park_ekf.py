@@ -7,18 +7,25 @@ to the same increment. Tree sightings ``(lx, ly)`` in the frame of pose k become
 bearing at ``t_k``; the file's tree ids are not used (JCBB associates).
 
 Noise (``VICTORIA_PARK_NOISE``): the graph's own odometry covariances (1 cm and 2 mrad per
-~0.2 s step) are those of a smoother that re-linearizes and has every loop closure; a
-filter given them is overconfident after a few hundred metres and gates out most sightings
-as incompatible. The densities below are instead set from what the data show: speed noise
-from the ~1 % length disagreement a 4 km loop of wheel odometry accumulates against GPS,
-lateral noise from the side slip a truck on grass has at ~3 m/s (~0.1 m/s), yaw-rate noise
-from the heading drift of the dead reckoning (tens of degrees over the drive), and the
-sighting noise from the trunk radius and laser beam spacing (0.5 deg at 30 m).
+~0.2 s step) suit a smoother that has every loop closure; a filter given them is
+overconfident within a few hundred metres and then rejects or mis-associates most sightings.
+Instead the speed and yaw-rate densities are fitted against GPS by
+``victoria_park_noise.fit_odometry_noise_against_gps`` (0.275 m/sqrt(s), 0.028 rad/sqrt(s)).
+Side slip cannot be told apart from heading error in GPS chords; it is set to 0.1 m/sqrt(s),
+about a third of the speed density (the wheels resist sliding sideways); the figure against
+GPS is flat between 0.05 and 0.1. Sightings keep the file's covariance (0.4 m^2 on each axis,
+mapped exactly into range-bearing as diag(0.4, 0.4 / r^2)).
+
+Association: JCBB with individual and joint gates at 0.95 (a chi-square(2) gate of 5.99):
+with the default 0.99 a few wrong pairings at loop closures bend the map (21 m against GPS);
+anywhere from 0.90 to 0.98 gives the same ~5.3 m.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -26,22 +33,34 @@ from cslam_hil.datasets.victoria_park import VictoriaParkDataset
 from cslam_hil.eval.types import NoiseParameters
 from cslam_hil.eval.victoria_park import VictoriaParkRun
 
-__all__ = ["MIN_STEP_NS", "VICTORIA_PARK_NOISE", "run_ekf"]
+__all__ = ["ASSOCIATION_GATE_PROBABILITY", "MIN_STEP_NS", "VICTORIA_PARK_NOISE", "run_ekf"]
 
 VICTORIA_PARK_NOISE = NoiseParameters(
-    velocity_noise_density_mps_rthz=0.1,
+    velocity_noise_density_mps_rthz=0.28,
     lateral_velocity_noise_density_mps_rthz=0.1,
-    yaw_rate_noise_density_radps_rthz=0.01,
-    range_sd_m=0.5,
-    bearing_sd_rad=0.02,
-    source="set from the data's scales (see cslam_hil.eval.victoria_park_ekf)",
+    yaw_rate_noise_density_radps_rthz=0.028,
+    # Used only when sighting_covariance_from_file is False: sqrt(0.4) m and its bearing
+    # equivalent at the sightings' median range (~12 m).
+    range_sd_m=0.63,
+    bearing_sd_rad=0.05,
+    source=(
+        "speed and yaw-rate densities fitted against GPS "
+        "(cslam_hil.eval.victoria_park_noise), side slip a third of the speed density, "
+        "sightings with the file's covariance 0.4 m^2 per axis"
+    ),
 )
+# Individual and joint compatibility gates of the association (see the module notes).
+ASSOCIATION_GATE_PROBABILITY = 0.95
 # Steps shorter than this are lengthened (a few poses crawl by millimetres a few ms apart).
 MIN_STEP_NS = 1_000_000
 
 
 def run_ekf(
-    dataset: VictoriaParkDataset, noise: NoiseParameters = VICTORIA_PARK_NOISE
+    dataset: VictoriaParkDataset,
+    noise: NoiseParameters = VICTORIA_PARK_NOISE,
+    sighting_covariance_from_file: bool = True,
+    known_association: bool = False,
+    **option_overrides: Any,
 ) -> VictoriaParkRun:
     from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions, EventKind
 
@@ -68,11 +87,21 @@ def run_ekf(
     lx, ly = graph.sighting_xy_m[:, 0], graph.sighting_xy_m[:, 1]
     values[:n_sight, 0] = np.hypot(lx, ly)
     values[:n_sight, 1] = np.arctan2(ly, lx)
-    values[:n_sight, 2] = noise.range_sd_m**2
-    values[:n_sight, 3] = noise.bearing_sd_rad**2
+    if sighting_covariance_from_file:
+        # An isotropic (x, y) covariance s^2 I is exactly diag(s^2, s^2 / r^2) in (range,
+        # bearing); the file's is 0.4 m^2 on each axis for every sighting.
+        var_xy = 0.5 * (graph.sighting_covariance[:, 0, 0] + graph.sighting_covariance[:, 1, 1])
+        values[:n_sight, 2] = var_xy
+        values[:n_sight, 3] = var_xy / np.square(values[:n_sight, 0])
+    else:
+        values[:n_sight, 2] = noise.range_sd_m**2
+        values[:n_sight, 3] = noise.bearing_sd_rad**2
     values[n_sight : n_sight + n_steps, 0] = graph.odometry[:, 0] / dt
     values[n_sight : n_sight + n_steps, 1] = graph.odometry[:, 1] / dt
     values[n_sight + n_steps : n_sight + 2 * n_steps, 0] = graph.odometry[:, 2] / dt
+    feature_id = np.full(t.shape[0], -1, dtype=np.int64)
+    if known_association:  # a diagnostic: the file's own association
+        feature_id[:n_sight] = graph.sighting_tree_id
     order = np.lexsort((np.arange(t.shape[0]), order_key, t))
     options = EkfSlamOptions(
         velocity_u_noise_density=noise.velocity_noise_density_mps_rthz,
@@ -83,12 +112,15 @@ def run_ekf(
         # Inputs are piecewise constant by construction; the longest step is a ~20 s stop.
         input_timeout_s=60.0,
         association="jcbb",
+        individual_gate_probability=ASSOCIATION_GATE_PROBABILITY,
+        joint_gate_probability=ASSOCIATION_GATE_PROBABILITY,
         promote_after_observations=2,
         delete_after_misses=3,
         # The SICK LMS scans 180 deg ahead; trees were extracted up to ~30 m.
         field_of_view_rad=np.pi,
         max_range_m=30.0,
     )
+    options = replace(options, **option_overrides)
     options.validate()
     ekf = EkfSlam(
         options, pose=(0.0, 0.0, 0.0), pose_covariance=np.eye(3) * 1e-9, time_ns=int(t_pose[0])
@@ -97,6 +129,7 @@ def run_ekf(
         t[order],
         kind[order],
         values[order],
+        feature_id=feature_id[order],
         record=(EventKind.VELOCITY, EventKind.SAMPLE),
     )
     counts = result.counts.get("RANGE_BEARING", {})
@@ -106,6 +139,11 @@ def run_ekf(
         runtime_s=time.perf_counter() - started,
         extra={
             "noise": noise.as_dict(),
+            "sighting_covariance": "file (0.4 m^2 per axis)"
+            if sighting_covariance_from_file
+            else "noise.range_sd_m / bearing_sd_rad",
+            "association": "known (file ids, diagnostic)" if known_association else "jcbb",
+            "association_gate_probability": options.individual_gate_probability,
             "update_outcomes": counts,
             "features": int(ekf.num_features),
             "features_confirmed": int(ekf.feature_confirmed.sum()),

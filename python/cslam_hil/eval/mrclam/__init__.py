@@ -107,7 +107,10 @@ def evaluate(
         "layout": dataset.layout,
         "mode": mode,
         "association": settings.association if mode != "deadreckoning" else None,
-        "estimate_odometry_bias": settings.estimate_odometry_bias,
+        "odometry_delay_s": settings.odometry_delay_s if mode != "deadreckoning" else None,
+        "estimate_odometry_scale": settings.estimate_odometry_scale
+        if mode != "deadreckoning"
+        else None,
         "robots": figures,
         "team_ate_rmse_m": team,
         "noise": settings.noise.as_dict(),

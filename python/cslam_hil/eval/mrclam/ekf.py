@@ -39,8 +39,8 @@ if TYPE_CHECKING:
 
 FloatArray = npt.NDArray[np.float64]
 
-# The lead of the commanded odometry over the real motion, from the noise fit (speed
-# 0.12 s, turn rate 0.18 s on Datasets 1 and 6): applied only with estimate_odometry_bias.
+# The lead of the commanded odometry over the real motion from the noise fit (speed
+# 0.12 s, turn rate 0.18 s on Datasets 1 and 6): the value to pass as odometry_delay_s.
 ODOMETRY_DELAY_S = 0.15
 UNKNOWN_MATCH_RADIUS_M = 1.0
 # Tiny but positive start covariance: the start pose is known (Vicon), and a singular
@@ -71,12 +71,13 @@ def ekf_options(noise: NoiseParameters, settings: EvalSettings) -> EkfSlamOption
         min_range_m=1.2,
         max_range_m=6.0,
     )
-    if settings.estimate_odometry_bias:
-        options = replace(
-            options,
-            estimate_odometry_scale=True,
-            input_delay_ns=round(ODOMETRY_DELAY_S * 1e9),
-        )
+    if settings.odometry_delay_s < 0.0:
+        raise ValueError(f"odometry_delay_s must be >= 0, got {settings.odometry_delay_s}")
+    options = replace(
+        options,
+        estimate_odometry_scale=settings.estimate_odometry_scale,
+        input_delay_ns=round(settings.odometry_delay_s * 1e9),
+    )
     options.validate()
     return options
 
@@ -148,10 +149,9 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         "features": int(ids.shape[0]),
         "features_confirmed": int(confirmed.sum()),
     }
-    if settings.estimate_odometry_bias:
+    if settings.estimate_odometry_scale:
         scale = ekf.odometry_scale
         extra["odometry_scale"] = {"speed": float(scale[0]), "yaw_rate": float(scale[1])}
-        extra["odometry_delay_s"] = ODOMETRY_DELAY_S
     t_ns = np.concatenate(([t0_ns], result.t_ns))
     pose = np.vstack((pose0, result.poses))
     cov = np.concatenate((np.diag(np.square(_START_SD))[None], result.pose_covariances))
