@@ -23,14 +23,21 @@ def dead_reckoning6(dataset6):  # type: ignore[no-untyped-def]
     return evaluate(dataset6, (1, 2, 3, 4, 5), "deadreckoning", EvalSettings())
 
 
-def test_mrclam_dataset6_known_association_meets_targets(dataset6, dead_reckoning6) -> None:  # type: ignore[no-untyped-def]
-    report = evaluate(dataset6, (1, 2, 3, 4, 5), "ekf", EvalSettings(association="known"))
+@pytest.mark.parametrize("recover_after_gated_scans", [5, 0])
+def test_mrclam_dataset6_known_association_meets_targets(  # type: ignore[no-untyped-def]
+    dataset6, dead_reckoning6, recover_after_gated_scans: int
+) -> None:
+    settings = EvalSettings(
+        association="known", recover_after_gated_scans=recover_after_gated_scans
+    )
+    report = evaluate(dataset6, (1, 2, 3, 4, 5), "ekf", settings)
     for robot in "12345":
         ekf = report["robots"][robot]
         assert ekf["ate_rmse_m"] < dead_reckoning6["robots"][robot]["ate_rmse_m"]
         assert ekf["updates_accepted"] > 8 * ekf["updates_rejected"]
         assert ekf["landmarks_mapped"] == 15
-    # Measured 0.463 m; the plain reference EKF reaches 0.57 m.
+    # Measured 0.480 m (with recovery) and 0.463 m (plain); the plain reference
+    # EKF reaches 0.57 m.
     assert report["team_ate_rmse_m"] <= 0.57
 
 

@@ -1,7 +1,8 @@
 """``cslam-hil eval``: run the estimators on recorded datasets and score them.
 
   cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf \\
-      [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] --json
+      [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
+      [--recover-after-gated-scans N] --json
   cslam-hil eval victoria-park DIR [--association unknown|known] --json
 
 ``mrclam`` runs each listed robot of a UTIAS MRCLAM directory (raw or resampled layout)
@@ -46,6 +47,14 @@ def register(subparsers: Any) -> None:
         "--estimate-odometry-scale",
         action="store_true",
         help="let the filter estimate the odometry scale factors (EKF option, off by default)",
+    )
+    mrclam.add_argument(
+        "--recover-after-gated-scans",
+        type=int,
+        default=5,
+        metavar="N",
+        help="inflate the pose covariance after N consecutive scans with every sighting "
+        "gated (a lost pose); 0 runs the plain filter (default: 5)",
     )
     mrclam.add_argument("--json", action="store_true", help="print one JSON object")
     mrclam.set_defaults(func=run_mrclam)
@@ -101,6 +110,7 @@ def run_mrclam(args: argparse.Namespace) -> int:
         association=args.association,
         odometry_delay_s=args.odometry_delay_s,
         estimate_odometry_scale=args.estimate_odometry_scale,
+        recover_after_gated_scans=args.recover_after_gated_scans,
     )
     report = _clean(evaluate(dataset, robots, args.mode, settings))
     if args.json:

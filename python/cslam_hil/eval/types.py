@@ -77,6 +77,11 @@ class EvalSettings:
     odometry_delay_s: float = 0.0
     #: Let the filter estimate the odometry scale factors (an option of the EKF).
     estimate_odometry_scale: bool = False
+    #: Inflate the pose covariance after this many consecutive fully gated scans (0: never).
+    #: 5 was the most robust of 0, 3, 5, 8 on MRCLAM Datasets 1 and 6 with every noise
+    #: figure scaled by 0.8 and 1.25 (team ATE 0.34-0.59 m in 7 of 8 cases, against
+    #: 0.48-1.74 m for the plain filter).
+    recover_after_gated_scans: int = 5
 
 
 @dataclass

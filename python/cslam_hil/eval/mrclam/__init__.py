@@ -111,6 +111,9 @@ def evaluate(
         "estimate_odometry_scale": settings.estimate_odometry_scale
         if mode != "deadreckoning"
         else None,
+        "recover_after_gated_scans": settings.recover_after_gated_scans
+        if mode != "deadreckoning"
+        else None,
         "robots": figures,
         "team_ate_rmse_m": team,
         "noise": settings.noise.as_dict(),

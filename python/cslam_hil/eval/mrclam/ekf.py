@@ -35,9 +35,10 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from cslam_hil.core.ekf import EkfSlamOptions
+    from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
 
 # The lead of the commanded odometry over the real motion from the noise fit (speed
 # 0.12 s, turn rate 0.18 s on Datasets 1 and 6): the value to pass as odometry_delay_s.
@@ -88,6 +89,78 @@ def _reasons() -> tuple[str, ...]:
     return tuple(RunResult.REASONS)
 
 
+# Pose-covariance inflation of a recovery (see _run_events).
+RECOVERY_POSITION_SD_M = 0.2
+RECOVERY_HEADING_SD_RAD = 0.2
+
+
+def _run_events(
+    ekf: EkfSlam,
+    t_ns: IntArray,
+    kind: IntArray,
+    values: FloatArray,
+    feature_id: IntArray,
+    recover_after_gated_scans: int,
+) -> tuple[npt.NDArray[np.int8], FloatArray, IntArray, FloatArray, FloatArray, int]:
+    """Run the events: in one batch call, or (with ``recover_after_gated_scans`` > 0) scan
+    by scan, adding ``diag(0.2 m, 0.2 m, 0.2 rad)^2`` to the pose covariance after that many
+    consecutive scans whose every sighting was gated.
+
+    Why: commanded odometry is sometimes not executed (a robot blocked, or turning at a
+    fifth of the commanded rate for seconds); the heading then leaves the covariance's reach
+    and every later sighting fails the gate, from which a gated filter never returns by
+    itself. Outliers are ~3 % and isolated, so several fully gated scans in a row signal a
+    lost pose. The addition is PSD and keeps the cross-covariances.
+
+    Returns per event (outcome, NIS), the recorded rows (t, pose, covariance) and the
+    number of recoveries.
+    """
+    from cslam_hil.core.ekf import EventKind
+
+    record = (EventKind.ODOMETRY,)
+    if recover_after_gated_scans <= 0:
+        r = ekf.run(t_ns, kind, values, feature_id=feature_id, record=record)
+        return r.outcome, r.nis, r.t_ns, r.poses, r.pose_covariances, 0
+    rb = int(EventKind.RANGE_BEARING)
+    gated = _reasons().index("gated")
+    is_rb = kind == rb
+    last_of_scan = is_rb & ~(np.roll(is_rb, -1) & (np.roll(t_ns, -1) == t_ns))
+    last_of_scan[-1] = True
+    outcome = np.full(t_ns.shape[0], -1, dtype=np.int8)
+    nis = np.full(t_ns.shape[0], np.nan)
+    rows: list[tuple[IntArray, FloatArray, FloatArray]] = []
+    inflation = np.diag(
+        [RECOVERY_POSITION_SD_M**2, RECOVERY_POSITION_SD_M**2, RECOVERY_HEADING_SD_RAD**2]
+    )
+    start, streak, recoveries = 0, 0, 0
+    for end in np.flatnonzero(last_of_scan) + 1:
+        chunk = slice(start, int(end))
+        r = ekf.run(
+            t_ns[chunk], kind[chunk], values[chunk], feature_id=feature_id[chunk], record=record
+        )
+        outcome[chunk] = r.outcome
+        nis[chunk] = r.nis
+        rows.append((r.t_ns, r.poses, r.pose_covariances))
+        scan = r.outcome[is_rb[chunk]]
+        if scan.size:
+            streak = streak + 1 if bool(np.all(scan == gated)) else 0
+        if streak >= recover_after_gated_scans:
+            P = ekf.covariance
+            P[:3, :3] += inflation
+            ekf.set_state(ekf.state, P, ekf.feature_ids, ekf.feature_confirmed)
+            streak = 0
+            recoveries += 1
+        start = int(end)
+    return (
+        outcome,
+        nis,
+        np.concatenate([row[0] for row in rows]),
+        np.concatenate([row[1] for row in rows]),
+        np.concatenate([row[2] for row in rows]),
+        recoveries,
+    )
+
+
 def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
     from cslam_hil.core.ekf import EkfSlam, EventKind
 
@@ -123,10 +196,9 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
             np.array([[log.odometry_v_mps[before], log.odometry_omega_radps[before], 0, 0, 0]]),
             record=(),
         )
-    result = ekf.run(
-        events.t_ns[use], kind, values, feature_id=feature_id, record=(EventKind.ODOMETRY,)
+    outcome, nis, rec_t, rec_pose, rec_cov, recoveries = _run_events(
+        ekf, events.t_ns[use], kind, values, feature_id, settings.recover_after_gated_scans
     )
-    outcome, nis = result.outcome, result.nis
     runtime = time.perf_counter() - started
     reasons = _reasons()
     codes = outcome[kind == int(EventKind.RANGE_BEARING)]
@@ -152,9 +224,11 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
     if settings.estimate_odometry_scale:
         scale = ekf.odometry_scale
         extra["odometry_scale"] = {"speed": float(scale[0]), "yaw_rate": float(scale[1])}
-    t_ns = np.concatenate(([t0_ns], result.t_ns))
-    pose = np.vstack((pose0, result.poses))
-    cov = np.concatenate((np.diag(np.square(_START_SD))[None], result.pose_covariances))
+    if settings.recover_after_gated_scans:
+        extra["recoveries"] = recoveries
+    t_ns = np.concatenate(([t0_ns], rec_t))
+    pose = np.vstack((pose0, rec_pose))
+    cov = np.concatenate((np.diag(np.square(_START_SD))[None], rec_cov))
     run_result = RobotRun(
         t_ns=t_ns,
         pose=pose,
