@@ -6,9 +6,60 @@ library (and numpy for array fields) only and imports nothing else of ours.
 Every message carries integer-nanosecond stamps: ``host_mono_ns`` (host monotonic clock
 when its last byte arrived), ``host_utc_ns`` (host UTC at the same instant) and
 ``device_ns`` (the sensor's own time, UTC nanoseconds, when it stamps its data; else None).
-Units and frames are in the field names (``velocity_body_mps``, ``yaw_rate_radps``).
+Units and frames are in the field names (``velocity_mps`` with its ``frame``,
+``yaw_rate_radps``). Angles are radians unless the name says ``_deg``.
 """
 
 from cslam_hil.messages.base import Message, Stamp
+from cslam_hil.messages.dvl import (
+    DvlDeadReckoning,
+    DvlFrame,
+    DvlTracking,
+    DvlVelocity,
+    Pd0BottomTrack,
+    Pd0Ensemble,
+    Pd0FixedLeader,
+    Pd0VariableLeader,
+)
+from cslam_hil.messages.gnss import (
+    FaaMode,
+    FixMode,
+    FixQuality,
+    GpsDop,
+    GpsErrorEstimate,
+    GpsFix,
+    GpsTime,
+    GpsVelocity,
+)
+from cslam_hil.messages.heading import Attitude, GlobalPosition, Heading, HeadingReference, YawRate
+from cslam_hil.messages.imu import ImuSample
+from cslam_hil.messages.laser import LaserScan, PointCloud
 
-__all__ = ["Message", "Stamp"]
+__all__ = [
+    "Attitude",
+    "DvlDeadReckoning",
+    "DvlFrame",
+    "DvlTracking",
+    "DvlVelocity",
+    "FaaMode",
+    "FixMode",
+    "FixQuality",
+    "GlobalPosition",
+    "GpsDop",
+    "GpsErrorEstimate",
+    "GpsFix",
+    "GpsTime",
+    "GpsVelocity",
+    "Heading",
+    "HeadingReference",
+    "ImuSample",
+    "LaserScan",
+    "Message",
+    "Pd0BottomTrack",
+    "Pd0Ensemble",
+    "Pd0FixedLeader",
+    "Pd0VariableLeader",
+    "PointCloud",
+    "Stamp",
+    "YawRate",
+]
