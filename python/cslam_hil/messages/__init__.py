@@ -10,6 +10,7 @@ Units and frames are in the field names (``velocity_mps`` with its ``frame``,
 ``yaw_rate_radps``). Angles are radians unless the name says ``_deg``.
 """
 
+from cslam_hil.messages.autopilot import AutopilotTime, LocalPosition
 from cslam_hil.messages.base import Message, Stamp
 from cslam_hil.messages.dvl import (
     DvlDeadReckoning,
@@ -37,6 +38,7 @@ from cslam_hil.messages.laser import LaserScan, PointCloud
 
 __all__ = [
     "Attitude",
+    "AutopilotTime",
     "DvlDeadReckoning",
     "DvlFrame",
     "DvlTracking",
@@ -54,6 +56,7 @@ __all__ = [
     "HeadingReference",
     "ImuSample",
     "LaserScan",
+    "LocalPosition",
     "Message",
     "Pd0BottomTrack",
     "Pd0Ensemble",

@@ -1,0 +1,223 @@
+"""MAVLink v1/v2 stream framing over pymavlink's generated dialect classes.
+
+Framing is ours, because a link decoder must resynchronize after garbage without losing the
+next good frame: a frame start whose CRC fails costs one byte, not the frame length its
+(possibly corrupt) header claims. Payloads are unpacked with the field tables pymavlink's
+generator put in each message class (``unpacker``, ``orders``, ``lengths``) into that class,
+so the result is exactly what ``MAVLink.decode`` would build. Nothing here reads environment
+variables or touches ``mavutil``: the dialect is a module chosen by name.
+
+CRC is CRC-16/MCRF4XX (reflected X.25, init 0xFFFF) over the frame after the magic byte plus
+the message's CRC_EXTRA. ``binascii.crc_hqx`` computes the non-reflected CCITT CRC in C; the
+reflected one is the same CRC over bit-reversed bytes with a bit-reversed result.
+"""
+
+from __future__ import annotations
+
+import binascii
+import importlib
+import struct
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+from cslam_drivers.framing import DecoderStats
+
+__all__ = [
+    "MAGIC_V1",
+    "MAGIC_V2",
+    "MavlinkFrame",
+    "MavlinkFramer",
+    "load_dialect",
+    "x25_crc",
+]
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+HEADER_V1 = 6  # magic len seq sysid compid msgid
+HEADER_V2 = 10  # magic len incompat compat seq sysid compid msgid[3]
+SIGNATURE_LEN = 13
+IFLAG_SIGNED = 0x01
+MAX_FRAME = HEADER_V2 + 255 + 2 + SIGNATURE_LEN
+
+_REVERSE_BITS = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+
+
+def _reverse16(x: int) -> int:
+    return (_REVERSE_BITS[x & 0xFF] << 8) | _REVERSE_BITS[x >> 8]
+
+
+def x25_crc(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX of ``data`` continuing from ``crc`` (MAVLink's checksum)."""
+    return _reverse16(binascii.crc_hqx(data.translate(_REVERSE_BITS), _reverse16(crc)))
+
+
+def load_dialect(name: str = "ardupilotmega") -> ModuleType:
+    """pymavlink's generated MAVLink 2 module for dialect ``name`` (it parses v1 too)."""
+    if not name.isidentifier():
+        raise ValueError(f"not a dialect name: {name!r}")
+    try:
+        return importlib.import_module(f"pymavlink.dialects.v20.{name}")
+    except ImportError as exc:
+        raise ValueError(f"unknown MAVLink dialect {name!r}: {exc}") from exc
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkFrame:
+    """One checked frame: header fields, the decoded pymavlink message and the raw bytes."""
+
+    version: int  # 1 or 2
+    seq: int
+    system_id: int
+    component_id: int
+    msg_id: int
+    signed: bool  # carries a signature (not verified here: that needs the link's key)
+    message: Any  # the dialect's MAVLink_<name>_message instance
+    raw: bytes
+
+
+class MavlinkFramer:
+    """Finds MAVLink frames in a byte stream, checks them and decodes their payloads.
+
+    ``feed`` takes any chunking; ``stats`` counts frames, rejected frame starts by reason
+    (``crc``, ``unknown_msgid``, ``incompat_flags``, ``payload``) and the runs of bytes skipped
+    to find the next frame.
+    """
+
+    def __init__(self, dialect: str | ModuleType = "ardupilotmega") -> None:
+        self.dialect = load_dialect(dialect) if isinstance(dialect, str) else dialect
+        self._map: dict[int, Any] = self.dialect.mavlink_map
+        self._header_cls: Any = self.dialect.MAVLink_header
+        self.stats = DecoderStats()
+        self._buf = bytearray()
+        self._skipping = False  # inside a run of discarded bytes
+
+    def _skip(self, n: int) -> None:
+        if n <= 0:
+            return
+        if not self._skipping:
+            self.stats.resyncs += 1
+            self._skipping = True
+        self.stats.skipped_bytes += n
+
+    def feed(self, data: bytes) -> list[MavlinkFrame]:
+        self.stats.bytes_in += len(data)
+        buf = self._buf
+        buf += data
+        out: list[MavlinkFrame] = []
+        i = 0
+        n = len(buf)
+        while i < n:
+            b = buf[i]
+            if b != MAGIC_V2 and b != MAGIC_V1:
+                j2 = buf.find(MAGIC_V2, i)
+                j1 = buf.find(MAGIC_V1, i)
+                j = min(j for j in (j1, j2, n) if j >= 0)
+                self._skip(j - i)
+                i = j
+                continue
+            header = HEADER_V2 if b == MAGIC_V2 else HEADER_V1
+            if n - i < header:
+                break
+            length = buf[i + 1]
+            if b == MAGIC_V2:
+                incompat = buf[i + 2]
+                if incompat & ~IFLAG_SIGNED:
+                    self._reject("incompat_flags")
+                    i += 1
+                    continue
+                signed = bool(incompat & IFLAG_SIGNED)
+                total = HEADER_V2 + length + 2 + (SIGNATURE_LEN if signed else 0)
+                msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+            else:
+                signed = False
+                total = HEADER_V1 + length + 2
+                msg_id = buf[i + 5]
+            if n - i < total:
+                break
+            frame = self._check(bytes(buf[i : i + total]), header, length, msg_id, signed)
+            if frame is None:
+                i += 1
+                continue
+            out.append(frame)
+            self.stats.frames += 1
+            self._skipping = False
+            i += total
+        del buf[:i]
+        return out
+
+    def flush(self) -> None:
+        """End of stream: what is left is an incomplete frame; count it as skipped."""
+        self._skip(len(self._buf))
+        self._buf.clear()
+
+    def _reject(self, reason: str) -> None:
+        self.stats.count_error(reason)
+        self._skip(1)
+
+    def _check(
+        self, raw: bytes, header: int, length: int, msg_id: int, signed: bool
+    ) -> MavlinkFrame | None:
+        cls = self._map.get(msg_id)
+        if cls is None:
+            # Without the definition there is no CRC_EXTRA to check the frame against.
+            self._reject("unknown_msgid")
+            return None
+        crc_end = header + length
+        (crc,) = struct.unpack_from("<H", raw, crc_end)
+        if x25_crc(raw[1:crc_end] + bytes((cls.crc_extra,))) != crc:
+            self._reject("crc")
+            return None
+        try:
+            message = self._unpack(cls, raw, header, length, crc, signed)
+        except (struct.error, TypeError, ValueError):
+            self._reject("payload")
+            return None
+        if header == HEADER_V2:
+            version, seq, sysid, compid = 2, raw[4], raw[5], raw[6]
+        else:
+            version, seq, sysid, compid = 1, raw[2], raw[3], raw[4]
+        message._header = self._header_cls(
+            msg_id,
+            raw[2] if version == 2 else 0,
+            raw[3] if version == 2 else 0,
+            length,
+            seq,
+            sysid,
+            compid,
+        )
+        return MavlinkFrame(version, seq, sysid, compid, msg_id, signed, message, raw)
+
+    @staticmethod
+    def _unpack(cls: Any, raw: bytes, header: int, length: int, crc: int, signed: bool) -> Any:
+        unpacker: struct.Struct = cls.unpacker
+        payload = raw[header : header + length]
+        if len(payload) < unpacker.size:
+            # MAVLink 2 senders drop trailing zero bytes; receivers put them back.
+            payload = payload + bytes(unpacker.size - len(payload))
+        t = unpacker.unpack(payload[: unpacker.size])
+        orders: list[int] = cls.orders
+        lengths: list[int] = cls.lengths
+        values: list[Any]
+        if sum(lengths) == len(lengths):
+            values = [t[orders[k]] for k in range(len(orders))]
+        else:
+            # Arrays occupy several struct items; wire order is by type size, so each
+            # field's first item is at the sum of the lengths before it in wire order.
+            starts = [0] * len(lengths)
+            acc = 0
+            for k, n in enumerate(lengths):
+                starts[k] = acc
+                acc += n
+            values = []
+            for order in orders:
+                n = lengths[order]
+                first = t[starts[order]]
+                values.append(first if n == 1 or isinstance(first, bytes) else list(t[starts[order] : starts[order] + n]))
+        values = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values]
+        message = cls(*values)
+        message._signed = False  # signatures are checked by the link layer, which has the key
+        message._msgbuf = bytearray(raw)
+        message._payload = raw[header : header + length]
+        message._crc = crc
+        return message
