@@ -1,0 +1,41 @@
+"""Format names (as given to ``cslam-hil decode --format``) mapped to decoder factories.
+
+Each factory takes no arguments and returns a fresh :class:`StreamDecoder`. Other modules
+add their formats with :func:`register` (the MAVLink reader adds ``tlog``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from cslam_drivers.framing import StreamDecoder
+
+__all__ = ["DECODERS", "decoder_for", "register"]
+
+DecoderFactory = Callable[[], StreamDecoder]
+
+DECODERS: dict[str, DecoderFactory] = {}
+
+
+def register(name: str, factory: DecoderFactory) -> None:
+    """Make ``name`` decode with decoders made by ``factory``."""
+    DECODERS[name] = factory
+
+
+def decoder_for(name: str) -> StreamDecoder:
+    """A fresh decoder for format ``name``; ValueError naming the known formats if unknown."""
+    try:
+        factory = DECODERS[name]
+    except KeyError:
+        known = ", ".join(sorted(DECODERS))
+        raise ValueError(f"unknown format {name!r} (known: {known})") from None
+    return factory()
+
+
+def _register_builtin() -> None:
+    from cslam_drivers.gps.protocol import NmeaDecoder
+
+    register("nmea", NmeaDecoder)
+
+
+_register_builtin()

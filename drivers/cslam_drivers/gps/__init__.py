@@ -1,0 +1,1 @@
+"""GNSS receivers and NMEA 0183 instruments (GPS, gyrocompasses, attitude sensors)."""

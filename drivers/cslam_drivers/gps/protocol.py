@@ -1,0 +1,880 @@
+"""NMEA 0183: sentence framing, checksum, and decoding of the sentences the runtime uses.
+
+Decoded: GGA, RMC, GLL, GNS (-> GpsFix), VTG in both layouts (-> GpsVelocity), GST
+(-> GpsErrorEstimate), GSA (-> GpsDop), ZDA (-> GpsTime), HDT and THS (true Heading), HDG and
+HDM (magnetic Heading), ROT (YawRate), PASHR in the attitude form (Heading + Attitude).
+Dispatch is on the three-letter sentence type whatever the talker, as gpsd does. Other valid
+sentences (GSV, AIS, proprietary) are framed, checked and ignored.
+
+Rules follow gpsd's lexer: a sentence is ``$`` or ``!``, printable characters, ``*HH`` and a
+line end; a ``$`` inside a sentence starts a new one; a missing or wrong checksum rejects the
+sentence; an empty field means "not reported" (None), never zero.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_hil.messages import (
+    Attitude,
+    FaaMode,
+    FixMode,
+    FixQuality,
+    GpsDop,
+    GpsErrorEstimate,
+    GpsFix,
+    GpsTime,
+    GpsVelocity,
+    Heading,
+    HeadingReference,
+    Message,
+    Stamp,
+    YawRate,
+)
+
+__all__ = [
+    "MAX_SENTENCE_BYTES",
+    "NmeaContext",
+    "NmeaDecoder",
+    "NmeaSentence",
+    "parse_nmea",
+    "split_nmea",
+]
+
+# gpsd accepts up to 130 characters (the standard says 82); longer lines are not NMEA.
+MAX_SENTENCE_BYTES = 130
+
+_KNOT_MPS = 1852.0 / 3600.0
+_KMH_MPS = 1000.0 / 3600.0
+_DEG = math.pi / 180.0
+_TWO_PI = 2.0 * math.pi
+_NS_PER_S = 1_000_000_000
+_NS_PER_DAY = 86_400 * _NS_PER_S
+_EPOCH = _dt.date(1970, 1, 1)
+_HEX = frozenset(b"0123456789abcdefABCDEF")
+_FAA = {m.value: m for m in FaaMode}
+_QUALITY = {str(q.value): q for q in FixQuality}
+
+
+@dataclass(frozen=True, slots=True)
+class NmeaSentence:
+    """A framed, checksum-verified sentence: ``talker`` ("GP", "" for proprietary),
+    ``kind`` ("GGA", "PASHR"), and the comma-separated fields after the tag."""
+
+    talker: str
+    kind: str
+    fields: list[str]
+
+
+@dataclass(slots=True)
+class NmeaContext:
+    """What one sentence needs from earlier ones: the UTC date (GGA carries only a time),
+    the latest GST and GSA. :class:`NmeaDecoder` keeps it up to date; ``parse_nmea`` only
+    reads it."""
+
+    date: _dt.date | None = None
+    last_time_of_day_ns: int | None = None
+    gst: GpsErrorEstimate | None = None
+    gsa_mode: FixMode = FixMode.UNKNOWN
+    gsa_time_of_day_ns: int | None = None
+    fix_mode: FixMode = FixMode.UNKNOWN  # from the latest GGA/GNS/GSA ...
+    fix_mode_tod_ns: int | None = None  # ... of this epoch
+    max_age_ns: int = 1_500_000_000  # GST/GSA older than this (epoch time) are not used
+    extra: dict[str, object] = field(default_factory=dict)
+
+
+def _xor(data: bytes) -> int:
+    # Fold the bytes as one integer: XOR of halves until one byte is left (all in C).
+    n = len(data)
+    if n == 0:
+        return 0
+    v = int.from_bytes(data, "little")
+    width = 1
+    while width < n:
+        width <<= 1
+    bits = width * 4
+    while bits >= 8:
+        v = (v >> bits) ^ (v & ((1 << bits) - 1))
+        bits >>= 1
+    return v
+
+
+def split_nmea(sentence: bytes) -> NmeaSentence:
+    """Frame one sentence (with or without its line end); raise ParseError if invalid."""
+    s = sentence.rstrip(b"\r\n")
+    if len(s) < 6 or s[0] not in (0x24, 0x21):  # '$' or '!'
+        raise ParseError("not an NMEA sentence")
+    if len(s) > MAX_SENTENCE_BYTES:
+        raise ParseError("sentence too long")
+    star = s.rfind(b"*")
+    if star < 0 or star != len(s) - 3:
+        raise ParseError("missing checksum")
+    hh = s[star + 1 :]
+    if hh[0] not in _HEX or hh[1] not in _HEX:
+        raise ParseError("malformed checksum")
+    body = s[1:star]
+    if _xor(body) != int(hh, 16):
+        raise ParseError("checksum mismatch")
+    try:
+        text = body.decode("ascii")
+    except UnicodeDecodeError:
+        raise ParseError("non-ASCII byte") from None
+    if not text.isprintable():
+        raise ParseError("non-printable character")
+    parts = text.split(",")
+    tag = parts[0]
+    if len(tag) < 2 or not tag.isalnum():
+        raise ParseError("malformed tag")
+    if tag[0] == "P":
+        if len(tag) >= 4:
+            return NmeaSentence("", tag, parts[1:])
+        raise ParseError("malformed proprietary tag")
+    if len(tag) < 5:
+        raise ParseError("malformed tag")
+    # Talker + type; a few instruments use longer types ($GYOACC), matched as they are.
+    return NmeaSentence(tag[:2], tag[2:], parts[1:])
+
+
+# --- field helpers -----------------------------------------------------------------------
+
+
+def _f(s: str) -> float | None:
+    if not s:
+        return None
+    try:
+        v = float(s)
+    except ValueError:
+        raise ParseError(f"bad number {s!r}") from None
+    if not math.isfinite(v):
+        raise ParseError(f"bad number {s!r}")
+    return v
+
+
+def _i(s: str) -> int | None:
+    if not s:
+        return None
+    try:
+        return int(s)
+    except ValueError:
+        raise ParseError(f"bad integer {s!r}") from None
+
+
+def _get(fields: list[str], i: int) -> str:
+    return fields[i] if i < len(fields) else ""
+
+
+def _angle(value: str, hemi: str, neg: str, deg_digits: int, limit: float) -> float | None:
+    """ddmm.mmmm (or dddmm.mmmm) and hemisphere letter to signed degrees."""
+    if not value:
+        return None
+    dot = value.find(".")
+    cut = (len(value) if dot < 0 else dot) - 2
+    if cut < 0 or cut > deg_digits:
+        raise ParseError(f"bad coordinate {value!r}")
+    try:
+        deg = int(value[:cut]) if cut else 0
+        minutes = float(value[cut:])
+    except ValueError:
+        raise ParseError(f"bad coordinate {value!r}") from None
+    if not (0.0 <= minutes < 60.0) or deg < 0:
+        raise ParseError(f"bad coordinate {value!r}")
+    out = deg + minutes / 60.0
+    if out > limit:
+        raise ParseError(f"coordinate out of range {value!r}")
+    if hemi == neg:
+        return -out
+    if hemi and hemi not in "NSEW":
+        raise ParseError(f"bad hemisphere {hemi!r}")
+    return out
+
+
+def _time_of_day_ns(s: str) -> int | None:
+    """hhmmss[.sss] to integer nanoseconds since midnight, exactly."""
+    if not s:
+        return None
+    if len(s) < 6 or not s[:6].isdigit():
+        raise ParseError(f"bad time {s!r}")
+    hh, mm, ss = int(s[0:2]), int(s[2:4]), int(s[4:6])
+    frac_ns = 0
+    if len(s) > 6:
+        if s[6] != "." or not (s[7:].isdigit() or s[7:] == ""):
+            raise ParseError(f"bad time {s!r}")
+        frac = s[7:16]
+        frac_ns = int(frac.ljust(9, "0")) if frac else 0
+    if hh > 23 or mm > 59 or ss > 60:
+        raise ParseError(f"bad time {s!r}")
+    return ((hh * 60 + mm) * 60 + ss) * _NS_PER_S + frac_ns
+
+
+def _date_ddmmyy(s: str) -> _dt.date | None:
+    if not s:
+        return None
+    if len(s) != 6 or not s.isdigit():
+        raise ParseError(f"bad date {s!r}")
+    yy = int(s[4:6])
+    # Two-digit years: NMEA receivers of the GPS era, 1980-2079.
+    year = 1900 + yy if yy >= 80 else 2000 + yy
+    try:
+        return _dt.date(year, int(s[2:4]), int(s[0:2]))
+    except ValueError:
+        raise ParseError(f"bad date {s!r}") from None
+
+
+def _utc_ns(date: _dt.date | None, tod_ns: int | None) -> int | None:
+    if date is None or tod_ns is None:
+        return None
+    return (date - _EPOCH).days * _NS_PER_DAY + tod_ns
+
+
+def _faa(s: str) -> FaaMode | None:
+    # Receivers put vendor letters here (``V`` for invalid in some): an unknown letter is
+    # "not reported", not a broken sentence; "V" is read as not valid.
+    if not s:
+        return None
+    if s[0] == "V":
+        return FaaMode.NOT_VALID
+    return _FAA.get(s[0])
+
+
+def _heading_rad(deg: float | None) -> float | None:
+    if deg is None:
+        return None
+    if not (-360.0 <= deg <= 360.0):
+        raise ParseError(f"heading out of range {deg}")
+    return (deg * _DEG) % _TWO_PI
+
+
+def _fresh(ctx: NmeaContext, t_ns: int | None, tod: int | None) -> bool:
+    if t_ns is None or tod is None:
+        return False
+    d = (tod - t_ns) % _NS_PER_DAY
+    return d <= ctx.max_age_ns
+
+
+# --- sentence decoders --------------------------------------------------------------------
+
+_Decoder = Callable[[NmeaSentence, Stamp, NmeaContext], list[Message]]
+
+
+def _epoch_mode(ctx: NmeaContext, tod: int | None) -> FixMode:
+    """Dimension of a valid fix from a sentence that does not say it (RMC, GLL): what the
+    GGA/GNS/GSA of the same epoch said, else 2D."""
+    if ctx.fix_mode is not FixMode.UNKNOWN and tod is not None and ctx.fix_mode_tod_ns == tod:
+        return ctx.fix_mode if ctx.fix_mode >= FixMode.FIX_2D else FixMode.FIX_2D
+    return FixMode.FIX_2D
+
+
+def _with_context(
+    ctx: NmeaContext, tod: int | None
+) -> tuple[float | None, float | None, float | None]:
+    gst = ctx.gst
+    if gst is not None and _fresh(ctx, gst.time_of_day_ns, tod):
+        return gst.std_lon_m, gst.std_lat_m, gst.std_alt_m
+    return None, None, None
+
+
+def _gga(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 9:
+        raise ParseError("GGA: too few fields")
+    tod = _time_of_day_ns(f[0])
+    lat = _angle(f[1], f[2], "S", 2, 90.0)
+    lon = _angle(f[3], f[4], "W", 3, 180.0)
+    q = f[5]
+    quality = _QUALITY.get(q) if q else None
+    if q and quality is None:
+        raise ParseError(f"GGA: bad quality {q!r}")
+    alt = _f(_get(f, 8))
+    sats = _i(f[6])
+    if quality is None or quality is FixQuality.INVALID or lat is None:
+        mode = FixMode.NO_FIX
+    elif sats == 0 and quality <= FixQuality.RTK_FLOAT:
+        # A satellite fix from no satellites is stale output (as gpsd judges it too).
+        mode = FixMode.NO_FIX
+    elif _fresh(ctx, ctx.gsa_time_of_day_ns, tod) and ctx.gsa_mode is not FixMode.UNKNOWN:
+        mode = ctx.gsa_mode
+    else:
+        mode = FixMode.FIX_3D if alt is not None else FixMode.FIX_2D
+    se, sn, su = _with_context(ctx, tod)
+    return [
+        GpsFix(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(ctx.date, tod),
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_msl_m=alt,
+            geoid_separation_m=_f(_get(f, 10)),
+            quality=quality,
+            mode=mode,
+            num_satellites=sats,
+            hdop=_f(f[7]),
+            std_east_m=se,
+            std_north_m=sn,
+            std_up_m=su,
+            dgps_age_s=_f(_get(f, 12)),
+            dgps_station=_i(_get(f, 13)),
+            time_of_day_ns=tod,
+            sentence="GGA",
+            talker=s.talker,
+        )
+    ]
+
+
+def _rmc(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 9:
+        raise ParseError("RMC: too few fields")
+    tod = _time_of_day_ns(f[0])
+    status = f[1]
+    if status not in ("A", "V", ""):
+        raise ParseError(f"RMC: bad status {status!r}")
+    lat = _angle(f[2], f[3], "S", 2, 90.0)
+    lon = _angle(f[4], f[5], "W", 3, 180.0)
+    knots = _f(f[6])
+    date = _date_ddmmyy(f[8])
+    var = _f(_get(f, 9))
+    if var is not None and _get(f, 10) == "W":
+        var = -var
+    faa = _faa(_get(f, 11))
+    mode = FixMode.NO_FIX if status != "A" or faa is FaaMode.NOT_VALID else _epoch_mode(ctx, tod)
+    se, sn, su = _with_context(ctx, tod)
+    return [
+        GpsFix(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(date if date is not None else ctx.date, tod),
+            lat_deg=lat,
+            lon_deg=lon,
+            mode=mode,
+            faa_mode=faa,
+            std_east_m=se,
+            std_north_m=sn,
+            std_up_m=su,
+            speed_mps=None if knots is None else knots * _KNOT_MPS,
+            track_true_deg=_f(f[7]),
+            magnetic_variation_deg=var,
+            time_of_day_ns=tod,
+            sentence="RMC",
+            talker=s.talker,
+        )
+    ]
+
+
+def _gll(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 4:
+        raise ParseError("GLL: too few fields")
+    lat = _angle(f[0], f[1], "S", 2, 90.0)
+    lon = _angle(f[2], f[3], "W", 3, 180.0)
+    tod = _time_of_day_ns(_get(f, 4))
+    status = _get(f, 5)
+    faa = _faa(_get(f, 6))
+    valid = status == "A" and faa is not FaaMode.NOT_VALID and lat is not None
+    mode = _epoch_mode(ctx, tod) if valid else FixMode.NO_FIX
+    return [
+        GpsFix(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(ctx.date, tod),
+            lat_deg=lat,
+            lon_deg=lon,
+            mode=mode,
+            faa_mode=faa,
+            time_of_day_ns=tod,
+            sentence="GLL",
+            talker=s.talker,
+        )
+    ]
+
+
+def _gns(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 9:
+        raise ParseError("GNS: too few fields")
+    tod = _time_of_day_ns(f[0])
+    lat = _angle(f[1], f[2], "S", 2, 90.0)
+    lon = _angle(f[3], f[4], "W", 3, 180.0)
+    modes = f[5]
+    faa = _faa(modes) if modes else None
+    alt = _f(f[8])
+    valid = lat is not None and bool(modes) and any(c not in "N" for c in modes)
+    mode = (FixMode.FIX_3D if alt is not None else FixMode.FIX_2D) if valid else FixMode.NO_FIX
+    se, sn, su = _with_context(ctx, tod)
+    return [
+        GpsFix(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(ctx.date, tod),
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_msl_m=alt,
+            geoid_separation_m=_f(_get(f, 9)),
+            mode=mode,
+            faa_mode=faa,
+            num_satellites=_i(f[6]),
+            hdop=_f(f[7]),
+            std_east_m=se,
+            std_north_m=sn,
+            std_up_m=su,
+            dgps_age_s=_f(_get(f, 10)),
+            time_of_day_ns=tod,
+            sentence="GNS",
+            talker=s.talker,
+        )
+    ]
+
+
+def _vtg(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) >= 8 and _get(f, 1) == "T":
+        # NMEA 3.01+: COG,T,COGmag,M,knots,N,kmh,K[,mode]
+        track, track_mag, knots, kmh = _f(f[0]), _f(f[2]), _f(f[4]), _f(f[6])
+        faa = _faa(_get(f, 8))
+    elif len(f) >= 4 and _get(f, 1) != "T":
+        # Pre-3.01: COG,COGmag,knots,kmh with no unit letters
+        track, track_mag, knots, kmh = _f(f[0]), _f(f[1]), _f(f[2]), _f(f[3])
+        faa = None
+    else:
+        raise ParseError("VTG: unrecognised layout")
+    speed = knots * _KNOT_MPS if knots is not None else (kmh * _KMH_MPS if kmh else kmh)
+    return [
+        GpsVelocity(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            speed_mps=speed,
+            track_true_deg=track,
+            track_magnetic_deg=track_mag,
+            faa_mode=faa,
+            talker=s.talker,
+        )
+    ]
+
+
+def _gst(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 8:
+        raise ParseError("GST: too few fields")
+    tod = _time_of_day_ns(f[0])
+    return [
+        GpsErrorEstimate(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(ctx.date, tod),
+            time_of_day_ns=tod,
+            rms_range_residual_m=_f(f[1]),
+            std_semi_major_m=_f(f[2]),
+            std_semi_minor_m=_f(f[3]),
+            semi_major_orientation_deg=_f(f[4]),
+            std_lat_m=_f(f[5]),
+            std_lon_m=_f(f[6]),
+            std_alt_m=_f(f[7]),
+            talker=s.talker,
+        )
+    ]
+
+
+def _gsa(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 17:
+        raise ParseError("GSA: too few fields")
+    sel = f[0]
+    if sel not in ("A", "M", ""):
+        raise ParseError(f"GSA: bad selection {sel!r}")
+    m = _i(f[1])
+    if m is not None and not 1 <= m <= 3:
+        raise ParseError(f"GSA: bad mode {m}")
+    prns = tuple(int(p) for p in f[2:14] if p and p.isdigit())
+    if any(p and not p.isdigit() for p in f[2:14]):
+        raise ParseError("GSA: bad PRN")
+    return [
+        GpsDop(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            mode=FixMode(m) if m is not None else FixMode.UNKNOWN,
+            automatic=None if not sel else sel == "A",
+            satellites_used=prns,
+            pdop=_f(f[14]),
+            hdop=_f(f[15]),
+            vdop=_f(f[16]),
+            # NMEA 4.11 system ID; some receivers put other numbers here (ignored).
+            system_id=int(f[17]) if len(f) > 17 and f[17].isdigit() else None,
+            talker=s.talker,
+        )
+    ]
+
+
+def _zda(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 4:
+        raise ParseError("ZDA: too few fields")
+    tod = _time_of_day_ns(f[0])
+    day, month, year = _i(f[1]), _i(f[2]), _i(f[3])
+    date = None
+    if day is not None and month is not None and year is not None:
+        try:
+            date = _dt.date(year, month, day)
+        except ValueError:
+            raise ParseError("ZDA: bad date") from None
+    zh, zm = _i(_get(f, 4)), _i(_get(f, 5))
+    zone = None if zh is None else zh * 60 + (zm or 0) * (-1 if zh < 0 else 1)
+    return [
+        GpsTime(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(date, tod),
+            local_zone_offset_min=zone,
+            talker=s.talker,
+        )
+    ]
+
+
+def _hdt(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if not f:
+        raise ParseError("HDT: too few fields")
+    h = _heading_rad(_f(f[0]))
+    return [
+        Heading(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            heading_rad=h,
+            reference=HeadingReference.TRUE,
+            valid=h is not None,
+            sentence="HDT",
+            talker=s.talker,
+        )
+    ]
+
+
+def _ths(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if len(f) < 2:
+        raise ParseError("THS: too few fields")
+    h = _heading_rad(_f(f[0]))
+    mode = f[1]
+    if mode and mode not in "AEMSV":
+        raise ParseError(f"THS: bad mode {mode!r}")
+    return [
+        Heading(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            heading_rad=h,
+            reference=HeadingReference.TRUE,
+            valid=h is not None and mode in ("A", "E", "M"),
+            sentence="THS",
+            talker=s.talker,
+        )
+    ]
+
+
+def _hdm(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if not f:
+        raise ParseError("HDM: too few fields")
+    h = _heading_rad(_f(f[0]))
+    return [
+        Heading(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            heading_rad=h,
+            reference=HeadingReference.MAGNETIC,
+            valid=h is not None,
+            sentence="HDM",
+            talker=s.talker,
+        )
+    ]
+
+
+def _hdg(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    # HDG: magnetic sensor heading, deviation, variation; reported as the sensor heading.
+    f = s.fields
+    if len(f) < 5:
+        raise ParseError("HDG: too few fields")
+    h = _heading_rad(_f(f[0]))
+    for v, hemi in ((f[1], f[2]), (f[3], f[4])):
+        _f(v)
+        if hemi not in ("E", "W", ""):
+            raise ParseError(f"HDG: bad hemisphere {hemi!r}")
+    return [
+        Heading(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            heading_rad=h,
+            reference=HeadingReference.MAGNETIC,
+            valid=h is not None,
+            sentence="HDG",
+            talker=s.talker,
+        )
+    ]
+
+
+def _rot(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if not f:
+        raise ParseError("ROT: too few fields")
+    dpm = _f(f[0])
+    status = _get(f, 1)
+    if status not in ("A", "V", ""):
+        raise ParseError(f"ROT: bad status {status!r}")
+    # ROT is degrees per minute, bow to starboard positive; YawRate is counter-clockwise.
+    rate = None if dpm is None else -dpm * _DEG / 60.0
+    return [
+        YawRate(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            yaw_rate_radps=rate,
+            valid=rate is not None and status != "V",
+            sentence="ROT",
+            talker=s.talker,
+        )
+    ]
+
+
+def _pashr(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+    f = s.fields
+    if not f or not f[0] or not f[0][0].isdigit():
+        return []  # Ashtech POS/SAT/ATT/... subtypes: not the attitude sentence
+    if len(f) < 10:
+        raise ParseError("PASHR: too few fields")
+    tod = _time_of_day_ns(f[0])
+    h = _heading_rad(_f(f[1]))
+    if f[2] not in ("T", ""):
+        raise ParseError("PASHR: heading is not true")
+    roll, pitch, heave = _f(f[3]), _f(f[4]), _f(f[5])
+    sr, sp, sh = _f(f[6]), _f(f[7]), _f(f[8])
+    dev = _utc_ns(ctx.date, tod)
+    return [
+        Heading(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=dev,
+            heading_rad=h,
+            valid=h is not None,
+            std_rad=None if sh is None else sh * _DEG,
+            sentence="PASHR",
+        ),
+        Attitude(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=dev,
+            roll_rad=None if roll is None else roll * _DEG,
+            pitch_rad=None if pitch is None else pitch * _DEG,
+            yaw_rad=h,
+            heave_m=None if heave is None else -heave,  # PASHR heave is up positive
+            roll_std_rad=None if sr is None else sr * _DEG,
+            pitch_std_rad=None if sp is None else sp * _DEG,
+            yaw_std_rad=None if sh is None else sh * _DEG,
+            source="PASHR",
+        ),
+    ]
+
+
+_DECODERS: dict[str, _Decoder] = {
+    "GGA": _gga,
+    "RMC": _rmc,
+    "GLL": _gll,
+    "GNS": _gns,
+    "VTG": _vtg,
+    "GST": _gst,
+    "GSA": _gsa,
+    "ZDA": _zda,
+    "HDT": _hdt,
+    "THS": _ths,
+    "HDM": _hdm,
+    "HDG": _hdg,
+    "ROT": _rot,
+    "PASHR": _pashr,
+}
+
+SUPPORTED_SENTENCES = frozenset(_DECODERS)
+
+
+def parse_nmea(sentence: bytes, stamp: Stamp, context: NmeaContext | None = None) -> list[Message]:
+    """Decode one sentence into messages ([] for valid sentences of other types).
+
+    ``context`` supplies the date and recent GST/GSA (read, never changed); without it a
+    GGA's ``device_ns`` is None. Raises ParseError on a bad sentence.
+    """
+    s = split_nmea(sentence)
+    fn = _DECODERS.get(s.kind)
+    if fn is None:
+        return []
+    return fn(s, stamp, context if context is not None else NmeaContext())
+
+
+class NmeaDecoder:
+    """NMEA 0183 stream decoder: frames sentences across chunks and keeps the context.
+
+    Garbage between sentences, a ``$`` that restarts a sentence, and over-long lines are
+    resynchronizations; a framed sentence that fails its checksum or field checks is an
+    error. Valid sentences of types not decoded are counted in ``ignored``.
+    """
+
+    def __init__(self) -> None:
+        self.stats = DecoderStats()
+        self.context = NmeaContext()
+        self.ignored: dict[str, int] = {}
+        self._buf = b""
+        self._garbage = False  # the last bytes seen were discarded (not a line end)
+        self._dropping = False  # discarding the rest of an over-long line
+
+    def _update(self, msgs: list[Message]) -> None:
+        ctx = self.context
+        for m in msgs:
+            if isinstance(m, GpsFix):
+                tod = m.time_of_day_ns
+                if m.sentence in ("GGA", "GNS") and tod is not None:
+                    ctx.fix_mode, ctx.fix_mode_tod_ns = m.mode, tod
+                if m.sentence == "RMC" and m.device_ns is not None:
+                    ctx.date = _EPOCH + _dt.timedelta(days=m.device_ns // _NS_PER_DAY)
+                elif tod is not None and ctx.date is not None:
+                    last = ctx.last_time_of_day_ns
+                    # Crossing midnight between two dated sentences moves the date on.
+                    if last is not None and tod + _NS_PER_DAY // 2 < last:
+                        ctx.date = ctx.date + _dt.timedelta(days=1)
+                if tod is not None:
+                    ctx.last_time_of_day_ns = tod
+            elif isinstance(m, GpsTime) and m.device_ns is not None:
+                ctx.date = _EPOCH + _dt.timedelta(days=m.device_ns // _NS_PER_DAY)
+                ctx.last_time_of_day_ns = m.device_ns % _NS_PER_DAY
+            elif isinstance(m, GpsErrorEstimate):
+                ctx.gst = m
+            elif isinstance(m, GpsDop):
+                ctx.gsa_mode = m.mode
+                ctx.gsa_time_of_day_ns = ctx.last_time_of_day_ns
+                if m.mode is not FixMode.UNKNOWN and ctx.last_time_of_day_ns is not None:
+                    ctx.fix_mode, ctx.fix_mode_tod_ns = m.mode, ctx.last_time_of_day_ns
+
+    def _fix_date(self, msgs: list[Message]) -> list[Message]:
+        # A GGA after midnight but before the next RMC: its date is the next day.
+        ctx = self.context
+        out: list[Message] = []
+        for m in msgs:
+            if (
+                isinstance(m, GpsFix)
+                and m.sentence != "RMC"
+                and m.device_ns is not None
+                and ctx.last_time_of_day_ns is not None
+                and m.time_of_day_ns is not None
+                and m.time_of_day_ns + _NS_PER_DAY // 2 < ctx.last_time_of_day_ns
+            ):
+                m = replace(m, device_ns=m.device_ns + _NS_PER_DAY)
+            out.append(m)
+        return out
+
+    def _decode(self, line: bytes, stamp: Stamp, out: list[Message]) -> None:
+        st = self.stats
+        try:
+            s = split_nmea(line)
+        except ParseError as e:
+            st.count_error(str(e))
+            return
+        fn = _DECODERS.get(s.kind)
+        if fn is None:
+            self.ignored[s.kind] = self.ignored.get(s.kind, 0) + 1
+            return
+        try:
+            msgs = fn(s, stamp, self.context)
+        except ParseError:
+            st.count_error(f"{s.kind} field")
+            return
+        if not msgs:
+            self.ignored[s.kind] = self.ignored.get(s.kind, 0) + 1
+            return
+        msgs = self._fix_date(msgs)
+        self._update(msgs)
+        st.frames += 1
+        out.extend(msgs)
+
+    def _skip(self, n: int, garbage: bool) -> None:
+        # One run of discarded bytes is one resync, however the chunks split it.
+        if garbage and not self._garbage:
+            self.stats.resyncs += 1
+            self._garbage = True
+        if garbage:
+            self.stats.skipped_bytes += n
+
+    def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
+        self.stats.bytes_in += len(data)
+        buf = self._buf + data if self._buf else data
+        out: list[Message] = []
+        pos = 0
+        n = len(buf)
+        while pos < n:
+            if self._dropping:
+                # Inside an over-long line: discard up to its end or the next start.
+                end = _find_end(buf, pos)
+                nxt = _find_start(buf, pos, end if end >= 0 else n)
+                stop = nxt if nxt >= 0 else (end if end >= 0 else n)
+                self.stats.skipped_bytes += stop - pos
+                pos = stop
+                if stop < n:
+                    self._dropping = False
+                continue
+            start = _find_start(buf, pos)
+            if start < 0:
+                self._skip(n - pos, bool(buf[pos:].strip(b"\r\n")))
+                pos = n
+                break
+            if start > pos:
+                self._skip(start - pos, bool(buf[pos:start].strip(b"\r\n")))
+                pos = start
+            end = _find_end(buf, pos + 1)
+            nxt = _find_start(buf, pos + 1, end if end >= 0 else n)
+            if nxt >= 0:
+                # A new sentence start before the line end: the first one was cut short.
+                self._garbage = False
+                self._skip(nxt - pos, True)
+                pos = nxt
+                continue
+            if end < 0:
+                if n - pos > MAX_SENTENCE_BYTES + 2:
+                    self._garbage = False
+                    self._skip(n - pos, True)
+                    self._dropping = True
+                    pos = n
+                break
+            self._garbage = False
+            if end - pos > MAX_SENTENCE_BYTES + 2:
+                self._skip(end - pos, True)
+                pos = end
+                continue
+            self._decode(buf[pos:end], stamp, out)
+            pos = end
+        self._buf = buf[pos:]
+        return out
+
+    def flush(self, stamp: Stamp) -> list[Message]:
+        """A last sentence without its line end is decoded if it is complete."""
+        out: list[Message] = []
+        rest = self._buf
+        self._buf = b""
+        self._dropping = False
+        if rest:
+            self._decode(rest, stamp, out)
+        return out
+
+
+def _find_start(buf: bytes, pos: int, end: int | None = None) -> int:
+    a = buf.find(b"$", pos, end)
+    b = buf.find(b"!", pos, end)
+    if a < 0:
+        return b
+    if b < 0:
+        return a
+    return min(a, b)
+
+
+def _find_end(buf: bytes, pos: int) -> int:
+    a = buf.find(b"\n", pos)
+    b = buf.find(b"\r", pos)
+    if a < 0:
+        return b
+    if b < 0:
+        return a
+    return min(a, b)

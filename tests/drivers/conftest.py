@@ -1,0 +1,8 @@
+"""Driver tests: make the helper modules beside the tests importable."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
