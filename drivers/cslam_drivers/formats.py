@@ -39,3 +39,13 @@ def _register_builtin() -> None:
 
 
 _register_builtin()
+
+
+def _register_mavlink() -> None:
+    from cslam_drivers.mavlink.decoder import MavlinkDecoder
+
+    register("tlog", MavlinkDecoder)  # a .tlog replays as the MAVLink stream it recorded
+    register("mavlink", MavlinkDecoder)  # raw MAVLink bytes (serial capture, UDP dump)
+
+
+_register_mavlink()

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-from collections.abc import AsyncIterator
+from collections.abc import AsyncGenerator, AsyncIterator
 from dataclasses import dataclass, field
 
 from cslam_drivers.clock import Clock
 from cslam_drivers.framing import StreamDecoder
-from cslam_drivers.transport.base import ByteStream, TransportClosed
+from cslam_drivers.transport.base import ByteStream, TransportClosedError
 from cslam_hil.messages import Message, Stamp
 
 __all__ = ["RawChunk", "SensorSource", "SourceBatch", "SourceHealth"]
@@ -105,11 +105,11 @@ class SensorSource:
         while self._recent and self._recent[0] < horizon:
             self._recent.popleft()
 
-    async def batches(self) -> AsyncIterator[SourceBatch]:
+    async def batches(self) -> AsyncGenerator[SourceBatch, None]:
         while True:
             try:
                 data = await self.transport.read()
-            except TransportClosed:
+            except TransportClosedError:
                 return
             stamp = self.clock.now()
             if not data:  # a finite stream ended

@@ -43,7 +43,13 @@ _UNIX_2001_US = 978_307_200_000_000  # time_usec above this is UNIX time, below 
 _G_MPS2 = 9.80665
 _GPS_EPOCH_UNIX_S = 315_964_800  # 1980-01-06
 # GPS - UTC leap seconds: (first UNIX second it applies, offset). Announced ~6 months ahead.
-_GPS_LEAP_S = ((1136073600, 14), (1230768000, 15), (1341100800, 16), (1435708800, 17), (1483228800, 18))
+_GPS_LEAP_S = (
+    (1136073600, 14),
+    (1230768000, 15),
+    (1341100800, 16),
+    (1435708800, 17),
+    (1483228800, 18),
+)
 
 # GPS_FIX_TYPE -> (quality, mode)
 _FIX = {
@@ -287,11 +293,8 @@ class MavlinkDecoder:
         self.options.validate()
         self._framer = MavlinkFramer(dialect if dialect is not None else self.options.dialect)
         self._on_frame = on_frame
+        self.stats: DecoderStats = self._framer.stats
         self.frames_by_name: dict[str, int] = {}
-
-    @property
-    def stats(self) -> DecoderStats:
-        return self._framer.stats
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         out: list[Message] = []

@@ -213,7 +213,11 @@ class MavlinkFramer:
             for order in orders:
                 n = lengths[order]
                 first = t[starts[order]]
-                values.append(first if n == 1 or isinstance(first, bytes) else list(t[starts[order] : starts[order] + n]))
+                values.append(
+                    first
+                    if n == 1 or isinstance(first, bytes)
+                    else list(t[starts[order] : starts[order] + n])
+                )
         values = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values]
         message = cls(*values)
         message._signed = False  # signatures are checked by the link layer, which has the key

@@ -1,6 +1,11 @@
 """Byte streams (serial, TCP, UDP, file) behind one interface, and recorded-stream emulators."""
 
-from cslam_drivers.transport.base import ByteStream, ReconnectPolicy, TransportClosed, TransportStats
+from cslam_drivers.transport.base import (
+    ByteStream,
+    ReconnectPolicy,
+    TransportClosedError,
+    TransportStats,
+)
 from cslam_drivers.transport.capture import Capture, CaptureChunk
 from cslam_drivers.transport.emulator import (
     EmulatorOptions,
@@ -28,7 +33,7 @@ __all__ = [
     "TcpClientStream",
     "TcpOptions",
     "TcpServerEmulator",
-    "TransportClosed",
+    "TransportClosedError",
     "TransportStats",
     "UdpEmulator",
     "UdpOptions",

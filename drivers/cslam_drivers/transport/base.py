@@ -13,10 +13,10 @@ import asyncio
 from dataclasses import dataclass
 from types import TracebackType
 
-__all__ = ["ByteStream", "ReconnectPolicy", "TransportClosed", "TransportStats"]
+__all__ = ["ByteStream", "ReconnectPolicy", "TransportClosedError", "TransportStats"]
 
 
-class TransportClosed(Exception):
+class TransportClosedError(Exception):
     """``read()`` on a transport that was closed (or closed while it waited)."""
 
 
@@ -74,7 +74,7 @@ class ByteStream(abc.ABC):
 
     Use as ``async with stream: ... await stream.read()``; ``open()`` is implied by the first
     ``read()``, and ``close()`` is idempotent and wakes a pending ``read()`` with
-    :class:`TransportClosed`.
+    :class:`TransportClosedError`.
     """
 
     def __init__(self, name: str) -> None:
@@ -118,16 +118,16 @@ class ByteStream(abc.ABC):
         return self._close_event
 
     async def _sleep_unless_closed(self, delay_s: float) -> None:
-        """Sleep ``delay_s``; raise :class:`TransportClosed` as soon as the stream is closed."""
+        """Sleep ``delay_s``; raise :class:`TransportClosedError` as soon as the stream closes."""
         try:
             await asyncio.wait_for(self._closing().wait(), timeout=delay_s)
         except asyncio.TimeoutError:
             return
-        raise TransportClosed(self.name)
+        raise TransportClosedError(self.name)
 
     def _check_open_allowed(self) -> None:
         if self._closed:
-            raise TransportClosed(self.name)
+            raise TransportClosedError(self.name)
 
     def _count_in(self, data: bytes) -> bytes:
         self.stats.bytes_in += len(data)

@@ -15,6 +15,7 @@ import asyncio
 import contextlib
 import fcntl
 import os
+import select
 import socket
 import termios
 import tty
@@ -37,7 +38,9 @@ __all__ = [
 class EmulatorOptions:
     """How a capture is replayed."""
 
-    rate: float | None = 1.0  # time scale: 1 recorded timing, 2 twice as fast; None as fast as possible
+    rate: float | None = (
+        1.0  # time scale: 1 recorded timing, 2 twice as fast; None as fast as possible
+    )
     repeat: int = 1  # play the capture this many times (0: until stopped)
     drain_timeout_s: float = 5.0  # at the end, wait this long for the reader to take the bytes
 
@@ -101,12 +104,14 @@ class _Emulator(abc.ABC):
 
     async def _before_play(self) -> None:
         """Wait for whatever must exist before bytes flow (a TCP client)."""
+        await asyncio.sleep(0)
 
     @abc.abstractmethod
     async def _send(self, data: bytes) -> None: ...
 
     async def _drain(self) -> None:
         """Wait until the reader took what was sent (bounded by ``drain_timeout_s``)."""
+        await asyncio.sleep(0)
 
     @abc.abstractmethod
     async def close(self) -> None: ...
@@ -129,8 +134,10 @@ class PtyEmulator(_Emulator):
 
     With ``link_path`` a symlink to the slave is (re)created there, the way udev names a
     device; pointing it at a new emulator's pty emulates a device that was unplugged and
-    plugged back. The emulator keeps the slave open itself so bytes written before the
-    reader opens the port wait in the terminal's buffer instead of being lost.
+    plugged back. Opening a serial port flushes its input (pyserial does), so bytes sent
+    before a reader opens the port are lost, as on a real line: with ``wait_for_reader``
+    playing starts only once a reader has the port open, plus ``reader_settle_s`` for its
+    set-up to finish.
     """
 
     def __init__(
@@ -138,11 +145,18 @@ class PtyEmulator(_Emulator):
         capture: Capture,
         options: EmulatorOptions | None = None,
         link_path: str | Path | None = None,
+        *,
+        wait_for_reader: bool = True,
+        reader_timeout_s: float | None = 30.0,
+        reader_settle_s: float = 0.05,
     ) -> None:
         super().__init__(capture, options)
         self.link_path = Path(link_path) if link_path is not None else None
+        self.wait_for_reader = wait_for_reader
+        self.reader_timeout_s = reader_timeout_s
+        self.reader_settle_s = reader_settle_s
         self._master: int | None = None
-        self._slave: int | None = None
+        self._poll = select.poll()
         self.slave_path = ""
         self.received = bytearray()  # what the reader wrote to the port (commands)
 
@@ -158,29 +172,46 @@ class PtyEmulator(_Emulator):
         # Raw at once: in the default cooked mode the line discipline would turn CR into NL
         # and echo bytes back before the reader has set the port up.
         tty.setraw(slave, termios.TCSANOW)
-        os.set_blocking(master, False)
-        self._master, self._slave = master, slave
         self.slave_path = os.ttyname(slave)
+        # The emulator keeps only the master: a hang-up on it then tells whether a reader
+        # has the slave open.
+        os.close(slave)
+        os.set_blocking(master, False)
+        self._master = master
+        self._poll.register(master, select.POLLIN)
         if self.link_path is not None:
             tmp = self.link_path.with_name(self.link_path.name + ".tmp")
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
             tmp.symlink_to(self.slave_path)
             tmp.replace(self.link_path)  # atomic re-point, as udev does
-        asyncio.get_running_loop().add_reader(master, self._on_master_readable)
 
-    def _on_master_readable(self) -> None:
+    def reader_attached(self) -> bool:
+        """True while some process has the slave side open."""
+        if self._master is None:
+            return False
+        return not any(ev & select.POLLHUP for _, ev in self._poll.poll(0))
+
+    async def _before_play(self) -> None:
+        if not self.wait_for_reader:
+            return
+        loop = asyncio.get_running_loop()
+        deadline = None if self.reader_timeout_s is None else loop.time() + self.reader_timeout_s
+        while not self.reader_attached():
+            if deadline is not None and loop.time() > deadline:
+                raise asyncio.TimeoutError(f"no reader opened {self.path}")
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(self.reader_settle_s)
+
+    def _take_input(self) -> None:
         assert self._master is not None
-        try:
-            data = os.read(self._master, 4096)
-        except BlockingIOError:
-            return
-        except OSError:  # no slave open any more: nothing to read until one opens
-            return
-        self.received += data
+        with contextlib.suppress(OSError):  # EAGAIN: nothing; EIO: no reader
+            while data := os.read(self._master, 4096):
+                self.received += data
 
     async def _send(self, data: bytes) -> None:
         assert self._master is not None
+        self._take_input()
         view = memoryview(data)
         loop = asyncio.get_running_loop()
         while view:
@@ -190,37 +221,49 @@ class PtyEmulator(_Emulator):
             except BlockingIOError:
                 # The terminal's buffer is full: the reader is slower than the replay.
                 ready: asyncio.Future[None] = loop.create_future()
-                loop.add_writer(self._master, lambda: ready.done() or ready.set_result(None))
+
+                def on_writable(fut: asyncio.Future[None] = ready) -> None:
+                    if not fut.done():
+                        fut.set_result(None)
+
+                loop.add_writer(self._master, on_writable)
                 try:
                     await asyncio.wait_for(ready, timeout=0.05)
                 except asyncio.TimeoutError:
                     pass
                 finally:
                     loop.remove_writer(self._master)
+                self._take_input()
 
-    def pending_bytes(self) -> int:
-        """Bytes written that the reader has not read yet."""
-        if self._slave is None:
-            return 0
-        buf = bytearray(4)
-        fcntl.ioctl(self._slave, termios.FIONREAD, buf)
-        return int.from_bytes(buf, "little")
+    def pending_bytes(self) -> int | None:
+        """Bytes written that the reader has not read yet (None when it cannot be told)."""
+        try:
+            fd = os.open(self.slave_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        except OSError:  # an exclusive reader (TIOCEXCL) keeps others out
+            return None
+        try:
+            buf = bytearray(4)
+            fcntl.ioctl(fd, termios.FIONREAD, buf)
+            return int.from_bytes(buf, "little")
+        finally:
+            os.close(fd)
 
     async def _drain(self) -> None:
+        """Wait while a reader is attached and has bytes left to read."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.options.drain_timeout_s
-        while self.pending_bytes() > 0 and loop.time() < deadline:
-            await asyncio.sleep(0.01)
+        while loop.time() < deadline and self.reader_attached():
+            pending = self.pending_bytes()
+            if pending == 0:
+                return
+            await asyncio.sleep(0.01 if pending is not None else 0.1)
 
     async def close(self) -> None:
         """Hang up: a reader sees its port fail, as when a USB adapter is pulled."""
-        master, slave = self._master, self._slave
-        self._master = self._slave = None
+        master, self._master = self._master, None
         if master is not None:
-            asyncio.get_running_loop().remove_reader(master)
+            self._poll.unregister(master)
             os.close(master)
-        if slave is not None:
-            os.close(slave)
 
 
 class TcpServerEmulator(_Emulator):

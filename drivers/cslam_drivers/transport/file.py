@@ -6,7 +6,7 @@ import asyncio
 from pathlib import Path
 from typing import BinaryIO
 
-from cslam_drivers.transport.base import ByteStream, TransportClosed
+from cslam_drivers.transport.base import ByteStream, TransportClosedError
 
 __all__ = ["FileStream"]
 
@@ -37,7 +37,7 @@ class FileStream(ByteStream):
 
     async def read(self) -> bytes:
         if self._closed:
-            raise TransportClosed(self.name)
+            raise TransportClosedError(self.name)
         await self.open()
         if self._file is None:
             return b""

@@ -10,12 +10,13 @@ on. The port is read non-blocking from the event loop (POSIX file descriptors).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from dataclasses import dataclass, field
 from typing import Any
 
 import serial
 
-from cslam_drivers.transport.base import ByteStream, ReconnectPolicy, TransportClosed
+from cslam_drivers.transport.base import ByteStream, ReconnectPolicy, TransportClosedError
 
 __all__ = ["SerialOptions", "SerialStream"]
 
@@ -97,13 +98,13 @@ class SerialStream(ByteStream):
             try:
                 await self._wait_readable(port.fileno())
                 if self._closed:
-                    raise TransportClosed(self.name)
+                    raise TransportClosedError(self.name)
                 # pyserial raises SerialException when a readable port returns nothing
                 # (device gone or pty hung up).
                 data: bytes = port.read(self.options.max_read)
             except (serial.SerialException, OSError) as exc:
                 if self._closed:
-                    raise TransportClosed(self.name) from exc
+                    raise TransportClosedError(self.name) from exc
                 self._drop(str(exc))
                 continue
             if data:
@@ -117,31 +118,28 @@ class SerialStream(ByteStream):
             if not ready.done():
                 ready.set_result(None)
 
-        closing = asyncio.ensure_future(self._closing().wait())
+        closing: asyncio.Future[Any] = asyncio.ensure_future(self._closing().wait())
         loop.add_reader(fd, on_readable)
         try:
-            await asyncio.wait({ready, closing}, return_when=asyncio.FIRST_COMPLETED)
+            await asyncio.wait([ready, closing], return_when=asyncio.FIRST_COMPLETED)
         finally:
             loop.remove_reader(fd)
             closing.cancel()
             ready.cancel()
         if self._closed:
-            raise TransportClosed(self.name)
+            raise TransportClosedError(self.name)
 
     def _drop(self, reason: str) -> None:
         self._lost(reason)
         port, self._serial = self._serial, None
         if port is not None:
-            try:
+            # The device is already gone; nothing is left to release.
+            with contextlib.suppress(serial.SerialException, OSError):
                 port.close()
-            except (serial.SerialException, OSError):
-                pass  # the device is already gone; nothing left to release
 
     async def _release(self) -> None:
         port, self._serial = self._serial, None
         self.stats.connected = False
         if port is not None:
-            try:
+            with contextlib.suppress(serial.SerialException, OSError):
                 port.close()
-            except (serial.SerialException, OSError):
-                pass

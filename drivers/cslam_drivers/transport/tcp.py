@@ -8,9 +8,10 @@ real link; the loss shows in ``stats.disconnects``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from dataclasses import dataclass, field
 
-from cslam_drivers.transport.base import ByteStream, ReconnectPolicy, TransportClosed
+from cslam_drivers.transport.base import ByteStream, ReconnectPolicy, TransportClosedError
 
 __all__ = ["TcpClientStream", "TcpOptions"]
 
@@ -90,7 +91,7 @@ class TcpClientStream(ByteStream):
                 closing.cancel()
             if self._closed:
                 reading.cancel()
-                raise TransportClosed(self.name)
+                raise TransportClosedError(self.name)
             if not done:
                 reading.cancel()
                 await self._drop("idle timeout")
@@ -113,10 +114,9 @@ class TcpClientStream(ByteStream):
         writer, self._writer, self._reader = self._writer, None, None
         if writer is not None:
             writer.close()
-            try:
+            # A reset connection has nothing left to flush.
+            with contextlib.suppress(OSError):
                 await writer.wait_closed()
-            except OSError:
-                pass  # a reset connection has nothing left to flush
 
     async def _release(self) -> None:
         self.stats.connected = False

@@ -12,7 +12,7 @@ import collections
 import socket
 from dataclasses import dataclass
 
-from cslam_drivers.transport.base import ByteStream, TransportClosed
+from cslam_drivers.transport.base import ByteStream, TransportClosedError
 
 __all__ = ["UdpOptions", "UdpReceiver"]
 
@@ -48,7 +48,11 @@ class UdpReceiver(ByteStream):
     """Datagrams arriving at ``host:port`` (port 0: an ephemeral port, see ``local_port``)."""
 
     def __init__(
-        self, host: str = "0.0.0.0", port: int = 0, options: UdpOptions | None = None, name: str = ""
+        self,
+        host: str = "0.0.0.0",
+        port: int = 0,
+        options: UdpOptions | None = None,
+        name: str = "",
     ) -> None:
         super().__init__(name or f"udp:{host}:{port}")
         if not 0 <= port < 65536:
@@ -113,7 +117,7 @@ class UdpReceiver(ByteStream):
         assert self._arrived is not None
         while not self._queue:
             if self._closed:
-                raise TransportClosed(self.name)
+                raise TransportClosedError(self.name)
             self._arrived.clear()
             waiting = asyncio.ensure_future(self._arrived.wait())
             closing = asyncio.ensure_future(self._closing().wait())

@@ -1,0 +1,124 @@
+"""``cslam-hil emulate --format FMT FILE --pty|--tcp PORT|--udp PORT [--rate X]``.
+
+Replays a capture the way the sensor sent it: into a pseudo-terminal (a driver opens its
+path as a serial port), from a TCP server on 127.0.0.1:PORT (playing starts when the first
+client connects) or as UDP datagrams to 127.0.0.1:PORT. Chunks keep their recorded timing
+scaled by ``--rate`` (2 = twice as fast; 0 = as fast as possible); untimed byte logs are
+timed as a serial line at ``--baud`` delivers them.
+
+The first line on stdout says where to connect (``pty /dev/pts/7``, ``tcp 127.0.0.1:4001``,
+``udp 127.0.0.1:2368``); a summary goes to stderr at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+from pathlib import Path
+from typing import Any
+
+from cslam_drivers import formats
+from cslam_drivers.captures import CaptureOptions, load_capture
+from cslam_drivers.transport import (
+    EmulatorOptions,
+    EmulatorStats,
+    PtyEmulator,
+    TcpServerEmulator,
+    UdpEmulator,
+)
+
+# Formats the issue names; accepted even while a decoder is not registered, since replaying
+# needs none.
+KNOWN_FORMATS = frozenset(
+    {"nmea", "pd0", "pd6", "waterlinked", "kvh", "cola-a", "cola-b", "velodyne", "tlog", "mavlink"}
+)
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "emulate",
+        help="replay a capture into a pty, a TCP server or UDP datagrams",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--format", "-f", required=True, dest="fmt", help="protocol format")
+    parser.add_argument("file", help="capture file")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--pty", action="store_true", help="into a pseudo-terminal")
+    where.add_argument("--tcp", type=int, metavar="PORT", help="TCP server port (0: any)")
+    where.add_argument("--udp", type=int, metavar="PORT", help="UDP destination port")
+    parser.add_argument("--host", default="127.0.0.1", help="address to serve or send to")
+    parser.add_argument(
+        "--rate", type=float, default=1.0, help="time scale; 0 = as fast as possible"
+    )
+    parser.add_argument("--repeat", type=int, default=1, help="plays (0: until interrupted)")
+    parser.add_argument("--baud", type=int, default=115200, help="line rate timing untimed logs")
+    parser.add_argument("--link", default=None, help="pty: also make a symlink at this path")
+    parser.add_argument("--udp-port", type=int, default=None, help="pcap: only this UDP port")
+    parser.add_argument(
+        "--client-timeout", type=float, default=60.0, help="tcp: wait this long for a client"
+    )
+    parser.set_defaults(func=run)
+
+
+async def _run(args: argparse.Namespace) -> EmulatorStats:
+    capture = load_capture(
+        args.fmt, args.file, CaptureOptions(baud=args.baud, udp_port=args.udp_port)
+    )
+    options = EmulatorOptions(rate=args.rate if args.rate > 0 else None, repeat=args.repeat)
+    emulator: PtyEmulator | TcpServerEmulator | UdpEmulator
+    if args.pty:
+        emulator = PtyEmulator(capture, options, link_path=args.link)
+        await emulator.start()
+        where = f"pty {emulator.path}"
+    elif args.tcp is not None:
+        emulator = TcpServerEmulator(
+            capture, options, host=args.host, port=args.tcp, client_timeout_s=args.client_timeout
+        )
+        await emulator.start()
+        where = f"tcp {args.host}:{emulator.port}"
+    else:
+        emulator = UdpEmulator(capture, args.udp, options, host=args.host)
+        await emulator.start()
+        where = f"udp {args.host}:{args.udp}"
+    print(where, flush=True)
+    print(
+        f"emulate: {args.fmt} {args.file}: {len(capture)} chunks, {capture.total_bytes} bytes, "
+        f"{capture.duration_ns / 1e9:.3f} s {'recorded' if capture.timed else 'line-timed'}",
+        file=sys.stderr,
+        flush=True,
+    )
+    try:
+        return await emulator.run()
+    finally:
+        await emulator.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.fmt not in KNOWN_FORMATS and args.fmt not in formats.DECODERS:
+        known = ", ".join(sorted(KNOWN_FORMATS | set(formats.DECODERS)))
+        print(f"emulate: unknown format {args.fmt!r} (known: {known})", file=sys.stderr)
+        return 2
+    if not Path(args.file).is_file():
+        print(f"emulate: {args.file}: no such file", file=sys.stderr)
+        return 2
+    if args.rate < 0:
+        print("emulate: --rate must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        stats = asyncio.run(_run(args))
+    except asyncio.TimeoutError:
+        print("emulate: no client connected", file=sys.stderr)
+        return 1
+    except (OSError, ValueError) as exc:
+        print(f"emulate: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    print(
+        f"emulate: sent {stats.chunks_sent} chunks, {stats.bytes_sent} bytes in {stats.passes} "
+        f"passes, worst lateness {stats.max_late_ns / 1e6:.1f} ms",
+        file=sys.stderr,
+    )
+    return 0
