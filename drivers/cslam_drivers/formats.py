@@ -33,9 +33,11 @@ def decoder_for(name: str) -> StreamDecoder:
 
 
 def _register_builtin() -> None:
+    from cslam_drivers.dvl.pd0 import Pd0Decoder
     from cslam_drivers.gps.protocol import NmeaDecoder
 
     register("nmea", NmeaDecoder)
+    register("pd0", Pd0Decoder)
 
 
 _register_builtin()

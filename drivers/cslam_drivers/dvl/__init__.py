@@ -1,0 +1,1 @@
+"""Doppler velocity logs: Teledyne RDI PD0 and PD6, Water Linked DVL-A50/A125 JSON."""
