@@ -13,16 +13,18 @@ from cslam_hil.messages.base import Message
 
 
 class DvlFrame(enum.Enum):
-    """Axes of a DVL velocity (RDI EX bits; Water Linked reports ``INSTRUMENT``).
+    """Axes of a DVL velocity (RDI EX bits; Water Linked reports ``FRD``).
 
     BEAM: along beams 1..4. INSTRUMENT: X (beam 1 -> 2), Y (beam 4 -> 3), Z up out of the
-    transducer head. SHIP: starboard, forward, up. EARTH: east, north, up.
+    transducer head. SHIP: starboard, forward, up. EARTH: east, north, up. FRD: forward,
+    right, down of the DVL body (Water Linked; the vehicle's if a mounting rotation is set).
     """
 
     BEAM = "beam"
     INSTRUMENT = "instrument"
     SHIP = "ship"
     EARTH = "earth"
+    FRD = "frd"
 
 
 class DvlTracking(enum.Enum):

@@ -1,0 +1,202 @@
+"""Water Linked DVL-A50/A125 JSON protocol (TCP port 16171, one JSON object per line).
+
+``velocity`` / ``velocity_water`` reports become :class:`DvlVelocity` in the DVL's
+forward-right-down axes (the vehicle's if a mounting rotation is configured on the DVL),
+``position_local`` (dead reckoning) becomes :class:`DvlDeadReckoning`. Command responses
+and unknown report types are valid frames that carry no measurement: they are counted in
+``ignored``. ``time_of_validity`` (Unix microseconds, mid-ping) is the device time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_hil.messages import (
+    DvlDeadReckoning,
+    DvlFrame,
+    DvlTracking,
+    DvlVelocity,
+    Message,
+    Stamp,
+)
+
+__all__ = ["TCP_PORT", "WaterLinkedDecoder", "parse_waterlinked"]
+
+TCP_PORT = 16171
+_MAX_LINE = 16_384
+
+
+def _number(obj: dict[str, Any], key: str) -> float:
+    v = obj.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ParseError(f"{key}: missing or not a number")
+    return float(v)
+
+
+def _opt_number(obj: dict[str, Any], key: str) -> float | None:
+    return _number(obj, key) if obj.get(key) is not None else None
+
+
+def _velocity(obj: dict[str, Any], stamp: Stamp, tracking: DvlTracking) -> DvlVelocity:
+    vx, vy, vz = _number(obj, "vx"), _number(obj, "vy"), _number(obj, "vz")
+    valid = obj.get("velocity_valid")
+    if not isinstance(valid, bool):
+        raise ParseError("velocity_valid: missing or not a boolean")
+    cov = obj.get("covariance")
+    covariance: tuple[float, ...] | None = None
+    if cov is not None:
+        if not (
+            isinstance(cov, list)
+            and len(cov) == 3
+            and all(isinstance(r, list) and len(r) == 3 for r in cov)
+        ):
+            raise ParseError("covariance: not a 3x3 list")
+        flat = [x for row in cov for x in row]
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in flat):
+            raise ParseError("covariance: not numbers")
+        covariance = tuple(float(x) for x in flat)
+    ranges: list[float | None] = []
+    beam_v: list[float | None] = []
+    beam_ok: list[bool] = []
+    transducers = obj.get("transducers", [])
+    if not isinstance(transducers, list):
+        raise ParseError("transducers: not a list")
+    for t in sorted(transducers, key=lambda t: t.get("id", 0) if isinstance(t, dict) else 0):
+        if not isinstance(t, dict):
+            raise ParseError("transducer: not an object")
+        ok = bool(t.get("beam_valid", False))
+        dist = _number(t, "distance")
+        beam_ok.append(ok)
+        ranges.append(dist if ok and dist > 0 else None)
+        beam_v.append(_number(t, "velocity") if ok else None)
+    tov = obj.get("time_of_validity")
+    device_ns = int(tov) * 1000 if isinstance(tov, int) and not isinstance(tov, bool) else None
+    altitude = _opt_number(obj, "altitude")
+    status = obj.get("status")
+    return DvlVelocity(
+        host_mono_ns=stamp.host_mono_ns,
+        host_utc_ns=stamp.host_utc_ns,
+        device_ns=device_ns,
+        velocity_mps=(vx, vy, vz) if valid else None,
+        frame=DvlFrame.FRD,
+        valid=valid,
+        tracking=tracking,
+        figure_of_merit_mps=_opt_number(obj, "fom"),
+        covariance_mps2=covariance,
+        altitude_m=altitude if altitude is not None and altitude >= 0 else None,
+        beam_ranges_m=tuple(ranges),
+        beam_velocities_mps=tuple(beam_v),
+        beam_valid=tuple(beam_ok),
+        status=status if isinstance(status, int) and not isinstance(status, bool) else None,
+        source="waterlinked",
+    )
+
+
+def _position(obj: dict[str, Any], stamp: Stamp) -> DvlDeadReckoning:
+    ts = _number(obj, "ts")
+    status = obj.get("status", 0)
+    if not isinstance(status, int) or isinstance(status, bool):
+        raise ParseError("status: not an integer")
+    return DvlDeadReckoning(
+        host_mono_ns=stamp.host_mono_ns,
+        host_utc_ns=stamp.host_utc_ns,
+        device_ns=round(ts * 1e9),
+        position_m=(_number(obj, "x"), _number(obj, "y"), _number(obj, "z")),
+        std_m=_number(obj, "std"),
+        roll_deg=_number(obj, "roll"),
+        pitch_deg=_number(obj, "pitch"),
+        yaw_deg=_number(obj, "yaw"),
+        status=status,
+        source="waterlinked",
+    )
+
+
+def parse_waterlinked(line: bytes, stamp: Stamp) -> Message | None:
+    """Decode one JSON line; None for valid objects without a measurement (responses).
+    Raises ParseError on malformed JSON or missing/mistyped fields."""
+    try:
+        obj = json.loads(line)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise ParseError("not JSON") from None
+    except RecursionError:
+        raise ParseError("JSON nested too deeply") from None
+    if not isinstance(obj, dict):
+        raise ParseError("not a JSON object")
+    kind = obj.get("type")
+    if kind == "velocity":
+        tracking = DvlTracking.WATER if obj.get("tracking_mode") == "water" else DvlTracking.BOTTOM
+        return _velocity(obj, stamp, tracking)
+    if kind == "velocity_water":
+        return _velocity(obj, stamp, DvlTracking.WATER)
+    if kind == "position_local":
+        return _position(obj, stamp)
+    if isinstance(kind, str):
+        return None
+    raise ParseError("no report type")
+
+
+class WaterLinkedDecoder:
+    """Newline-delimited JSON stream decoder for the Water Linked DVL."""
+
+    def __init__(self) -> None:
+        self.stats = DecoderStats()
+        self.ignored = 0
+        self._buf = b""
+        self._dropping = False
+
+    def _line(self, line: bytes, stamp: Stamp, out: list[Message]) -> None:
+        if self._dropping:
+            self.stats.skipped_bytes += len(line)
+            self._dropping = False
+            return
+        if len(line) > _MAX_LINE:
+            self.stats.resyncs += 1
+            self.stats.skipped_bytes += len(line)
+            return
+        text = line.strip()
+        if not text:
+            return
+        brace = text.find(b"{")
+        if brace != 0:
+            # Bytes before an object start (a connection joined mid-line): skipped.
+            self.stats.resyncs += 1
+            self.stats.skipped_bytes += len(text) if brace < 0 else brace
+            if brace < 0:
+                return
+            text = text[brace:]
+        try:
+            msg = parse_waterlinked(text, stamp)
+        except ParseError as e:
+            self.stats.count_error(str(e))
+            return
+        if msg is None:
+            self.ignored += 1
+            return
+        self.stats.frames += 1
+        out.append(msg)
+
+    def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
+        self.stats.bytes_in += len(data)
+        buf = self._buf + data if self._buf else data
+        out: list[Message] = []
+        lines = buf.split(b"\n")
+        rest = lines.pop()
+        for line in lines:
+            self._line(line, stamp, out)
+        if len(rest) > _MAX_LINE:
+            self.stats.resyncs += 1
+            self.stats.skipped_bytes += len(rest)
+            self._dropping = True
+            rest = b""
+        self._buf = rest
+        return out
+
+    def flush(self, stamp: Stamp) -> list[Message]:
+        out: list[Message] = []
+        rest, self._buf = self._buf, b""
+        self._line(rest, stamp, out)
+        self._dropping = False
+        return out
