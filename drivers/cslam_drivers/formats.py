@@ -36,12 +36,14 @@ def _register_builtin() -> None:
     from cslam_drivers.dvl.pd0 import Pd0Decoder
     from cslam_drivers.dvl.pd6 import Pd6Decoder
     from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder
+    from cslam_drivers.fog.protocol import KvhDecoder
     from cslam_drivers.gps.protocol import NmeaDecoder
 
     register("nmea", NmeaDecoder)
     register("pd0", Pd0Decoder)
     register("pd6", Pd6Decoder)
     register("waterlinked", WaterLinkedDecoder)
+    register("kvh", KvhDecoder)
 
 
 _register_builtin()

@@ -1,0 +1,223 @@
+"""KVH DSP-1750/1760 (and 1775 format A) binary output, big-endian, 36-byte frames.
+
+| off | size | field |
+| 0   | 4    | header FE 81 FF 55 |
+| 4   | 12   | X, Y, Z rotation, float32: rate or delta angle, rad or deg (configured) |
+| 16  | 12   | X, Y, Z acceleration, float32, g (IMU models; reserved on the DSP-1760) |
+| 28  | 1    | status: bits 0-2 gyro X/Y/Z valid, bits 4-6 accelerometer X/Y/Z valid |
+| 29  | 1    | sequence counter 0..127 |
+| 30  | 2    | temperature, int16 (whole degrees or hundredths, configured) |
+| 32  | 4    | CRC-32/MPEG-2 over bytes 0..31 |
+
+The output carries no time stamp: frames are timed by the host and the sequence counter,
+whose gaps (mod 128) say how many frames were lost.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import struct
+import zlib
+from dataclasses import dataclass
+
+from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_hil.messages import ImuSample, Message, Stamp
+
+__all__ = [
+    "FRAME_BYTES",
+    "HEADER",
+    "AngleUnit",
+    "KvhConfig",
+    "KvhDecoder",
+    "KvhOutput",
+    "crc32_mpeg2",
+    "encode_kvh",
+    "parse_kvh",
+]
+
+HEADER = b"\xfe\x81\xff\x55"
+FRAME_BYTES = 36
+STANDARD_GRAVITY_MPS2 = 9.80665
+
+_BODY = struct.Struct(">6fBBh")
+_CRC = struct.Struct(">I")
+_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def crc32_mpeg2(data: bytes) -> int:
+    """CRC-32/MPEG-2 (poly 0x04C11DB7, init 0xFFFFFFFF, not reflected, no final XOR).
+
+    zlib computes the reflected CRC-32 in C; reflecting every input byte and the result
+    turns it into the non-reflected one, and the final XOR of zlib is undone.
+    """
+    r = zlib.crc32(data.translate(_REV8)) ^ 0xFFFFFFFF
+    return int.from_bytes(r.to_bytes(4, "little").translate(_REV8), "big")
+
+
+class KvhOutput(enum.Enum):
+    """What the rotation fields hold, as configured on the unit (=ROTFMT)."""
+
+    RATE = "rate"
+    DELTA_ANGLE = "delta"
+
+
+class AngleUnit(enum.Enum):
+    RAD = "rad"
+    DEG = "deg"
+
+
+@dataclass(frozen=True, slots=True)
+class KvhConfig:
+    """How the unit is configured; the frames do not say it.
+
+    ``output``: rate or delta angle. ``angle_unit``: radians or degrees (=ROTUNITS).
+    ``accelerometers``: the model has them (1750/1775 IMU); on a DSP-1760 the bytes are
+    reserved. ``temperature_hundredths``: temperature in 1/100 degree (else whole degrees).
+    ``fahrenheit``: temperature reported in Fahrenheit.
+    """
+
+    output: KvhOutput = KvhOutput.DELTA_ANGLE
+    angle_unit: AngleUnit = AngleUnit.RAD
+    accelerometers: bool = True
+    temperature_hundredths: bool = False
+    fahrenheit: bool = False
+
+
+def parse_kvh(frame: bytes, stamp: Stamp, config: KvhConfig = KvhConfig()) -> ImuSample:
+    """Decode one 36-byte frame. Raises ParseError (header, length, CRC, status bits)."""
+    if len(frame) != FRAME_BYTES:
+        raise ParseError("frame is not 36 bytes")
+    if frame[:4] != HEADER:
+        raise ParseError("bad header")
+    if crc32_mpeg2(frame[:32]) != _CRC.unpack_from(frame, 32)[0]:
+        raise ParseError("CRC mismatch")
+    return _decode(frame, stamp, config, 0)
+
+
+def _decode(frame: bytes, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSample:
+    gx, gy, gz, ax, ay, az, status, seq, temp = _BODY.unpack_from(frame, 4)
+    if status & 0x88:
+        raise ParseError("status bits 3/7 set")
+    if seq > 127:
+        raise ParseError("sequence counter out of range")
+    if not all(math.isfinite(v) for v in (gx, gy, gz, ax, ay, az)):
+        raise ParseError("non-finite value")
+    scale = math.pi / 180.0 if config.angle_unit is AngleUnit.DEG else 1.0
+    rot = (gx * scale, gy * scale, gz * scale)
+    t = temp / 100.0 if config.temperature_hundredths else float(temp)
+    if config.fahrenheit:
+        t = (t - 32.0) * 5.0 / 9.0
+    accel = None
+    accel_valid = None
+    if config.accelerometers:
+        g = STANDARD_GRAVITY_MPS2
+        accel = (ax * g, ay * g, az * g)
+        accel_valid = (bool(status & 0x10), bool(status & 0x20), bool(status & 0x40))
+    return ImuSample(
+        host_mono_ns=stamp.host_mono_ns,
+        host_utc_ns=stamp.host_utc_ns,
+        angular_rate_radps=rot if config.output is KvhOutput.RATE else None,
+        delta_angle_rad=rot if config.output is KvhOutput.DELTA_ANGLE else None,
+        acceleration_mps2=accel,
+        gyro_valid=(bool(status & 0x01), bool(status & 0x02), bool(status & 0x04)),
+        accel_valid=accel_valid,
+        status=status,
+        sequence=seq,
+        missed_before=missed,
+        temperature_c=t,
+        source="KVH",
+    )
+
+
+def encode_kvh(
+    rotation: tuple[float, float, float],
+    acceleration_g: tuple[float, float, float],
+    status: int,
+    sequence: int,
+    temperature: int,
+) -> bytes:
+    """One frame in the unit's own units (what it would send): for simulators and tests."""
+    body = HEADER + _BODY.pack(*rotation, *acceleration_g, status, sequence, temperature)
+    return body + _CRC.pack(crc32_mpeg2(body))
+
+
+class KvhDecoder:
+    """KVH binary stream decoder: header search, CRC check, sequence-gap counting.
+
+    The header FE 81 FF 55 can occur inside a frame's floats, so a candidate is accepted only
+    when its CRC holds; a candidate failing its CRC is an error only if the bytes are at a
+    frame boundary (right after a good frame), else a resync. ``missed_frames`` totals the
+    gaps the sequence counter shows.
+    """
+
+    def __init__(self, config: KvhConfig = KvhConfig()) -> None:
+        self.stats = DecoderStats()
+        self.config = config
+        self.missed_frames = 0
+        self._last_seq: int | None = None
+        self._buf = bytearray()
+        self._garbage = False
+        self._aligned = False  # the buffer starts where a good frame ended
+
+    def _skip(self, n: int) -> None:
+        if n <= 0:
+            return
+        if not self._garbage:
+            self.stats.resyncs += 1
+            self._garbage = True
+        self.stats.skipped_bytes += n
+        self._aligned = False
+
+    def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
+        st = self.stats
+        st.bytes_in += len(data)
+        buf = self._buf
+        buf += data
+        out: list[Message] = []
+        pos, n = 0, len(buf)
+        while True:
+            start = buf.find(HEADER, pos)
+            if start < 0:
+                keep = max(pos, n - 3)  # a header may be split across chunks
+                self._skip(keep - pos)
+                pos = keep
+                break
+            self._skip(start - pos)
+            pos = start
+            if n - pos < FRAME_BYTES:
+                break
+            frame = bytes(buf[pos : pos + FRAME_BYTES])
+            if crc32_mpeg2(frame[:32]) != _CRC.unpack_from(frame, 32)[0]:
+                if self._aligned:
+                    st.count_error("CRC mismatch")
+                self._aligned = False
+                self._skip(1)
+                pos += 1
+                continue
+            seq = frame[29]
+            missed = 0
+            if self._last_seq is not None and seq <= 127:
+                missed = (seq - self._last_seq - 1) % 128
+            try:
+                sample = _decode(frame, stamp, self.config, missed)
+            except ParseError as e:
+                st.count_error(str(e))
+                self._skip(FRAME_BYTES)
+                pos += FRAME_BYTES
+                continue
+            self._last_seq = seq
+            self.missed_frames += missed
+            self._garbage = False
+            self._aligned = True
+            st.frames += 1
+            out.append(sample)
+            pos += FRAME_BYTES
+        del buf[:pos]
+        return out
+
+    def flush(self, stamp: Stamp) -> list[Message]:
+        if self._buf:
+            self._skip(len(self._buf))
+            self._buf.clear()
+        return []

@@ -1,0 +1,133 @@
+"""KVH DSP-1750/1760 binary frames: layout, CRC-32/MPEG-2, status bits, sequence gaps, and
+the real 1750 recording (decoded text, re-encoded to the documented binary layout)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+from pathlib import Path
+
+import pytest
+
+from cslam_drivers.fog.protocol import (
+    FRAME_BYTES,
+    AngleUnit,
+    KvhConfig,
+    KvhDecoder,
+    KvhOutput,
+    crc32_mpeg2,
+    encode_kvh,
+    parse_kvh,
+)
+from cslam_drivers.framing import ParseError
+from cslam_hil.messages import ImuSample, Message, Stamp
+
+STAMP = Stamp(host_mono_ns=3, host_utc_ns=4)
+
+
+def test_crc32_mpeg2_check_value() -> None:
+    # The catalogue check value of CRC-32/MPEG-2 over "123456789".
+    assert crc32_mpeg2(b"123456789") == 0x0376E6E7
+
+
+def test_frame_layout_is_big_endian_as_documented() -> None:
+    frame = encode_kvh((0.5, -0.25, 1.0), (0.0, 0.0, -1.0), 0x77, 5, 2345)
+    assert len(frame) == FRAME_BYTES
+    assert frame[:4] == bytes.fromhex("fe81ff55")
+    assert frame[4:8] == bytes.fromhex("3f000000")  # 0.5 as float32 BE
+    assert frame[28] == 0x77
+    assert frame[29] == 5
+    assert frame[30:32] == (2345).to_bytes(2, "big")
+    s = parse_kvh(frame, STAMP, KvhConfig(temperature_hundredths=True))
+    assert s.delta_angle_rad == (0.5, -0.25, 1.0)
+    assert s.angular_rate_radps is None
+    assert s.acceleration_mps2 == (0.0, 0.0, -9.80665)
+    assert s.gyro_valid == (True, True, True)
+    assert s.accel_valid == (True, True, True)
+    assert s.temperature_c == pytest.approx(23.45)
+    rate = parse_kvh(frame, STAMP, KvhConfig(output=KvhOutput.RATE, angle_unit=AngleUnit.DEG))
+    assert rate.angular_rate_radps == pytest.approx(
+        (math.radians(0.5), math.radians(-0.25), math.radians(1.0))
+    )
+    assert rate.temperature_c == 2345.0
+
+
+def test_status_bits_and_rejections() -> None:
+    frame = encode_kvh((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0b0100101, 0, 20)
+    s = parse_kvh(frame, STAMP)
+    assert s.gyro_valid == (True, False, True)
+    assert s.accel_valid == (False, True, False)
+    with pytest.raises(ParseError, match="CRC"):
+        parse_kvh(frame[:10] + b"\x01" + frame[11:], STAMP)
+    with pytest.raises(ParseError, match="status"):
+        parse_kvh(encode_kvh((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0x08, 0, 0), STAMP)
+    with pytest.raises(ParseError, match="36"):
+        parse_kvh(frame[:-1], STAMP)
+
+
+def test_sequence_gaps_are_counted_across_the_wrap() -> None:
+    seqs = [125, 126, 127, 0, 3, 4, 100]
+    data = b"".join(encode_kvh((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0x77, q, 0) for q in seqs)
+    dec = KvhDecoder()
+    out = dec.feed(data, STAMP)
+    assert [m.missed_before for m in out if isinstance(m, ImuSample)] == [0, 0, 0, 0, 2, 0, 95]
+    assert dec.missed_frames == 97
+
+
+def test_corrupted_frame_is_an_error_and_the_next_one_is_found() -> None:
+    frames = [encode_kvh((0.1 * i, 0.0, 0.0), (0.0, 0.0, 1.0), 0x77, i, 0) for i in range(6)]
+    broken = bytearray(frames[2])
+    broken[7] ^= 0x40
+    data = frames[0] + frames[1] + bytes(broken) + b"\x12\xfe\x81" + b"".join(frames[3:])
+    dec = KvhDecoder()
+    out = dec.feed(data, STAMP) + dec.flush(STAMP)
+    assert [m.sequence for m in out if isinstance(m, ImuSample)] == [0, 1, 3, 4, 5]
+    assert dec.stats.errors == 1
+    assert dec.stats.resyncs == 1
+    assert dec.missed_frames == 1
+
+
+def _recording_as_frames(path: Path) -> tuple[bytes, list[int]]:
+    """The recorded deltas (the logging script printed degrees per sample, whatever its
+    label says: they sum to its 'angle (deg)' column) re-encoded as the unit sends them in
+    delta-angle, degree mode."""
+    frames = []
+    counters = []
+    for line in path.read_text().splitlines():
+        p = line.split()
+        status = 0x77 if p[3] == "unknown" else int(p[3], 2)
+        counter = int(p[1])
+        counters.append(counter)
+        delta = (float(p[6]), float(p[7]), float(p[8]))
+        frames.append(encode_kvh(delta, (0.0, 0.0, 1.0), status, counter % 128, 30))
+    return b"".join(frames), counters
+
+
+def test_kvh_1750_recording_integrates_to_the_documented_angle(shared_data: Path) -> None:
+    data, counters = _recording_as_frames(shared_data / "kvh_fog_1750" / "kvh_direct_imu_delta.log")
+    dec = KvhDecoder(KvhConfig(output=KvhOutput.DELTA_ANGLE, angle_unit=AngleUnit.DEG))
+    rng = random.Random(1750)
+    out: list[Message] = []
+    pos = 0
+    while pos < len(data):
+        step = rng.randint(1, 5000)
+        out += dec.feed(data[pos : pos + step], STAMP)
+        pos += step
+    samples = [m for m in out if isinstance(m, ImuSample)]
+    assert len(samples) == 31005
+    assert dec.stats.errors == 0
+    assert all(s.gyro_valid == (True, True, True) for s in samples)
+    angle_x = 0.0
+    peak = 0.0
+    for s in samples:
+        assert s.delta_angle_rad is not None
+        angle_x += s.delta_angle_rad[0]
+        peak = max(peak, angle_x)
+    # SOURCE.txt: the +180 deg turn about X integrates to ~173 deg with the nominal 1000 Hz
+    # the script assumed; the unit ran at 962.4 Hz, and rescaling by 1000/962.4 recovers 180.
+    assert math.degrees(peak) == pytest.approx(173.0, abs=0.1)
+    assert math.degrees(peak) * 1000.0 / 962.4 == pytest.approx(180.0, abs=0.5)
+    # The counter's jumps (mod 128) are the frames the sequence says were lost.
+    expected_missed = sum(b - a - 1 for a, b in itertools.pairwise(counters))
+    assert dec.missed_frames == expected_missed > 0
