@@ -7,6 +7,9 @@
 - ``cola-a``/``cola-b`` given a ``.json``: SICK's pcap_json_converter output; the telegrams
   the scanner sent (answers and scan events, not the host's requests) at their
   ``tcp.time_relative``.
+- ``kvh`` given the text log of the shared 1750 recording (a test script's decoded
+  output, not the unit's bytes): each line re-encoded as the frame the unit sent in
+  delta-angle, radian mode, one frame per millisecond (the configured 1000 Hz).
 - anything else: the file's bytes, untimed: cut after each line for line protocols, every
   ``chunk_size`` bytes for binary ones, timed as an 8N1 serial line at ``baud`` delivers them.
 """
@@ -14,6 +17,7 @@
 from __future__ import annotations
 
 import json
+import math
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,6 +151,30 @@ def read_sick_json(path: str | Path, include_host: bool = False) -> Capture:
     return Capture.from_timed(chunks)
 
 
+def _kvh_text_log_frames(text: str) -> list[bytes] | None:
+    """Frames for the KVH test script's text lines, or None when ``text`` is not such a log.
+
+    Line: const, counter, sample, status ('0b1110111' or 'unknown'), 'delta (rad):' x y z,
+    'angle (deg):' x y z. The deltas are degrees whatever the label says (they sum to the
+    angle column).
+    """
+    from cslam_drivers.fog.protocol import encode_kvh
+
+    frames = []
+    for line in text.splitlines():
+        p = line.split()
+        if len(p) < 9 or p[4:6] != ["delta", "(rad):"]:
+            return None
+        status = 0x77 if p[3] == "unknown" else int(p[3], 2)
+        delta_rad = (
+            math.radians(float(p[6])),
+            math.radians(float(p[7])),
+            math.radians(float(p[8])),
+        )
+        frames.append(encode_kvh(delta_rad, (0.0, 0.0, 1.0), status, int(p[1]) % 128, 30))
+    return frames or None
+
+
 def load_capture(fmt: str, path: str | Path, options: CaptureOptions | None = None) -> Capture:
     """The capture in ``path`` as format ``fmt`` records or streams it."""
     o = options or CaptureOptions()
@@ -161,5 +189,14 @@ def load_capture(fmt: str, path: str | Path, options: CaptureOptions | None = No
     if fmt in ("cola-a", "cola-b") and suffix == ".json":
         return read_sick_json(p)
     data = p.read_bytes()
+    if fmt == "kvh" and data[:1] in (b" ", b"1"):
+        try:
+            frames = _kvh_text_log_frames(data.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            frames = None
+        if frames is not None:
+            return Capture.from_timed(
+                ((i * 1_000_000, f) for i, f in enumerate(frames)), datagrams=False
+            )
     split = b"\n" if fmt in LINE_FORMATS else None
     return Capture.from_bytes(data, chunk_size=o.chunk_size, baud=o.baud, split_after=split)

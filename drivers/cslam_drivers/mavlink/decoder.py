@@ -297,8 +297,14 @@ class MavlinkDecoder:
         self.frames_by_name: dict[str, int] = {}
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
+        return self._map(self._framer.feed(data), stamp)
+
+    def flush(self, stamp: Stamp) -> list[Message]:
+        return self._map(self._framer.flush(), stamp)
+
+    def _map(self, frames: list[MavlinkFrame], stamp: Stamp) -> list[Message]:
         out: list[Message] = []
-        for frame in self._framer.feed(data):
+        for frame in frames:
             if self.options.system_id is not None and frame.system_id != self.options.system_id:
                 continue
             if (
@@ -314,8 +320,3 @@ class MavlinkDecoder:
             if mapper is not None:
                 out.append(mapper(frame.message, stamp, name))
         return out
-
-    def flush(self, stamp: Stamp) -> list[Message]:
-        del stamp  # MAVLink frames are self-delimiting: nothing incomplete can be decoded
-        self._framer.flush()
-        return []

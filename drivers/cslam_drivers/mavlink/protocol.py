@@ -146,10 +146,20 @@ class MavlinkFramer:
         del buf[:i]
         return out
 
-    def flush(self) -> None:
-        """End of stream: what is left is an incomplete frame; count it as skipped."""
-        self._skip(len(self._buf))
-        self._buf.clear()
+    def flush(self) -> list[MavlinkFrame]:
+        """End of stream: frames still held behind a false start that cannot complete.
+
+        A magic byte near the end whose header claims more bytes than will ever come is no
+        frame: drop it and look again, until nothing is left.
+        """
+        out: list[MavlinkFrame] = []
+        while self._buf:
+            self._skip(1)
+            del self._buf[:1]
+            bytes_in = self.stats.bytes_in
+            out += self.feed(b"")
+            self.stats.bytes_in = bytes_in
+        return out
 
     def _reject(self, reason: str) -> None:
         self.stats.count_error(reason)
