@@ -125,6 +125,11 @@ class SensorSource:
             for message in batch.messages:
                 yield message
 
+    def flush(self) -> tuple[Message, ...]:
+        """What the decoder still holds (a last line without terminator), when a live stream
+        is stopped; a finite stream flushes by itself at its end."""
+        return self._stamped(self.decoder.flush(self.clock.now()))
+
     async def close(self) -> None:
         await self.transport.close()
 

@@ -279,3 +279,48 @@ def test_options_validate() -> None:
         EmulatorOptions(rate=0.0).validate()
     with pytest.raises(ValueError, match="port"):
         TcpClientStream("127.0.0.1", 0)
+
+
+def test_close_wakes_reads_waiting_on_open_links() -> None:
+    async def scenario() -> tuple[float, float]:
+        # A pty that never sends, and a TCP server that accepts and never sends.
+        quiet = Capture.from_timed([(0, b"x")])
+        async with PtyEmulator(quiet, EmulatorOptions(rate=None)) as emu:
+            assert isinstance(emu, PtyEmulator)
+            serial_stream = SerialStream(emu.path)
+            await serial_stream.open()
+            pending = asyncio.ensure_future(serial_stream.read())
+            await asyncio.sleep(0.05)
+            t0 = time.monotonic()
+            await serial_stream.close()
+            with pytest.raises(TransportClosedError):
+                await asyncio.wait_for(pending, TIMEOUT_S)
+            serial_s = time.monotonic() - t0
+
+        handled = asyncio.Event()
+
+        async def silent(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            await reader.read()  # until the client closes
+            writer.close()
+            await writer.wait_closed()
+            handled.set()
+
+        server = await asyncio.start_server(silent, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        tcp_stream = TcpClientStream("127.0.0.1", port)
+        await tcp_stream.open()
+        pending = asyncio.ensure_future(tcp_stream.read())
+        await asyncio.sleep(0.05)
+        t0 = time.monotonic()
+        await tcp_stream.close()
+        with pytest.raises(TransportClosedError):
+            await asyncio.wait_for(pending, TIMEOUT_S)
+        tcp_s = time.monotonic() - t0
+        await asyncio.wait_for(handled.wait(), TIMEOUT_S)
+        server.close()
+        await server.wait_closed()
+        return serial_s, tcp_s
+
+    serial_s, tcp_s = asyncio.run(scenario())
+    assert serial_s < 0.5
+    assert tcp_s < 0.5

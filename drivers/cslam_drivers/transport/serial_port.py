@@ -58,6 +58,7 @@ class SerialStream(ByteStream):
         self.options = options or SerialOptions()
         self.options.validate()
         self._serial: Any = None  # serial.Serial while open
+        self._waiter: asyncio.Future[None] | None = None  # set while a read waits
 
     async def open(self) -> None:
         if self._serial is not None:
@@ -96,17 +97,20 @@ class SerialStream(ByteStream):
                 await self.open()
             port = self._serial
             try:
-                await self._wait_readable(port.fileno())
-                if self._closed:
-                    raise TransportClosedError(self.name)
+                # Take what is there first; wait on the event loop only when nothing is.
                 # pyserial raises SerialException when a readable port returns nothing
                 # (device gone or pty hung up).
                 data: bytes = port.read(self.options.max_read)
+                if not data:
+                    await self._wait_readable(port.fileno())
+                    data = port.read(self.options.max_read)
             except (serial.SerialException, OSError) as exc:
                 if self._closed:
                     raise TransportClosedError(self.name) from exc
                 self._drop(str(exc))
                 continue
+            if self._closed:
+                raise TransportClosedError(self.name)
             if data:
                 return self._count_in(data)
 
@@ -118,14 +122,13 @@ class SerialStream(ByteStream):
             if not ready.done():
                 ready.set_result(None)
 
-        closing: asyncio.Future[Any] = asyncio.ensure_future(self._closing().wait())
+        self._waiter = ready
         loop.add_reader(fd, on_readable)
         try:
-            await asyncio.wait([ready, closing], return_when=asyncio.FIRST_COMPLETED)
+            await ready
         finally:
             loop.remove_reader(fd)
-            closing.cancel()
-            ready.cancel()
+            self._waiter = None
         if self._closed:
             raise TransportClosedError(self.name)
 
@@ -138,6 +141,8 @@ class SerialStream(ByteStream):
                 port.close()
 
     async def _release(self) -> None:
+        if self._waiter is not None and not self._waiter.done():
+            self._waiter.set_result(None)  # wake the waiting read, which sees the close
         port, self._serial = self._serial, None
         self.stats.connected = False
         if port is not None:

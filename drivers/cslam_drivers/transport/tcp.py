@@ -79,28 +79,21 @@ class TcpClientStream(ByteStream):
             if self._reader is None:
                 await self.open()
             assert self._reader is not None
-            reading = asyncio.ensure_future(self._reader.read(self.options.max_read))
-            closing = asyncio.ensure_future(self._closing().wait())
             try:
-                done, _ = await asyncio.wait(
-                    {reading, closing},
-                    timeout=self.options.idle_timeout_s,
-                    return_when=asyncio.FIRST_COMPLETED,
+                # close() closes the connection, which ends a pending read with EOF.
+                data = await asyncio.wait_for(
+                    self._reader.read(self.options.max_read), timeout=self.options.idle_timeout_s
                 )
-            finally:
-                closing.cancel()
-            if self._closed:
-                reading.cancel()
-                raise TransportClosedError(self.name)
-            if not done:
-                reading.cancel()
+            except asyncio.TimeoutError:
                 await self._drop("idle timeout")
                 continue
-            try:
-                data = reading.result()
             except OSError as exc:
+                if self._closed:
+                    raise TransportClosedError(self.name) from exc
                 await self._drop(str(exc) or type(exc).__name__)
                 continue
+            if self._closed:
+                raise TransportClosedError(self.name)
             if not data:
                 await self._drop("connection closed by peer")
                 continue
