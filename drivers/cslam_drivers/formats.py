@@ -38,12 +38,15 @@ def _register_builtin() -> None:
     from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder
     from cslam_drivers.fog.protocol import KvhDecoder
     from cslam_drivers.gps.protocol import NmeaDecoder
+    from cslam_drivers.laser.sick import ColaADecoder, ColaBDecoder
 
     register("nmea", NmeaDecoder)
     register("pd0", Pd0Decoder)
     register("pd6", Pd6Decoder)
     register("waterlinked", WaterLinkedDecoder)
     register("kvh", KvhDecoder)
+    register("cola-a", ColaADecoder)
+    register("cola-b", ColaBDecoder)
 
 
 _register_builtin()

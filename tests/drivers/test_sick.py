@@ -1,0 +1,187 @@
+"""SICK LMDscandata on real LMS111, LMS511 and TiM781S captures (CoLa-B), and the same scans
+re-encoded as CoLa-A telegrams."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cslam_drivers.framing import ParseError
+from cslam_drivers.laser.sick import (
+    ColaADecoder,
+    ColaBDecoder,
+    parse_cola_a,
+    parse_cola_b,
+    sick_capture_payloads,
+)
+from cslam_hil.messages import LaserScan, Message, Stamp
+
+STAMP = Stamp(host_mono_ns=5, host_utc_ns=6)
+
+# name, scans, points, start angle (deg, SICK convention), step (deg), scan rate (Hz)
+CAPTURES = [
+    ("20210302_lms111.pcapng.json", 175, 541, -45.0, 0.5, 50.0),
+    ("20210301_lms511.pcapng.json", 136, 1141, -5.0, 1 / 6, 25.0),
+    ("20210125-tim781s-scandata.pcapng.json", 140, 811, -45.0, 1 / 3, 15.0),
+]
+
+
+def _decode(decoder: ColaBDecoder | ColaADecoder, chunks: list[bytes]) -> list[LaserScan]:
+    out: list[Message] = []
+    for c in chunks:
+        out += decoder.feed(c, STAMP)
+    out += decoder.flush(STAMP)
+    assert all(isinstance(m, LaserScan) for m in out)
+    return out  # type: ignore[return-value]
+
+
+def _raw_dist1(telegram: bytes) -> list[int]:
+    """DIST1 values read straight from the bytes (an independent reading of the layout)."""
+    i = telegram.index(b"DIST1") + 5 + 4 + 4 + 4 + 2
+    (n,) = struct.unpack_from(">H", telegram, i)
+    return list(struct.unpack_from(f">{n}H", telegram, i + 2))
+
+
+@pytest.mark.parametrize(("name", "scans", "points", "start_deg", "step_deg", "hz"), CAPTURES)
+def test_cola_b_captures_point_counts_angles_and_ranges(
+    shared_data: Path,
+    name: str,
+    scans: int,
+    points: int,
+    start_deg: float,
+    step_deg: float,
+    hz: float,
+) -> None:
+    payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / name)]
+    dec = ColaBDecoder()
+    out = _decode(dec, payloads)
+    assert len(out) == scans
+    assert dec.stats.errors == 0
+    assert dec.stats.resyncs == 0
+    telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"]
+    assert len(telegrams) == scans
+    for scan, telegram in zip(out, telegrams, strict=True):
+        assert scan.ranges_m.shape == (points,)
+        assert math.degrees(scan.angle_start_rad) == pytest.approx(start_deg - 90.0)
+        assert math.degrees(scan.angle_increment_rad) == pytest.approx(step_deg, abs=1e-4)
+        raw = np.array(_raw_dist1(telegram))
+        expected = np.where(raw == 0, np.nan, raw / 1000.0)
+        np.testing.assert_allclose(scan.ranges_m, expected, rtol=1e-6)
+        assert scan.scan_period_ns == round(1e9 / hz)
+    # A static indoor scene: consecutive scans agree to a few centimetres (median).
+    diffs = [np.nanmedian(np.abs(a.ranges_m - b.ranges_m)) for a, b in itertools.pairwise(out)]
+    assert max(diffs) < 0.03
+    # Scan counters advance by one per scan; where one repeats, the capture holds the same
+    # telegram twice (a TCP retransmission), byte for byte.
+    for i in range(1, len(out)):
+        step = (out[i].scan_counter or 0) - (out[i - 1].scan_counter or 0)
+        assert step == 1 or (step == 0 and telegrams[i] == telegrams[i - 1])
+
+
+def _to_cola_a(telegram: bytes) -> bytes:
+    """Re-encode a binary LMDscandata telegram as CoLa-A tokens, field by field, from the
+    documented order (an encoder written independently of the decoder)."""
+    body = telegram[8:-1]
+    head = b"sSN LMDscandata "
+    p = len(head)
+    toks: list[str] = ["sSN", "LMDscandata"]
+
+    def take(fmt: str) -> int:
+        nonlocal p
+        (v,) = struct.unpack_from(">" + fmt, body, p)
+        p += struct.calcsize(">" + fmt)
+        return int(v)
+
+    for fmt in ("H", "H", "I", "B", "B", "H", "H", "I", "I", "B", "B", "B", "B", "H", "I", "I"):
+        toks.append(f"{take(fmt):X}")
+    encoders = take("H")
+    toks.append(f"{encoders:X}")
+    for width in ("H", "B"):
+        count = take("H")
+        toks.append(f"{count:X}")
+        for _ in range(count):
+            toks.append(body[p : p + 5].decode())
+            p += 5
+            toks.append(body[p : p + 4].hex().upper())  # scale float bits
+            toks.append(body[p + 4 : p + 8].hex().upper())  # offset float bits
+            p += 8
+            toks.append(f"{take('i') & 0xFFFFFFFF:X}")
+            toks.append(f"{take('H'):X}")
+            n = take("H")
+            toks.append(f"{n:X}")
+            toks += [f"{take(width):X}" for _ in range(n)]
+    for _ in range(3):  # position, name, comment: absent in these captures
+        flag = take("H")
+        assert flag == 0
+        toks.append("0")
+    if take("H"):
+        toks.append("1")
+        toks += [f"{take(fmt):X}" for fmt in ("H", "B", "B", "B", "B", "B", "I")]
+    else:
+        toks.append("0")
+    while p < len(body):
+        toks.append(f"{take('H'):X}")  # event flag
+    return b"\x02" + " ".join(toks).encode() + b"\x03"
+
+
+def test_cola_a_gives_the_same_scans_as_cola_b(shared_data: Path) -> None:
+    for name, *_ in CAPTURES:
+        payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / name)]
+        telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"][:20]
+        ascii_stream = b"".join(_to_cola_a(t) for t in telegrams)
+        binary = _decode(ColaBDecoder(), telegrams)
+        rng = random.Random(name)
+        chunks = []
+        pos = 0
+        while pos < len(ascii_stream):
+            step = rng.randint(1, 3000)
+            chunks.append(ascii_stream[pos : pos + step])
+            pos += step
+        ascii_scans = _decode(ColaADecoder(), chunks)
+        assert len(ascii_scans) == len(binary) == 20
+        for a, b in zip(ascii_scans, binary, strict=True):
+            assert a.device_ns == b.device_ns
+            assert a.ranges_m.tobytes() == b.ranges_m.tobytes()
+            assert a.angle_start_rad == b.angle_start_rad
+            assert a.angle_increment_rad == b.angle_increment_rad
+            assert a.scan_counter == b.scan_counter
+            assert a.sensor_time_us == b.sensor_time_us
+            if b.intensities is not None:
+                assert a.intensities is not None
+                assert a.intensities.tobytes() == b.intensities.tobytes()
+
+
+def test_lms1xx_documentation_style_cola_a_telegram() -> None:
+    # Hand-written after the LMS1xx telegram listing: 50 Hz, DIST1 with 5 points from -45
+    # degrees in 0.5 degree steps, no RSSI, no optional blocks.
+    text = (
+        "sRA LMDscandata 1 1 89A27F 0 0 343 347 27477BA9 2747813B 0 0 7 0 0 1388 168 0 1 "
+        "DIST1 3F800000 00000000 FFF92230 1388 5 0 3E8 7D0 FA0 1F4 0 0 0 0 0 0"
+    )
+    scan = parse_cola_a(b"\x02" + text.encode() + b"\x03", STAMP)
+    assert scan is not None
+    np.testing.assert_allclose(scan.ranges_m, [np.nan, 1.0, 2.0, 4.0, 0.5])
+    assert math.degrees(scan.angle_start_rad) == pytest.approx(-135.0)
+    assert math.degrees(scan.angle_increment_rad) == pytest.approx(0.5)
+    assert scan.scan_counter == 0x347
+    assert scan.scan_period_ns == 20_000_000
+
+
+def test_bad_checksum_is_counted_and_the_next_telegram_found(shared_data: Path) -> None:
+    payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / CAPTURES[0][0])]
+    telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"][:3]
+    broken = bytearray(telegrams[1])
+    broken[100] ^= 0x01
+    dec = ColaBDecoder()
+    out = _decode(dec, [telegrams[0], b"\x00\x02\x02", bytes(broken), telegrams[2]])
+    assert len(out) == 2
+    assert dec.stats.errors == 1
+    with pytest.raises(ParseError, match="checksum"):
+        parse_cola_b(bytes(broken), STAMP)
+    assert parse_cola_b(telegrams[0], STAMP) == out[0]
