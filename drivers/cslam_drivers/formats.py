@@ -39,6 +39,7 @@ def _register_builtin() -> None:
     from cslam_drivers.fog.protocol import KvhDecoder
     from cslam_drivers.gps.protocol import NmeaDecoder
     from cslam_drivers.laser.sick import ColaADecoder, ColaBDecoder
+    from cslam_drivers.laser.velodyne import VelodyneDecoder
 
     register("nmea", NmeaDecoder)
     register("pd0", Pd0Decoder)
@@ -47,6 +48,7 @@ def _register_builtin() -> None:
     register("kvh", KvhDecoder)
     register("cola-a", ColaADecoder)
     register("cola-b", ColaBDecoder)
+    register("velodyne", VelodyneDecoder)
 
 
 _register_builtin()

@@ -1,0 +1,156 @@
+"""Velodyne packets from the shared pcaps: points, rings, timing, revolutions, 2D slice."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cslam_drivers.captures import pcap_udp_payloads
+from cslam_drivers.framing import ParseError
+from cslam_drivers.laser.velodyne import (
+    DATA_PORT,
+    POSITION_PORT,
+    VelodyneDecoder,
+    horizontal_scan,
+    parse_velodyne,
+)
+from cslam_hil.messages import LaserScan, Message, PointCloud, Stamp
+
+STAMP = Stamp(host_mono_ns=9, host_utc_ns=10)
+VLP16_ELEVATIONS = (-15, 1, -13, 3, -11, 5, -9, 7, -7, 9, -5, 11, -3, 13, -1, 15)
+
+
+def _datagrams(shared: Path, name: str) -> list[bytes]:
+    return [d.payload for d in pcap_udp_payloads(shared / "velodyne_pcap" / name)]
+
+
+def test_pcap_reader_finds_data_and_position_packets(shared_data: Path) -> None:
+    grams = pcap_udp_payloads(shared_data / "velodyne_pcap" / "velodyne_vlp16.pcap")
+    assert sum(g.dst_port == DATA_PORT for g in grams) == 84
+    assert sum(g.dst_port == POSITION_PORT for g in grams) == 16
+    assert {len(g.payload) for g in grams if g.dst_port == DATA_PORT} == {1206}
+    assert {len(g.payload) for g in grams if g.dst_port == POSITION_PORT} == {512}
+    assert all(b.time_ns >= a.time_ns for a, b in itertools.pairwise(grams))
+    with pytest.raises(ValueError, match="pcap"):
+        pcap_udp_payloads(shared_data / "velodyne_pcap" / "SOURCE.txt")
+
+
+@pytest.mark.parametrize("name", ["velodyne_vlp16.pcap", "velodyne_vlp16_example.pcap"])
+def test_packet_period_is_vlp16_firing_timing(shared_data: Path, name: str) -> None:
+    # 12 blocks x 2 firings x 55.296 µs = 1327.1 µs per packet for a VLP-16 (an HDL-32E
+    # would take 12 x 46.08 = 553 µs): both files are VLP-16 data, whatever byte 1205 says.
+    data = [p for p in _datagrams(shared_data, name) if len(p) == 1206]
+    stamps = [struct.unpack_from("<I", p, 1200)[0] for p in data]
+    steps = np.diff(stamps)
+    assert np.all(np.abs(steps - 1327.1) <= 1.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "product_model", "positions"),
+    [("velodyne_vlp16.pcap", "HDL-32E", 16), ("velodyne_vlp16_example.pcap", "VLP-16", 0)],
+)
+def test_pcaps_decode_without_errors_and_the_same_whatever_the_chunking(
+    shared_data: Path, name: str, product_model: str, positions: int
+) -> None:
+    grams = _datagrams(shared_data, name)
+    dec = VelodyneDecoder()
+    whole: list[Message] = []
+    for g in grams:
+        whole += dec.feed(g, STAMP)
+    whole += dec.flush(STAMP)
+    assert dec.stats.frames == 84
+    assert dec.stats.errors == 0
+    assert dec.stats.resyncs == 0
+    assert dec.position_packets == positions
+    assert all(isinstance(m, PointCloud) and m.model == product_model for m in whole)
+    stream = b"".join(grams)
+    rng = random.Random(name)
+    chunked = VelodyneDecoder()
+    out: list[Message] = []
+    pos = 0
+    while pos < len(stream):
+        step = rng.randint(1, 3000)
+        out += chunked.feed(stream[pos : pos + step], STAMP)
+        pos += step
+    out += chunked.flush(STAMP)
+    assert out == whole
+    assert chunked.stats == dec.stats
+
+
+def test_points_follow_the_manual_geometry(shared_data: Path) -> None:
+    packet = next(p for p in _datagrams(shared_data, "velodyne_vlp16_example.pcap"))
+    cloud = parse_velodyne(packet, STAMP)
+    assert cloud.model == "VLP-16"
+    # Every point sits on its laser's elevation cone.
+    elev = np.degrees(np.arctan2(cloud.z_m, np.hypot(cloud.x_m, cloud.y_m)))
+    ring_elev = np.array(sorted(VLP16_ELEVATIONS), dtype=np.float64)[cloud.ring]
+    np.testing.assert_allclose(elev, ring_elev, atol=1e-3)
+    # Block 0, laser 0 by hand: distance in 2 mm units, azimuth in 0.01 degree clockwise
+    # from forward, elevation -15 degrees.
+    (az_raw,) = struct.unpack_from("<H", packet, 2)
+    (d_raw,) = struct.unpack_from("<H", packet, 4)
+    assert d_raw > 0
+    r = d_raw * 0.002
+    alpha = math.radians(az_raw / 100.0)
+    omega = math.radians(-15.0)
+    expected = (r * math.cos(omega) * math.cos(alpha), -r * math.cos(omega) * math.sin(alpha))
+    assert (float(cloud.x_m[0]), float(cloud.y_m[0])) == pytest.approx(expected, abs=1e-5)
+    assert float(cloud.z_m[0]) == pytest.approx(r * math.sin(omega), abs=1e-5)
+    assert int(cloud.time_offset_ns[0]) == 0
+    assert cloud.sensor_time_us == struct.unpack_from("<I", packet, 1200)[0]
+    # Returns with distance 0 are dropped: the count is the non-zero distances.
+    dists = np.frombuffer(packet, np.uint8, 1200).reshape(12, 100)[:, 4:]
+    raw = dists.reshape(12, 32, 3)[:, :, :2].copy().view("<u2")[..., 0]
+    assert len(cloud) == int(np.count_nonzero(raw))
+
+
+def test_revolutions_and_horizontal_slice(shared_data: Path) -> None:
+    grams = _datagrams(shared_data, "velodyne_vlp16_example.pcap")
+    dec = VelodyneDecoder(per_revolution=True, slice_scan=True)
+    out: list[Message] = []
+    for g in grams:
+        out += dec.feed(g, STAMP)
+    out += dec.flush(STAMP)
+    # 84 packets x 12 blocks x 0.4 degrees = 403 degrees from 234 degrees: the turn boundary
+    # (azimuth 0, straight ahead) falls inside a packet, which is split there.
+    clouds = [m for m in out if isinstance(m, PointCloud)]
+    scans = [m for m in out if isinstance(m, LaserScan)]
+    assert len(clouds) == len(scans) == 2
+    first, second = (np.degrees(-c.azimuth_rad.astype(np.float64)) % 360.0 for c in clouds)
+    assert first.min() > 233.5
+    assert first.max() < 360.0
+    assert second.min() < 0.5
+    assert second.max() < 278.0
+    assert len(clouds[0]) + len(clouds[1]) == 31630
+    turn = clouds[1]
+    assert np.all(np.diff(turn.time_offset_ns[turn.ring == 0]) > 0)
+    scan = scans[1]
+    assert scan.ranges_m.shape == (1800,)
+    # Each bin holds the nearest horizontal range of the -1 degree ring's points in it.
+    ring = sorted(VLP16_ELEVATIONS).index(-1)
+    sel = turn.ring == ring
+    x = turn.x_m[sel].astype(np.float64)
+    y = turn.y_m[sel].astype(np.float64)
+    bins = np.floor((np.arctan2(y, x) + math.pi) / scan.angle_increment_rad).astype(int) % 1800
+    for b in np.unique(bins)[::50]:
+        assert scan.ranges_m[b] == pytest.approx(np.hypot(x, y)[bins == b].min(), rel=1e-6)
+    assert np.count_nonzero(np.isfinite(scan.ranges_m)) == len(np.unique(bins))
+    assert horizontal_scan(turn) == scan
+
+
+def test_model_override_and_bad_packets(shared_data: Path) -> None:
+    packet = next(p for p in _datagrams(shared_data, "velodyne_vlp16.pcap") if len(p) == 1206)
+    assert parse_velodyne(packet, STAMP).model == "HDL-32E"
+    assert parse_velodyne(packet, STAMP, "VLP-16").model == "VLP-16"
+    with pytest.raises(ParseError, match="FF EE"):
+        parse_velodyne(packet[:100] + b"\x00" + packet[101:], STAMP)
+    with pytest.raises(ParseError, match="1206"):
+        parse_velodyne(packet[:-1], STAMP)
+    with pytest.raises(ValueError, match="model"):
+        VelodyneDecoder(model="VLP-32")
