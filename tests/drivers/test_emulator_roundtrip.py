@@ -123,8 +123,8 @@ CASES: list[tuple[str, str, int | None]] = [
     ("pd6", "repo:tests/data/dvl/pd6_pathfinder.txt", None),
     ("waterlinked", "repo:tests/data/dvl/waterlinked_a50.jsonl", None),
     ("kvh", "shared:kvh_fog_1750/kvh_direct_imu_delta.log", 1500),
-    ("cola-a", "repo:tests/data/laser/cola_a_lms1xx.txt", None),
-    ("cola-b", "shared:sick_cola/20210302_lms111.pcapng.json", 40),
+    ("cola-a", "cola-a-from:sick_cola/20210302_lms111.pcapng.json", None),
+    ("cola-b", "shared:sick_cola/20210302_lms111.pcapng.json", 120),
     ("velodyne", "shared:velodyne_pcap/velodyne_vlp16_example.pcap", None),
     ("tlog", "shared:mavlink/ardusub/small.tlog", 4000),
 ]
@@ -134,11 +134,23 @@ def case_capture(fmt: str, where: str, keep: int | None, shared: Callable[[], Pa
     if fmt not in formats.DECODERS:
         pytest.skip(f"no decoder registered for {fmt!r} yet")
     root, rel = where.split(":", 1)
+    if root == "cola-a-from":
+        return cola_a_capture(shared() / rel)
     path = (shared() if root == "shared" else REPO) / rel
     if not path.is_file():
         pytest.skip(f"{path} not present")
     capture = load_capture(fmt, path)
     return capture if keep is None else head(capture, keep)
+
+
+def cola_a_capture(cola_b_json: Path) -> Capture:
+    """Scans of a real CoLa-B session re-encoded as CoLa-A telegrams (with the CoLa-A encoder
+    of the SICK tests), as an untimed stream."""
+    from test_sick import _to_cola_a  # the parsers' independent encoder
+
+    telegrams = [c.data for c in load_capture("cola-b", cola_b_json)]
+    scans = [t for t in telegrams if t[8:24] == b"sSN LMDscandata "][:30]
+    return Capture.from_bytes(b"".join(_to_cola_a(t) for t in scans), split_after=b"\x03")
 
 
 @pytest.fixture
