@@ -33,7 +33,7 @@ from cslam_drivers.transport import (
     UdpEmulator,
     UdpReceiver,
 )
-from cslam_hil.cli.decode import message_json
+from cslam_hil.cli.jsonl import message_json
 from cslam_hil.messages import Message, Stamp
 
 TIMEOUT_S = 30.0

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import binascii
 import importlib
+import operator
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, cast
 
 from cslam_drivers.framing import DecoderStats
 
@@ -91,6 +93,7 @@ class MavlinkFramer:
         self.stats = DecoderStats()
         self._buf = bytearray()
         self._skipping = False  # inside a run of discarded bytes
+        self._plans: dict[int, _Plan] = {}
 
     def _skip(self, n: int) -> None:
         if n <= 0:
@@ -179,7 +182,7 @@ class MavlinkFramer:
             self._reject("crc")
             return None
         try:
-            message = self._unpack(cls, raw, header, length, crc, signed)
+            message = self._unpack(cls, raw, header, length, crc)
         except (struct.error, TypeError, ValueError):
             self._reject("payload")
             return None
@@ -198,40 +201,76 @@ class MavlinkFramer:
         )
         return MavlinkFrame(version, seq, sysid, compid, msg_id, signed, message, raw)
 
-    @staticmethod
-    def _unpack(cls: Any, raw: bytes, header: int, length: int, crc: int, signed: bool) -> Any:
-        unpacker: struct.Struct = cls.unpacker
+    def _plan(self, cls: Any) -> _Plan:
+        plan = self._plans.get(cls.id)
+        if plan is None:
+            plan = self._plans[cls.id] = _Plan.of(cls)
+        return plan
+
+    def _unpack(self, cls: Any, raw: bytes, header: int, length: int, crc: int) -> Any:
+        plan = self._plan(cls)
         payload = raw[header : header + length]
-        if len(payload) < unpacker.size:
+        if length < plan.size:
             # MAVLink 2 senders drop trailing zero bytes; receivers put them back.
-            payload = payload + bytes(unpacker.size - len(payload))
-        t = unpacker.unpack(payload[: unpacker.size])
-        orders: list[int] = cls.orders
-        lengths: list[int] = cls.lengths
-        values: list[Any]
-        if sum(lengths) == len(lengths):
-            values = [t[orders[k]] for k in range(len(orders))]
-        else:
-            # Arrays occupy several struct items; wire order is by type size, so each
-            # field's first item is at the sum of the lengths before it in wire order.
-            starts = [0] * len(lengths)
-            acc = 0
-            for k, n in enumerate(lengths):
-                starts[k] = acc
-                acc += n
-            values = []
-            for order in orders:
-                n = lengths[order]
-                first = t[starts[order]]
-                values.append(
-                    first
-                    if n == 1 or isinstance(first, bytes)
-                    else list(t[starts[order] : starts[order] + n])
-                )
-        values = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values]
+            payload = payload + bytes(plan.size - length)
+        elif length > plan.size:
+            payload = payload[: plan.size]
+        t = plan.unpacker.unpack(payload)
+        values = list(plan.pick(t))
+        for k in plan.strings:
+            values[k] = values[k].rstrip(b"\x00")
         message = cls(*values)
         message._signed = False  # signatures are checked by the link layer, which has the key
         message._msgbuf = bytearray(raw)
         message._payload = raw[header : header + length]
         message._crc = crc
         return message
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """How to turn one message type's unpacked wire tuple into its constructor arguments.
+
+    Wire order sorts fields by type size; ``orders[k]`` is the wire position of the k-th
+    field in XML order and ``lengths`` the struct items each wire field takes (arrays take
+    several), as pymavlink's generator wrote them into the class.
+    """
+
+    unpacker: struct.Struct
+    size: int
+    pick: Callable[[tuple[Any, ...]], Sequence[Any]]
+    strings: tuple[int, ...]  # argument positions holding char arrays
+
+    @staticmethod
+    def of(cls: Any) -> _Plan:
+        unpacker: struct.Struct = cls.unpacker
+        orders: list[int] = cls.orders
+        lengths: list[int] = cls.lengths
+        starts = [0] * len(lengths)
+        acc = 0
+        for k, n in enumerate(lengths):
+            starts[k] = acc
+            acc += n
+        types: list[str] = cls.fieldtypes
+        array_lengths: list[int] = cls.array_lengths
+        strings = tuple(
+            k
+            for k, (ftype, alen) in enumerate(zip(types, array_lengths, strict=True))
+            if ftype == "char" and alen > 0
+        )
+        spans: list[tuple[int, int]] = []
+        for k, order in enumerate(orders):
+            n = lengths[order]
+            # A char array is one struct item ("50s"); a numeric array is n items.
+            is_string = k in strings
+            spans.append((starts[order], 1 if is_string or n == 1 else n))
+        pick: Callable[[tuple[Any, ...]], Sequence[Any]]
+        if all(n == 1 for _, n in spans):
+            getter = operator.itemgetter(*[i for i, _ in spans])
+            if len(spans) == 1:
+                pick = lambda t: (getter(t),)  # noqa: E731 (itemgetter of one gives a scalar)
+            else:
+                pick = cast(Callable[[tuple[Any, ...]], Sequence[Any]], getter)
+        else:
+            pick = lambda t: [t[i] if n == 1 else list(t[i : i + n]) for i, n in spans]  # noqa: E731
+        return _Plan(unpacker, unpacker.size, pick, strings)
