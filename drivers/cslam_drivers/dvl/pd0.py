@@ -427,10 +427,18 @@ class Pd0Decoder:
         return out
 
     def flush(self, stamp: Stamp) -> list[Message]:
-        """Drop what is left (a cut final ensemble): counted as skipped bytes."""
-        if self._buf:
-            if len(self._buf) >= 2 and self._buf[0] == 0x7F and self._buf[1] == 0x7F:
-                self.stats.count_error("truncated ensemble")
-            self._skip(len(self._buf))
-            self._buf.clear()
-        return []
+        """End of stream. An unfinished candidate header may be a false one (its length
+        field was data) with intact ensembles behind it: search past it before dropping the
+        rest. A cut final ensemble is one "truncated ensemble" error."""
+        out: list[Message] = []
+        candidate = self._buf[:2] == b"\x7f\x7f"
+        found = False
+        while self._buf:
+            self._skip(1)
+            del self._buf[:1]
+            got = self.feed(b"", stamp)
+            found = found or bool(got)
+            out += got
+        if candidate and not found:
+            self.stats.count_error("truncated ensemble")
+        return out

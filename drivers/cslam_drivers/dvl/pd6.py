@@ -240,7 +240,7 @@ class Pd6Decoder:
             self._garbage = False
             self._skip(len(line))
             return
-        colon = line.find(b":")
+        colon = line.rfind(b":")  # a PD6 line has one ':', at its start
         if colon != 0:
             # Bytes before a line start are garbage; the line from its ':' is still read.
             self._skip(len(line) if colon < 0 else colon)

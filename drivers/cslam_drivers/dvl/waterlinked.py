@@ -160,23 +160,30 @@ class WaterLinkedDecoder:
         if not text:
             return
         brace = text.find(b"{")
-        if brace != 0:
-            # Bytes before an object start (a connection joined mid-line): skipped.
+        if brace < 0:
             self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(text) if brace < 0 else brace
-            if brace < 0:
-                return
-            text = text[brace:]
-        try:
-            msg = parse_waterlinked(text, stamp)
-        except ParseError as e:
-            self.stats.count_error(str(e))
+            self.stats.skipped_bytes += len(text)
             return
-        if msg is None:
-            self.ignored += 1
+        first_error = ""
+        while brace >= 0:
+            # A line joined mid-object (or after garbage) is read from the first '{' that
+            # starts a valid report.
+            try:
+                msg = parse_waterlinked(text[brace:], stamp)
+            except ParseError as e:
+                first_error = first_error or str(e)
+                brace = text.find(b"{", brace + 1)
+                continue
+            if brace:
+                self.stats.resyncs += 1
+                self.stats.skipped_bytes += brace
+            if msg is None:
+                self.ignored += 1
+            else:
+                self.stats.frames += 1
+                out.append(msg)
             return
-        self.stats.frames += 1
-        out.append(msg)
+        self.stats.count_error(first_error)
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         self.stats.bytes_in += len(data)

@@ -799,6 +799,11 @@ class NmeaDecoder:
         if garbage:
             self.stats.skipped_bytes += n
 
+    def _skip_between(self, seg: bytes) -> None:
+        # Line ends between sentences are not garbage; only the other bytes count.
+        ends = seg.count(b"\r") + seg.count(b"\n")
+        self._skip(len(seg) - ends, ends < len(seg))
+
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         self.stats.bytes_in += len(data)
         buf = self._buf + data if self._buf else data
@@ -818,11 +823,11 @@ class NmeaDecoder:
                 continue
             start = _find_start(buf, pos)
             if start < 0:
-                self._skip(n - pos, bool(buf[pos:].strip(b"\r\n")))
+                self._skip_between(buf[pos:])
                 pos = n
                 break
             if start > pos:
-                self._skip(start - pos, bool(buf[pos:start].strip(b"\r\n")))
+                self._skip_between(buf[pos:start])
                 pos = start
             end = _find_end(buf, pos + 1)
             nxt = _find_start(buf, pos + 1, end if end >= 0 else n)

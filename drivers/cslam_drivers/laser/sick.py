@@ -363,6 +363,16 @@ class ColaBDecoder(_SickDecoder):
     """CoLa-B stream decoder: start sequence, length, XOR checksum; resync on the next
     ``02 02 02 02`` after a bad telegram."""
 
+    def flush(self, stamp: Stamp) -> list[Message]:
+        """End of stream: an unfinished candidate may be a false start (its length was
+        data) with intact telegrams behind it; search past it before dropping the rest."""
+        out: list[Message] = []
+        while self._buf:
+            self._skip(1)
+            del self._buf[:1]
+            out += self.feed(b"", stamp)
+        return out
+
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         self.stats.bytes_in += len(data)
         buf = self._buf

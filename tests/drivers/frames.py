@@ -1,0 +1,282 @@
+"""Valid frames of every protocol, built from the documented layouts, for property tests and
+the fuzz target. Each builder takes plain values so hypothesis (or a seeded RNG) can draw
+them; none of this is decoder code."""
+
+from __future__ import annotations
+
+import json
+import random
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from cslam_drivers.dvl.pd0 import Pd0Decoder, parse_pd0, pd0_checksum
+from cslam_drivers.dvl.pd6 import Pd6Decoder, parse_pd6_line
+from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder, parse_waterlinked
+from cslam_drivers.fog.protocol import KvhDecoder, encode_kvh, parse_kvh
+from cslam_drivers.framing import StreamDecoder
+from cslam_drivers.gps.protocol import NmeaDecoder, parse_nmea
+from cslam_drivers.laser.sick import ColaADecoder, ColaBDecoder, parse_cola_a, parse_cola_b
+from cslam_drivers.laser.velodyne import VelodyneDecoder, parse_velodyne
+from cslam_hil.messages import Stamp
+
+STAMP = Stamp(host_mono_ns=11, host_utc_ns=12)
+
+
+def nmea(body: str) -> bytes:
+    x = 0
+    for c in body.encode():
+        x ^= c
+    return f"${body}*{x:02X}\r\n".encode()
+
+
+def nmea_sentence(rng: random.Random) -> bytes:
+    talker = rng.choice(["GP", "GN", "GL", "HE", "IN"])
+    hh, mm, ss = rng.randrange(24), rng.randrange(60), rng.randrange(60)
+    t = f"{hh:02d}{mm:02d}{ss:02d}.{rng.randrange(100):02d}"
+    lat = f"{rng.randrange(90):02d}{rng.uniform(0, 59.999):07.4f}"
+    lon = f"{rng.randrange(180):03d}{rng.uniform(0, 59.999):07.4f}"
+    ns, ew = rng.choice("NS"), rng.choice("EW")
+    kind = rng.choice(["GGA", "RMC", "VTG", "VTGold", "HDT", "ROT", "GSA", "GST", "ZDA", "PASHR"])
+    if kind == "GGA":
+        body = (
+            f"{talker}GGA,{t},{lat},{ns},{lon},{ew},{rng.randrange(9)},{rng.randrange(13):02d},"
+            f"{rng.uniform(0.5, 9):.1f},{rng.uniform(-50, 500):.1f},M,"
+            f"{rng.uniform(-40, 40):.1f},M,,"
+        )
+    elif kind == "RMC":
+        body = (
+            f"{talker}RMC,{t},{rng.choice('AV')},{lat},{ns},{lon},{ew},{rng.uniform(0, 30):.2f},"
+            f"{rng.uniform(0, 359.9):.1f},{rng.randrange(1, 29):02d}{rng.randrange(1, 13):02d}"
+            f"{rng.randrange(100):02d},,,{rng.choice('ADEN')}"
+        )
+    elif kind == "VTG":
+        body = f"{talker}VTG,{rng.uniform(0, 359):.1f},T,,M,{rng.uniform(0, 20):.2f},N,,K,A"
+    elif kind == "VTGold":
+        body = f"{talker}VTG,{rng.uniform(0, 359):.1f},,{rng.uniform(0, 20):.2f},"
+    elif kind == "HDT":
+        body = f"{talker}HDT,{rng.uniform(0, 359.99):.2f},T"
+    elif kind == "ROT":
+        body = f"{talker}ROT,{rng.uniform(-300, 300):.1f},{rng.choice('AV')}"
+    elif kind == "GSA":
+        prns = ",".join(str(rng.randrange(1, 33)) if i < 5 else "" for i in range(12))
+        body = f"{talker}GSA,A,{rng.randrange(1, 4)},{prns},2.1,1.1,1.8"
+    elif kind == "GST":
+        vals = ",".join(f"{rng.uniform(0, 20):.1f}" for _ in range(7))
+        body = f"{talker}GST,{t},{vals}"
+    elif kind == "ZDA":
+        body = f"{talker}ZDA,{t},{rng.randrange(1, 29):02d},{rng.randrange(1, 13):02d},2024,00,00"
+    else:
+        body = (
+            f"PASHR,{t},{rng.uniform(0, 359):.2f},T,{rng.uniform(-30, 30):+.2f},"
+            f"{rng.uniform(-30, 30):+.2f},{rng.uniform(-2, 2):+.2f},0.010,0.010,0.020,1,1"
+        )
+    return nmea(body)
+
+
+def pd0_ensemble(rng: random.Random) -> bytes:
+    cells, beams = rng.randint(1, 20), 4
+    fixed = bytearray(rng.choice([58, 59]))
+    fixed[0:2] = b"\x00\x00"
+    fixed[2], fixed[3] = rng.randrange(60), rng.randrange(60)
+    fixed[4], fixed[5] = rng.randrange(256), rng.randrange(256)
+    fixed[8], fixed[9] = beams, cells
+    fixed[25] = rng.randrange(32)
+    variable = bytearray(rng.choice([60, 65]))
+    variable[0:2] = b"\x80\x00"
+    variable[2:4] = rng.randrange(65536).to_bytes(2, "little")
+    variable[4:11] = bytes([rng.randrange(100), rng.randint(1, 12), rng.randint(1, 28)])
+    variable[4:11] += bytes([rng.randrange(24), rng.randrange(60), rng.randrange(60)])
+    variable[10] = rng.randrange(100)
+    blocks = [bytes(fixed), bytes(variable)]
+    vel = struct.pack(
+        f"<H{cells * beams}h", 0x0100, *(rng.randint(-5000, 5000) for _ in range(cells * beams))
+    )
+    blocks.append(vel)
+    for bid in (0x0200, 0x0300, 0x0400):
+        blocks.append(
+            struct.pack("<H", bid) + bytes(rng.randrange(256) for _ in range(cells * beams))
+        )
+    if rng.random() < 0.7:
+        bt = bytearray(rng.choice([81, 85]))
+        bt[0:2] = b"\x00\x06"
+        for i in range(4):
+            bt[16 + 2 * i : 18 + 2 * i] = rng.randrange(65536).to_bytes(2, "little")
+            v = rng.choice([-32768, rng.randint(-3000, 3000)])
+            bt[24 + 2 * i : 26 + 2 * i] = v.to_bytes(2, "little", signed=True)
+        blocks.append(bytes(bt))
+    n = len(blocks)
+    offsets = []
+    pos = 6 + 2 * n
+    for b in blocks:
+        offsets.append(pos)
+        pos += len(b)
+    body = b"\x7f\x7f" + pos.to_bytes(2, "little") + b"\x00" + bytes([n])
+    body += b"".join(o.to_bytes(2, "little") for o in offsets) + b"".join(blocks)
+    return body + pd0_checksum(body, len(body)).to_bytes(2, "little")
+
+
+def pd6_burst(rng: random.Random) -> bytes:
+    def v(width: int) -> str:
+        return f"{rng.randint(-9999, 9999):+{width}d}"
+
+    good = rng.choice("AV")
+    lines = [
+        f":SA,{rng.uniform(-20, 20):+06.2f},{rng.uniform(-20, 20):+06.2f},"
+        f"{rng.uniform(0, 359):06.2f}",
+        f":TS,{rng.randrange(100):02d}{rng.randint(1, 12):02d}{rng.randint(1, 28):02d}"
+        f"{rng.randrange(24):02d}{rng.randrange(60):02d}{rng.randrange(60):02d}{rng.randrange(100):02d},"
+        f"35.0,{rng.uniform(-2, 30):+05.1f},{rng.uniform(0, 100):6.1f},1500.0,  0",
+        f":BI,{v(6)},{v(6)},{v(6)},{v(6)},{good}",
+        f":BS,{v(6)},{v(6)},{v(6)},{good}",
+        f":BE,{v(6)},{v(6)},{v(6)},{good}",
+        f":BD,{rng.uniform(-99, 99):+13.2f},{rng.uniform(-99, 99):+13.2f},"
+        f"{rng.uniform(-9, 9):+13.2f},{rng.uniform(0, 99):7.2f},{rng.uniform(0, 9):6.2f}",
+    ]
+    return "".join(line + "\r\n" for line in lines).encode()
+
+
+def waterlinked_line(rng: random.Random) -> bytes:
+    if rng.random() < 0.3:
+        obj: dict[str, object] = {
+            "ts": rng.uniform(1.7e9, 1.8e9),
+            "x": rng.uniform(-50, 50),
+            "y": rng.uniform(-50, 50),
+            "z": rng.uniform(0, 50),
+            "std": rng.uniform(0, 2),
+            "roll": rng.uniform(-10, 10),
+            "pitch": rng.uniform(-10, 10),
+            "yaw": rng.uniform(0, 360),
+            "type": "position_local",
+            "status": 0,
+            "format": "json_v3.1",
+        }
+    else:
+        valid = rng.random() < 0.8
+        obj = {
+            "time": rng.uniform(50, 200),
+            "vx": rng.uniform(-2, 2),
+            "vy": rng.uniform(-2, 2),
+            "vz": rng.uniform(-1, 1),
+            "fom": rng.uniform(0, 0.1),
+            "covariance": [[rng.uniform(0, 1e-4) for _ in range(3)] for _ in range(3)],
+            "altitude": rng.uniform(0.1, 50) if valid else -1.0,
+            "transducers": [
+                {
+                    "id": i,
+                    "velocity": rng.uniform(-1, 1),
+                    "distance": rng.uniform(0.1, 60) if valid else -1.0,
+                    "rssi": -30.0,
+                    "nsd": -88.0,
+                    "beam_valid": valid,
+                }
+                for i in range(4)
+            ],
+            "velocity_valid": valid,
+            "status": 0,
+            "time_of_validity": rng.randrange(1_700_000_000_000_000, 1_800_000_000_000_000),
+            "time_of_transmission": rng.randrange(1_700_000_000_000_000, 1_800_000_000_000_000),
+            "format": "json_v3.1",
+            "type": "velocity",
+        }
+    return json.dumps(obj).encode() + b"\n"
+
+
+def kvh_frame(rng: random.Random) -> bytes:
+    rot = (rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01))
+    acc = (rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-2, 2))
+    return encode_kvh(
+        rot, acc, rng.choice([0x77, 0x07, 0x70, 0x00]), rng.randrange(128), rng.randint(-40, 80)
+    )
+
+
+def scan_payload(rng: random.Random) -> tuple[bytes, bytes]:
+    """An LMDscandata scan as (CoLa-B payload, CoLa-A payload) with the same content."""
+    n = rng.randint(1, 60)
+    start = rng.randint(-450000, 0)
+    step = rng.choice([1667, 2500, 3333, 5000])
+    dist = [rng.choice([0, rng.randint(1, 20000)]) for _ in range(n)]
+    rssi = [rng.randrange(256) for _ in range(n)]
+    with_rssi = rng.random() < 0.5
+    header = [("H", 1), ("H", 1), ("I", rng.randrange(1 << 32)), ("B", 0), ("B", 0)]
+    header += [("H", rng.randrange(65536)), ("H", rng.randrange(65536))]
+    header += [("I", rng.randrange(1 << 32)), ("I", rng.randrange(1 << 32))]
+    header += [("B", 0), ("B", 0), ("B", 0), ("B", 0), ("H", 0)]
+    header += [("I", rng.choice([1500, 2500, 5000])), ("I", 360), ("H", 0)]
+    binary = b"sSN LMDscandata "
+    toks = ["sSN", "LMDscandata"]
+    for fmt, val in header:
+        binary += struct.pack(">" + fmt, val)
+        toks.append(f"{val:X}")
+
+    def channel(name: str, values: list[int], width: str) -> None:
+        nonlocal binary
+        binary += name.encode() + struct.pack(">ffiHH", 1.0, 0.0, start, step, n)
+        binary += struct.pack(f">{n}{width}", *values)
+        toks.extend(
+            [name, "3F800000", "00000000", f"{start & 0xFFFFFFFF:X}", f"{step:X}", f"{n:X}"]
+        )
+        toks.extend(f"{x:X}" for x in values)
+
+    binary += struct.pack(">H", 1)
+    toks.append("1")
+    channel("DIST1", dist, "H")
+    binary += struct.pack(">H", 1 if with_rssi else 0)
+    toks.append("1" if with_rssi else "0")
+    if with_rssi:
+        channel("RSSI1", rssi, "B")
+    binary += struct.pack(">HHHHH", 0, 0, 0, 0, 0)
+    toks.extend(["0"] * 5)
+    return binary, " ".join(toks).encode()
+
+
+def cola_b(rng: random.Random) -> bytes:
+    payload = scan_payload(rng)[0]
+    x = 0
+    for c in payload:
+        x ^= c
+    return b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big") + payload + bytes([x])
+
+
+def cola_a(rng: random.Random) -> bytes:
+    return b"\x02" + scan_payload(rng)[1] + b"\x03"
+
+
+def velodyne_packet(rng: random.Random) -> bytes:
+    az = rng.randrange(36000)
+    out = bytearray()
+    for _ in range(12):
+        out += b"\xff\xee" + az.to_bytes(2, "little")
+        for _ in range(32):
+            out += rng.choice([0, rng.randint(1, 60000)]).to_bytes(2, "little") + bytes(
+                [rng.randrange(256)]
+            )
+        az = (az + 40) % 36000
+    out += rng.randrange(3_600_000_000).to_bytes(4, "little") + bytes(
+        [0x37, rng.choice([0x22, 0x21])]
+    )
+    return bytes(out)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One protocol: its frame builder, pure parser and stream decoder."""
+
+    name: str
+    frame: Callable[[random.Random], bytes]
+    parse: Callable[[bytes], object]
+    decoder: Callable[[], StreamDecoder]
+
+
+PROTOCOLS = [
+    Protocol("nmea", nmea_sentence, lambda b: parse_nmea(b, STAMP), NmeaDecoder),
+    Protocol("pd0", pd0_ensemble, lambda b: parse_pd0(b, STAMP), Pd0Decoder),
+    Protocol("pd6", pd6_burst, lambda b: [parse_pd6_line(x) for x in b.splitlines()], Pd6Decoder),
+    Protocol(
+        "waterlinked", waterlinked_line, lambda b: parse_waterlinked(b, STAMP), WaterLinkedDecoder
+    ),
+    Protocol("kvh", kvh_frame, lambda b: parse_kvh(b, STAMP), KvhDecoder),
+    Protocol("cola-b", cola_b, lambda b: parse_cola_b(b, STAMP), ColaBDecoder),
+    Protocol("cola-a", cola_a, lambda b: parse_cola_a(b, STAMP), ColaADecoder),
+    Protocol("velodyne", velodyne_packet, lambda b: parse_velodyne(b, STAMP), VelodyneDecoder),
+]
