@@ -18,6 +18,7 @@ from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.gps.protocol import NmeaDecoder, parse_nmea
 from cslam_drivers.laser.sick import ColaADecoder, ColaBDecoder, parse_cola_a, parse_cola_b
 from cslam_drivers.laser.velodyne import VelodyneDecoder, parse_velodyne
+from cslam_drivers.mavlink import MavlinkDecoder, parse_mavlink
 from cslam_hil.messages import Stamp
 
 STAMP = Stamp(host_mono_ns=11, host_utc_ns=12)
@@ -258,6 +259,46 @@ def velodyne_packet(rng: random.Random) -> bytes:
     return bytes(out)
 
 
+def mavlink_frame(rng: random.Random) -> bytes:
+    """A MAVLink frame of a mapped message (v1 or v2), packed by pymavlink's generated code."""
+    from pymavlink.dialects.v20 import ardupilotmega as apm
+
+    mav = apm.MAVLink(None, srcSystem=rng.randint(1, 255), srcComponent=rng.randint(0, 255))
+    mav.seq = rng.randrange(256)
+    kind = rng.randrange(3)
+    msg: object
+    if kind == 0:
+        msg = apm.MAVLink_attitude_message(
+            rng.randrange(1 << 32), *(rng.uniform(-3.2, 3.2) for _ in range(6))
+        )
+    elif kind == 1:
+        msg = apm.MAVLink_gps_raw_int_message(
+            rng.randrange(1 << 62),
+            rng.randrange(9),
+            rng.randint(-900_000_000, 900_000_000),
+            rng.randint(-1_800_000_000, 1_800_000_000),
+            rng.randint(-1000, 100_000),
+            rng.randrange(1 << 16),
+            rng.randrange(1 << 16),
+            rng.randrange(1 << 16),
+            rng.randrange(36_000),
+            rng.randrange(256),
+        )
+    else:
+        msg = apm.MAVLink_global_position_int_message(
+            rng.randrange(1 << 32),
+            rng.randint(-900_000_000, 900_000_000),
+            rng.randint(-1_800_000_000, 1_800_000_000),
+            rng.randint(-1000, 100_000),
+            rng.randint(-1000, 100_000),
+            rng.randint(-3000, 3000),
+            rng.randint(-3000, 3000),
+            rng.randint(-3000, 3000),
+            rng.randrange(1 << 16),
+        )
+    return bytes(msg.pack(mav, force_mavlink1=rng.random() < 0.3))  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
 class Protocol:
     """One protocol: its frame builder, pure parser and stream decoder."""
@@ -279,4 +320,5 @@ PROTOCOLS = [
     Protocol("cola-b", cola_b, lambda b: parse_cola_b(b, STAMP), ColaBDecoder),
     Protocol("cola-a", cola_a, lambda b: parse_cola_a(b, STAMP), ColaADecoder),
     Protocol("velodyne", velodyne_packet, lambda b: parse_velodyne(b, STAMP), VelodyneDecoder),
+    Protocol("mavlink", mavlink_frame, parse_mavlink, MavlinkDecoder),
 ]

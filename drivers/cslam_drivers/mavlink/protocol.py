@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, cast
 
-from cslam_drivers.framing import DecoderStats
+from cslam_drivers.framing import DecoderStats, ParseError
 
 __all__ = [
     "MAGIC_V1",
@@ -31,6 +31,7 @@ __all__ = [
     "MavlinkFrame",
     "MavlinkFramer",
     "load_dialect",
+    "parse_mavlink",
     "x25_crc",
 ]
 
@@ -138,8 +139,10 @@ class MavlinkFramer:
                 msg_id = buf[i + 5]
             if n - i < total:
                 break
-            frame = self._check(bytes(buf[i : i + total]), header, length, msg_id, signed)
-            if frame is None:
+            try:
+                frame = self._check(bytes(buf[i : i + total]), header, length, msg_id, signed)
+            except ParseError as exc:
+                self._reject(str(exc))
                 i += 1
                 continue
             out.append(frame)
@@ -168,24 +171,41 @@ class MavlinkFramer:
         self.stats.count_error(reason)
         self._skip(1)
 
+    def parse(self, raw: bytes) -> MavlinkFrame:
+        """Check and decode exactly one frame; ParseError names what is wrong."""
+        if len(raw) < HEADER_V1 + 2 or raw[0] not in (MAGIC_V1, MAGIC_V2):
+            raise ParseError("no frame start")
+        length = raw[1]
+        if raw[0] == MAGIC_V2:
+            if len(raw) < HEADER_V2 + 2:
+                raise ParseError("length")
+            if raw[2] & ~IFLAG_SIGNED:
+                raise ParseError("incompat_flags")
+            signed = bool(raw[2] & IFLAG_SIGNED)
+            header = HEADER_V2
+            total = HEADER_V2 + length + 2 + (SIGNATURE_LEN if signed else 0)
+            msg_id = raw[7] | (raw[8] << 8) | (raw[9] << 16)
+        else:
+            signed, header, total, msg_id = False, HEADER_V1, HEADER_V1 + length + 2, raw[5]
+        if len(raw) != total:
+            raise ParseError("length")
+        return self._check(bytes(raw), header, length, msg_id, signed)
+
     def _check(
         self, raw: bytes, header: int, length: int, msg_id: int, signed: bool
-    ) -> MavlinkFrame | None:
+    ) -> MavlinkFrame:
         cls = self._map.get(msg_id)
         if cls is None:
             # Without the definition there is no CRC_EXTRA to check the frame against.
-            self._reject("unknown_msgid")
-            return None
+            raise ParseError("unknown_msgid")
         crc_end = header + length
         (crc,) = struct.unpack_from("<H", raw, crc_end)
         if x25_crc(raw[1:crc_end] + bytes((cls.crc_extra,))) != crc:
-            self._reject("crc")
-            return None
+            raise ParseError("crc")
         try:
             message = self._unpack(cls, raw, header, length, crc)
-        except (struct.error, TypeError, ValueError):
-            self._reject("payload")
-            return None
+        except (struct.error, TypeError, ValueError) as exc:
+            raise ParseError("payload") from exc
         if header == HEADER_V2:
             version, seq, sysid, compid = 2, raw[4], raw[5], raw[6]
         else:
@@ -274,3 +294,18 @@ class _Plan:
         else:
             pick = lambda t: [t[i] if n == 1 else list(t[i : i + n]) for i, n in spans]  # noqa: E731
         return _Plan(unpacker, unpacker.size, pick, strings)
+
+
+_PARSERS: dict[str, MavlinkFramer] = {}
+
+
+def parse_mavlink(raw: bytes, dialect: str = "ardupilotmega") -> MavlinkFrame:
+    """One MAVLink v1/v2 frame, checked (length, flags, CRC with CRC_EXTRA) and decoded.
+
+    Raises :class:`~cslam_drivers.framing.ParseError` whose text is the reason (``crc``,
+    ``length``, ``unknown_msgid``, ...). Pure: the framer it uses keeps no state per call.
+    """
+    framer = _PARSERS.get(dialect)
+    if framer is None:
+        framer = _PARSERS[dialect] = MavlinkFramer(dialect)
+    return framer.parse(raw)
