@@ -129,27 +129,24 @@ def _emulate(args: list[str]) -> tuple[subprocess.Popen[str], str]:
     return proc, where
 
 
-def _decode_file(fmt: str, path: Path) -> list[dict[str, Any]]:
-    out = subprocess.run(
-        [cslam_hil(), "decode", "-f", fmt, str(path)],
-        capture_output=True,
-        text=True,
-        check=True,
-        timeout=TIMEOUT_S,
-    )
-    return without_stamps(json_lines(out.stdout))
+def _decode_file(fmt: str, path: Path, capsys: pytest.CaptureFixture[str]) -> list[dict[str, Any]]:
+    """What ``decode`` prints for the file (in-process: the command itself is tested above)."""
+    assert main(["decode", "-f", fmt, str(path)]) == 0
+    return without_stamps(json_lines(capsys.readouterr().out))
 
 
 @pytest.mark.parametrize(
     ("fmt", "rel"),
     [
-        ("nmea", "nmea_gpsd_logs/bundg_zeus_9.log"),
+        ("nmea", "nmea_gpsd_logs/ac12.log"),
         ("pd0", "rdi_pd0/ooi_moored_adcp/ADCP_CCE1T_20.000"),
     ],
 )
-def test_emulate_into_a_pty_read_back_by_decode(shared_data: Path, fmt: str, rel: str) -> None:
+def test_emulate_into_a_pty_read_back_by_decode(
+    shared_data: Path, fmt: str, rel: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = shared_data / rel
-    expected = _decode_file(fmt, path)
+    expected = _decode_file(fmt, path, capsys)
     assert expected
     emu, where = _emulate(["-f", fmt, str(path), "--pty", "--rate", "0"])
     try:
@@ -171,9 +168,11 @@ def test_emulate_into_a_pty_read_back_by_decode(shared_data: Path, fmt: str, rel
     assert "messages" in live.stderr
 
 
-def test_emulate_tcp_server_read_back_by_decode(shared_data: Path) -> None:
+def test_emulate_tcp_server_read_back_by_decode(
+    shared_data: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     path = shared_data / "nmea_gpsd_logs" / "quectel-L70.log"
-    expected = _decode_file("nmea", path)
+    expected = _decode_file("nmea", path, capsys)
     assert expected
     emu, where = _emulate(["-f", "nmea", str(path), "--tcp", "0", "--rate", "0"])
     try:

@@ -324,3 +324,22 @@ def test_close_wakes_reads_waiting_on_open_links() -> None:
     serial_s, tcp_s = asyncio.run(scenario())
     assert serial_s < 0.5
     assert tcp_s < 0.5
+
+
+def test_tcp_without_reconnect_ends_when_the_peer_closes() -> None:
+    data = lines("$D", 50)
+
+    async def scenario() -> tuple[bytes, bytes]:
+        async with TcpServerEmulator(Capture.from_bytes(data), EmulatorOptions(rate=None)) as srv:
+            assert isinstance(srv, TcpServerEmulator)
+            stream = TcpClientStream("127.0.0.1", srv.port, TcpOptions(reconnect=None))
+            await stream.open()
+            await srv.run()
+            got = await read_exactly(stream, len(data))
+        end = await asyncio.wait_for(stream.read(), TIMEOUT_S)
+        await stream.close()
+        return got, end
+
+    got, end = asyncio.run(scenario())
+    assert got == data
+    assert end == b""

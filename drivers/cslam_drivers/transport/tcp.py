@@ -22,14 +22,16 @@ class TcpOptions:
 
     max_read: int = 65536  # most bytes returned by one read()
     idle_timeout_s: float | None = None  # reconnect when nothing arrived for this long
-    reconnect: ReconnectPolicy = field(default_factory=ReconnectPolicy)
+    # None: no retries; the stream ends (read() returns b"") when the peer closes, as netcat.
+    reconnect: ReconnectPolicy | None = field(default_factory=ReconnectPolicy)
 
     def validate(self) -> None:
         if self.max_read <= 0:
             raise ValueError(f"max_read must be > 0, got {self.max_read}")
         if self.idle_timeout_s is not None and not self.idle_timeout_s > 0.0:
             raise ValueError(f"idle_timeout_s must be > 0 or None, got {self.idle_timeout_s}")
-        self.reconnect.validate()
+        if self.reconnect is not None:
+            self.reconnect.validate()
 
 
 class TcpClientStream(ByteStream):
@@ -47,21 +49,29 @@ class TcpClientStream(ByteStream):
         self.options.validate()
         self._reader: asyncio.StreamReader | None = None
         self._writer: asyncio.StreamWriter | None = None
+        self._ended = False  # without reconnect: the peer closed and the stream is over
+
+    @property
+    def finite(self) -> bool:
+        return self.options.reconnect is None
 
     async def open(self) -> None:
         if self._reader is not None:
             return
         policy = self.options.reconnect
-        delay = policy.initial_delay_s
+        delay = policy.initial_delay_s if policy is not None else 0.0
         while self._reader is None:
             self._check_open_allowed()
             try:
                 self._reader, self._writer = await asyncio.wait_for(
-                    asyncio.open_connection(self.host, self.port), timeout=policy.open_timeout_s
+                    asyncio.open_connection(self.host, self.port),
+                    timeout=policy.open_timeout_s if policy is not None else None,
                 )
             except (OSError, asyncio.TimeoutError) as exc:
                 self.stats.failed_opens += 1
                 self.stats.last_error = str(exc) or type(exc).__name__
+                if policy is None:
+                    raise OSError(f"{self.name}: {self.stats.last_error}") from exc
                 await self._sleep_unless_closed(delay)
                 delay = policy.next_delay(delay)
         self.stats.connects += 1
@@ -76,6 +86,8 @@ class TcpClientStream(ByteStream):
 
     async def read(self) -> bytes:
         while True:
+            if self._ended:
+                return b""
             if self._reader is None:
                 await self.open()
             assert self._reader is not None
@@ -102,6 +114,8 @@ class TcpClientStream(ByteStream):
     async def _drop(self, reason: str) -> None:
         self._lost(reason)
         await self._disconnect()
+        if self.options.reconnect is None:
+            self._ended = True
 
     async def _disconnect(self) -> None:
         writer, self._writer, self._reader = self._writer, None, None

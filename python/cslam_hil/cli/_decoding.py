@@ -57,7 +57,7 @@ def _summary(fmt: str, decoder: StreamDecoder, messages: int, extra: str = "") -
     return text + extra
 
 
-def _live_stream(source: str, baud: int) -> ByteStream | None:
+def _live_stream(source: str, baud: int, reconnect: bool) -> ByteStream | None:
     """The transport for a live SOURCE, or None when SOURCE is a regular file."""
     policy = ReconnectPolicy(initial_delay_s=0.05, max_delay_s=1.0)
     if "://" in source:
@@ -65,9 +65,10 @@ def _live_stream(source: str, baud: int) -> ByteStream | None:
         if url.port is None:
             raise ValueError(f"{source}: a port is needed")
         if url.scheme == "tcp":
-            return TcpClientStream(
-                url.hostname or "127.0.0.1", url.port, TcpOptions(reconnect=policy)
-            )
+            # Like netcat, the peer closing the connection ends decoding, unless asked to
+            # reconnect (a sensor that reboots).
+            options = TcpOptions(reconnect=policy if reconnect else None)
+            return TcpClientStream(url.hostname or "127.0.0.1", url.port, options)
         if url.scheme == "udp":
             return UdpReceiver(url.hostname or "0.0.0.0", url.port)
         raise ValueError(f"{source}: unknown scheme {url.scheme!r} (tcp, udp)")
@@ -101,9 +102,6 @@ async def _decode_live(
             except (asyncio.TimeoutError, StopAsyncIteration):
                 break
             count += _emit(batch.messages, out, not args.no_stamps)
-            # A TCP peer that closed (end of an emulated capture) ends decoding.
-            if isinstance(stream, TcpClientStream) and stream.stats.disconnects:
-                break
     finally:
         await batches.aclose()
         await source.close()
@@ -136,7 +134,7 @@ def _decode_file(decoder: StreamDecoder, args: argparse.Namespace, out: TextIO) 
 def run_decode(args: argparse.Namespace) -> int:
     try:
         decoder = formats.decoder_for(args.fmt)
-        stream = _live_stream(args.source, args.baud)
+        stream = _live_stream(args.source, args.baud, args.reconnect)
     except ValueError as exc:
         print(f"decode: {exc}", file=sys.stderr)
         return 2

@@ -8,7 +8,7 @@ errors and resyncs on stderr.
 SOURCE is a capture file (see ``cslam_drivers.captures`` for how each format is read), a
 serial device or pty (``/dev/ttyUSB0``, ``/dev/pts/7``), ``tcp://HOST:PORT`` or
 ``udp://[HOST]:PORT``. Live sources run until ``--duration`` ends, nothing arrived for
-``--idle-timeout`` seconds, or the peer closes a TCP connection.
+``--idle-timeout`` seconds, or the peer closes a TCP connection (unless ``--reconnect``).
 
 Messages from a file are stamped with the capture's own times: its recorded host times
 (tlog, pcap, SICK JSON) or, for untimed byte logs, the time a serial line at ``--baud``
@@ -40,6 +40,9 @@ def register(subparsers: Any) -> None:
         type=float,
         default=None,
         help="live: stop after S seconds without bytes (default: 5 for ports, none for files)",
+    )
+    parser.add_argument(
+        "--reconnect", action="store_true", help="tcp: reconnect when the peer closes"
     )
     parser.add_argument("--no-stamps", action="store_true", help="omit host_mono_ns/host_utc_ns")
     parser.set_defaults(func=run)
