@@ -238,7 +238,9 @@ def test_emulate_replays_every_shared_capture_byte_exact(shared_data: Path) -> N
 
     async def replay(fmt: str, path: Path) -> tuple[bytes, bytes]:
         capture = load_capture(fmt, path)
-        async with PtyEmulator(capture, EmulatorOptions(rate=None), reader_settle_s=0.01) as emu:
+        # The reader has every byte before the play ends: no need to linger at the end.
+        emu_opts = EmulatorOptions(rate=None)
+        async with PtyEmulator(capture, emu_opts, reader_settle_s=0.01, drain_quiet_s=0.0) as emu:
             assert isinstance(emu, PtyEmulator)
             stream = SerialStream(emu.path)
             await stream.open()

@@ -17,6 +17,7 @@ import fcntl
 import os
 import select
 import socket
+import struct
 import termios
 import tty
 from dataclasses import dataclass
@@ -135,9 +136,10 @@ class PtyEmulator(_Emulator):
     With ``link_path`` a symlink to the slave is (re)created there, the way udev names a
     device; pointing it at a new emulator's pty emulates a device that was unplugged and
     plugged back. Opening a serial port flushes its input (pyserial does), so bytes sent
-    before a reader opens the port are lost, as on a real line: with ``wait_for_reader``
-    playing starts only once a reader has the port open, plus ``reader_settle_s`` for its
-    set-up to finish.
+    before a reader has finished opening the port are lost, as on a real line: with
+    ``wait_for_reader`` playing starts once a reader has the port open and has flushed its
+    input (the master runs in packet mode, which reports the flush), or ``reader_settle_s``
+    after it opened for readers that never flush.
     """
 
     def __init__(
@@ -148,13 +150,16 @@ class PtyEmulator(_Emulator):
         *,
         wait_for_reader: bool = True,
         reader_timeout_s: float | None = 30.0,
-        reader_settle_s: float = 0.05,
+        reader_settle_s: float = 1.0,
+        drain_quiet_s: float = 0.25,
     ) -> None:
         super().__init__(capture, options)
         self.link_path = Path(link_path) if link_path is not None else None
         self.wait_for_reader = wait_for_reader
         self.reader_timeout_s = reader_timeout_s
         self.reader_settle_s = reader_settle_s
+        # At the end the reader's queue must stay empty this long before the pty hangs up.
+        self.drain_quiet_s = drain_quiet_s
         self._master: int | None = None
         self._poll = select.poll()
         self.slave_path = ""
@@ -176,6 +181,8 @@ class PtyEmulator(_Emulator):
         # The emulator keeps only the master: a hang-up on it then tells whether a reader
         # has the slave open.
         os.close(slave)
+        # Packet mode: reads of the master say when the reader flushes its input queue.
+        fcntl.ioctl(master, termios.TIOCPKT, struct.pack("i", 1))
         os.set_blocking(master, False)
         self._master = master
         self._poll.register(master, select.POLLIN)
@@ -200,14 +207,25 @@ class PtyEmulator(_Emulator):
         while not self.reader_attached():
             if deadline is not None and loop.time() > deadline:
                 raise asyncio.TimeoutError(f"no reader opened {self.path}")
-            await asyncio.sleep(0.01)
-        await asyncio.sleep(self.reader_settle_s)
+            await asyncio.sleep(0.005)
+        settle_until = loop.time() + self.reader_settle_s
+        while not self._take_input() and loop.time() < settle_until:
+            await asyncio.sleep(0.005)
 
-    def _take_input(self) -> None:
+    def _take_input(self) -> bool:
+        """Read what the master has: data the reader wrote, and packet-mode status bytes.
+
+        True when the reader flushed its input queue since the last call.
+        """
         assert self._master is not None
+        flushed = False
         with contextlib.suppress(OSError):  # EAGAIN: nothing; EIO: no reader
-            while data := os.read(self._master, 4096):
-                self.received += data
+            while packet := os.read(self._master, 4097):
+                if packet[0] == 0:  # TIOCPKT_DATA: bytes the reader wrote
+                    self.received += packet[1:]
+                elif packet[0] & termios.TIOCPKT_FLUSHREAD:
+                    flushed = True
+        return flushed
 
     async def _send(self, data: bytes) -> None:
         assert self._master is not None
@@ -249,14 +267,24 @@ class PtyEmulator(_Emulator):
             os.close(fd)
 
     async def _drain(self) -> None:
-        """Wait while a reader is attached and has bytes left to read."""
+        """Wait while a reader is attached and has bytes left to read.
+
+        Bytes written to the master reach the reader's queue through the kernel's buffers
+        with some delay, so an empty queue counts only once it stayed empty for a while.
+        """
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.options.drain_timeout_s
+        empty_since: float | None = None
         while loop.time() < deadline and self.reader_attached():
             pending = self.pending_bytes()
+            now = loop.time()
             if pending == 0:
-                return
-            await asyncio.sleep(0.01 if pending is not None else 0.1)
+                empty_since = now if empty_since is None else empty_since
+                if now - empty_since >= self.drain_quiet_s:
+                    return
+            else:
+                empty_since = None
+            await asyncio.sleep(0.01)
 
     async def close(self) -> None:
         """Hang up: a reader sees its port fail, as when a USB adapter is pulled."""
