@@ -69,7 +69,8 @@ async def decode_live(fmt: str, capture: Capture, kind: str, max_read: int) -> l
     stream: ByteStream
     emu: PtyEmulator | TcpServerEmulator | UdpEmulator
     if kind == "pty":
-        emu = PtyEmulator(capture, opts, reader_timeout_s=TIMEOUT_S)
+        # The consumer below waits for every byte itself: no lingering at the end.
+        emu = PtyEmulator(capture, opts, reader_timeout_s=TIMEOUT_S, drain_quiet_s=0.0)
         await emu.start()
         stream = SerialStream(emu.path, SerialOptions(max_read=max_read))
     elif kind == "tcp":
