@@ -15,9 +15,14 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
+import numpy as np
+
+from cslam_drivers._construct import constructor
 from cslam_drivers.framing import DecoderStats, ParseError
 from cslam_hil.messages import (
     Attitude,
@@ -56,12 +61,17 @@ _NS_PER_S = 1_000_000_000
 _NS_PER_DAY = 86_400 * _NS_PER_S
 _EPOCH = _dt.date(1970, 1, 1)
 _HEX = frozenset(b"0123456789abcdefABCDEF")
+_HEX_BYTE = {
+    f"{a}{b}".encode(): int(f"{a}{b}", 16)
+    for a in "0123456789abcdefABCDEF"
+    for b in "0123456789abcdefABCDEF"
+}
+_BATCH_MIN_LINES = 8  # below this, checking lines one by one is cheaper than numpy
 _FAA = {m.value: m for m in FaaMode}
 _QUALITY = {str(q.value): q for q in FixQuality}
 
 
-@dataclass(frozen=True, slots=True)
-class NmeaSentence:
+class NmeaSentence(NamedTuple):
     """A framed, checksum-verified sentence: ``talker`` ("GP", "" for proprietary),
     ``kind`` ("GGA", "PASHR"), and the comma-separated fields after the tag."""
 
@@ -105,7 +115,7 @@ def _xor(data: bytes) -> int:
 
 def split_nmea(sentence: bytes) -> NmeaSentence:
     """Frame one sentence (with or without its line end); raise ParseError if invalid."""
-    s = sentence.rstrip(b"\r\n")
+    s = sentence.rstrip(b"\r\n") if sentence[-1:] in (b"\n", b"\r") else sentence
     if len(s) < 6 or s[0] not in (0x24, 0x21):  # '$' or '!'
         raise ParseError("not an NMEA sentence")
     if len(s) > MAX_SENTENCE_BYTES:
@@ -119,12 +129,15 @@ def split_nmea(sentence: bytes) -> NmeaSentence:
     body = s[1:star]
     if _xor(body) != int(hh, 16):
         raise ParseError("checksum mismatch")
-    try:
-        text = body.decode("ascii")
-    except UnicodeDecodeError:
-        raise ParseError("non-ASCII byte") from None
+    if not body.isascii():
+        raise ParseError("non-ASCII byte")
+    text = body.decode("ascii")
     if not text.isprintable():
         raise ParseError("non-printable character")
+    return _tag(text)
+
+
+def _tag(text: str) -> NmeaSentence:
     parts = text.split(",")
     tag = parts[0]
     if len(tag) < 2 or not tag.isalnum():
@@ -192,10 +205,24 @@ def _angle(value: str, hemi: str, neg: str, deg_digits: int, limit: float) -> fl
     return out
 
 
+_TOD_CACHE: dict[str, int] = {}  # the sentences of one epoch repeat its time string
+
+
 def _time_of_day_ns(s: str) -> int | None:
     """hhmmss[.sss] to integer nanoseconds since midnight, exactly."""
     if not s:
         return None
+    cached = _TOD_CACHE.get(s)
+    if cached is not None:
+        return cached
+    value = _parse_time_of_day_ns(s)
+    if len(_TOD_CACHE) > 4096:
+        _TOD_CACHE.clear()
+    _TOD_CACHE[s] = value
+    return value
+
+
+def _parse_time_of_day_ns(s: str) -> int:
     if len(s) < 6 or not s[:6].isdigit():
         raise ParseError(f"bad time {s!r}")
     hh, mm, ss = int(s[0:2]), int(s[2:4]), int(s[4:6])
@@ -259,6 +286,14 @@ def _fresh(ctx: NmeaContext, t_ns: int | None, tod: int | None) -> bool:
 
 _Decoder = Callable[[NmeaSentence, Stamp, NmeaContext], list[Message]]
 
+_GpsFix = constructor(GpsFix)
+_GpsVelocity = constructor(GpsVelocity)
+_GpsDop = constructor(GpsDop)
+_GpsErrorEstimate = constructor(GpsErrorEstimate)
+_GpsTime = constructor(GpsTime)
+_Heading = constructor(Heading)
+_YawRate = constructor(YawRate)
+
 
 def _epoch_mode(ctx: NmeaContext, tod: int | None) -> FixMode:
     """Dimension of a valid fix from a sentence that does not say it (RMC, GLL): what the
@@ -301,7 +336,7 @@ def _gga(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         mode = FixMode.FIX_3D if alt is not None else FixMode.FIX_2D
     se, sn, su = _with_context(ctx, tod)
     return [
-        GpsFix(
+        _GpsFix(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=_utc_ns(ctx.date, tod),
@@ -344,7 +379,7 @@ def _rmc(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     mode = FixMode.NO_FIX if status != "A" or faa is FaaMode.NOT_VALID else _epoch_mode(ctx, tod)
     se, sn, su = _with_context(ctx, tod)
     return [
-        GpsFix(
+        _GpsFix(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=_utc_ns(date if date is not None else ctx.date, tod),
@@ -377,7 +412,7 @@ def _gll(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     valid = status == "A" and faa is not FaaMode.NOT_VALID and lat is not None
     mode = _epoch_mode(ctx, tod) if valid else FixMode.NO_FIX
     return [
-        GpsFix(
+        _GpsFix(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=_utc_ns(ctx.date, tod),
@@ -406,7 +441,7 @@ def _gns(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     mode = (FixMode.FIX_3D if alt is not None else FixMode.FIX_2D) if valid else FixMode.NO_FIX
     se, sn, su = _with_context(ctx, tod)
     return [
-        GpsFix(
+        _GpsFix(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=_utc_ns(ctx.date, tod),
@@ -443,7 +478,7 @@ def _vtg(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         raise ParseError("VTG: unrecognised layout")
     speed = knots * _KNOT_MPS if knots is not None else (kmh * _KMH_MPS if kmh else kmh)
     return [
-        GpsVelocity(
+        _GpsVelocity(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             speed_mps=speed,
@@ -461,7 +496,7 @@ def _gst(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         raise ParseError("GST: too few fields")
     tod = _time_of_day_ns(f[0])
     return [
-        GpsErrorEstimate(
+        _GpsErrorEstimate(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=_utc_ns(ctx.date, tod),
@@ -488,11 +523,12 @@ def _gsa(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     m = _i(f[1])
     if m is not None and not 1 <= m <= 3:
         raise ParseError(f"GSA: bad mode {m}")
-    prns = tuple(int(p) for p in f[2:14] if p and p.isdigit())
-    if any(p and not p.isdigit() for p in f[2:14]):
-        raise ParseError("GSA: bad PRN")
+    try:
+        prns = tuple(int(p) for p in f[2:14] if p)
+    except ValueError:
+        raise ParseError("GSA: bad PRN") from None
     return [
-        GpsDop(
+        _GpsDop(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             mode=FixMode(m) if m is not None else FixMode.UNKNOWN,
@@ -523,7 +559,7 @@ def _zda(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     zh, zm = _i(_get(f, 4)), _i(_get(f, 5))
     zone = None if zh is None else zh * 60 + (zm or 0) * (-1 if zh < 0 else 1)
     return [
-        GpsTime(
+        _GpsTime(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=_utc_ns(date, tod),
@@ -539,7 +575,7 @@ def _hdt(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         raise ParseError("HDT: too few fields")
     h = _heading_rad(_f(f[0]))
     return [
-        Heading(
+        _Heading(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             heading_rad=h,
@@ -560,7 +596,7 @@ def _ths(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     if mode and mode not in "AEMSV":
         raise ParseError(f"THS: bad mode {mode!r}")
     return [
-        Heading(
+        _Heading(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             heading_rad=h,
@@ -578,7 +614,7 @@ def _hdm(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         raise ParseError("HDM: too few fields")
     h = _heading_rad(_f(f[0]))
     return [
-        Heading(
+        _Heading(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             heading_rad=h,
@@ -601,7 +637,7 @@ def _hdg(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         if hemi not in ("E", "W", ""):
             raise ParseError(f"HDG: bad hemisphere {hemi!r}")
     return [
-        Heading(
+        _Heading(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             heading_rad=h,
@@ -624,7 +660,7 @@ def _rot(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     # ROT is degrees per minute, bow to starboard positive; YawRate is counter-clockwise.
     rate = None if dpm is None else -dpm * _DEG / 60.0
     return [
-        YawRate(
+        _YawRate(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             yaw_rate_radps=rate,
@@ -649,7 +685,7 @@ def _pashr(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     sr, sp, sh = _f(f[6]), _f(f[7]), _f(f[8])
     dev = _utc_ns(ctx.date, tod)
     return [
-        Heading(
+        _Heading(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
             device_ns=dev,
@@ -692,6 +728,8 @@ _DECODERS: dict[str, _Decoder] = {
 }
 
 SUPPORTED_SENTENCES = frozenset(_DECODERS)
+# Sentences whose messages read or update the context (date, GST, GSA, epoch mode).
+_CONTEXT_KINDS = frozenset({"GGA", "RMC", "GLL", "GNS", "ZDA", "GST", "GSA"})
 
 
 def parse_nmea(sentence: bytes, stamp: Stamp, context: NmeaContext | None = None) -> list[Message]:
@@ -723,25 +761,32 @@ class NmeaDecoder:
         self._garbage = False  # the last bytes seen were discarded (not a line end)
         self._dropping = False  # discarding the rest of an over-long line
 
-    def _update(self, msgs: list[Message]) -> None:
+    def _context(self, msgs: list[Message]) -> None:
+        """Complete the messages from the context and update it, in place."""
         ctx = self.context
-        for m in msgs:
+        for k, m in enumerate(msgs):
             if isinstance(m, GpsFix):
                 tod = m.time_of_day_ns
-                if m.sentence in ("GGA", "GNS") and tod is not None:
-                    ctx.fix_mode, ctx.fix_mode_tod_ns = m.mode, tod
-                if m.sentence == "RMC" and m.device_ns is not None:
-                    ctx.date = _EPOCH + _dt.timedelta(days=m.device_ns // _NS_PER_DAY)
-                elif tod is not None and ctx.date is not None:
-                    last = ctx.last_time_of_day_ns
-                    # Crossing midnight between two dated sentences moves the date on.
-                    if last is not None and tod + _NS_PER_DAY // 2 < last:
+                last = ctx.last_time_of_day_ns
+                # Past midnight since the last timed sentence (a day has begun).
+                crossed = tod is not None and last is not None and tod + _NS_PER_DAY // 2 < last
+                if m.sentence == "RMC":
+                    if m.device_ns is not None:
+                        ctx.date = _EPOCH + _dt.timedelta(days=m.device_ns // _NS_PER_DAY)
+                else:
+                    if crossed and m.device_ns is not None:
+                        # Dated from the day before: a GGA after midnight, before the RMC.
+                        msgs[k] = replace(m, device_ns=m.device_ns + _NS_PER_DAY)
+                    if crossed and ctx.date is not None:
                         ctx.date = ctx.date + _dt.timedelta(days=1)
+                    if m.sentence in ("GGA", "GNS") and tod is not None:
+                        ctx.fix_mode, ctx.fix_mode_tod_ns = m.mode, tod
                 if tod is not None:
                     ctx.last_time_of_day_ns = tod
-            elif isinstance(m, GpsTime) and m.device_ns is not None:
-                ctx.date = _EPOCH + _dt.timedelta(days=m.device_ns // _NS_PER_DAY)
-                ctx.last_time_of_day_ns = m.device_ns % _NS_PER_DAY
+            elif isinstance(m, GpsTime):
+                if m.device_ns is not None:
+                    ctx.date = _EPOCH + _dt.timedelta(days=m.device_ns // _NS_PER_DAY)
+                    ctx.last_time_of_day_ns = m.device_ns % _NS_PER_DAY
             elif isinstance(m, GpsErrorEstimate):
                 ctx.gst = m
             elif isinstance(m, GpsDop):
@@ -750,27 +795,13 @@ class NmeaDecoder:
                 if m.mode is not FixMode.UNKNOWN and ctx.last_time_of_day_ns is not None:
                     ctx.fix_mode, ctx.fix_mode_tod_ns = m.mode, ctx.last_time_of_day_ns
 
-    def _fix_date(self, msgs: list[Message]) -> list[Message]:
-        # A GGA after midnight but before the next RMC: its date is the next day.
-        ctx = self.context
-        out: list[Message] = []
-        for m in msgs:
-            if (
-                isinstance(m, GpsFix)
-                and m.sentence != "RMC"
-                and m.device_ns is not None
-                and ctx.last_time_of_day_ns is not None
-                and m.time_of_day_ns is not None
-                and m.time_of_day_ns + _NS_PER_DAY // 2 < ctx.last_time_of_day_ns
-            ):
-                m = replace(m, device_ns=m.device_ns + _NS_PER_DAY)
-            out.append(m)
-        return out
-
-    def _decode(self, line: bytes, stamp: Stamp, out: list[Message]) -> None:
+    def _decode(
+        self, line: bytes, stamp: Stamp, out: list[Message], verified: bool = False
+    ) -> None:
+        # ``verified``: framing, checksum and characters were checked in bulk (_verify).
         st = self.stats
         try:
-            s = split_nmea(line)
+            s = _tag(line[1:-3].decode("ascii")) if verified else split_nmea(line)
         except ParseError as e:
             st.count_error(str(e))
             return
@@ -786,10 +817,10 @@ class NmeaDecoder:
         if not msgs:
             self.ignored[s.kind] = self.ignored.get(s.kind, 0) + 1
             return
-        msgs = self._fix_date(msgs)
-        self._update(msgs)
+        if s.kind in _CONTEXT_KINDS:
+            self._context(msgs)
         st.frames += 1
-        out.extend(msgs)
+        out += msgs
 
     def _skip(self, n: int, garbage: bool) -> None:
         # One run of discarded bytes is one resync, however the chunks split it.
@@ -808,6 +839,45 @@ class NmeaDecoder:
         self.stats.bytes_in += len(data)
         buf = self._buf + data if self._buf else data
         out: list[Message] = []
+        cut = buf.rfind(b"\n")
+        if cut < 0 or self._dropping:
+            self._buf = self._scan(buf, stamp, out)
+            return out
+        # Fast path, line by line: a line that is exactly one sentence (one start character,
+        # at its beginning; no CR inside; not over-long) needs none of the resync rules;
+        # any other line goes through the general scanner, with the same outcome as if the
+        # whole buffer had.
+        limit = MAX_SENTENCE_BYTES + 2
+        decode = self._decode
+        lines = buf[:cut].split(b"\n")
+        simple: list[bytes | None] = []
+        for line in lines:
+            s = line[:-1] if line[-1:] == b"\r" else line
+            if (
+                s[:1] == b"$"
+                and len(s) <= limit
+                and s.count(b"$") == 1
+                and b"!" not in s
+                and b"\r" not in s
+            ):
+                simple.append(s)
+            else:
+                simple.append(None)
+        verified = _verify(simple) if len(lines) >= _BATCH_MIN_LINES else None
+        for i, line in enumerate(lines):
+            s = simple[i]
+            if s is not None:
+                self._garbage = False
+                decode(s, stamp, out, verified is not None and verified[i])
+            elif line:
+                rest = self._scan(line + b"\n", stamp, out)
+                assert not rest  # a terminated line is always consumed
+        self._buf = self._scan(buf[cut + 1 :], stamp, out)
+        return out
+
+    def _scan(self, buf: bytes, stamp: Stamp, out: list[Message]) -> bytes:
+        """The general framer: resync rules for starts, ends, garbage and long lines.
+        Returns the unfinished tail."""
         pos = 0
         n = len(buf)
         while pos < n:
@@ -851,8 +921,7 @@ class NmeaDecoder:
                 continue
             self._decode(buf[pos:end], stamp, out)
             pos = end
-        self._buf = buf[pos:]
-        return out
+        return buf[pos:]
 
     def flush(self, stamp: Stamp) -> list[Message]:
         """A last sentence without its line end is decoded if it is complete."""
@@ -865,21 +934,39 @@ class NmeaDecoder:
         return out
 
 
+def _verify(lines: list[bytes | None]) -> list[bool]:
+    """Checks of split_nmea done for many sentences at once (numpy): length, ``*HH`` at the
+    end, printable ASCII body, checksum. False means "check it the slow way" (which then
+    names the error)."""
+    idx = [
+        i
+        for i, s in enumerate(lines)
+        if s is not None and 6 <= len(s) <= MAX_SENTENCE_BYTES and s[-3] == 0x2A
+    ]
+    ok = [False] * len(lines)
+    if not idx:
+        return ok
+    bodies = [lines[i][1:-3] for i in idx]  # type: ignore[index]
+    arr = np.frombuffer(b"".join(bodies), np.uint8)
+    starts = np.zeros(len(bodies), dtype=np.int64)
+    np.cumsum([len(b) for b in bodies[:-1]], out=starts[1:])
+    xors = np.bitwise_xor.reduceat(arr, starts).tolist()
+    bad = np.logical_or.reduceat((arr < 0x20) | (arr > 0x7E), starts).tolist()
+    for k, i in enumerate(idx):
+        want = _HEX_BYTE.get(lines[i][-2:])  # type: ignore[index]
+        ok[i] = want is not None and want == xors[k] and not bad[k]
+    return ok
+
+
+_START = re.compile(rb"[$!]")
+_END = re.compile(rb"[\r\n]")
+
+
 def _find_start(buf: bytes, pos: int, end: int | None = None) -> int:
-    a = buf.find(b"$", pos, end)
-    b = buf.find(b"!", pos, end)
-    if a < 0:
-        return b
-    if b < 0:
-        return a
-    return min(a, b)
+    m = _START.search(buf, pos) if end is None else _START.search(buf, pos, end)
+    return m.start() if m else -1
 
 
 def _find_end(buf: bytes, pos: int) -> int:
-    a = buf.find(b"\n", pos)
-    b = buf.find(b"\r", pos)
-    if a < 0:
-        return b
-    if b < 0:
-        return a
-    return min(a, b)
+    m = _END.search(buf, pos)
+    return m.start() if m else -1
