@@ -137,9 +137,23 @@ def split_nmea(sentence: bytes) -> NmeaSentence:
     return _tag(text)
 
 
+_TAG_CACHE: dict[str, tuple[str, str]] = {}  # tag -> (talker, kind), for valid tags
+
+
 def _tag(text: str) -> NmeaSentence:
     parts = text.split(",")
     tag = parts[0]
+    known = _TAG_CACHE.get(tag)
+    if known is not None:
+        return NmeaSentence(known[0], known[1], parts[1:])
+    sentence = _check_tag(tag, parts)
+    if len(_TAG_CACHE) > 1024:
+        _TAG_CACHE.clear()
+    _TAG_CACHE[tag] = (sentence.talker, sentence.kind)
+    return sentence
+
+
+def _check_tag(tag: str, parts: list[str]) -> NmeaSentence:
     if len(tag) < 2 or not tag.isalnum():
         raise ParseError("malformed tag")
     if tag[0] == "P":
@@ -524,7 +538,7 @@ def _gsa(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     if m is not None and not 1 <= m <= 3:
         raise ParseError(f"GSA: bad mode {m}")
     try:
-        prns = tuple(int(p) for p in f[2:14] if p)
+        prns = tuple(map(int, filter(None, f[2:14])))
     except ValueError:
         raise ParseError("GSA: bad PRN") from None
     return [
