@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from cslam_drivers.dvl.pd0 import BAD_VELOCITY, Pd0Decoder
-from cslam_drivers.gps.protocol import NmeaDecoder, split_nmea
 from cslam_drivers.framing import ParseError
+from cslam_drivers.gps.protocol import NmeaDecoder, split_nmea
 from cslam_hil.messages import (
     GpsDop,
     GpsErrorEstimate,
@@ -254,7 +254,8 @@ def bench_nmea(repeat: int) -> list[tuple[str, str, float, float]]:
     reference = ours()
     for name, fn in (("pynmea2", peer_pynmea2), ("pynmeagps", peer_pynmeagps)):
         got = fn()
-        assert len(got) == len(reference) and all(map(_same, reference, got)), name
+        if len(got) != len(reference) or not all(map(_same, reference, got)):
+            raise SystemExit(f"{name} decodes the corpus differently: not comparable")
     print(f"NMEA corpus: {len(lines)} sentences of {', '.join(KINDS)} ({dropped} left out: a peer")
     print("  rejects them or decodes them differently); equal content checked before timing")
     rows = []
@@ -316,9 +317,12 @@ def bench_pd0(repeat: int) -> list[tuple[str, str, float, float]]:
         numbers = [int(n) for n in ds["number"].values]
         for i, n in enumerate(numbers):
             e = ens[n]
-            assert e.velocity_mm_s is not None and e.correlation is not None
+            assert e.velocity_mm_s is not None
+            assert e.correlation is not None
             vel = np.where(e.velocity_mm_s == BAD_VELOCITY, np.nan, e.velocity_mm_s / 1000.0)
-            np.testing.assert_allclose(ds["vel"].values[:, :, i], vel.T, rtol=0, atol=1e-6)  # float32
+            np.testing.assert_allclose(
+                ds["vel"].values[:, :, i], vel.T, rtol=0, atol=1e-6
+            )  # float32
             np.testing.assert_array_equal(ds["corr"].values[:, :, i], e.correlation.T)
             np.testing.assert_array_equal(ds["amp"].values[:, :, i], e.echo_intensity.T)
             np.testing.assert_array_equal(ds["prcnt_gd"].values[:, :, i], e.percent_good.T)
@@ -353,6 +357,17 @@ def _rate_rows(
 
 
 def main() -> None:
+    try:
+        import dolfyn  # noqa: F401
+    except ImportError:
+        pass
+    except Exception:  # dolfyn 1.3 fails on import with numpy 2; _import_dolfyn fixes it
+        pass
+    for peer in ("pynmea2", "pynmeagps", "scipy"):
+        try:
+            __import__(peer)
+        except ImportError:
+            raise SystemExit(f"{peer} is missing: pip install -e '.[bench]'") from None
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="runs per measurement (best kept)")
     args = parser.parse_args()

@@ -123,3 +123,28 @@ def test_decoder_never_raises_chunking_does_not_matter_and_resyncs(
 def _is_subsequence(needles: list[Message], hay: list[Message]) -> bool:
     it = iter(hay)
     return all(any(n == h for h in it) for n in needles)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 1 << 30),
+    bad=st.lists(st.tuples(st.integers(0, 30), MUTATIONS), max_size=6),
+    cuts=st.lists(st.integers(0, 1 << 20), max_size=8),
+)
+def test_nmea_bulk_checks_agree_with_sentence_by_sentence(
+    seed: int, bad: list[tuple[int, list[tuple[int, int, int]]]], cuts: list[int]
+) -> None:
+    # Many lines in one chunk take the bulk (numpy) checksum path; one byte at a time takes
+    # the per-sentence path: results and counters must not differ.
+    proto = next(p for p in PROTOCOLS if p.name == "nmea")
+    rng = random.Random(seed)
+    lines = [proto.frame(rng) for _ in range(rng.randint(8, 30))]
+    for where, ops in bad:
+        i = where % len(lines)
+        lines[i] = _mutate(lines[i], ops)
+    stream = b"".join(lines)
+    whole, stats = _decode(proto, [stream])
+    single, single_stats = _decode(proto, [stream[i : i + 1] for i in range(len(stream))])
+    assert single == whole
+    assert single_stats == stats
+    assert _decode(proto, _split(stream, cuts)) == (whole, stats)

@@ -879,10 +879,10 @@ class NmeaDecoder:
                 simple.append(None)
         verified = _verify(simple) if len(lines) >= _BATCH_MIN_LINES else None
         for i, line in enumerate(lines):
-            s = simple[i]
-            if s is not None:
+            one = simple[i]
+            if one is not None:
                 self._garbage = False
-                decode(s, stamp, out, verified is not None and verified[i])
+                decode(one, stamp, out, verified is not None and verified[i])
             elif line:
                 rest = self._scan(line + b"\n", stamp, out)
                 assert not rest  # a terminated line is always consumed
