@@ -66,7 +66,14 @@ def _run_atheris(proto_name: str, runs: int) -> int:
     rng = random.Random(1)
     for k in range(32):
         (corpus / f"seed{k}").write_bytes(proto.frame(rng) + proto.frame(rng))
-    args = [sys.argv[0], f"-runs={runs}", "-max_len=8192", "-rss_limit_mb=2048", str(corpus)]
+    args = [
+        sys.argv[0],
+        f"-runs={runs}",
+        "-max_len=8192",
+        "-rss_limit_mb=2048",
+        f"-artifact_prefix={corpus}/",
+        str(corpus),
+    ]
     atheris.Setup(args, lambda data: _check_one(proto_name, data))
     atheris.Fuzz()
     return 0
@@ -98,8 +105,6 @@ def _run_hypothesis(proto_name: str, runs: int) -> int:
 
 
 def main() -> int:
-    from frames import PROTOCOLS
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=100_000, help="inputs per target")
     parser.add_argument("--only", default="", help="comma-separated protocol names")
@@ -107,8 +112,11 @@ def main() -> int:
     parser.add_argument("--target", help=argparse.SUPPRESS)  # internal: one target per process
     args = parser.parse_args()
     if args.target:
+        # Nothing of ours is imported yet here, so atheris can instrument it for coverage.
         engine = _run_atheris if args.engine == "atheris" else _run_hypothesis
         return engine(args.target, args.runs)
+    from frames import PROTOCOLS
+
     engine = args.engine
     if engine == "auto":
         try:

@@ -131,3 +131,21 @@ def test_waterlinked_reports() -> None:
 def test_waterlinked_malformed_reports_raise_parse_error(line: bytes) -> None:
     with pytest.raises(ParseError):
         parse_waterlinked(line, STAMP)
+
+
+@pytest.mark.parametrize("decoder", [Pd6Decoder, WaterLinkedDecoder])
+def test_an_over_long_line_is_one_resync_however_it_is_chunked(
+    decoder: type[Pd6Decoder] | type[WaterLinkedDecoder],
+) -> None:
+    # Found by bench/fuzz_parsers.py: a line longer than the limit, fed in pieces, was
+    # counted as several resyncs.
+    data = b"t" * 40_000 + b"\xa4"
+    whole = decoder()
+    assert whole.feed(data, STAMP) + whole.flush(STAMP) == []
+    pieces = decoder()
+    for i in range(0, len(data), 7_000):
+        assert pieces.feed(data[i : i + 7_000], STAMP) == []
+    assert pieces.flush(STAMP) == []
+    assert pieces.stats == whole.stats
+    assert whole.stats.resyncs == 1
+    assert whole.stats.skipped_bytes == len(data)

@@ -220,7 +220,11 @@ class Pd6Decoder:
         rest = lines.pop()  # after the last line end: incomplete
         for line in lines:
             self._take(line, stamp, out)
-        if len(rest) > _MAX_LINE:
+        if self._dropping and not lines:
+            # Still inside the over-long line being dropped.
+            self.stats.skipped_bytes += len(rest)
+            rest = b""
+        elif len(rest) > _MAX_LINE:
             # No line end where one must be: drop it, go on at the next line.
             self._garbage = False
             self._skip(len(rest))

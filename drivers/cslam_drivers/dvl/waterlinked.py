@@ -193,7 +193,11 @@ class WaterLinkedDecoder:
         rest = lines.pop()
         for line in lines:
             self._line(line, stamp, out)
-        if len(rest) > _MAX_LINE:
+        if self._dropping and not lines:
+            # Still inside the over-long line being dropped.
+            self.stats.skipped_bytes += len(rest)
+            rest = b""
+        elif len(rest) > _MAX_LINE:
             self.stats.resyncs += 1
             self.stats.skipped_bytes += len(rest)
             self._dropping = True
