@@ -80,25 +80,3 @@ def test_point_cloud_length_and_dtype_sensitive_equality() -> None:
     other = dataclasses.replace(cloud, ring=frozen_array([0, 1], np.int64))
     assert cloud != other
 
-
-def test_to_dict_is_json_ready() -> None:
-    import json
-
-    from cslam_hil.messages import to_dict
-
-    scan = LaserScan(
-        ranges_m=frozen_array([1.0, np.nan], np.float32),
-        angle_start_rad=0.0,
-        angle_increment_rad=0.5,
-        **STAMPS,
-    )
-    d = to_dict(scan)
-    assert d["type"] == "LaserScan"
-    assert d["ranges_m"] == [1.0, None]
-    assert d["range_max_m"] is None  # inf is not JSON
-    fix = GpsFix(lat_deg=1.5, lon_deg=2.0, quality=FixQuality.RTK_FIXED, **STAMPS)
-    f = to_dict(fix)
-    assert (f["lat_deg"], f["quality"], f["mode"]) == (1.5, 4, 0)
-    json.dumps([d, f], allow_nan=False)
-    with pytest.raises(TypeError):
-        to_dict(object())

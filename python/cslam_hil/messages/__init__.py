@@ -34,7 +34,6 @@ from cslam_hil.messages.gnss import (
 from cslam_hil.messages.heading import Attitude, GlobalPosition, Heading, HeadingReference, YawRate
 from cslam_hil.messages.imu import ImuSample
 from cslam_hil.messages.laser import LaserScan, PointCloud
-from cslam_hil.messages.serialize import to_dict
 
 __all__ = [
     "Attitude",
@@ -63,5 +62,4 @@ __all__ = [
     "PointCloud",
     "Stamp",
     "YawRate",
-    "to_dict",
 ]
