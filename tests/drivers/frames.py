@@ -243,19 +243,18 @@ def cola_a(rng: random.Random) -> bytes:
 
 
 def velodyne_packet(rng: random.Random) -> bytes:
+    mode = rng.choice([0x37, 0x38, 0x39])
     az = rng.randrange(36000)
     out = bytearray()
-    for _ in range(12):
+    for b in range(12):
         out += b"\xff\xee" + az.to_bytes(2, "little")
         for _ in range(32):
-            out += rng.choice([0, rng.randint(1, 60000)]).to_bytes(2, "little") + bytes(
-                [rng.randrange(256)]
-            )
-        az = (az + 40) % 36000
-    out += rng.randrange(3_600_000_000).to_bytes(4, "little") + bytes(
-        [0x37, rng.choice([0x22, 0x21])]
-    )
-    return bytes(out)
+            d = rng.choice([0, rng.randint(1, 60000)])
+            out += d.to_bytes(2, "little") + bytes([rng.randrange(256)])
+        if mode != 0x39 or b % 2:  # dual return: block pairs share an azimuth
+            az = (az + 40) % 36000
+    stamp = rng.randrange(3_600_000_000).to_bytes(4, "little")
+    return bytes(out + stamp + bytes([mode, rng.choice([0x22, 0x21])]))
 
 
 @dataclass(frozen=True)

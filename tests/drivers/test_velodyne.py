@@ -154,3 +154,25 @@ def test_model_override_and_bad_packets(shared_data: Path) -> None:
         parse_velodyne(packet[:-1], STAMP)
     with pytest.raises(ValueError, match="model"):
         VelodyneDecoder(model="VLP-32")
+
+
+def test_dual_return_block_pairs_share_azimuth_and_firing_time() -> None:
+    # Dual-return mode (0x39): blocks 2k and 2k+1 are the strongest and last returns of the
+    # same firing, so their points share azimuth and time.
+    out = bytearray()
+    for b in range(12):
+        out += b"\xff\xee" + (1000 + 40 * (b // 2)).to_bytes(2, "little")
+        for laser in range(32):
+            d = 5000 + 10 * laser + (b % 2)  # last return 2 mm further
+            out += d.to_bytes(2, "little") + bytes([b])
+    packet = bytes(out) + (123_456).to_bytes(4, "little") + bytes([0x39, 0x22])
+    cloud = parse_velodyne(packet, STAMP)
+    assert len(cloud) == 12 * 32
+    a = cloud.azimuth_rad.reshape(12, 32)
+    t = cloud.time_offset_ns.reshape(12, 32)
+    np.testing.assert_array_equal(a[0::2], a[1::2])
+    np.testing.assert_array_equal(t[0::2], t[1::2])
+    # Second firing of a block: half-way (55.296 of 110.592 µs) to the next pair's azimuth.
+    assert float(np.degrees(-a[0, 16])) == pytest.approx(10.0 + 0.2, abs=1e-4)
+    assert int(t[2, 0]) == 110_592
+    assert cloud.sensor_time_us == 123_456

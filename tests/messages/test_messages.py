@@ -79,4 +79,3 @@ def test_point_cloud_length_and_dtype_sensitive_equality() -> None:
     assert len(cloud) == 2
     other = dataclasses.replace(cloud, ring=frozen_array([0, 1], np.int64))
     assert cloud != other
-
