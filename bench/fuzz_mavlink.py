@@ -3,7 +3,8 @@
 Every input is either random bytes or a valid frame (packed by pymavlink) with bit flips,
 replaced, inserted or dropped bytes, or truncation, alone or between good frames. The pure
 parser may only raise ParseError; the stream decoder may never raise, and the good frame
-that follows each bad input must be decoded (resynchronization within one frame).
+that follows each bad input must be decoded (resynchronization within one frame), except when
+the bad input plus the good frame's first bytes are themselves a valid frame ("swallowed").
 
     .venv/bin/python bench/fuzz_mavlink.py [N] [SEED]
 """
@@ -53,8 +54,8 @@ def main() -> int:
     mav = apm.MAVLink(None, srcSystem=1, srcComponent=1)
     parse_errors = parsed = delayed = 0
     framer = MavlinkFramer()
-    markers: list[bytes] = []
-    decoded: list[bytes] = []
+    feeds: list[tuple[bytes, bytes]] = []  # (bad input, good marker frame after it)
+    decoded: list[list[bytes]] = []  # frames each feed produced
     t0 = time.perf_counter()
     for _ in range(n):
         bad = (
@@ -68,21 +69,36 @@ def main() -> int:
         except ParseError:
             parse_errors += 1
         marker = good_frame(rng, mav)
-        markers.append(marker)
+        feeds.append((bad, marker))
         frames = framer.feed(bad + marker)
-        decoded += [f.raw for f in frames]
+        decoded.append([f.raw for f in frames])
         if not frames or frames[-1].raw != marker:
             delayed += 1
-    decoded += [f.raw for f in framer.flush()]
+    decoded[-1] += [f.raw for f in framer.flush()]
     dt = time.perf_counter() - t0
-    # Every good frame after a bad input must come out, in order: a subsequence check.
-    it = iter(decoded)
-    found = sum(1 for m in markers if any(m == d for d in it))
-    lost = n - found
+    # Every good frame after a bad input must come out, with its own feed or, behind a false
+    # start (at most one frame length, 280 bytes, of later input), a few feeds on. The one
+    # loss no decoder can avoid: a bad input that is a valid frame missing bytes which the
+    # marker's first bytes supply again (a frame truncated just before a 0xFE/0xFD byte);
+    # the valid frame is decoded and takes the marker's magic byte with it ("swallowed").
+    lost = swallowed = 0
+    for k, (bad, marker) in enumerate(feeds):
+        later = [raw for j in range(k, min(k + 9, len(feeds))) for raw in decoded[j]]
+        if marker in later:
+            continue
+        stream = bad + marker
+        if any(0 <= (p := stream.find(raw)) < len(bad) < p + len(raw) for raw in decoded[k]):
+            swallowed += 1
+        else:
+            lost += 1
     print(
-        f"{'inputs':>8} {'ParseError':>10} {'valid':>5} {'lost':>5} {'delayed':>7} {'inputs/s':>8}"
+        f"{'inputs':>8} {'ParseError':>10} {'valid':>5} {'lost':>5} {'swallowed':>9} "
+        f"{'delayed':>7} {'inputs/s':>8}"
     )
-    print(f"{n:>8} {parse_errors:>10} {parsed:>5} {lost:>5} {delayed:>7} {n / dt:>8.0f}")
+    print(
+        f"{n:>8} {parse_errors:>10} {parsed:>5} {lost:>5} {swallowed:>9} {delayed:>7} "
+        f"{n / dt:>8.0f}"
+    )
     s = framer.stats
     print(f"decoder: {s.frames} frames, {s.errors} errors {s.error_kinds}, {s.resyncs} resyncs")
     # "delayed": a bad input ended in a false frame start claiming more bytes than were
