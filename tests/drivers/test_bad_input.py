@@ -10,11 +10,13 @@ import random
 from typing import Any
 
 import pytest
-from frames import PROTOCOLS, STAMP, Protocol
+from frames import PROTOCOLS, STAMP, Protocol, nmea
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cslam_drivers.dvl.waterlinked import parse_waterlinked
 from cslam_drivers.framing import ParseError
+from cslam_drivers.gps.protocol import parse_nmea
 from cslam_hil.messages import Message
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -148,3 +150,16 @@ def test_nmea_bulk_checks_agree_with_sentence_by_sentence(
     assert single == whole
     assert single_stats == stats
     assert _decode(proto, _split(stream, cuts)) == (whole, stats)
+
+
+def test_out_of_range_dates_and_times_are_parse_errors() -> None:
+    with pytest.raises(ParseError, match="date"):
+        parse_nmea(nmea("GPZDA,201530.00,04,07,99999999999999999999,00,00"), STAMP)
+    with pytest.raises(ParseError, match="zone"):
+        parse_nmea(nmea("GPZDA,201530.00,04,07,2024,99,00"), STAMP)
+    report = (
+        b'{"type":"position_local","ts":1e305,"x":0,"y":0,"z":0,"std":0,'
+        b'"roll":0,"pitch":0,"yaw":0,"status":0}'
+    )
+    with pytest.raises(ParseError, match="ts"):
+        parse_waterlinked(report, STAMP)

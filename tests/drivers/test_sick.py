@@ -185,3 +185,16 @@ def test_bad_checksum_is_counted_and_the_next_telegram_found(shared_data: Path) 
     with pytest.raises(ParseError, match="checksum"):
         parse_cola_b(bytes(broken), STAMP)
     assert parse_cola_b(telegrams[0], STAMP) == out[0]
+
+
+def test_cola_a_huge_hex_value_is_a_parse_error() -> None:
+    # Found by bench/fuzz_parsers.py: a channel value of more hex digits than int64 holds.
+    text = (
+        "sSN LMDscandata 1 1 89A27F 0 0 343 347 27477BA9 2747813B 0 0 7 0 0 1388 168 0 1 "
+        "DIST1 3F800000 00000000 FFF92230 1388 2 3E8 " + "F" * 40 + " 0 0 0 0 0 0"
+    )
+    with pytest.raises(ParseError, match="out of range"):
+        parse_cola_a(b"\x02" + text.encode() + b"\x03", STAMP)
+    dec = ColaADecoder()
+    assert dec.feed(b"\x02" + text.encode() + b"\x03", STAMP) == []
+    assert dec.stats.errors == 1

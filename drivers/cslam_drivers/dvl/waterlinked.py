@@ -73,7 +73,9 @@ def _velocity(obj: dict[str, Any], stamp: Stamp, tracking: DvlTracking) -> DvlVe
         ranges.append(dist if ok and dist > 0 else None)
         beam_v.append(_number(t, "velocity") if ok else None)
     tov = obj.get("time_of_validity")
-    device_ns = int(tov) * 1000 if isinstance(tov, int) and not isinstance(tov, bool) else None
+    device_ns = None
+    if isinstance(tov, int) and not isinstance(tov, bool) and 0 <= tov < 10**17:
+        device_ns = tov * 1000  # Unix microseconds
     altitude = _opt_number(obj, "altitude")
     status = obj.get("status")
     return DvlVelocity(
@@ -97,6 +99,8 @@ def _velocity(obj: dict[str, Any], stamp: Stamp, tracking: DvlTracking) -> DvlVe
 
 def _position(obj: dict[str, Any], stamp: Stamp) -> DvlDeadReckoning:
     ts = _number(obj, "ts")
+    if not 0.0 <= ts < 1e11:  # Unix seconds; beyond year 5000 is not a time
+        raise ParseError("ts: out of range")
     status = obj.get("status", 0)
     if not isinstance(status, int) or isinstance(status, bool):
         raise ParseError("status: not an integer")

@@ -568,9 +568,11 @@ def _zda(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     if day is not None and month is not None and year is not None:
         try:
             date = _dt.date(year, month, day)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise ParseError("ZDA: bad date") from None
     zh, zm = _i(_get(f, 4)), _i(_get(f, 5))
+    if (zh is not None and abs(zh) > 23) or (zm is not None and not 0 <= zm <= 59):
+        raise ParseError("ZDA: bad local zone")
     zone = None if zh is None else zh * 60 + (zm or 0) * (-1 if zh < 0 else 1)
     return [
         _GpsTime(

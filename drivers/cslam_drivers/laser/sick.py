@@ -189,12 +189,14 @@ class _Ascii:
         toks = self._t[self._i : self._i + count]
         self._i += count
         try:
-            out = np.array([int(t, 16) for t in toks], dtype=np.int64)
+            values = [int(t, 16) for t in toks]
         except ValueError:
             raise ParseError("bad channel value") from None
-        if out.size and (out.min() < 0 or out.max() >= (1 << (8 * width))):
+        top = 1 << (8 * width)
+        # Range-checked as Python ints: a long hex token must not overflow numpy's int64.
+        if values and (min(values) < 0 or max(values) >= top):
             raise ParseError("channel value out of range")
-        return out
+        return np.array(values, dtype=np.int64)
 
     def done(self) -> bool:
         return self._i >= len(self._t)
