@@ -69,6 +69,7 @@ _HEX_BYTE = {
 _BATCH_MIN_LINES = 8  # below this, checking lines one by one is cheaper than numpy
 _FAA = {m.value: m for m in FaaMode}
 _QUALITY = {str(q.value): q for q in FixQuality}
+_MODES = (FixMode.UNKNOWN, FixMode.NO_FIX, FixMode.FIX_2D, FixMode.FIX_3D)
 
 
 class NmeaSentence(NamedTuple):
@@ -194,10 +195,25 @@ def _get(fields: list[str], i: int) -> str:
     return fields[i] if i < len(fields) else ""
 
 
+_ANGLE_CACHE: dict[tuple[str, str, str], float] = {}  # GGA/RMC/GLL of an epoch repeat them
+
+
 def _angle(value: str, hemi: str, neg: str, deg_digits: int, limit: float) -> float | None:
     """ddmm.mmmm (or dddmm.mmmm) and hemisphere letter to signed degrees."""
     if not value:
         return None
+    key = (value, hemi, neg)
+    cached = _ANGLE_CACHE.get(key)
+    if cached is not None:
+        return cached
+    out = _parse_angle(value, hemi, neg, deg_digits, limit)
+    if len(_ANGLE_CACHE) > 4096:
+        _ANGLE_CACHE.clear()
+    _ANGLE_CACHE[key] = out
+    return out
+
+
+def _parse_angle(value: str, hemi: str, neg: str, deg_digits: int, limit: float) -> float:
     dot = value.find(".")
     cut = (len(value) if dot < 0 else dot) - 2
     if cut < 0 or cut > deg_digits:
@@ -545,7 +561,7 @@ def _gsa(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         _GpsDop(
             host_mono_ns=st.host_mono_ns,
             host_utc_ns=st.host_utc_ns,
-            mode=FixMode(m) if m is not None else FixMode.UNKNOWN,
+            mode=_MODES[m] if m is not None else FixMode.UNKNOWN,
             automatic=None if not sel else sel == "A",
             satellites_used=prns,
             pdop=_f(f[14]),
