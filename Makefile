@@ -86,7 +86,13 @@ stubs-check: setup
 
 # --- benchmarks (speed goals live here, never in tests) ---------------------------------
 
-bench: setup
+# Reference tools only the benchmarks use (pyproject's `bench` extra).
+$(VENV)/.bench-deps: pyproject.toml .ci/python-deps.py | $(VENV)/.deps
+	$(PY) .ci/python-deps.py pyproject.toml bench > $(VENV)/requirements-bench.txt
+	$(PIP) install -r $(VENV)/requirements-bench.txt
+	touch $@
+
+bench: setup $(VENV)/.bench-deps
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
