@@ -7,6 +7,7 @@
 namespace cslam::bindings {
 
 void BindBuildInfo(pybind11::module_& m);
+void BindLaserFeatures(pybind11::module_& m);
 void BindSe2(pybind11::module_& m);
 
 }  // namespace cslam::bindings

@@ -5,6 +5,15 @@ their public names so ``from cslam_hil import core; core.compose(...)`` works.
 """
 
 from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
+from cslam_hil.core.laser_features import (
+    LaserCorner,
+    LaserFeatureOptions,
+    LaserFeatures,
+    LaserLineFit,
+    LaserPoint,
+    extract_laser_features,
+    horizontal_slice,
+)
 from cslam_hil.core.se2 import (
     between,
     between_jacobians,
@@ -24,6 +33,11 @@ from cslam_hil.core.se2 import (
 
 __all__ = [
     "BuildInfo",
+    "LaserCorner",
+    "LaserFeatureOptions",
+    "LaserFeatures",
+    "LaserLineFit",
+    "LaserPoint",
     "SelfCheck",
     "between",
     "between_jacobians",
@@ -32,6 +46,8 @@ __all__ = [
     "compose_jacobians",
     "exp",
     "exp_jacobians",
+    "extract_laser_features",
+    "horizontal_slice",
     "inverse",
     "inverse_jacobians",
     "inverse_transform_point",
