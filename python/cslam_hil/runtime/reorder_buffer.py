@@ -26,7 +26,7 @@ import heapq
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
-__all__ = ["ReorderBuffer", "ReorderOptions", "ReorderStats", "Released"]
+__all__ = ["Released", "ReorderBuffer", "ReorderOptions", "ReorderStats"]
 
 T = TypeVar("T")
 
