@@ -1,0 +1,159 @@
+"""MCAP recorder: small zstd chunks, written out at least every ``flush_interval_ns``.
+
+The Python ``mcap`` writer keeps the open chunk in memory until it exceeds ``chunk_size``;
+a daemon killed by SIGKILL or a power cut would lose it. The recorder therefore closes the
+chunk and hands the bytes to the OS whenever ``flush_interval_ns`` of host time has passed
+since the last flush (the daemon calls :meth:`McapRecorder.maybe_flush` on every tick), and
+optionally fsyncs them (power loss, not only a killed process). What a crash can lose is then
+bounded by the flush interval; :mod:`cslam_hil.recording.reader` reads such a file back.
+
+Channels are registered on first use, one per topic, with the JSON schema named in
+:mod:`cslam_hil.recording.schemas`. ``log_time`` is host UTC nanoseconds when the data was
+received or produced (the MCAP convention); ``publish_time`` the sensor's own time where
+known, else the log time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from cslam_hil import __version__
+from cslam_hil.recording.schemas import SCHEMAS
+
+__all__ = ["McapRecorder"]
+
+
+class McapRecorder:
+    """Writes one MCAP file; not thread-safe (the fusion loop is single-threaded)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        chunk_size: int = 256 * 1024,
+        flush_interval_ns: int = 500_000_000,
+        compression: str = "zstd",
+        fsync: bool = False,
+        metadata: dict[str, str] | None = None,
+    ) -> None:
+        if flush_interval_ns <= 0:
+            raise ValueError("flush_interval_ns must be > 0")
+        if compression not in ("zstd", "lz4", "none"):
+            raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
+        self.path = Path(path)
+        self._file = self.path.open("wb")
+        self._writer = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression={
+                "zstd": CompressionType.ZSTD,
+                "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE,
+            }[compression],
+        )
+        self._writer.start(profile="", library=f"cslam-hil {__version__}")
+        if metadata:
+            self._writer.add_metadata("cslam", dict(metadata))
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._flush_interval_ns = flush_interval_ns
+        self._last_flush_ns: int | None = None
+        self._fsync = fsync
+        self.messages_written = 0
+        self.flushes = 0
+        self._closed = False
+
+    def channel(self, topic: str, schema_name: str, metadata: dict[str, str] | None = None) -> int:
+        """The channel id of ``topic``, registering it (and its schema) on first use."""
+        cid = self._channels.get(topic)
+        if cid is not None:
+            return cid
+        sid = self._schemas.get(schema_name)
+        if sid is None:
+            schema = SCHEMAS.get(schema_name)
+            if schema is None:
+                raise ValueError(f"unknown schema {schema_name!r}")
+            sid = self._writer.register_schema(
+                name=schema_name,
+                encoding="jsonschema",
+                data=json.dumps(schema, separators=(",", ":")).encode(),
+            )
+            self._schemas[schema_name] = sid
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding="json", schema_id=sid, metadata=metadata or {}
+        )
+        self._channels[topic] = cid
+        return cid
+
+    def write(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
+        """Add one message; ``sequence`` defaults to a per-channel counter."""
+        cid = self.channel(topic, schema_name)
+        if sequence is None:
+            sequence = self._sequence.get(cid, 0)
+            self._sequence[cid] = sequence + 1
+        self._writer.add_message(
+            channel_id=cid,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+            sequence=sequence & 0xFFFFFFFF,
+        )
+        self.messages_written += 1
+
+    def write_json(
+        self,
+        topic: str,
+        schema_name: str,
+        obj: Any,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int | None = None,
+    ) -> None:
+        data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+        self.write(topic, schema_name, data, log_time_ns, publish_time_ns, sequence)
+
+    def maybe_flush(self, now_mono_ns: int) -> bool:
+        """Flush when the interval has passed since the last flush; True if it flushed."""
+        if self._last_flush_ns is None:
+            self._last_flush_ns = now_mono_ns
+            return False
+        if now_mono_ns - self._last_flush_ns < self._flush_interval_ns:
+            return False
+        self.flush()
+        self._last_flush_ns = now_mono_ns
+        return True
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the OS (and the disk with fsync)."""
+        self._writer.flush()  # type: ignore[no-untyped-call]
+        if self._fsync:
+            os.fsync(self._file.fileno())
+        self.flushes += 1
+
+    def close(self) -> None:
+        """Write the summary and footer; the file is then a complete, indexed MCAP."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._file.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

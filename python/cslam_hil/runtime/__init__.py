@@ -1,0 +1,1 @@
+"""The runtime: sources -> reorder buffer -> estimator -> outputs, on one clock."""
