@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -21,7 +22,7 @@ i = 0
 while True:
     now = time.monotonic_ns()
     rec.write_json("/raw/fog", "cslam.RawChunk",
-                   {"event": "data", "host_mono_ns": now, "host_utc_ns": time.time_ns(), "data": ""},
+                   {"event": "data", "host_mono_ns": now, "host_utc_ns": 0, "data": ""},
                    log_time_ns=time.time_ns())
     rec.maybe_flush(now)
     if i % 20 == 0:
@@ -60,7 +61,7 @@ def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
     # Everything up to one second before the last confirmed write survived.
     assert written[-1] >= killed_after_ns - 1_000_000_000
     # And the recovered part has no holes: 5 ms apart, with scheduling jitter.
-    gaps = [b - a for a, b in zip(written[:-1], written[1:], strict=True)]
+    gaps = [b - a for a, b in itertools.pairwise(written)]
     assert max(gaps) < 200_000_000
 
 
