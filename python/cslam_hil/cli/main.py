@@ -16,7 +16,12 @@ from collections.abc import Sequence
 from cslam_hil import __version__
 
 # Subcommand modules, in the order --help lists them.
-SUBCOMMAND_MODULES: tuple[str, ...] = ("cslam_hil.cli.doctor",)
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "cslam_hil.cli.doctor",
+    "cslam_hil.cli.config_cmd",
+    "cslam_hil.cli.run",
+    "cslam_hil.cli.replay",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -37,20 +37,35 @@ class LaserFeatureOptions:
     """Mirror of ``cslam::LaserFeatureOptions``; see the header for each field's meaning."""
 
     min_range_m: float = 0.1
+    """Returns closer than this are invalid (the scanner's own housing, spray), m."""
     max_range_m: float = 80.0
+    """Returns at or beyond this are "no echo", m."""
     range_sigma_m: float = 0.03
+    """Standard deviation of one range measurement, m."""
     bearing_sigma_rad: float = 0.002
+    """Standard deviation of one beam's bearing, rad."""
     breakpoint_incidence_rad: float = 0.17
+    """Grazing angle of the adaptive breakpoint detector: a surface seen more obliquely may break into separate clusters, rad."""
     max_missing_beams: int = 2
+    """Returns separated by more beams without echo are in different clusters."""
     min_cluster_points: int = 3
+    """Clusters with fewer returns are discarded as clutter (spray, wave tops)."""
     max_point_extent_m: float = 1.5
+    """Clusters at most this long (first to last return) become point features, m."""
     circle_correction: bool = True
+    """Push point features back by the visible-surface offset of a circle (pi R / 4)."""
     point_shape_sigma_fraction: float = 0.25
+    """Standard deviation of the circle model's error, as a fraction of the correction."""
     line_split_distance_m: float = 0.15
+    """Split-and-merge tolerance: largest distance of a return from its line, m."""
     min_line_points: int = 6
+    """A line needs at least this many returns."""
     min_line_length_m: float = 1.0
+    """A line needs at least this length, m."""
     min_corner_angle_rad: float = 0.5
+    """Consecutive lines meeting at less than this angle give no corner, rad."""
     max_corner_gap_m: float = 0.5
+    """The lines' adjacent ends must lie within this of their intersection, m."""
 
     def to_core(self) -> _core.LaserFeatureOptions:
         out = _core.LaserFeatureOptions()

@@ -1,0 +1,60 @@
+"""``cslam-hil config check FILE`` and ``cslam-hil config dump [FILE]``.
+
+``check`` loads a boat configuration and prints every error with its key path and the
+allowed values (exit 1), or a one-line summary of the boat (exit 0). ``dump`` prints a
+configuration with every field, default or not, and its comment: without FILE the defaults
+of every section (with one example sensor), with FILE that file as the daemon would see it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "config",
+        help="check or dump a boat configuration (TOML)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="config_command", metavar="ACTION", required=True)
+    check = sub.add_parser("check", help="report every error of FILE")
+    check.add_argument("file")
+    check.set_defaults(func=run_check)
+    dump = sub.add_parser("dump", help="print every field (defaults, or FILE as loaded)")
+    dump.add_argument("file", nargs="?")
+    dump.set_defaults(func=run_dump)
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from cslam_hil.config import ConfigError, load_config
+
+    try:
+        cfg = load_config(args.file)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    sensors = ", ".join(f"{n} ({s.role}: {s.format} over {s.transport})" for n, s in cfg.sensors.items())
+    print(f"{args.file}: OK: vehicle {cfg.vehicle_id} {cfg.display_name}; sensors: {sensors or 'none'}")
+    return 0
+
+
+def run_dump(args: argparse.Namespace) -> int:
+    from cslam_hil.config import BoatConfig, ConfigError, SensorConfig, dump_toml, load_config
+
+    if args.file:
+        try:
+            cfg = load_config(args.file)
+        except ConfigError as exc:
+            print(exc, file=sys.stderr)
+            return 1
+    else:
+        cfg = BoatConfig(
+            vehicle_id=1,
+            sensors={"example": SensorConfig(role="gps", format="nmea", port="/dev/ttyUSB0")},
+        )
+    sys.stdout.write(dump_toml(cfg))
+    return 0

@@ -1,0 +1,369 @@
+"""TOML -> :class:`BoatConfig`, collecting every error with its key path.
+
+:func:`load_config` raises :class:`ConfigError` holding *all* problems found (unknown keys
+with the allowed ones, wrong types, values outside their allowed set or range, options the
+C++ core rejects), each as ``path: message`` with the path in TOML dotted form
+(``sensors.gps0.transport``). :func:`dump_toml` writes a config back as TOML with every field
+and its comment, which is what ``cslam-hil config dump`` prints.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import functools
+import inspect
+import json
+import math
+import re
+import textwrap
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
+
+import tomllib
+
+from cslam_hil.config.schema import BoatConfig, SensorConfig
+
+__all__ = ["ConfigError", "ConfigIssue", "dump_toml", "load_config", "parse_config"]
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True, slots=True)
+class ConfigIssue:
+    path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message
+
+
+class ConfigError(ValueError):
+    """Every problem of one configuration file."""
+
+    def __init__(self, issues: list[ConfigIssue], source: str = "") -> None:
+        self.issues = issues
+        self.source = source
+        head = f"{source}: " if source else ""
+        super().__init__(head + f"{len(issues)} error(s)\n" + "\n".join(f"  {i}" for i in issues))
+
+
+def load_config(path: str | Path) -> BoatConfig:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([ConfigIssue("", f"not valid TOML: {exc}")], str(p)) from None
+    except OSError as exc:
+        raise ConfigError([ConfigIssue("", f"cannot read: {exc}")], str(p)) from None
+    return parse_config(data, source=str(p))
+
+
+def parse_config(data: dict[str, Any], source: str = "") -> BoatConfig:
+    issues: list[ConfigIssue] = []
+    cfg = _build(BoatConfig, data, "", issues)
+    if cfg is not None:
+        _check_semantics(cfg, issues)
+    if issues or cfg is None:
+        raise ConfigError(issues, source)
+    return cfg
+
+
+# --- generic typed construction ----------------------------------------------------------
+
+
+def _describe(tp: Any) -> str:
+    origin = get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(json.dumps(a) for a in get_args(tp))
+    if origin in (Union, types.UnionType):
+        return " or ".join(_describe(a) for a in get_args(tp) if a is not type(None))
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    if origin is dict:
+        return "a table of tables"
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(
+        tp, str(tp)
+    )
+
+
+def _convert(tp: Any, value: Any, path: str, issues: list[ConfigIssue]) -> Any:
+    origin = get_origin(tp)
+    if origin is Literal:
+        if value in get_args(tp) and type(value) is type(get_args(tp)[0]):
+            return value
+        issues.append(ConfigIssue(path, f"got {value!r}, allowed values: {_describe(tp)[7:]}"))
+        return None
+    if origin in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        sub: list[ConfigIssue] = []
+        out = _convert(args[0], value, path, sub)
+        issues.extend(sub)
+        return out
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            issues.append(ConfigIssue(path, f"expected a table, got {value!r}"))
+            return None
+        return _build(tp, value, path, issues)  # type: ignore[arg-type]
+    if origin is dict:
+        key_tp, val_tp = get_args(tp)
+        if not isinstance(value, dict):
+            issues.append(ConfigIssue(path, f"expected a table of tables, got {value!r}"))
+            return None
+        out_d = {}
+        for k, v in value.items():
+            item = _convert(val_tp, v, f"{path}.{k}", issues)
+            if item is not None:
+                out_d[k] = item
+        return out_d
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    issues.append(ConfigIssue(path, f"expected {_describe(tp)}, got {value!r}"))
+    return None
+
+
+def _build(cls: type[T], data: dict[str, Any], path: str, issues: list[ConfigIssue]) -> T | None:
+    hints = get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    kwargs: dict[str, Any] = {}
+    ok = True
+    for key, value in data.items():
+        key_path = f"{path}.{key}" if path else key
+        if key not in fields:
+            issues.append(
+                ConfigIssue(key_path, f"unknown key; allowed keys: {', '.join(sorted(fields))}")
+            )
+            continue
+        before = len(issues)
+        converted = _convert(hints[key], value, key_path, issues)
+        # A bad value is reported and replaced by the field's default, so that checking goes
+        # on and one run reports every error of the file.
+        container = dataclasses.is_dataclass(hints[key]) or get_origin(hints[key]) is dict
+        if converted is not None and (container or len(issues) == before):
+            kwargs[key] = converted
+        elif fields[key].default is dataclasses.MISSING and (
+            fields[key].default_factory is dataclasses.MISSING
+        ):
+            ok = False  # a required field without a usable value: the table cannot be built
+    for name, f in fields.items():
+        missing = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if missing and name not in data:
+            key_path = f"{path}.{name}" if path else name
+            issues.append(ConfigIssue(key_path, f"required, {_describe(hints[name])}"))
+            ok = False
+    if not ok:
+        return None
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        issues.append(ConfigIssue(path, str(exc)))
+        return None
+
+
+# --- checks beyond types -------------------------------------------------------------------
+
+
+def _core_issue(section: str, exc: ValueError) -> ConfigIssue:
+    text = str(exc)
+    m = re.search(r"\b([a-z][a-z0-9_]+)\b must", text)
+    return ConfigIssue(f"{section}.{m.group(1)}" if m else section, text)
+
+
+def _check_core_options(section: str, options: Any, issues: list[ConfigIssue]) -> None:
+    """Every field the C++ validate() rejects, not only the first one.
+
+    validate() stops at the first bad field, so each changed field is also tried alone on
+    top of the defaults; a whole-struct failure not explained by any single field (a
+    relation between fields) is reported as well.
+    """
+    try:
+        options.validate()
+    except ValueError as whole:
+        default = type(options)()
+        found = set()
+        for f in dataclasses.fields(options):
+            value = getattr(options, f.name)
+            if value == getattr(default, f.name):
+                continue
+            try:
+                dataclasses.replace(default, **{f.name: value}).validate()
+            except ValueError as exc:
+                issue = _core_issue(section, exc)
+                found.add(issue.path)
+                issues.append(issue)
+        if _core_issue(section, whole).path not in found:
+            issues.append(_core_issue(section, whole))
+
+
+def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
+    from cslam_drivers.formats import DECODERS
+
+    if not 1 <= cfg.vehicle_id <= 255:
+        issues.append(ConfigIssue("vehicle_id", f"must be in 1..255, got {cfg.vehicle_id}"))
+    if not cfg.tick_ms > 0:
+        issues.append(ConfigIssue("tick_ms", "must be > 0"))
+    for name, s in cfg.sensors.items():
+        _check_sensor(name, s, sorted(DECODERS), issues)
+    _check_core_options("estimator", cfg.estimator, issues)
+    _check_core_options("laser_features", cfg.laser_features, issues)
+    f = cfg.frame
+    if f.origin == "configured" and not (-90 <= f.origin_lat_deg <= 90):
+        issues.append(ConfigIssue("frame.origin_lat_deg", "must be in [-90, 90]"))
+    if f.origin == "configured" and not (-180 <= f.origin_lon_deg <= 180):
+        issues.append(ConfigIssue("frame.origin_lon_deg", "must be in [-180, 180]"))
+    roles = {s.role for s in cfg.sensors.values() if s.use}
+    if f.initial_yaw_deg is None and cfg.sensors and "heading" not in roles and "gps" in roles:
+        issues.append(
+            ConfigIssue(
+                "frame.initial_yaw_deg",
+                "required when no heading sensor is configured (the first sub-map's yaw)",
+            )
+        )
+    for key in ("max_duration_s", "max_distance_m"):
+        if getattr(cfg.submap, key) < 0:
+            issues.append(ConfigIssue(f"submap.{key}", "must be >= 0"))
+    if cfg.submap.max_features < 0:
+        issues.append(ConfigIssue("submap.max_features", "must be >= 0"))
+    if cfg.reorder.max_wait_ms < 0:
+        issues.append(ConfigIssue("reorder.max_wait_ms", "must be >= 0"))
+    if cfg.reorder.late_tolerance_ms < 0:
+        issues.append(ConfigIssue("reorder.late_tolerance_ms", "must be >= 0"))
+    o = cfg.outputs
+    if not o.pose_rate_hz > 0:
+        issues.append(ConfigIssue("outputs.pose_rate_hz", "must be > 0"))
+    if not 0 < o.mcap.flush_interval_s <= 1.0:
+        issues.append(
+            ConfigIssue("outputs.mcap.flush_interval_s", "must be in (0, 1] (at most 1 s lost)")
+        )
+    if o.mcap.chunk_size_kib <= 0:
+        issues.append(ConfigIssue("outputs.mcap.chunk_size_kib", "must be > 0"))
+    if not 0 <= o.mavlink.component_id <= 255:
+        issues.append(ConfigIssue("outputs.mavlink.component_id", "must be in 0..255"))
+    if not o.mavlink.heartbeat_hz > 0:
+        issues.append(ConfigIssue("outputs.mavlink.heartbeat_hz", "must be > 0"))
+
+
+def _check_sensor(
+    name: str, s: SensorConfig, formats: list[str], issues: list[ConfigIssue]
+) -> None:
+    p = f"sensors.{name}"
+    if s.format not in formats:
+        issues.append(
+            ConfigIssue(f"{p}.format", f"got {s.format!r}, allowed values: {', '.join(formats)}")
+        )
+    if s.transport in ("serial", "file") and not s.port:
+        issues.append(ConfigIssue(f"{p}.port", f"required with transport = {s.transport!r}"))
+    if s.transport == "tcp" and not s.host:
+        issues.append(ConfigIssue(f"{p}.host", "required with transport = 'tcp'"))
+    if s.transport in ("tcp", "udp") and not 0 < s.net_port < 65536:
+        issues.append(
+            ConfigIssue(f"{p}.net_port", f"must be in 1..65535 with transport = {s.transport!r}")
+        )
+    if s.baudrate <= 0:
+        issues.append(ConfigIssue(f"{p}.baudrate", "must be > 0"))
+    for key in ("latency_ms", "max_delay_ms", "std"):
+        if getattr(s, key) < 0 or not math.isfinite(getattr(s, key)):
+            issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number >= 0"))
+    if s.max_delay_ms < s.latency_ms:
+        issues.append(ConfigIssue(f"{p}.max_delay_ms", "must be >= latency_ms"))
+    if not s.timeout_s > 0:
+        issues.append(ConfigIssue(f"{p}.timeout_s", "must be > 0"))
+    if not s.uere_m > 0:
+        issues.append(ConfigIssue(f"{p}.uere_m", "must be > 0"))
+
+
+# --- dump ----------------------------------------------------------------------------------
+
+
+@functools.cache
+def _field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings (a string right after ``name: type = default``) of a class."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):
+        return {}
+    docs: dict[str, str] = {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    for node, nxt in zip(body, [*body[1:], None], strict=True):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        if math.isnan(value):
+            return "nan"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def _comment(text: str, out: list[str]) -> None:
+    for line in textwrap.wrap(text, 96):
+        out.append(f"# {line}")
+
+
+def _dump_table(obj: Any, path: str, out: list[str], doc: str = "") -> None:
+    cls = type(obj)
+    docs = _field_docs(cls)
+    tables: list[tuple[str, Any, str]] = []
+    if path:
+        out.append("")
+        if doc:
+            _comment(doc, out)
+        out.append(f"[{path}]")
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        sub = f"{path}.{f.name}" if path else f.name
+        if dataclasses.is_dataclass(value):
+            tables.append((sub, value, docs.get(f.name, "")))
+            continue
+        if isinstance(value, dict):
+            for k, v in value.items():
+                tables.append((f"{sub}.{k}", v, ""))
+            continue
+        if f.name in docs:
+            _comment(docs[f.name], out)
+        if value is None:
+            out.append(f"# {f.name} = (unset)")
+        else:
+            out.append(f"{f.name} = {_toml_value(value)}")
+    for sub, value, doc in tables:
+        _dump_table(value, sub, out, doc)
+
+
+def dump_toml(cfg: Any) -> str:
+    """Every field of ``cfg`` (a config dataclass), with its comment, as TOML."""
+    out: list[str] = []
+    _dump_table(cfg, "", out)
+    return "\n".join(out).lstrip("\n") + "\n"
+
+
+_ = typing  # typing is imported for get_type_hints' evaluation of postponed annotations

@@ -1,0 +1,221 @@
+"""The boat configuration as typed dataclasses, one TOML table per class.
+
+Sections mirror the options of the parts they configure: ``[estimator]`` is
+:class:`cslam_hil.core.EkfSlamOptions` field by field and ``[laser_features]``
+:class:`cslam_hil.core.LaserFeatureOptions` (the C++ options, same names and defaults).
+Every field has a default except what only the user can know (a sensor's port). Each field's
+comment is what ``cslam-hil config dump`` prints above it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from cslam_hil.core import EkfSlamOptions, LaserFeatureOptions
+
+__all__ = [
+    "BoatConfig",
+    "FrameConfig",
+    "LinkConfig",
+    "MavlinkOutputConfig",
+    "McapOutputConfig",
+    "MountConfig",
+    "OutputsConfig",
+    "ReorderConfig",
+    "SensorConfig",
+    "SubmapConfig",
+]
+
+Role = Literal["gps", "heading", "yaw_rate", "velocity", "laser", "autopilot"]
+Transport = Literal["serial", "tcp", "udp", "file"]
+
+
+@dataclass(frozen=True, slots=True)
+class MountConfig:
+    """Where a sensor sits on the boat: body frame x forward, y to port, yaw counter-clockwise."""
+
+    x_m: float = 0.0
+    """Forward offset of the sensor's origin from the vehicle reference point, m."""
+    y_m: float = 0.0
+    """Port-ward offset, m."""
+    yaw_deg: float = 0.0
+    """Rotation of the sensor's x axis from the bow, counter-clockwise, degrees."""
+
+
+@dataclass(frozen=True, slots=True)
+class SensorConfig:
+    """One sensor: how to reach it, how to decode it, what it measures and how well."""
+
+    role: Role
+    """What the estimator uses it for."""
+    format: str
+    """Decoder name from the drivers' format registry (``cslam-hil decode --list``)."""
+    transport: Transport = "serial"
+    """How the bytes arrive."""
+    port: str = ""
+    """Serial device (``/dev/ttyUSB0``, ``/dev/serial/by-id/...``) or file path."""
+    baudrate: int = 115200
+    """Serial line speed, bits per second (ignored by ptys)."""
+    host: str = ""
+    """TCP: the sensor's address. UDP: the local address to listen on (empty = all)."""
+    net_port: int = 0
+    """TCP port of the sensor (SICK 2111/2112) or UDP port to listen on (Velodyne 2368)."""
+    mount: MountConfig = field(default_factory=MountConfig)
+    """Mounting offset and rotation on the boat."""
+    latency_ms: float = 0.0
+    """Typical delay from the measurement to its last byte arriving; subtracted from the
+    arrival stamp to get the measurement time."""
+    max_delay_ms: float = 0.0
+    """Longest such delay (latency plus jitter): the reorder buffer holds other sensors'
+    data this long for this one."""
+    timeout_s: float = 2.0
+    """Silent longer than this: the sensor is lost and the estimate is degraded."""
+    std: float = 0.0
+    """Measurement standard deviation in the role's unit, 0 = the role's default:
+    gps m (used when the receiver gives neither GST nor HDOP), heading deg,
+    velocity m/s (when the DVL gives no figure of merit). Unused by yaw_rate and laser."""
+    uere_m: float = 4.0
+    """GPS: user equivalent range error, m; horizontal std = HDOP x UERE when no GST."""
+    min_fix_quality: int = 1
+    """GPS: lowest GGA quality accepted (1 GPS, 2 DGPS, 4 RTK fixed, 5 RTK float)."""
+    velocity_axes: Literal["instrument", "ship"] = "instrument"
+    """DVL: the frame its velocity is given in (see DvlFrame); ship = starboard, forward."""
+    use: bool = True
+    """False: decode and record only (for evaluation against GPS withheld from the filter)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FrameConfig:
+    """The local tangent plane (ENU, metres) the boat's map lives in."""
+
+    origin: Literal["first_fix", "configured"] = "first_fix"
+    """Geodetic origin of the plane: the first valid GPS fix, or origin_lat/lon below."""
+    origin_lat_deg: float = 0.0
+    """Latitude of the configured origin, degrees."""
+    origin_lon_deg: float = 0.0
+    """Longitude of the configured origin, degrees."""
+    initial_yaw_deg: float | None = None
+    """Yaw (counter-clockwise from east) to start with when no heading sensor is configured,
+    degrees; unset = wait for a heading."""
+    initial_yaw_std_deg: float = 5.0
+    """Standard deviation of the initial yaw when it comes from initial_yaw_deg, degrees."""
+
+
+@dataclass(frozen=True, slots=True)
+class SubmapConfig:
+    """When the daemon closes its local sub-map and opens a new one (CLSF)."""
+
+    max_duration_s: float = 120.0
+    """Close after this long, seconds (0 = never by time)."""
+    max_distance_m: float = 200.0
+    """Close after travelling this far, metres (0 = never by distance)."""
+    max_features: int = 60
+    """Close when the sub-map holds this many features (0 = never by count)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ReorderConfig:
+    """Time-ordering of sensor data before the estimator (runtime/reorder_buffer.py)."""
+
+    max_wait_ms: float = 50.0
+    """Longest a message is held waiting for older data from slower sensors, ms."""
+    late_tolerance_ms: float = 20.0
+    """Data at most this much older than what was already processed is used at the
+    current time (counted); older data is dropped (counted), ms."""
+
+
+@dataclass(frozen=True, slots=True)
+class McapOutputConfig:
+    """The MCAP recording."""
+
+    enabled: bool = True
+    """Record at all."""
+    directory: str = "logs"
+    """Where recordings go; one file per run named <vehicle>_<UTC time>.mcap."""
+    chunk_size_kib: int = 256
+    """Chunks close at this size, KiB (smaller: less lost on a crash, worse compression)."""
+    flush_interval_s: float = 0.5
+    """Chunks also close and reach the OS at least this often, seconds (<= 1)."""
+    fsync: bool = False
+    """Also fsync at each flush (survives power loss; wears SD cards)."""
+    compression: Literal["zstd", "lz4", "none"] = "zstd"
+    """Chunk compression."""
+    record_decoded: bool = True
+    """Record decoded sensor messages besides the raw bytes."""
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkOutputConfig:
+    """The estimate sent to the autopilot."""
+
+    enabled: bool = False
+    """Send at all."""
+    url: str = "udpout:127.0.0.1:14550"
+    """pymavlink connection string (udpout:HOST:PORT, /dev/ttyACM0, tcp:HOST:PORT)."""
+    baudrate: int = 921600
+    """Serial speed when url is a device."""
+    mode: Literal["odometry", "vision"] = "odometry"
+    """ODOMETRY (frame LOCAL_FRD / BODY_FRD, as ArduPilot accepts) or
+    VISION_POSITION_ESTIMATE + VISION_SPEED_ESTIMATE."""
+    component_id: int = 197
+    """Our MAVLink component id (197 = VISUAL_INERTIAL_ODOMETRY, 191 = ONBOARD_COMPUTER)."""
+    heartbeat_hz: float = 1.0
+    """HEARTBEAT rate, Hz."""
+
+
+@dataclass(frozen=True, slots=True)
+class OutputsConfig:
+    pose_rate_hz: float = 20.0
+    """Rate at which the vehicle pose is published (MCAP and MAVLink), Hz."""
+    publish_on_update: bool = True
+    """Also publish right after every absolute measurement update (GPS, heading, laser),
+    so a correction leaves within the processing time, not the publish period."""
+    mcap: McapOutputConfig = field(default_factory=McapOutputConfig)
+    """Recording."""
+    mavlink: MavlinkOutputConfig = field(default_factory=MavlinkOutputConfig)
+    """Autopilot output."""
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    """Inter-vehicle link (sub-maps out, origin updates in)."""
+
+    enabled: bool = False
+    """Send closed sub-maps and accept origin updates."""
+    url: str = "udpout:127.0.0.1:14600"
+    """pymavlink connection string of the fleet network."""
+    fusion_node: bool = False
+    """This daemon also runs the fusion node role."""
+
+
+@dataclass(frozen=True, slots=True)
+class BoatConfig:
+    """One boat: ``cslam-hil run --config boat.toml``."""
+
+    vehicle_id: int
+    """Fleet-wide vehicle number, 1..255; also the MAVLink system id."""
+    name: str = ""
+    """Human name (log file names, status texts); default boat<vehicle_id>."""
+    tick_ms: float = 5.0
+    """Period of the fusion loop's housekeeping tick (timeouts, publish rate, flushes), ms."""
+    sensors: dict[str, SensorConfig] = field(default_factory=dict)
+    """The sensors, by name."""
+    frame: FrameConfig = field(default_factory=FrameConfig)
+    """Local tangent plane."""
+    estimator: EkfSlamOptions = field(default_factory=EkfSlamOptions)
+    """The local EKF-SLAM filter (cslam_hil.core.EkfSlamOptions)."""
+    laser_features: LaserFeatureOptions = field(default_factory=LaserFeatureOptions)
+    """Feature extraction from scans (cslam_hil.core.LaserFeatureOptions)."""
+    submap: SubmapConfig = field(default_factory=SubmapConfig)
+    """Sub-map policy."""
+    reorder: ReorderConfig = field(default_factory=ReorderConfig)
+    """Reorder buffer."""
+    outputs: OutputsConfig = field(default_factory=OutputsConfig)
+    """Outputs."""
+    link: LinkConfig = field(default_factory=LinkConfig)
+    """Fleet link."""
+
+    @property
+    def display_name(self) -> str:
+        return self.name or f"boat{self.vehicle_id}"
