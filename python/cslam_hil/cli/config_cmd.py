@@ -37,8 +37,12 @@ def run_check(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 1
-    sensors = ", ".join(f"{n} ({s.role}: {s.format} over {s.transport})" for n, s in cfg.sensors.items())
-    print(f"{args.file}: OK: vehicle {cfg.vehicle_id} {cfg.display_name}; sensors: {sensors or 'none'}")
+    sensors = ", ".join(
+        f"{n} ({s.role}: {s.format} over {s.transport})" for n, s in cfg.sensors.items()
+    )
+    print(
+        f"{args.file}: OK: vehicle {cfg.vehicle_id} {cfg.display_name}; sensors: {sensors or 'none'}"
+    )
     return 0
 
 

@@ -289,7 +289,7 @@ def _check_sensor(
 
 
 @functools.cache
-def _field_docs(cls: type) -> dict[str, str]:
+def _field_docs(cls: Any) -> dict[str, str]:
     """Attribute docstrings (a string right after ``name: type = default``) of a class."""
     try:
         tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
@@ -332,7 +332,7 @@ def _comment(text: str, out: list[str]) -> None:
 
 def _dump_table(obj: Any, path: str, out: list[str], doc: str = "") -> None:
     cls = type(obj)
-    docs = _field_docs(cls)
+    docs = _field_docs(cls)  # type: ignore[arg-type]
     tables: list[tuple[str, Any, str]] = []
     if path:
         out.append("")

@@ -81,6 +81,9 @@ class SensorConfig:
     """GPS: lowest GGA quality accepted (1 GPS, 2 DGPS, 4 RTK fixed, 5 RTK float)."""
     velocity_axes: Literal["instrument", "ship"] = "instrument"
     """DVL: the frame its velocity is given in (see DvlFrame); ship = starboard, forward."""
+    rate_hz: float = 0.0
+    """Nominal output rate, Hz: a FOG giving delta angles (KVH) needs it to form rates; also
+    the expected rate in health reports (0 = not checked)."""
     use: bool = True
     """False: decode and record only (for evaluation against GPS withheld from the filter)."""
 

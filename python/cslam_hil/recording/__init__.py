@@ -1,6 +1,6 @@
 """MCAP recording and reading: raw sensor bytes, decoded messages, Foxglove views."""
 
-from cslam_hil.recording.reader import ReadReport, RecordedMessage, read_messages
+from cslam_hil.recording.reader import ReadReport, RecordedMessage, read_messages, read_metadata
 from cslam_hil.recording.writer import McapRecorder
 
-__all__ = ["McapRecorder", "ReadReport", "RecordedMessage", "read_messages"]
+__all__ = ["McapRecorder", "ReadReport", "RecordedMessage", "read_messages", "read_metadata"]

@@ -16,10 +16,10 @@ from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-__all__ = ["ReadReport", "RecordedMessage", "read_messages"]
+__all__ = ["ReadReport", "RecordedMessage", "read_messages", "read_metadata"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,3 +99,16 @@ def _scan(path: Path, wanted: set[str] | None) -> tuple[list[RecordedMessage], R
         except Exception as exc:
             error = f"{type(exc).__name__}: {exc}"
     return out, ReadReport(complete=False, error=error, messages=len(out))
+
+
+def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
+    """Metadata records by name (a linear scan: works on recovered files too)."""
+    out: dict[str, dict[str, str]] = {}
+    with Path(path).open("rb") as f:
+        try:
+            for record in StreamReader(f, emit_chunks=True).records:
+                if isinstance(record, Metadata):
+                    out[record.name] = dict(record.metadata)
+        except Exception:
+            pass
+    return out

@@ -1,0 +1,164 @@
+"""The onboard daemon's asyncio loop: transports -> :class:`FusionCore`, plus the tick.
+
+One task per sensor awaits its transport's ``read()`` and hands each chunk, stamped by the
+runtime clock the moment it returned, to the core; one task ticks every ``tick_ms`` and
+reports transport link changes (a pty closed, a TCP peer gone) as connection events before
+the tick. Transports reconnect by themselves (drivers' transport layer). Everything the core
+does is single-threaded in the event loop, so the order of events is the order the core
+sees, the order recorded, and the order a replay feeds back.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from cslam_drivers.transport.base import ByteStream, TransportClosed
+from cslam_drivers.transport.file import FileStream
+from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
+from cslam_drivers.transport.tcp import TcpClientStream
+from cslam_drivers.transport.udp import UdpReceiver
+from cslam_hil.config import BoatConfig, SensorConfig, dump_toml
+from cslam_hil.recording import McapRecorder
+from cslam_hil.runtime.clock import Clock, WallClock
+from cslam_hil.runtime.fusion import FusionCore, Output
+
+__all__ = ["Daemon", "build_transport", "recording_path"]
+
+
+def build_transport(name: str, s: SensorConfig) -> ByteStream:
+    if s.transport == "serial":
+        return SerialStream(s.port, SerialOptions(baudrate=s.baudrate), name=name)
+    if s.transport == "tcp":
+        return TcpClientStream(s.host, s.net_port, name=name)
+    if s.transport == "udp":
+        return UdpReceiver(s.host or "0.0.0.0", s.net_port, name=name)
+    return FileStream(s.port, name=name)
+
+
+def recording_path(cfg: BoatConfig, utc_ns: int) -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(utc_ns / 1e9))
+    return Path(cfg.outputs.mcap.directory) / f"{cfg.display_name}_{stamp}.mcap"
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonResult:
+    mcap_path: Path | None
+    events: int
+    publishes: int
+
+
+class Daemon:
+    """``cslam-hil run``: see the module docstring."""
+
+    def __init__(
+        self,
+        cfg: BoatConfig,
+        *,
+        clock: Clock | None = None,
+        mcap_path: str | Path | None = None,
+        outputs: list[Output] | None = None,
+        transports: dict[str, ByteStream] | None = None,
+        measure_latency: bool = False,
+    ) -> None:
+        self.cfg = cfg
+        self.clock: Clock = clock if clock is not None else WallClock()
+        self.recorder: McapRecorder | None = None
+        if cfg.outputs.mcap.enabled:
+            path = (
+                Path(mcap_path) if mcap_path else recording_path(cfg, self.clock.now().host_utc_ns)
+            )
+            path.parent.mkdir(parents=True, exist_ok=True)
+            m = cfg.outputs.mcap
+            self.recorder = McapRecorder(
+                path,
+                chunk_size=m.chunk_size_kib * 1024,
+                flush_interval_ns=int(m.flush_interval_s * 1e9),
+                compression=m.compression,
+                fsync=m.fsync,
+                metadata={"config": dump_toml(cfg), "vehicle_id": str(cfg.vehicle_id)},
+            )
+        outs: list[Output] = list(outputs or [])
+        self._mavlink = None
+        if cfg.outputs.mavlink.enabled:
+            from cslam_hil.runtime.mavlink_out import MavlinkOutput
+
+            self._mavlink = MavlinkOutput(cfg.outputs.mavlink, cfg.vehicle_id)
+            outs.append(self._mavlink)
+        self.core = FusionCore(
+            cfg,
+            self.recorder,
+            outs,
+            latency_clock=self.clock.monotonic_ns if measure_latency else None,
+        )
+        self.transports = transports or {
+            name: build_transport(name, s) for name, s in cfg.sensors.items()
+        }
+        self._connected = dict.fromkeys(self.transports, False)
+        self.stop_event = asyncio.Event()
+
+    async def _reader(self, name: str, transport: ByteStream) -> None:
+        core, clock = self.core, self.clock
+        while not self.stop_event.is_set():
+            try:
+                data = await transport.read()
+            except TransportClosed:
+                return
+            stamp = clock.now()
+            if not self._connected[name] and transport.stats.connected:
+                self._connected[name] = True
+                core.on_connection(name, True, stamp)
+            if not data:  # a finite stream (file) ended
+                self._connected[name] = False
+                core.on_connection(name, False, stamp)
+                return
+            core.on_data(name, data, stamp)
+
+    async def _ticker(self) -> None:
+        period = self.cfg.tick_ms / 1000.0
+        while not self.stop_event.is_set():
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self.stop_event.wait(), timeout=period)
+            stamp = self.clock.now()
+            for name, t in self.transports.items():
+                up = t.stats.connected
+                if up != self._connected[name]:
+                    self._connected[name] = up
+                    self.core.on_connection(name, up, stamp)
+            self.core.on_tick(stamp)
+
+    async def run(self, duration_s: float | None = None) -> DaemonResult:
+        tasks = [
+            asyncio.create_task(self._reader(n, t), name=f"read-{n}")
+            for n, t in self.transports.items()
+        ]
+        tasks.append(asyncio.create_task(self._ticker(), name="tick"))
+        try:
+            if duration_s is None:
+                await self.stop_event.wait()
+            else:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self.stop_event.wait(), timeout=duration_s)
+        finally:
+            self.stop_event.set()
+            for t in self.transports.values():
+                await t.close()
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            self.core.finish(self.clock.now())
+            if self.recorder is not None:
+                self.recorder.close()
+            if self._mavlink is not None:
+                self._mavlink.close()
+        return DaemonResult(
+            self.recorder.path if self.recorder else None,
+            self.core.stats.events,
+            self.core.stats.publishes,
+        )
+
+    def stop(self) -> None:
+        self.stop_event.set()

@@ -1,0 +1,518 @@
+"""The boat's estimator: decoded messages -> the local EKF-SLAM sub-map, sub-map policy.
+
+The local filter (:class:`cslam_hil.core.EkfSlam`) runs in the frame of the current sub-map,
+anchored at the vehicle's pose when the sub-map opened (zero uncertainty there, as CLSF
+requires). This class holds that sub-map's *origin* in the local tangent plane (ENU) with its
+covariance, converts every measurement into the sub-map frame and every estimate back out:
+
+- GPS fixes: geodetic -> ENU (:class:`LocalTangentPlane`) -> sub-map frame; the origin's
+  uncertainty is added to the measurement covariance (to first order, through the Jacobian
+  of ``(-) o (+) z``), the antenna lever arm is the filter's own option.
+- Headings: ENU yaw minus the origin yaw, with the origin's yaw variance added.
+- DVL velocity: to body axes (x forward, y port) by the message's frame and the mount yaw,
+  lever arm removed with the latest yaw rate.
+- FOG yaw rate (or KVH delta angles at the configured rate): the z axis, sensor upright.
+- Laser scans (and Velodyne slices): features extracted by the core, moved from the sensor
+  to the body frame, one range-bearing update each with its own covariance.
+
+Anchoring: with a GPS configured the first sub-map opens at the first usable fix and the
+first heading (or the configured initial yaw); its origin covariance is that fix's and that
+heading's. Without GPS it opens at the first message, at the origin.
+
+Sub-map policy: the sub-map closes when it is older than, has travelled farther than, or
+holds more features than the configured limits; the closed sub-map (origin, local state and
+full covariance) is returned for the link and the log, and a new one opens at the vehicle's
+current global pose with the composed covariance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from cslam_hil import core
+from cslam_hil.config import BoatConfig, SensorConfig
+from cslam_hil.messages import (
+    Attitude,
+    DvlFrame,
+    DvlVelocity,
+    FixQuality,
+    GpsFix,
+    Heading,
+    ImuSample,
+    LaserScan,
+    Message,
+    PointCloud,
+    YawRate,
+)
+from cslam_hil.runtime.geodesy import LocalTangentPlane
+
+__all__ = ["Applied", "ClosedSubmap", "VehicleEstimator"]
+
+FloatArray = npt.NDArray[np.float64]
+
+_DEFAULT_GPS_STD_M = 5.0
+_DEFAULT_HEADING_STD_DEG = 0.5
+# Quality ranking for ``min_fix_quality`` (GGA codes are not ordered by goodness).
+_QUALITY_RANK = {
+    FixQuality.GPS: 1,
+    FixQuality.SIMULATION: 1,
+    FixQuality.PPS: 2,
+    FixQuality.DGPS: 2,
+    FixQuality.RTK_FLOAT: 3,
+    FixQuality.RTK_FIXED: 4,
+}
+_MIN_RANK = {1: 1, 2: 2, 3: 2, 4: 4, 5: 3}
+
+
+@dataclass(frozen=True, slots=True)
+class Applied:
+    """What one message did to the estimate."""
+
+    sensor: str
+    kind: str  # "gps", "heading", "velocity", "yaw_rate", "laser", "anchor", "ignored"
+    absolute: bool  # an update that corrects the state (publish right away)
+    accepted: int = 0
+    rejected: int = 0
+    initialized: int = 0
+    nis: float = float("nan")
+    reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ClosedSubmap:
+    vehicle_id: int
+    sequence: int
+    opened_ns: int
+    closed_ns: int
+    origin: tuple[float, float, float]
+    origin_covariance: tuple[float, ...]  # 3x3 row-major
+    state: tuple[float, ...]
+    covariance: tuple[float, ...]  # n x n row-major
+    feature_ids: tuple[int, ...]
+    reason: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "vehicle_id": self.vehicle_id,
+            "sequence": self.sequence,
+            "opened_ns": self.opened_ns,
+            "closed_ns": self.closed_ns,
+            "origin": list(self.origin),
+            "origin_covariance": list(self.origin_covariance),
+            "state": list(self.state),
+            "covariance": list(self.covariance),
+            "feature_ids": list(self.feature_ids),
+            "reason": self.reason,
+        }
+
+
+def _rot(psi: float) -> FloatArray:
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([[c, -s], [s, c]])
+
+
+@dataclass(slots=True)
+class _Counters:
+    by_kind: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    def add(self, kind: str, outcome: str, n: int = 1) -> None:
+        d = self.by_kind.setdefault(kind, {})
+        d[outcome] = d.get(outcome, 0) + n
+
+
+class VehicleEstimator:
+    """See the module docstring. Deterministic: same calls, same floats."""
+
+    def __init__(self, cfg: BoatConfig) -> None:
+        self.cfg = cfg
+        self.sensors: dict[str, SensorConfig] = dict(cfg.sensors)
+        gps_mounts = [s.mount for s in cfg.sensors.values() if s.role == "gps" and s.use]
+        options = cfg.estimator
+        if gps_mounts:
+            options = type(options)(
+                **{
+                    **{f: getattr(options, f) for f in options.__dataclass_fields__},
+                    "gps_antenna_x_m": gps_mounts[0].x_m,
+                    "gps_antenna_y_m": gps_mounts[0].y_m,
+                }
+            )
+        self._options = options
+        self._uses_gps = bool(gps_mounts)
+        self._uses_heading = any(
+            s.role in ("heading", "autopilot") and s.use for s in cfg.sensors.values()
+        )
+        self.ltp: LocalTangentPlane | None = None
+        if cfg.frame.origin == "configured":
+            self.ltp = LocalTangentPlane(cfg.frame.origin_lat_deg, cfg.frame.origin_lon_deg)
+        self.ekf: core.EkfSlam | None = None
+        self.origin: FloatArray = np.zeros(3)
+        self.origin_cov: FloatArray = np.zeros((3, 3))
+        self.submap_sequence = 0
+        self.submap_opened_ns = 0
+        self._distance_m = 0.0
+        self._last_xy: FloatArray | None = None
+        self._pending_fix: tuple[FloatArray, FloatArray, int] | None = None  # enu, cov, t
+        self._pending_yaw: tuple[float, float] | None = None  # yaw, variance
+        if cfg.frame.initial_yaw_deg is not None:
+            self._pending_yaw = (
+                math.radians(cfg.frame.initial_yaw_deg),
+                math.radians(cfg.frame.initial_yaw_std_deg) ** 2,
+            )
+        self._last_velocity: tuple[int, float, float, bool] | None = None
+        self._last_yaw_rate: tuple[int, float, bool] | None = None
+        self._last_gps_epoch: dict[str, int] = {}
+        self.velocity_body_mps = (0.0, 0.0)
+        self.yaw_rate_radps = 0.0
+        self.counters = _Counters()
+        self.last_features_body: list[tuple[float, float, FloatArray]] = []
+
+    # --- state out -------------------------------------------------------------------------
+
+    @property
+    def anchored(self) -> bool:
+        return self.ekf is not None
+
+    @property
+    def time_ns(self) -> int | None:
+        return None if self.ekf is None else self.ekf.time_ns
+
+    def global_pose(self) -> tuple[FloatArray, FloatArray]:
+        """Vehicle pose in ENU ``o (+) x`` and its covariance."""
+        if self.ekf is None:
+            raise ValueError("estimator is not anchored yet")
+        x = self.ekf.pose
+        pose, J_o, J_x = core.compose_jacobians(self.origin, x)
+        cov = J_o @ self.origin_cov @ J_o.T + J_x @ self.ekf.pose_covariance @ J_x.T
+        return pose, 0.5 * (cov + cov.T)
+
+    def global_features(self) -> list[tuple[int, FloatArray, FloatArray]]:
+        """(id, ENU position, 2x2 covariance) of every feature of the current sub-map."""
+        if self.ekf is None:
+            return []
+        out = []
+        for fid, m, c in zip(
+            self.ekf.feature_ids,
+            self.ekf.feature_positions,
+            self.ekf.feature_covariances,
+            strict=True,
+        ):
+            p, J_o, J_m = core.transform_point_jacobians(self.origin, m)
+            cov = J_o @ self.origin_cov @ J_o.T + J_m @ c @ J_m.T
+            out.append((int(fid), p, cov))
+        return out
+
+    # --- messages in -----------------------------------------------------------------------
+
+    def apply(self, sensor: str, t_ns: int, msg: Message) -> Applied:
+        """Use one message (at measurement time ``t_ns``) and say what it did."""
+        applied = self._apply(sensor, t_ns, msg)
+        if self.ekf is not None and self._last_xy is not None:
+            # Distance travelled in the sub-map, sampled at every message (so that it does
+            # not depend on when the policy is checked).
+            x = self.ekf.pose
+            self._distance_m += float(np.hypot(x[0] - self._last_xy[0], x[1] - self._last_xy[1]))
+            self._last_xy = x[:2].copy()
+        return applied
+
+    def _apply(self, sensor: str, t_ns: int, msg: Message) -> Applied:
+        scfg = self.sensors[sensor]
+        if not scfg.use:
+            return Applied(sensor, "ignored", False, reason="recorded only (use = false)")
+        if isinstance(msg, GpsFix):
+            return self._gps(sensor, scfg, t_ns, msg)
+        if isinstance(msg, Heading):
+            if msg.heading_rad is None or not msg.valid or msg.yaw_enu_rad is None:
+                return self._ignored(sensor, "heading", "invalid heading")
+            std = (
+                msg.std_rad
+                if msg.std_rad is not None
+                else math.radians(scfg.std or _DEFAULT_HEADING_STD_DEG)
+            )
+            yaw = msg.yaw_enu_rad - math.radians(scfg.mount.yaw_deg)
+            return self._heading(sensor, t_ns, yaw, std * std)
+        if isinstance(msg, Attitude):
+            if msg.yaw_rad is None:
+                return self._ignored(sensor, "heading", "no yaw")
+            std = (
+                msg.yaw_std_rad
+                if msg.yaw_std_rad is not None
+                else math.radians(scfg.std or _DEFAULT_HEADING_STD_DEG)
+            )
+            return self._heading(sensor, t_ns, math.pi / 2 - msg.yaw_rad, std * std)
+        if isinstance(msg, YawRate):
+            if msg.yaw_rate_radps is None:
+                return self._ignored(sensor, "yaw_rate", "empty")
+            return self._yaw_rate(sensor, t_ns, msg.yaw_rate_radps, msg.valid)
+        if isinstance(msg, ImuSample):
+            return self._imu(sensor, scfg, t_ns, msg)
+        if isinstance(msg, DvlVelocity):
+            return self._dvl(sensor, scfg, t_ns, msg)
+        if isinstance(msg, LaserScan):
+            ranges = np.asarray(msg.ranges_m, dtype=np.float64)
+            return self._laser(sensor, scfg, t_ns, ranges, msg.angles_rad)
+        if isinstance(msg, PointCloud):
+            pts = np.column_stack([msg.x_m, msg.y_m, msg.z_m]).astype(np.float64)
+            ranges, angles = core.horizontal_slice(pts)
+            return self._laser(sensor, scfg, t_ns, ranges, angles)
+        return self._ignored(sensor, type(msg).__name__, "not used by the estimator")
+
+    def _ignored(self, sensor: str, kind: str, reason: str) -> Applied:
+        self.counters.add(kind, "ignored")
+        return Applied(sensor, "ignored", False, reason=reason)
+
+    # --- anchoring -------------------------------------------------------------------------
+
+    def _try_anchor(self, t_ns: int) -> bool:
+        if self.ekf is not None:
+            return True
+        yaw = self._pending_yaw
+        if self._uses_gps:
+            if self._pending_fix is None or yaw is None:
+                return False
+            enu, cov, _ = self._pending_fix
+            # The fix is the antenna; the vehicle reference point is the lever arm behind it.
+            arm = _rot(yaw[0]) @ np.array(
+                [self._options.gps_antenna_x_m, self._options.gps_antenna_y_m]
+            )
+            self.origin = np.array([enu[0] - arm[0], enu[1] - arm[1], yaw[0]])
+            self.origin_cov = np.zeros((3, 3))
+            self.origin_cov[:2, :2] = cov
+            self.origin_cov[2, 2] = yaw[1]
+        else:
+            if self._uses_heading and yaw is None:
+                return False
+            self.origin = np.array([0.0, 0.0, yaw[0] if yaw else 0.0])
+            self.origin_cov = np.zeros((3, 3))
+        self.ekf = core.EkfSlam(self._options, time_ns=t_ns)
+        self.submap_opened_ns = t_ns
+        self._last_xy = np.zeros(2)
+        # Inputs seen before the anchor hold from now on.
+        if self._last_velocity is not None:
+            _, u, v, valid = self._last_velocity
+            self.ekf.set_velocity(t_ns, u, v, valid)
+        if self._last_yaw_rate is not None:
+            _, r, valid = self._last_yaw_rate
+            self.ekf.set_yaw_rate(t_ns, r, valid)
+        self.counters.add("anchor", "opened")
+        return True
+
+    # --- measurements ----------------------------------------------------------------------
+
+    def _gps(self, sensor: str, scfg: SensorConfig, t_ns: int, fix: GpsFix) -> Applied:
+        if not fix.valid or fix.lat_deg is None or fix.lon_deg is None:
+            return self._ignored(sensor, "gps", "no valid fix")
+        if fix.quality is not None:
+            rank = _QUALITY_RANK.get(fix.quality, 0)
+            if rank < _MIN_RANK.get(scfg.min_fix_quality, 1):
+                return self._ignored(sensor, "gps", f"fix quality {fix.quality.name}")
+        # One update per receiver epoch: GGA, RMC, GNS of the same epoch are one measurement,
+        # and a duplicated sentence is not new information.
+        if fix.time_of_day_ns is not None:
+            if self._last_gps_epoch.get(sensor) == fix.time_of_day_ns:
+                return self._ignored(sensor, "gps", "epoch already used")
+            self._last_gps_epoch[sensor] = fix.time_of_day_ns
+        if self.ltp is None:
+            self.ltp = LocalTangentPlane(fix.lat_deg, fix.lon_deg, 0.0)
+        e, n, _ = self.ltp.to_enu(fix.lat_deg, fix.lon_deg, 0.0)
+        if fix.std_east_m is not None and fix.std_north_m is not None:
+            cov = np.diag([fix.std_east_m**2, fix.std_north_m**2])
+        elif fix.hdop is not None:
+            cov = np.eye(2) * (fix.hdop * scfg.uere_m) ** 2
+        else:
+            cov = np.eye(2) * (scfg.std or _DEFAULT_GPS_STD_M) ** 2
+        z = np.array([e, n])
+        if self.ekf is None:
+            self._pending_fix = (z, cov, t_ns)
+            if self._try_anchor(t_ns):
+                return Applied(sensor, "anchor", True, reason="first sub-map opened at fix")
+            return Applied(sensor, "anchor", False, reason="waiting for heading")
+        self.ekf.advance_to(t_ns)
+        # z_local = R(psi_o)^T (z - t_o), with the origin's uncertainty added to first order.
+        R = _rot(self.origin[2])
+        d = z - self.origin[:2]
+        z_local = R.T @ d
+        J_t = -R.T
+        c, s = math.cos(self.origin[2]), math.sin(self.origin[2])
+        J_psi = np.array([[-s, c], [-c, -s]]) @ d
+        J_o = np.column_stack([J_t, J_psi])
+        cov_local = R.T @ cov @ R + J_o @ self.origin_cov @ J_o.T
+        r = self.ekf.update_gps(z_local, 0.5 * (cov_local + cov_local.T))
+        self.counters.add("gps", r.reason)
+        return Applied(
+            sensor,
+            "gps",
+            True,
+            accepted=int(r.accepted),
+            rejected=int(not r.accepted),
+            nis=r.nis,
+            reason=r.reason,
+        )
+
+    def _heading(self, sensor: str, t_ns: int, yaw_enu: float, var: float) -> Applied:
+        if self.ekf is None:
+            self._pending_yaw = (yaw_enu, var)
+            if self._try_anchor(t_ns):
+                return Applied(sensor, "anchor", True, reason="first sub-map opened at heading")
+            return Applied(sensor, "anchor", False, reason="waiting for a GPS fix")
+        self.ekf.advance_to(t_ns)
+        local = math.remainder(yaw_enu - self.origin[2], 2.0 * math.pi)
+        r = self.ekf.update_heading(local, var + self.origin_cov[2, 2])
+        self.counters.add("heading", r.reason)
+        return Applied(
+            sensor,
+            "heading",
+            True,
+            accepted=int(r.accepted),
+            rejected=int(not r.accepted),
+            nis=r.nis,
+            reason=r.reason,
+        )
+
+    def _yaw_rate(self, sensor: str, t_ns: int, rate: float, valid: bool) -> Applied:
+        self._last_yaw_rate = (t_ns, rate, valid)
+        if valid:
+            self.yaw_rate_radps = rate
+        if self.ekf is not None:
+            self.ekf.advance_to(t_ns)
+            self.ekf.set_yaw_rate(t_ns, rate, valid)
+        self.counters.add("yaw_rate", "input" if valid else "invalid")
+        return Applied(sensor, "yaw_rate", False)
+
+    def _imu(self, sensor: str, scfg: SensorConfig, t_ns: int, msg: ImuSample) -> Applied:
+        valid = bool(msg.gyro_valid[2])
+        if msg.angular_rate_radps is not None:
+            return self._yaw_rate(sensor, t_ns, msg.angular_rate_radps[2], valid)
+        if msg.delta_angle_rad is not None:
+            if not scfg.rate_hz > 0:
+                return self._ignored(sensor, "yaw_rate", "delta angles need rate_hz")
+            dt = (1 + msg.missed_before) / scfg.rate_hz
+            return self._yaw_rate(sensor, t_ns, msg.delta_angle_rad[2] / dt, valid)
+        return self._ignored(sensor, "yaw_rate", "no gyro data")
+
+    def _dvl(self, sensor: str, scfg: SensorConfig, t_ns: int, msg: DvlVelocity) -> Applied:
+        if not msg.valid or msg.velocity_mps is None:
+            u = v = 0.0
+            valid = False
+        else:
+            vx, vy, _ = msg.velocity_mps
+            if msg.frame in (DvlFrame.INSTRUMENT, DvlFrame.FRD):
+                # x forward (or beam 1 -> 2), y starboard (z down for a down-looking head):
+                # FLU is (x, -y), then the mounting rotation.
+                b = _rot(math.radians(scfg.mount.yaw_deg)) @ np.array([vx, -vy])
+            elif msg.frame is DvlFrame.SHIP:
+                b = np.array([vy, -vx])  # (starboard, forward) -> (forward, port)
+            elif msg.frame is DvlFrame.EARTH and self.ekf is not None:
+                psi = self.origin[2] + self.ekf.pose[2]
+                b = _rot(psi).T @ np.array([vx, vy])
+            else:
+                return self._ignored(sensor, "velocity", f"frame {msg.frame.value} not usable")
+            # Lever arm: v_ref = v_sensor - omega x r.
+            r = self.yaw_rate_radps
+            u = float(b[0] + r * scfg.mount.y_m)
+            v = float(b[1] - r * scfg.mount.x_m)
+            valid = True
+        self._last_velocity = (t_ns, u, v, valid)
+        if valid:
+            self.velocity_body_mps = (u, v)
+        if self.ekf is not None:
+            self.ekf.advance_to(t_ns)
+            self.ekf.set_velocity(t_ns, u, v, valid)
+        self.counters.add("velocity", "input" if valid else "dropout")
+        return Applied(sensor, "velocity", False, reason="" if valid else "dropout")
+
+    def _laser(
+        self,
+        sensor: str,
+        scfg: SensorConfig,
+        t_ns: int,
+        ranges: FloatArray,
+        angles: FloatArray,
+    ) -> Applied:
+        feats = core.extract_laser_features(ranges, angles, self.cfg.laser_features)
+        mount = scfg.mount
+        R = _rot(math.radians(mount.yaw_deg))
+        t = np.array([mount.x_m, mount.y_m])
+        body: list[tuple[float, float, FloatArray]] = []
+        found: list[core.LaserPoint | core.LaserCorner] = [*feats.points, *feats.corners]
+        for f in found:
+            p = t + R @ f.position_m
+            c = R @ f.covariance_xy @ R.T
+            rho = float(math.hypot(p[0], p[1]))
+            if rho <= 0.0:
+                continue
+            J = np.array([[p[0] / rho, p[1] / rho], [-p[1] / rho**2, p[0] / rho**2]])
+            body.append((rho, math.atan2(p[1], p[0]), J @ c @ J.T))
+        self.last_features_body = body
+        if self.ekf is None or not body:
+            self.counters.add("laser", "no_features" if not body else "not_anchored")
+            return Applied(sensor, "laser", False, reason=f"{len(body)} features")
+        self.ekf.advance_to(t_ns)
+        results: list[core.UpdateResult] = []
+        if self._options.association == "jcbb":
+            # JCBB associates the scan jointly; the filter takes one covariance per scan, so
+            # the largest (conservative) is used.
+            z = np.array([[b[0], b[1]] for b in body])
+            cov = np.max(np.array([b[2] for b in body]), axis=0)
+            results = self.ekf.update_range_bearing(z, covariance=0.5 * (cov + cov.T))
+        else:
+            for rho, beta, cov in body:
+                results.extend(
+                    self.ekf.update_range_bearing([[rho, beta]], covariance=0.5 * (cov + cov.T))
+                )
+        acc = sum(1 for r in results if r.accepted and r.reason == "accepted")
+        ini = sum(1 for r in results if r.reason == "initialized")
+        rej = len(results) - acc - ini
+        for r in results:
+            self.counters.add("laser", r.reason)
+        return Applied(sensor, "laser", True, accepted=acc, rejected=rej, initialized=ini)
+
+    # --- sub-map policy --------------------------------------------------------------------
+
+    def maybe_close_submap(self, t_ns: int) -> ClosedSubmap | None:
+        """Close the sub-map if the policy says so (no effect otherwise)."""
+        if self.ekf is None:
+            return None
+        p = self.cfg.submap
+        reason = ""
+        if p.max_duration_s > 0 and t_ns - self.submap_opened_ns >= p.max_duration_s * 1e9:
+            reason = "duration"
+        elif p.max_distance_m > 0 and self._distance_m >= p.max_distance_m:
+            reason = "distance"
+        elif p.max_features > 0 and self.ekf.num_features >= p.max_features:
+            reason = "features"
+        if not reason:
+            return None
+        return self.close_submap(t_ns, reason)
+
+    def close_submap(self, t_ns: int, reason: str) -> ClosedSubmap:
+        if self.ekf is None:
+            raise ValueError("estimator is not anchored yet")
+        self.ekf.advance_to(t_ns)
+        closed = ClosedSubmap(
+            vehicle_id=self.cfg.vehicle_id,
+            sequence=self.submap_sequence,
+            opened_ns=self.submap_opened_ns,
+            closed_ns=t_ns,
+            origin=(float(self.origin[0]), float(self.origin[1]), float(self.origin[2])),
+            origin_covariance=tuple(float(v) for v in self.origin_cov.reshape(-1)),
+            state=tuple(float(v) for v in self.ekf.state),
+            covariance=tuple(float(v) for v in self.ekf.covariance.reshape(-1)),
+            feature_ids=tuple(int(i) for i in self.ekf.feature_ids),
+            reason=reason,
+        )
+        # The new sub-map starts at the vehicle's global pose, which carries the old origin's
+        # uncertainty and the sub-map's pose uncertainty (CLSF: a state augmentation).
+        pose, cov = self.global_pose()
+        self.origin, self.origin_cov = pose, cov
+        self.ekf.reset_submap()
+        self.submap_sequence += 1
+        self.submap_opened_ns = t_ns
+        self._distance_m = 0.0
+        self._last_xy = np.zeros(2)
+        self.counters.add("submap", reason)
+        return closed

@@ -1,0 +1,459 @@
+"""The fusion loop's core: a deterministic state machine fed by stamped events.
+
+Every input of the daemon is one of three events, each carrying the host stamps read by
+the runtime clock when it happened:
+
+- ``on_data(sensor, bytes, stamp)``: a chunk arrived from a sensor's transport;
+- ``on_connection(sensor, connected, stamp)``: a transport opened or lost its link;
+- ``on_tick(stamp)``: the periodic housekeeping tick (reorder-buffer release by timeout,
+  health timeouts, pose publication at the configured rate, sub-map policy).
+
+The core records every data and connection event (the raw channel ``/raw/<sensor>``, with
+the bytes, their stamps and a global event sequence number) and every tick that changed
+anything (``/cslam/tick``), so replaying the recorded events in sequence order through a new
+core (``cslam-hil replay``) reproduces every decision and every float. Nothing here reads a
+clock except for the optional latency measurement, which never feeds back into the state.
+
+Per data event: bytes -> the sensor's decoder (the drivers' format registry) -> messages
+stamped with the chunk's arrival -> health -> decoded-message and Foxglove records -> the
+reorder buffer (by measurement time = arrival - the sensor's latency) -> released messages
+-> the estimator -> publication right after absolute updates (configurable) -> outputs.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import enum
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from cslam_drivers.formats import decoder_for
+from cslam_hil.config import BoatConfig
+from cslam_hil.messages import GpsFix, LaserScan, Message, Stamp
+from cslam_hil.recording import McapRecorder
+from cslam_hil.recording import schemas as fx
+from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
+from cslam_hil.runtime.health import HealthChange, HealthMonitor
+from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
+
+__all__ = ["EstimateOut", "FusionCore", "Output", "message_to_json"]
+
+TICK_TOPIC = "/cslam/tick"
+RAW_PREFIX = "/raw/"
+_STATUS_PERIOD_NS = 1_000_000_000
+
+
+@dataclass(frozen=True, slots=True)
+class EstimateOut:
+    """One published estimate, in the local tangent plane (ENU, body FLU)."""
+
+    time_ns: int  # measurement time the filter is at (host monotonic scale)
+    host_utc_ns: int  # UTC of the event that produced it
+    pose: tuple[float, float, float]  # x east, y north, yaw ccw from east
+    covariance: tuple[float, ...]  # 3x3 row-major
+    velocity_body_mps: tuple[float, float]
+    yaw_rate_radps: float
+    degraded: bool
+    submap: int
+    trigger_sensor: str
+    trigger_mono_ns: int | None  # arrival of the measurement that caused it (latency)
+
+
+class Output(Protocol):
+    """Where estimates and status go besides the recording (MAVLink to the autopilot)."""
+
+    def publish(self, estimate: EstimateOut) -> None: ...
+
+    def status(self, severity: int, text: str, host_mono_ns: int) -> None: ...
+
+    def tick(self, host_mono_ns: int, degraded: bool) -> None: ...
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, (bool, int, str)) or value is None:
+        return value
+    if isinstance(value, enum.Enum):
+        return value.value
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            return [v if math.isfinite(v) else None for v in value.tolist()]
+        return value.tolist()
+    if isinstance(value, (tuple, list)):
+        return [_jsonable(v) for v in value]
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return str(value)
+
+
+def message_to_json(msg: Message) -> dict[str, Any]:
+    """A decoded message as JSON: its fields plus its type name (NaN/inf -> null)."""
+    out: dict[str, Any] = {"type": type(msg).__name__}
+    for f in dataclasses.fields(msg):
+        out[f.name] = _jsonable(getattr(msg, f.name))
+    return out
+
+
+@dataclass(slots=True)
+class CoreStats:
+    events: int = 0
+    ticks_recorded: int = 0
+    messages: int = 0
+    released: int = 0
+    late_clamped: int = 0
+    late_dropped: int = 0
+    publishes: int = 0
+    submaps_closed: int = 0
+    applied: dict[str, int] = field(default_factory=dict)
+
+
+class FusionCore:
+    """See the module docstring."""
+
+    def __init__(
+        self,
+        cfg: BoatConfig,
+        recorder: McapRecorder | None = None,
+        outputs: Sequence[Output] = (),
+        latency_clock: Callable[[], int] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.recorder = recorder
+        self.outputs = list(outputs)
+        self.latency_clock = latency_clock
+        self.latencies_ns: dict[str, list[int]] = {}
+        self.decoders = {name: decoder_for(s.format) for name, s in cfg.sensors.items()}
+        self._latency_ns = {n: int(s.latency_ms * 1e6) for n, s in cfg.sensors.items()}
+        self.reorder: ReorderBuffer[Message] = ReorderBuffer(
+            {n: int(s.max_delay_ms * 1e6) for n, s in cfg.sensors.items()},
+            ReorderOptions(
+                max_wait_ns=int(cfg.reorder.max_wait_ms * 1e6),
+                late_tolerance_ns=int(cfg.reorder.late_tolerance_ms * 1e6),
+            ),
+        )
+        self.health = HealthMonitor(
+            {n: (s.role, int(s.timeout_s * 1e9)) for n, s in cfg.sensors.items()}
+        )
+        self.estimator = VehicleEstimator(cfg)
+        self.stats = CoreStats()
+        self.closed_submaps: list[ClosedSubmap] = []
+        self._seq = 0
+        self._publish_period_ns = int(1e9 / cfg.outputs.pose_rate_hz)
+        self._next_publish_ns: int | None = None
+        self._next_status_ns: int | None = None
+        self._record_decoded = cfg.outputs.mcap.record_decoded
+        self._frame = "enu"
+        self._started = False
+
+    # --- events ----------------------------------------------------------------------------
+
+    def on_data(self, sensor: str, data: bytes, stamp: Stamp) -> None:
+        seq = self._next_seq()
+        self._start(stamp)
+        if self.recorder is not None:
+            self.recorder.write_json(
+                RAW_PREFIX + sensor,
+                "cslam.RawChunk",
+                {
+                    "event": "data",
+                    "host_mono_ns": stamp.host_mono_ns,
+                    "host_utc_ns": stamp.host_utc_ns,
+                    "data": base64.b64encode(data).decode("ascii"),
+                },
+                log_time_ns=stamp.host_utc_ns,
+                sequence=seq,
+            )
+        self.health.on_bytes(sensor, len(data), stamp.host_mono_ns)
+        decoder = self.decoders[sensor]
+        messages = decoder.feed(data, stamp)
+        self.health.on_decoder_stats(sensor, decoder.stats)
+        for raw in messages:
+            msg = dataclasses.replace(raw, sensor=sensor)
+            self.stats.messages += 1
+            self.health.on_message(sensor, stamp.host_mono_ns)
+            self._record_message(sensor, msg)
+            t = msg.host_mono_ns - self._latency_ns[sensor]
+            for late in self.reorder.push(sensor, t, msg.host_mono_ns, msg):
+                self.stats.late_clamped += 1
+                self._apply(late.sensor, late.time_ns, late.item, stamp)
+        self.stats.late_dropped = self.reorder.stats.late_dropped
+        for r in self.reorder.pop_ready(stamp.host_mono_ns):
+            self._apply(r.sensor, r.time_ns, r.item, stamp)
+
+    def on_connection(self, sensor: str, connected: bool, stamp: Stamp) -> None:
+        seq = self._next_seq()
+        self._start(stamp)
+        if self.recorder is not None:
+            self.recorder.write_json(
+                RAW_PREFIX + sensor,
+                "cslam.RawChunk",
+                {
+                    "event": "open" if connected else "close",
+                    "host_mono_ns": stamp.host_mono_ns,
+                    "host_utc_ns": stamp.host_utc_ns,
+                    "data": "",
+                },
+                log_time_ns=stamp.host_utc_ns,
+                sequence=seq,
+            )
+        if connected:
+            self.health.on_connect(sensor, stamp.host_mono_ns)
+        else:
+            self.health.on_disconnect(sensor, stamp.host_mono_ns)
+        self.reorder.set_live(sensor, connected)
+
+    def on_tick(self, stamp: Stamp) -> bool:
+        """Housekeeping; returns True when it changed anything (and was recorded)."""
+        seq = self._next_seq()
+        first = not self._started
+        self._start(stamp)
+        now = stamp.host_mono_ns
+        did = first
+        for change in self.health.evaluate(now):
+            did = True
+            self._health_change(change, stamp)
+        for name, s in self.health.sensors.items():
+            # Sensors that stopped delivering must not hold the others in the buffer.
+            live = s.connected and s.state.value != "silent"
+            self.reorder.set_live(name, live)
+        for r in self.reorder.pop_ready(now):
+            did = True
+            self._apply(r.sensor, r.time_ns, r.item, stamp)
+        if self.estimator.anchored:
+            t = self.estimator.time_ns
+            assert t is not None
+            closed = self.estimator.maybe_close_submap(t)
+            if closed is not None:
+                did = True
+                self._submap_closed(closed, stamp)
+        if self._next_publish_ns is None or now >= self._next_publish_ns:
+            # The timer moving is a change too: the tick is recorded so a replay keeps it.
+            did = True
+            self._next_publish_ns = now + self._publish_period_ns
+            if self.estimator.anchored:
+                self._publish(stamp, "", None)
+        if self._next_status_ns is None or now >= self._next_status_ns:
+            self._next_status_ns = now + _STATUS_PERIOD_NS
+            did = True
+            self._status(stamp)
+        for out in self.outputs:
+            out.tick(now, self.health.degraded)
+        if did and self.recorder is not None:
+            self.stats.ticks_recorded += 1
+            self.recorder.write_json(
+                TICK_TOPIC,
+                "cslam.Tick",
+                {"host_mono_ns": stamp.host_mono_ns, "host_utc_ns": stamp.host_utc_ns},
+                log_time_ns=stamp.host_utc_ns,
+                sequence=seq,
+            )
+        if self.recorder is not None:
+            self.recorder.maybe_flush(now)
+        return did
+
+    def finish(self, stamp: Stamp) -> None:
+        """End of input: release what the buffer holds and publish a last estimate.
+
+        Recorded as a tick marked ``final`` so that a replay ends the same way.
+        """
+        seq = self._next_seq()
+        if self.recorder is not None:
+            self.recorder.write_json(
+                TICK_TOPIC,
+                "cslam.Tick",
+                {
+                    "host_mono_ns": stamp.host_mono_ns,
+                    "host_utc_ns": stamp.host_utc_ns,
+                    "final": True,
+                },
+                log_time_ns=stamp.host_utc_ns,
+                sequence=seq,
+            )
+        for r in self.reorder.flush():
+            self._apply(r.sensor, r.time_ns, r.item, stamp)
+        if self.estimator.anchored:
+            self._publish(stamp, "", None)
+
+    # --- internals -------------------------------------------------------------------------
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        self.stats.events += 1
+        return self._seq
+
+    def _start(self, stamp: Stamp) -> None:
+        if not self._started:
+            self._started = True
+            self.health.evaluate(stamp.host_mono_ns)  # starts the never-heard timeouts
+
+    def _apply(self, sensor: str, t_ns: int, msg: Message, stamp: Stamp) -> None:
+        self.stats.released += 1
+        applied: Applied = self.estimator.apply(sensor, t_ns, msg)
+        self.stats.applied[applied.kind] = self.stats.applied.get(applied.kind, 0) + 1
+        if applied.kind == "laser" and self.recorder is not None and self.estimator.anchored:
+            self._record_map(stamp)
+        if applied.absolute and self.cfg.outputs.publish_on_update and self.estimator.anchored:
+            self._publish(stamp, sensor, msg.host_mono_ns)
+
+    def _publish(self, stamp: Stamp, trigger: str, trigger_mono_ns: int | None) -> None:
+        pose, cov = self.estimator.global_pose()
+        t = self.estimator.time_ns
+        assert t is not None
+        est = EstimateOut(
+            time_ns=t,
+            host_utc_ns=stamp.host_utc_ns,
+            pose=(float(pose[0]), float(pose[1]), float(pose[2])),
+            covariance=tuple(float(v) for v in cov.reshape(-1)),
+            velocity_body_mps=self.estimator.velocity_body_mps,
+            yaw_rate_radps=self.estimator.yaw_rate_radps,
+            degraded=self.health.degraded,
+            submap=self.estimator.submap_sequence,
+            trigger_sensor=trigger,
+            trigger_mono_ns=trigger_mono_ns,
+        )
+        self.stats.publishes += 1
+        for out in self.outputs:
+            out.publish(est)
+        if self.latency_clock is not None and trigger_mono_ns is not None:
+            self.latencies_ns.setdefault(trigger, []).append(self.latency_clock() - trigger_mono_ns)
+        if self.recorder is None:
+            return
+        log_ns = stamp.host_utc_ns
+        ekf = self.estimator.ekf
+        assert ekf is not None
+        self.recorder.write_json(
+            "/estimate",
+            "cslam.Estimate",
+            {
+                "time_ns": t,
+                "submap": est.submap,
+                "pose_local": [float(v) for v in ekf.pose],
+                "covariance_local": [float(v) for v in ekf.pose_covariance.reshape(-1)],
+                "pose_global": list(est.pose),
+                "covariance_pose": list(est.covariance),
+                "origin": [float(v) for v in self.estimator.origin],
+                "num_features": ekf.num_features,
+                "velocity_body_mps": list(est.velocity_body_mps),
+                "degraded": est.degraded,
+                "trigger": trigger,
+            },
+            log_time_ns=log_ns,
+        )
+        self.recorder.write_json(
+            "/pose",
+            "foxglove.PoseInFrame",
+            fx.pose_in_frame(log_ns, self._frame, *est.pose),
+            log_time_ns=log_ns,
+        )
+        self.recorder.write_json(
+            "/tf",
+            "foxglove.FrameTransform",
+            fx.frame_transform(log_ns, self._frame, "base_link", *est.pose),
+            log_time_ns=log_ns,
+        )
+
+    def _record_message(self, sensor: str, msg: Message) -> None:
+        rec = self.recorder
+        if rec is None:
+            return
+        log_ns = msg.host_utc_ns
+        pub_ns = msg.device_ns if msg.device_ns is not None else log_ns
+        if self._record_decoded:
+            rec.write_json(
+                f"/sensors/{sensor}",
+                "cslam.Message",
+                message_to_json(msg),
+                log_time_ns=log_ns,
+                publish_time_ns=pub_ns,
+            )
+        if isinstance(msg, GpsFix) and msg.lat_deg is not None and msg.lon_deg is not None:
+            rec.write_json(
+                f"/gps/{sensor}",
+                "foxglove.LocationFix",
+                fx.location_fix(
+                    pub_ns,
+                    sensor,
+                    msg.lat_deg,
+                    msg.lon_deg,
+                    msg.alt_msl_m,
+                    msg.std_east_m,
+                    msg.std_north_m,
+                    msg.std_up_m,
+                ),
+                log_time_ns=log_ns,
+                publish_time_ns=pub_ns,
+            )
+        elif isinstance(msg, LaserScan):
+            n = int(msg.ranges_m.shape[0])
+            rec.write_json(
+                f"/laser/{sensor}",
+                "foxglove.LaserScan",
+                {
+                    "timestamp": fx.time_json(log_ns),
+                    "frame_id": sensor,
+                    "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
+                    "start_angle": msg.angle_start_rad,
+                    "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
+                    "ranges": _jsonable(np.asarray(msg.ranges_m, dtype=np.float64)),
+                    "intensities": [],
+                },
+                log_time_ns=log_ns,
+                publish_time_ns=pub_ns,
+            )
+
+    def _record_map(self, stamp: Stamp) -> None:
+        assert self.recorder is not None
+        feats = self.estimator.global_features()
+        self.recorder.write_json(
+            "/map",
+            "foxglove.SceneUpdate",
+            fx.scene_update_features(
+                stamp.host_utc_ns,
+                self._frame,
+                f"submap{self.estimator.submap_sequence}",
+                [(float(p[0]), float(p[1]), c.tolist()) for _, p, c in feats],
+            ),
+            log_time_ns=stamp.host_utc_ns,
+        )
+
+    def _submap_closed(self, closed: ClosedSubmap, stamp: Stamp) -> None:
+        self.stats.submaps_closed += 1
+        self.closed_submaps.append(closed)
+        if self.recorder is not None:
+            self.recorder.write_json(
+                "/submap/closed", "cslam.Message", closed.as_dict(), log_time_ns=stamp.host_utc_ns
+            )
+        self._log(stamp, 2, f"sub-map {closed.sequence} closed ({closed.reason})")
+
+    def _health_change(self, change: HealthChange, stamp: Stamp) -> None:
+        level = {2: 4, 4: 3, 6: 2}.get(change.severity, 2)  # MAV severity -> foxglove level
+        self._log(stamp, level, change.text)
+        for out in self.outputs:
+            out.status(change.severity, change.text, stamp.host_mono_ns)
+
+    def _log(self, stamp: Stamp, level: int, text: str) -> None:
+        if self.recorder is not None:
+            self.recorder.write_json(
+                "/log",
+                "foxglove.Log",
+                fx.log_message(stamp.host_utc_ns, level, text, self.cfg.display_name),
+                log_time_ns=stamp.host_utc_ns,
+            )
+
+    def _status(self, stamp: Stamp) -> None:
+        if self.recorder is None:
+            return
+        snap = self.health.snapshot(stamp.host_mono_ns)
+        snap["reorder"] = dataclasses.asdict(self.reorder.stats)
+        snap["estimator"] = self.estimator.counters.by_kind
+        self.recorder.write_json(
+            "/health", "cslam.Health", _jsonable(snap), log_time_ns=stamp.host_utc_ns
+        )

@@ -1,0 +1,158 @@
+"""The estimate to the autopilot over MAVLink 2, and the daemon's status.
+
+Frames (the one place that converts, as ARCHITECTURE.md asks): the estimate is ENU with a
+body frame x forward, y to port (FLU); MAVLink wants a local frame with z down and a body
+frame FRD. Positions go out as (north, east, 0) and the yaw as clockwise from north, which
+is MAV_FRAME_LOCAL_FRD with its forward axis on north at zero yaw (ArduPilot aligns an
+external navigation frame's yaw itself). ODOMETRY is sent with frame_id LOCAL_FRD (20) and
+child_frame_id BODY_FRD (12), the pair ArduPilot accepts; velocities in ODOMETRY are in the
+body frame (FRD), in VISION_SPEED_ESTIMATE in the local frame. Covariances are the upper
+triangles (21 values) of the 6x6 (x, y, z, roll, pitch, yaw) matrices; z, roll and pitch are
+not estimated by a surface craft's filter and are reported with fixed variances
+(:data:`Z_VARIANCE_M2`, :data:`TILT_VARIANCE_RAD2`). ``time_usec`` is the companion's
+monotonic clock in microseconds, one consistent clock as ArduPilot's jitter correction needs.
+
+HEARTBEAT goes out at the configured rate (MAV_TYPE_ONBOARD_CONTROLLER, autopilot INVALID,
+state ACTIVE, or CRITICAL while the estimate is degraded); STATUSTEXT on every health change.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from cslam_hil.config import MavlinkOutputConfig
+from cslam_hil.runtime.fusion import EstimateOut
+
+__all__ = ["MavlinkOutput", "enu_to_ned_covariance6"]
+
+Z_VARIANCE_M2 = 1.0
+TILT_VARIANCE_RAD2 = 0.01
+_MAV_FRAME_LOCAL_FRD = 20
+_MAV_FRAME_BODY_FRD = 12
+_MAV_ESTIMATOR_TYPE_LIDAR = 7
+_MAV_TYPE_ONBOARD_CONTROLLER = 18
+_MAV_AUTOPILOT_INVALID = 8
+_MAV_STATE_ACTIVE = 4
+_MAV_STATE_CRITICAL = 5
+
+
+def enu_to_ned_covariance6(cov3: tuple[float, ...]) -> list[float]:
+    """Upper triangle (21) of the NED (x, y, z, roll, pitch, yaw) covariance from the ENU
+    (x, y, psi) 3x3 one: x/y swap, yaw changes sign."""
+    c = [[cov3[3 * i + j] for j in range(3)] for i in range(3)]
+    # index map ENU (e=0, n=1, psi=2) -> NED 6-vector (x=n, y=e, yaw=-psi)
+    m = {0: (1, 1.0), 1: (0, 1.0), 5: (2, -1.0)}
+    full = [[0.0] * 6 for _ in range(6)]
+    for i in range(6):
+        for j in range(6):
+            if i in m and j in m:
+                (a, sa), (b, sb) = m[i], m[j]
+                full[i][j] = sa * sb * c[a][b]
+    full[2][2] = Z_VARIANCE_M2
+    full[3][3] = full[4][4] = TILT_VARIANCE_RAD2
+    return [full[i][j] for i in range(6) for j in range(i, 6)]
+
+
+class MavlinkOutput:
+    """Sends to ``udpout:HOST:PORT`` or a serial device; never raises on a send failure
+    (the link to the autopilot may come and go), counts it instead."""
+
+    def __init__(self, cfg: MavlinkOutputConfig, system_id: int) -> None:
+        self.cfg = cfg
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=cfg.component_id)
+        self._sock: socket.socket | None = None
+        self._addr: tuple[str, int] | None = None
+        self._serial: Any = None
+        if cfg.url.startswith("udpout:"):
+            host, port = cfg.url[len("udpout:") :].rsplit(":", 1)
+            self._addr = (host, int(port))
+            self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._sock.setblocking(False)
+        elif cfg.url.startswith("/"):
+            import serial  # pyserial
+
+            self._serial = serial.Serial(cfg.url, cfg.baudrate, timeout=0, write_timeout=0)
+        else:
+            raise ValueError(f"unsupported MAVLink url {cfg.url!r} (udpout:HOST:PORT or a device)")
+        self._hb_period_ns = int(1e9 / cfg.heartbeat_hz)
+        self._next_hb_ns: int | None = None
+        self._reset_counter = 0
+        self.sent = 0
+        self.send_errors = 0
+
+    def _send(self, msg: Any) -> None:
+        buf = msg.pack(self.mav)
+        try:
+            if self._sock is not None and self._addr is not None:
+                self._sock.sendto(buf, self._addr)
+            elif self._serial is not None:
+                self._serial.write(buf)
+            self.sent += 1
+        except OSError:
+            self.send_errors += 1
+
+    def publish(self, est: EstimateOut) -> None:
+        e, n, psi = est.pose
+        yaw_ned = math.remainder(math.pi / 2 - psi, 2 * math.pi)
+        t_us = est.time_ns // 1000
+        cov = enu_to_ned_covariance6(est.covariance)
+        u, v = est.velocity_body_mps
+        if self.cfg.mode == "odometry":
+            q = [math.cos(yaw_ned / 2), 0.0, 0.0, math.sin(yaw_ned / 2)]
+            vel_cov = [math.nan] + [0.0] * 20
+            self._send(
+                self.mav.odometry_encode(
+                    t_us,
+                    _MAV_FRAME_LOCAL_FRD,
+                    _MAV_FRAME_BODY_FRD,
+                    n,
+                    e,
+                    0.0,
+                    q,
+                    u,
+                    -v,
+                    0.0,
+                    0.0,
+                    0.0,
+                    -est.yaw_rate_radps,
+                    cov,
+                    vel_cov,
+                    self._reset_counter,
+                    _MAV_ESTIMATOR_TYPE_LIDAR,
+                    0 if est.degraded else 100,
+                )
+            )
+        else:
+            self._send(
+                self.mav.vision_position_estimate_encode(t_us, n, e, 0.0, 0.0, 0.0, yaw_ned, cov)
+            )
+            c, s = math.cos(psi), math.sin(psi)
+            ve, vn = c * u - s * v, s * u + c * v
+            self._send(self.mav.vision_speed_estimate_encode(t_us, vn, ve, 0.0))
+
+    def status(self, severity: int, text: str, host_mono_ns: int) -> None:
+        self._send(self.mav.statustext_encode(severity, text.encode()[:50]))
+
+    def tick(self, host_mono_ns: int, degraded: bool) -> None:
+        if self._next_hb_ns is not None and host_mono_ns < self._next_hb_ns:
+            return
+        self._next_hb_ns = host_mono_ns + self._hb_period_ns
+        self._send(
+            self.mav.heartbeat_encode(
+                _MAV_TYPE_ONBOARD_CONTROLLER,
+                _MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                _MAV_STATE_CRITICAL if degraded else _MAV_STATE_ACTIVE,
+            )
+        )
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+        if self._serial is not None:
+            self._serial.close()

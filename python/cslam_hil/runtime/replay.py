@@ -1,0 +1,96 @@
+"""Exact replay: the raw channels of a recording through a new core, on recorded clocks.
+
+The recorded events (``/raw/<sensor>`` data and connection events, ``/cslam/tick`` ticks)
+are fed in their recorded sequence order with their recorded stamps to a fresh
+:class:`FusionCore` built from the same configuration (the one stored in the file's
+metadata, unless another is given): the same decoders see the same chunks, the reorder
+buffer and health see the same times, the filter gets the same calls, so the estimates are
+bit-identical (the ``/estimate`` records compare equal byte for byte). With a different
+configuration the same raw data is re-processed under the new settings.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import tomllib
+
+from cslam_hil.config import BoatConfig, load_config, parse_config
+from cslam_hil.messages import Stamp
+from cslam_hil.recording import McapRecorder, ReadReport, read_messages, read_metadata
+from cslam_hil.runtime.clock import ReplayClock
+from cslam_hil.runtime.fusion import RAW_PREFIX, TICK_TOPIC, FusionCore
+
+__all__ = ["ReplayResult", "recorded_config", "replay"]
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayResult:
+    core: FusionCore
+    report: ReadReport
+    events: int
+
+
+def recorded_config(path: str | Path) -> BoatConfig:
+    meta = read_metadata(path).get("cslam")
+    if meta is None or "config" not in meta:
+        raise ValueError(f"{path}: no recorded configuration; pass --config")
+    return parse_config(tomllib.loads(meta["config"]), source=f"{path} (recorded)")
+
+
+def replay(
+    log_path: str | Path,
+    out_path: str | Path | None,
+    config: BoatConfig | str | Path | None = None,
+) -> ReplayResult:
+    if config is None:
+        cfg = recorded_config(log_path)
+    elif isinstance(config, BoatConfig):
+        cfg = config
+    else:
+        cfg = load_config(config)
+    messages, report = read_messages(log_path)
+    events = sorted(
+        (m for m in messages if m.topic.startswith(RAW_PREFIX) or m.topic == TICK_TOPIC),
+        key=lambda m: m.sequence,
+    )
+    recorder = None
+    if out_path is not None:
+        from cslam_hil.config import dump_toml
+
+        recorder = McapRecorder(
+            out_path,
+            metadata={"config": dump_toml(cfg), "replayed_from": str(log_path)},
+        )
+    core = FusionCore(cfg, recorder)
+    clock = ReplayClock()
+    finished = False
+    try:
+        for m in events:
+            obj = json.loads(m.data)
+            stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])
+            clock.set(stamp)
+            if m.topic == TICK_TOPIC:
+                if obj.get("final"):
+                    core.finish(stamp)
+                    finished = True
+                else:
+                    core.on_tick(stamp)
+                continue
+            sensor = m.topic[len(RAW_PREFIX) :]
+            if sensor not in cfg.sensors:
+                continue
+            kind = obj["event"]
+            if kind == "data":
+                core.on_data(sensor, base64.b64decode(obj["data"]), stamp)
+            else:
+                core.on_connection(sensor, kind == "open", stamp)
+        if not finished:
+            core.finish(clock.now())  # a recovered (killed) log has no final tick
+    finally:
+        if recorder is not None:
+            recorder.close()
+    return ReplayResult(core, report, len(events))

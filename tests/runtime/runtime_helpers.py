@@ -1,0 +1,45 @@
+"""Helpers for daemon tests: emulated sensors on real ptys and a boat config for them."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from cslam_hil.config import parse_config
+from cslam_hil.config.schema import BoatConfig
+
+
+def boat_config(
+    tmp_path: Path,
+    ports: dict[str, str],
+    extra: dict[str, object] | None = None,
+    sensors_extra: dict[str, dict[str, object]] | None = None,
+) -> BoatConfig:
+    roles = {
+        "gps": ("gps", "nmea"),
+        "gyro": ("heading", "nmea"),
+        "fog": ("yaw_rate", "kvh"),
+        "dvl": ("velocity", "waterlinked"),
+    }
+    sensors: dict[str, dict[str, object]] = {}
+    for name, port in ports.items():
+        role, fmt = roles[name]
+        s: dict[str, object] = {"role": role, "format": fmt, "port": port, "timeout_s": 1.0}
+        if name == "fog":
+            s["rate_hz"] = 1000.0
+        s.update((sensors_extra or {}).get(name, {}))
+        sensors[name] = s
+    data: dict[str, object] = {
+        "vehicle_id": 7,
+        "name": "testboat",
+        "sensors": sensors,
+        "outputs": {"mcap": {"directory": str(tmp_path)}, "pose_rate_hz": 20.0},
+        "submap": {"max_duration_s": 0.0, "max_distance_m": 0.0, "max_features": 0},
+    }
+    for k, v in (extra or {}).items():
+        data[k] = v
+    return parse_config(data)
+
+
+def estimates(messages: Iterable[object]) -> list[bytes]:
+    return [m.data for m in messages if getattr(m, "topic", "") == "/estimate"]  # type: ignore[attr-defined]
