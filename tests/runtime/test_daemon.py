@@ -39,8 +39,10 @@ async def _run_live(
     cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
     path = tmp_path / "live.mcap"
     daemon = Daemon(cfg, mcap_path=path)
+    run = asyncio.create_task(daemon.run(run_s + 0.3))
+    await asyncio.sleep(0.3)  # the daemon opens its ports first (opening flushes input)
     players = [asyncio.create_task(e.run()) for e in emus.values()]
-    await daemon.run(run_s)
+    await run
     for p in players:
         p.cancel()
     await asyncio.gather(*players, return_exceptions=True)
@@ -112,8 +114,10 @@ def test_live_run_tracks_the_boat_and_replays_bit_identically(tmp_path: Path) ->
     listener.close()
     assert "HEARTBEAT" in got
     odo = got["ODOMETRY"][-1]
-    assert odo.frame_id == 20 and odo.child_frame_id == 12
-    assert odo.get_srcSystem() == 7 and odo.get_srcComponent() == 197
+    assert odo.frame_id == 20
+    assert odo.child_frame_id == 12
+    assert odo.get_srcSystem() == 7
+    assert odo.get_srcComponent() == 197
     # NED: x north, y east; yaw clockwise from north.
     x, y, yaw = last["pose_global"]
     assert odo.x == pytest.approx(y, abs=0.5)

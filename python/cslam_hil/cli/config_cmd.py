@@ -40,9 +40,8 @@ def run_check(args: argparse.Namespace) -> int:
     sensors = ", ".join(
         f"{n} ({s.role}: {s.format} over {s.transport})" for n, s in cfg.sensors.items()
     )
-    print(
-        f"{args.file}: OK: vehicle {cfg.vehicle_id} {cfg.display_name}; sensors: {sensors or 'none'}"
-    )
+    who = f"vehicle {cfg.vehicle_id} {cfg.display_name}"
+    print(f"{args.file}: OK: {who}; sensors: {sensors or 'none'}")
     return 0
 
 

@@ -109,7 +109,7 @@ def _convert(tp: Any, value: Any, path: str, issues: list[ConfigIssue]) -> Any:
             return None
         return _build(tp, value, path, issues)  # type: ignore[arg-type]
     if origin is dict:
-        key_tp, val_tp = get_args(tp)
+        _, val_tp = get_args(tp)
         if not isinstance(value, dict):
             issues.append(ConfigIssue(path, f"expected a table of tables, got {value!r}"))
             return None
@@ -128,9 +128,8 @@ def _convert(tp: Any, value: Any, path: str, issues: list[ConfigIssue]) -> Any:
     elif tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return float(value)
-    elif tp is str:
-        if isinstance(value, str):
-            return value
+    elif tp is str and isinstance(value, str):
+        return value
     issues.append(ConfigIssue(path, f"expected {_describe(tp)}, got {value!r}"))
     return None
 

@@ -45,7 +45,8 @@ class LaserFeatureOptions:
     bearing_sigma_rad: float = 0.002
     """Standard deviation of one beam's bearing, rad."""
     breakpoint_incidence_rad: float = 0.17
-    """Grazing angle of the adaptive breakpoint detector: a surface seen more obliquely may break into separate clusters, rad."""
+    """Grazing angle of the adaptive breakpoint detector: a surface seen more obliquely may
+    break into separate clusters, rad."""
     max_missing_beams: int = 2
     """Returns separated by more beams without echo are in different clusters."""
     min_cluster_points: int = 3

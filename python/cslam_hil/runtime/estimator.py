@@ -313,8 +313,13 @@ class VehicleEstimator:
         # One update per receiver epoch: GGA, RMC, GNS of the same epoch are one measurement,
         # and a duplicated sentence is not new information.
         if fix.time_of_day_ns is not None:
-            if self._last_gps_epoch.get(sensor) == fix.time_of_day_ns:
+            last = self._last_gps_epoch.get(sensor)
+            if last == fix.time_of_day_ns:
                 return self._ignored(sensor, "gps", "epoch already used")
+            # An older epoch arriving late (out of order) is stale: the filter is past it.
+            # Day wrap: an epoch 12 h "older" is the next day.
+            if last is not None and 0 < last - fix.time_of_day_ns < 43_200 * 10**9:
+                return self._ignored(sensor, "gps", "older epoch (out of order)")
             self._last_gps_epoch[sensor] = fix.time_of_day_ns
         if self.ltp is None:
             self.ltp = LocalTangentPlane(fix.lat_deg, fix.lon_deg, 0.0)
