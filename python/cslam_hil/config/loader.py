@@ -223,14 +223,6 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
         issues.append(ConfigIssue("frame.origin_lat_deg", "must be in [-90, 90]"))
     if f.origin == "configured" and not (-180 <= f.origin_lon_deg <= 180):
         issues.append(ConfigIssue("frame.origin_lon_deg", "must be in [-180, 180]"))
-    roles = {s.role for s in cfg.sensors.values() if s.use}
-    if f.initial_yaw_deg is None and cfg.sensors and "heading" not in roles and "gps" in roles:
-        issues.append(
-            ConfigIssue(
-                "frame.initial_yaw_deg",
-                "required when no heading sensor is configured (the first sub-map's yaw)",
-            )
-        )
     for key in ("max_duration_s", "max_distance_m"):
         if getattr(cfg.submap, key) < 0:
             issues.append(ConfigIssue(f"submap.{key}", "must be >= 0"))
@@ -249,6 +241,14 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
         )
     if o.mcap.chunk_size_kib <= 0:
         issues.append(ConfigIssue("outputs.mcap.chunk_size_kib", "must be > 0"))
+    if cfg.link.enabled:
+        issues.append(
+            ConfigIssue(
+                "link.enabled",
+                "the inter-vehicle link is not part of this daemon yet; set false (closed "
+                "sub-maps are recorded on /submap/closed for the fusion node)",
+            )
+        )
     if not 0 <= o.mavlink.component_id <= 255:
         issues.append(ConfigIssue("outputs.mavlink.component_id", "must be in 0..255"))
     if not o.mavlink.heartbeat_hz > 0:

@@ -99,8 +99,8 @@ class FrameConfig:
     origin_lon_deg: float = 0.0
     """Longitude of the configured origin, degrees."""
     initial_yaw_deg: float | None = None
-    """Yaw (counter-clockwise from east) to start with when no heading sensor is configured,
-    degrees; unset = wait for a heading."""
+    """Yaw (counter-clockwise from east) of the first sub-map when no sensor gives a heading,
+    degrees; unset = wait for the first heading (gyrocompass, GNSS HDT, autopilot)."""
     initial_yaw_std_deg: float = 5.0
     """Standard deviation of the initial yaw when it comes from initial_yaw_deg, degrees."""
 

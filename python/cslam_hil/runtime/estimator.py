@@ -143,9 +143,9 @@ class VehicleEstimator:
             )
         self._options = options
         self._uses_gps = bool(gps_mounts)
-        self._uses_heading = any(
-            s.role in ("heading", "autopilot") and s.use for s in cfg.sensors.values()
-        )
+        # Without a configured initial yaw the first sub-map waits for a heading, from any
+        # sensor that gives one (a gyrocompass, a dual-antenna GNSS's HDT, the autopilot).
+        self._uses_heading = cfg.frame.initial_yaw_deg is None
         self.ltp: LocalTangentPlane | None = None
         if cfg.frame.origin == "configured":
             self.ltp = LocalTangentPlane(cfg.frame.origin_lat_deg, cfg.frame.origin_lon_deg)

@@ -1,0 +1,100 @@
+"""Boat configuration: typed loading, every error with its key path, dump round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import tomllib
+
+from cslam_hil.cli.main import main
+from cslam_hil.config import ConfigError, dump_toml, load_config, parse_config
+from cslam_hil.core import EkfSlamOptions, LaserFeatureOptions
+
+EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples" / "fleet").glob("*.toml"))
+
+
+def test_fleet_examples_load_with_the_seed_papers_sensor_set() -> None:
+    assert len(EXAMPLES) == 2
+    cfgs = [load_config(p) for p in EXAMPLES]
+    assert sorted(c.vehicle_id for c in cfgs) == [1, 2]
+    for c in cfgs:
+        roles = {s.role for s in c.sensors.values()}
+        assert {"gps", "velocity", "yaw_rate", "laser"} <= roles
+    formats = {s.format for c in cfgs for s in c.sensors.values() if s.role == "laser"}
+    assert formats == {"velodyne", "cola-b"}
+    # Values reach the typed objects, defaults fill the rest.
+    b1 = next(c for c in cfgs if c.vehicle_id == 1)
+    assert b1.sensors["fog"].rate_hz == 1000.0
+    assert b1.sensors["gnss"].mount.x_m == -1.2
+    assert b1.estimator.association == "jcbb"
+    assert b1.estimator.individual_gate_probability == EkfSlamOptions().individual_gate_probability
+
+
+def test_every_error_is_reported_with_its_path_and_allowed_values() -> None:
+    bad = {
+        "vehicle_id": 0,
+        "colour": "red",
+        "sensors": {
+            "gps0": {"role": "gsp", "format": "nmea", "port": "/dev/x"},
+            "dvl": {"role": "velocity", "format": "pd9", "transport": "tcp"},
+            "fog": {"role": "yaw_rate", "format": "kvh", "port": "/dev/y", "timeout_s": "1"},
+        },
+        "estimator": {"range_sigma_m": -1.0, "bearing_sigma_rad": -1.0, "association": "best"},
+        "laser_features": {"min_line_points": 1},
+        "outputs": {"mcap": {"flush_interval_s": 3.0}, "mavlink": {"mode": "odom"}},
+    }
+    with pytest.raises(ConfigError) as info:
+        parse_config(bad)
+    by_path = {i.path: i.message for i in info.value.issues}
+    assert "allowed keys" in by_path["colour"]
+    assert "1..255" in by_path["vehicle_id"]
+    assert '"gps", "heading"' in by_path["sensors.gps0.role"]
+    assert "nmea" in by_path["sensors.dvl.format"]  # lists the registered formats
+    assert "sensors.dvl.host" in by_path
+    assert "sensors.dvl.net_port" in by_path
+    assert "a number" in by_path["sensors.fog.timeout_s"]
+    assert "sensors.estimator" not in by_path
+    assert "range_sigma_m" in by_path["estimator.range_sigma_m"]
+    assert "estimator.bearing_sigma_rad" in by_path  # not only the first C++ error
+    assert '"known", "nearest", "jcbb"' in by_path["estimator.association"]
+    assert "laser_features.min_line_points" in by_path
+    assert "outputs.mcap.flush_interval_s" in by_path
+    assert '"odometry", "vision"' in by_path["outputs.mavlink.mode"]
+    assert len(info.value.issues) == 13
+
+
+def test_missing_required_fields_are_named() -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_config({"sensors": {"gps": {"format": "nmea", "port": "/dev/x"}}})
+    paths = {i.path for i in info.value.issues}
+    assert paths == {"vehicle_id", "sensors.gps.role"}
+
+
+def test_dump_round_trips_and_mirrors_the_core_options(tmp_path: Path) -> None:
+    cfg = load_config(EXAMPLES[0])
+    text = dump_toml(cfg)
+    again = parse_config(tomllib.loads(text))
+    assert again == cfg
+    # Every field of the C++ option mirrors appears with its comment.
+    for cls, section in ((EkfSlamOptions, "estimator"), (LaserFeatureOptions, "laser_features")):
+        block = text.split(f"\n[{section}]\n", 1)[1].split("\n[", 1)[0]
+        for f in dataclasses.fields(cls):
+            assert f"\n{f.name} = " in "\n" + block, f.name
+        assert block.count("# ") >= len(dataclasses.fields(cls))
+
+
+def test_cli_check_and_dump(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["config", "check", str(EXAMPLES[1])]) == 0
+    assert "OK" in capsys.readouterr().out
+    broken = tmp_path / "broken.toml"
+    broken.write_text('vehicle_id = 3\n[sensors.gps]\nrole = "gps"\nformat = "nmea"\n')
+    assert main(["config", "check", str(broken)]) == 1
+    err = capsys.readouterr().err
+    assert "sensors.gps.port: required with transport = 'serial'" in err
+    assert main(["config", "dump"]) == 0
+    dumped = capsys.readouterr().out
+    assert "[estimator]" in dumped
+    assert "max_wait_ms = 50.0" in dumped
+    parse_config(tomllib.loads(dumped))  # the defaults dump is itself a valid config
