@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from cslam_hil.recording import McapRecorder, read_messages
+from cslam_hil.recording.rawchunk import RAW_ENCODING, decode_raw, encode_raw
 
 # The child writes 200 messages per second, each carrying its own host-monotonic write time,
 # and prints the time of every message it wrote so the parent knows the last one.
@@ -21,8 +22,7 @@ rec = McapRecorder(sys.argv[1], flush_interval_ns=500_000_000)
 i = 0
 while True:
     now = time.monotonic_ns()
-    rec.write_json("/raw/fog", "cslam.RawChunk",
-                   {"event": "data", "host_mono_ns": now, "host_utc_ns": 0, "data": ""},
+    rec.write_json("/cslam/tick", "cslam.Tick", {"host_mono_ns": now, "host_utc_ns": 0},
                    log_time_ns=time.time_ns())
     rec.maybe_flush(now)
     if i % 20 == 0:
@@ -71,7 +71,12 @@ def test_closed_file_is_complete_and_indexed(tmp_path: Path) -> None:
         for i in range(10):
             rec.write_json("/pose", "foxglove.PoseInFrame", {"i": i}, log_time_ns=1000 + i)
             rec.write(
-                "/raw/gps", "cslam.RawChunk", b'{"x":1}', log_time_ns=1000 + i, publish_time_ns=5
+                "/raw/gps",
+                "",
+                encode_raw("data", i, 1000 + i, b"$GP"),
+                log_time_ns=1000 + i,
+                publish_time_ns=5,
+                message_encoding=RAW_ENCODING,
             )
     messages, report = read_messages(path, topics=["/pose"])
     assert report.complete
@@ -80,3 +85,5 @@ def test_closed_file_is_complete_and_indexed(tmp_path: Path) -> None:
     raw, _ = read_messages(path, topics=["/raw/gps"])
     assert [m.publish_time_ns for m in raw] == [5] * 10
     assert [m.sequence for m in raw] == list(range(10))
+    assert [decode_raw(m.data) for m in raw][3] == ("data", 3, 1003, b"$GP")
+    assert {m.schema_name for m in raw} == {""}

@@ -88,9 +88,11 @@ def test_live_run_tracks_the_boat_and_replays_bit_identically(tmp_path: Path) ->
     # Truth at the filter's time: the first fix anchored the plane at the track's origin
     # (plus that fix's noise), so compare relative to the first estimate.
     first_fix = next(
-        m for m in messages if m.topic == "/sensors/gps" and m.json()["type"] == "GpsFix"
+        m.json()["fields"]
+        for m in messages
+        if m.topic == "/sensors/gps" and m.json()["type"] == "GpsFix"
     )
-    e0, n0, _ = ltp.to_enu(first_fix.json()["lat_deg"], first_fix.json()["lon_deg"])
+    e0, n0, _ = ltp.to_enu(first_fix["lat_deg"][0], first_fix["lon_deg"][0])
     t0 = est[0]["time_ns"]
     for e in (est[len(est) // 2], last):
         tx, ty, tyaw = track.pose((e["time_ns"] - t0) * 1e-9)

@@ -8,7 +8,6 @@ the gated update without a jump beyond the gate.
 from __future__ import annotations
 
 import asyncio
-import base64
 import math
 import random
 from pathlib import Path
@@ -20,6 +19,7 @@ from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.core import chi_square_quantile
 from cslam_hil.recording import read_messages
+from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.daemon import Daemon
 
@@ -81,9 +81,7 @@ def test_gps_outage_garbage_duplicates_and_reordering(tmp_path: Path) -> None:
     # Nothing received is lost: the raw channels hold every byte the emulators sent.
     for name, chunks in streams.items():
         sent = b"".join(c for _, c in chunks)
-        raw = b"".join(
-            base64.b64decode(m.json()["data"]) for m in messages if m.topic == f"/raw/{name}"
-        )
+        raw = b"".join(decode_raw(m.data)[3] for m in messages if m.topic == f"/raw/{name}")
         assert raw == sent, name
 
     est = [m.json() for m in messages if m.topic == "/estimate"]
@@ -188,7 +186,7 @@ def test_unplugged_and_replugged_gps_port(tmp_path: Path) -> None:
 
     path = asyncio.run(scenario())
     messages, _ = read_messages(path)
-    events = [m.json()["event"] for m in messages if m.topic == "/raw/gps"]
+    events = [decode_raw(m.data)[0] for m in messages if m.topic == "/raw/gps"]
     assert "close" in events
     assert events.index("close") < len(events) - 1 - events[::-1].index("open")
     logs = [m.json()["message"] for m in messages if m.topic == "/log"]

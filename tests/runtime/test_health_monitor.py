@@ -50,7 +50,7 @@ def test_disconnect_and_decoder_counters() -> None:
     assert snap["sensors"][0]["disconnects"] == 1  # type: ignore[index]
     h.on_connect("dvl", 60)
     h.on_message("dvl", 70)
-    assert [c.new for c in h.evaluate(80)][0] == "ok"
+    assert next(c.new for c in h.evaluate(80)) == "ok"
 
 
 def test_never_heard_sensor_times_out_from_start() -> None:

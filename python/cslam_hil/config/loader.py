@@ -273,7 +273,7 @@ def _check_sensor(
         )
     if s.baudrate <= 0:
         issues.append(ConfigIssue(f"{p}.baudrate", "must be > 0"))
-    for key in ("latency_ms", "max_delay_ms", "std"):
+    for key in ("latency_ms", "max_delay_ms", "std", "read_interval_ms", "rate_hz"):
         if getattr(s, key) < 0 or not math.isfinite(getattr(s, key)):
             issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number >= 0"))
     if s.max_delay_ms < s.latency_ms:

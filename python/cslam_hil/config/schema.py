@@ -81,6 +81,10 @@ class SensorConfig:
     """GPS: lowest GGA quality accepted (1 GPS, 2 DGPS, 4 RTK fixed, 5 RTK float)."""
     velocity_axes: Literal["instrument", "ship"] = "instrument"
     """DVL: the frame its velocity is given in (see DvlFrame); ship = starboard, forward."""
+    read_interval_ms: float = 0.0
+    """Read the port at most this often, ms: the bytes of a high-rate sensor (a 1 kHz FOG)
+    then arrive a few frames at a time, which costs a fraction of the CPU; with rate_hz set,
+    the frames of one read get measurement times spaced 1/rate_hz back from the arrival."""
     rate_hz: float = 0.0
     """Nominal output rate, Hz: a FOG giving delta angles (KVH) needs it to form rates; also
     the expected rate in health reports (0 = not checked)."""
@@ -200,7 +204,7 @@ class BoatConfig:
     """Fleet-wide vehicle number, 1..255; also the MAVLink system id."""
     name: str = ""
     """Human name (log file names, status texts); default boat<vehicle_id>."""
-    tick_ms: float = 5.0
+    tick_ms: float = 10.0
     """Period of the fusion loop's housekeeping tick (timeouts, publish rate, flushes), ms."""
     sensors: dict[str, SensorConfig] = field(default_factory=dict)
     """The sensors, by name."""

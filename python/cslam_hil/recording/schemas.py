@@ -3,8 +3,8 @@
 Foxglove schemas (``foxglove.*``, written from the field lists of the Foxglove message
 reference, see docs/protocols.md section 6.3) are what a person opens in Foxglove: pose,
 GPS fixes, laser scans, the map with covariance ellipses, transforms and log lines. The
-``cslam.*`` schemas are ours: raw sensor bytes with their stamps (what replay re-parses),
-decoded messages, the full estimate and health. JSON rules: times are ``{sec, nsec}``,
+``cslam.*`` schemas are ours: decoded messages, the full estimate, ticks and health (the raw
+sensor bytes are binary, schemaless: recording/rawchunk.py). JSON rules: times are ``{sec, nsec}``,
 bytes are base64 strings, enums integers.
 """
 
@@ -168,15 +168,6 @@ SCHEMAS: dict[str, JsonObject] = {
             "line": {"type": "integer", "minimum": 0},
         },
     ),
-    "cslam.RawChunk": _obj(
-        "cslam.RawChunk",
-        {
-            "event": {"type": "string", "enum": ["data", "open", "close"]},
-            "host_mono_ns": {"type": "integer"},
-            "host_utc_ns": {"type": "integer"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-        },
-    ),
     "cslam.Tick": _obj(
         "cslam.Tick",
         {"host_mono_ns": {"type": "integer"}, "host_utc_ns": {"type": "integer"}},
@@ -195,6 +186,15 @@ SCHEMAS: dict[str, JsonObject] = {
     ),
     "cslam.Health": _obj("cslam.Health", {"degraded": {"type": "boolean"}}),
     "cslam.Message": {"title": "cslam.Message", "type": "object"},
+    "cslam.MessageBatch": _obj(
+        "cslam.MessageBatch",
+        {
+            "type": {"type": "string"},
+            "sensor": {"type": "string"},
+            "count": {"type": "integer"},
+            "fields": {"type": "object", "additionalProperties": {"type": "array"}},
+        },
+    ),
 }
 
 

@@ -69,12 +69,22 @@ class McapRecorder:
         self.flushes = 0
         self._closed = False
 
-    def channel(self, topic: str, schema_name: str, metadata: dict[str, str] | None = None) -> int:
-        """The channel id of ``topic``, registering it (and its schema) on first use."""
+    def channel(
+        self,
+        topic: str,
+        schema_name: str,
+        metadata: dict[str, str] | None = None,
+        message_encoding: str = "json",
+    ) -> int:
+        """The channel id of ``topic``, registering it (and its schema) on first use.
+
+        ``schema_name`` "" registers a schemaless channel (for binary ``message_encoding``s
+        of our own, like the raw sensor bytes).
+        """
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
-        sid = self._schemas.get(schema_name)
+        sid = self._schemas.get(schema_name, 0 if not schema_name else None)
         if sid is None:
             schema = SCHEMAS.get(schema_name)
             if schema is None:
@@ -86,7 +96,7 @@ class McapRecorder:
             )
             self._schemas[schema_name] = sid
         cid = self._writer.register_channel(
-            topic=topic, message_encoding="json", schema_id=sid, metadata=metadata or {}
+            topic=topic, message_encoding=message_encoding, schema_id=sid, metadata=metadata or {}
         )
         self._channels[topic] = cid
         return cid
@@ -99,9 +109,12 @@ class McapRecorder:
         log_time_ns: int,
         publish_time_ns: int | None = None,
         sequence: int | None = None,
+        message_encoding: str = "json",
     ) -> None:
         """Add one message; ``sequence`` defaults to a per-channel counter."""
-        cid = self.channel(topic, schema_name)
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self.channel(topic, schema_name, message_encoding=message_encoding)
         if sequence is None:
             sequence = self._sequence.get(cid, 0)
             self._sequence[cid] = sequence + 1

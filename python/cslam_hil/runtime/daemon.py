@@ -102,7 +102,10 @@ class Daemon:
 
     async def _reader(self, name: str, transport: ByteStream) -> None:
         core, clock = self.core, self.clock
+        pause = self.cfg.sensors[name].read_interval_ms / 1000.0
         while not self.stop_event.is_set():
+            if pause > 0:
+                await asyncio.sleep(pause)
             try:
                 data = await transport.read()
             except TransportClosed:
@@ -122,6 +125,8 @@ class Daemon:
         while not self.stop_event.is_set():
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self.stop_event.wait(), timeout=period)
+            if self.stop_event.is_set():
+                return  # shutting down: closing our own ports is not a sensor fault
             stamp = self.clock.now()
             for name, t in self.transports.items():
                 up = t.stats.connected
@@ -144,11 +149,11 @@ class Daemon:
                     await asyncio.wait_for(self.stop_event.wait(), timeout=duration_s)
         finally:
             self.stop_event.set()
-            for t in self.transports.values():
-                await t.close()
             for task in tasks:
                 task.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
+            for t in self.transports.values():
+                await t.close()
             self.core.finish(self.clock.now())
             if self.recorder is not None:
                 self.recorder.close()

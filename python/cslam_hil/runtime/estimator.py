@@ -211,9 +211,10 @@ class VehicleEstimator:
     def apply(self, sensor: str, t_ns: int, msg: Message) -> Applied:
         """Use one message (at measurement time ``t_ns``) and say what it did."""
         applied = self._apply(sensor, t_ns, msg)
-        if self.ekf is not None and self._last_xy is not None:
-            # Distance travelled in the sub-map, sampled at every message (so that it does
-            # not depend on when the policy is checked).
+        if self.ekf is not None and self._last_xy is not None and applied.kind != "yaw_rate":
+            # Distance travelled in the sub-map, sampled at every message but the
+            # high-rate yaw-rate inputs (so that it does not depend on when the policy is
+            # checked, and costs nothing at 1 kHz).
             x = self.ekf.pose
             self._distance_m += float(np.hypot(x[0] - self._last_xy[0], x[1] - self._last_xy[1]))
             self._last_xy = x[:2].copy()

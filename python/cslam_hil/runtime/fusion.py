@@ -9,10 +9,11 @@ the runtime clock when it happened:
   health timeouts, pose publication at the configured rate, sub-map policy).
 
 The core records every data and connection event (the raw channel ``/raw/<sensor>``, with
-the bytes, their stamps and a global event sequence number) and every tick that changed
-anything (``/cslam/tick``), so replaying the recorded events in sequence order through a new
-core (``cslam-hil replay``) reproduces every decision and every float. Nothing here reads a
-clock except for the optional latency measurement, which never feeds back into the state.
+the bytes, their stamps and a global event sequence number, see recording/rawchunk.py) and
+every tick that changed anything (``/cslam/tick``), so replaying the recorded events in
+sequence order through a new core (``cslam-hil replay``) reproduces every decision and
+every float. Nothing here reads a clock except for the optional latency measurement, which
+never feeds back into the state.
 
 Per data event: bytes -> the sensor's decoder (the drivers' format registry) -> messages
 stamped with the chunk's arrival -> health -> decoded-message and Foxglove records -> the
@@ -22,9 +23,9 @@ reorder buffer (by measurement time = arrival - the sensor's latency) -> release
 
 from __future__ import annotations
 
-import base64
 import dataclasses
 import enum
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,9 +35,10 @@ import numpy as np
 
 from cslam_drivers.formats import decoder_for
 from cslam_hil.config import BoatConfig
-from cslam_hil.messages import GpsFix, LaserScan, Message, Stamp
+from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
+from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
 from cslam_hil.runtime.health import HealthChange, HealthMonitor
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
@@ -46,6 +48,8 @@ __all__ = ["EstimateOut", "FusionCore", "Output", "message_to_json"]
 TICK_TOPIC = "/cslam/tick"
 RAW_PREFIX = "/raw/"
 _STATUS_PERIOD_NS = 1_000_000_000
+_BATCH_NS = 100_000_000
+_BATCH_MAX = 200
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,11 +98,61 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def message_to_json(msg: Message) -> dict[str, Any]:
+def _ranges_json(ranges: Any) -> list[float | None]:
+    # Millimetres are the scanners' resolution; short decimals also encode much faster.
+    a = np.round(np.asarray(ranges, dtype=np.float64), 4)
+    out: list[float | None] = a.tolist()
+    if not np.isfinite(a).all():
+        out = [v if v - v == 0.0 else None for v in a.tolist()]
+    return out
+
+
+def _is_delta_imu(m: Message) -> bool:
+    return isinstance(m, ImuSample) and m.delta_angle_rad is not None
+
+
+def _merge_delta_imu(frames: list[Message]) -> Message:
+    # The frames of one read, as one sample: the summed delta angles over the summed
+    # periods (the rotation integral is kept exactly; the filter sees the read's mean rate
+    # instead of each frame's, a few ms of zero-order hold at the FOG's noise level).
+    imus = [m for m in frames if isinstance(m, ImuSample)]
+    deltas = [m.delta_angle_rad for m in imus if m.delta_angle_rad is not None]
+    total = tuple(sum(d[k] for d in deltas) for k in range(3))
+    valid = tuple(all(m.gyro_valid[k] for m in imus) for k in range(3))
+    return dataclasses.replace(
+        imus[-1],
+        delta_angle_rad=(total[0], total[1], total[2]),
+        gyro_valid=(valid[0], valid[1], valid[2]),
+        missed_before=sum(m.missed_before for m in imus) + len(imus) - 1,
+    )
+
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _field_names(cls: type) -> tuple[str, ...]:
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    return names
+
+
+_PLAIN = (bool, int, str, type(None))
+
+
+def message_to_json(msg: Message, sensor: str = "") -> dict[str, Any]:
     """A decoded message as JSON: its fields plus its type name (NaN/inf -> null)."""
     out: dict[str, Any] = {"type": type(msg).__name__}
-    for f in dataclasses.fields(msg):
-        out[f.name] = _jsonable(getattr(msg, f.name))
+    for name in _field_names(type(msg)):
+        value = getattr(msg, name)
+        if isinstance(value, _PLAIN):
+            out[name] = value
+        elif isinstance(value, float):
+            out[name] = value if value - value == 0.0 else None
+        else:
+            out[name] = _jsonable(value)
+    if sensor:
+        out["sensor"] = sensor
     return out
 
 
@@ -132,6 +186,9 @@ class FusionCore:
         self.latencies_ns: dict[str, list[int]] = {}
         self.decoders = {name: decoder_for(s.format) for name, s in cfg.sensors.items()}
         self._latency_ns = {n: int(s.latency_ms * 1e6) for n, s in cfg.sensors.items()}
+        self._spacing_ns = {
+            n: int(1e9 / s.rate_hz) if s.rate_hz > 0 else 0 for n, s in cfg.sensors.items()
+        }
         self.reorder: ReorderBuffer[Message] = ReorderBuffer(
             {n: int(s.max_delay_ms * 1e6) for n, s in cfg.sensors.items()},
             ReorderOptions(
@@ -152,6 +209,7 @@ class FusionCore:
         self._record_decoded = cfg.outputs.mcap.record_decoded
         self._frame = "enu"
         self._started = False
+        self._batches: dict[str, list[Message]] = {}
 
     # --- events ----------------------------------------------------------------------------
 
@@ -159,50 +217,55 @@ class FusionCore:
         seq = self._next_seq()
         self._start(stamp)
         if self.recorder is not None:
-            self.recorder.write_json(
+            self.recorder.write(
                 RAW_PREFIX + sensor,
-                "cslam.RawChunk",
-                {
-                    "event": "data",
-                    "host_mono_ns": stamp.host_mono_ns,
-                    "host_utc_ns": stamp.host_utc_ns,
-                    "data": base64.b64encode(data).decode("ascii"),
-                },
+                "",
+                encode_raw("data", stamp.host_mono_ns, stamp.host_utc_ns, data),
                 log_time_ns=stamp.host_utc_ns,
                 sequence=seq,
+                message_encoding=RAW_ENCODING,
             )
         self.health.on_bytes(sensor, len(data), stamp.host_mono_ns)
         decoder = self.decoders[sensor]
         messages = decoder.feed(data, stamp)
         self.health.on_decoder_stats(sensor, decoder.stats)
-        for raw in messages:
-            msg = dataclasses.replace(raw, sensor=sensor)
-            self.stats.messages += 1
+        # The estimate first, the records after: what an autopilot waits for leaves before
+        # the (slower) JSON views of the same data are written. Messages keep the decoder's
+        # empty ``sensor`` field; the sensor travels beside them (copying frozen messages
+        # to set it costs more than all of the filter's input handling).
+        spacing = self._spacing_ns[sensor]
+        inputs = messages
+        if spacing and len(messages) > 1 and all(_is_delta_imu(m) for m in messages):
+            inputs = [_merge_delta_imu(messages)]
+            spacing *= len(messages)  # one input standing for the whole read
+        n = len(inputs)
+        self.stats.messages += len(messages)
+        for i, msg in enumerate(inputs):
             self.health.on_message(sensor, stamp.host_mono_ns)
-            self._record_message(sensor, msg)
-            t = msg.host_mono_ns - self._latency_ns[sensor]
+            # Frames that arrived in one read were measured one sample period apart, the
+            # last one just before the read returned (the nominal rate de-jitters a sensor
+            # without its own clock, like the KVH).
+            t = msg.host_mono_ns - self._latency_ns[sensor] - (n - 1 - i) * spacing
             for late in self.reorder.push(sensor, t, msg.host_mono_ns, msg):
                 self.stats.late_clamped += 1
                 self._apply(late.sensor, late.time_ns, late.item, stamp)
         self.stats.late_dropped = self.reorder.stats.late_dropped
         for r in self.reorder.pop_ready(stamp.host_mono_ns):
             self._apply(r.sensor, r.time_ns, r.item, stamp)
+        for msg in messages:
+            self._record_message(sensor, msg)
 
     def on_connection(self, sensor: str, connected: bool, stamp: Stamp) -> None:
         seq = self._next_seq()
         self._start(stamp)
         if self.recorder is not None:
-            self.recorder.write_json(
+            self.recorder.write(
                 RAW_PREFIX + sensor,
-                "cslam.RawChunk",
-                {
-                    "event": "open" if connected else "close",
-                    "host_mono_ns": stamp.host_mono_ns,
-                    "host_utc_ns": stamp.host_utc_ns,
-                    "data": "",
-                },
+                "",
+                encode_raw("open" if connected else "close", stamp.host_mono_ns, stamp.host_utc_ns),
                 log_time_ns=stamp.host_utc_ns,
                 sequence=seq,
+                message_encoding=RAW_ENCODING,
             )
         if connected:
             self.health.on_connect(sensor, stamp.host_mono_ns)
@@ -244,6 +307,8 @@ class FusionCore:
             self._next_status_ns = now + _STATUS_PERIOD_NS
             did = True
             self._status(stamp)
+            if self.recorder is not None and self.estimator.anchored:
+                self._record_map(stamp)
         for out in self.outputs:
             out.tick(now, self.health.degraded)
         if did and self.recorder is not None:
@@ -256,6 +321,7 @@ class FusionCore:
                 sequence=seq,
             )
         if self.recorder is not None:
+            self._flush_batches(now)
             self.recorder.maybe_flush(now)
         return did
 
@@ -281,6 +347,7 @@ class FusionCore:
             self._apply(r.sensor, r.time_ns, r.item, stamp)
         if self.estimator.anchored:
             self._publish(stamp, "", None)
+        self._flush_batches(stamp.host_mono_ns, force=True)
 
     # --- internals -------------------------------------------------------------------------
 
@@ -298,8 +365,6 @@ class FusionCore:
         self.stats.released += 1
         applied: Applied = self.estimator.apply(sensor, t_ns, msg)
         self.stats.applied[applied.kind] = self.stats.applied.get(applied.kind, 0) + 1
-        if applied.kind == "laser" and self.recorder is not None and self.estimator.anchored:
-            self._record_map(stamp)
         if applied.absolute and self.cfg.outputs.publish_on_update and self.estimator.anchored:
             self._publish(stamp, sensor, msg.host_mono_ns)
 
@@ -366,14 +431,10 @@ class FusionCore:
             return
         log_ns = msg.host_utc_ns
         pub_ns = msg.device_ns if msg.device_ns is not None else log_ns
-        if self._record_decoded:
-            rec.write_json(
-                f"/sensors/{sensor}",
-                "cslam.Message",
-                message_to_json(msg),
-                log_time_ns=log_ns,
-                publish_time_ns=pub_ns,
-            )
+        # Scans and clouds are recorded as their Foxglove views (which hold the decoded
+        # ranges); a second JSON copy of 500-30 000 numbers per scan would double the cost.
+        if self._record_decoded and not isinstance(msg, (LaserScan, PointCloud)):
+            self._batch(sensor, msg)
         if isinstance(msg, GpsFix) and msg.lat_deg is not None and msg.lon_deg is not None:
             rec.write_json(
                 f"/gps/{sensor}",
@@ -402,12 +463,60 @@ class FusionCore:
                     "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
                     "start_angle": msg.angle_start_rad,
                     "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
-                    "ranges": _jsonable(np.asarray(msg.ranges_m, dtype=np.float64)),
+                    "ranges": _ranges_json(msg.ranges_m),
                     "intensities": [],
                 },
                 log_time_ns=log_ns,
                 publish_time_ns=pub_ns,
             )
+
+    def _batch(self, sensor: str, msg: Message) -> None:
+        # Decoded messages go out in batches of one type per sensor, column-wise (field ->
+        # list of values), closed every _BATCH_NS or _BATCH_MAX messages: a 1 kHz FOG costs
+        # one record per 100 ms instead of a thousand per second.
+        batch = self._batches.get(sensor)
+        if batch is not None and (
+            type(batch[0]) is not type(msg)
+            or len(batch) >= _BATCH_MAX
+            or msg.host_mono_ns - batch[0].host_mono_ns >= _BATCH_NS
+        ):
+            self._flush_batch(sensor)
+            batch = None
+        if batch is None:
+            self._batches[sensor] = [msg]
+        else:
+            batch.append(msg)
+
+    def _flush_batch(self, sensor: str) -> None:
+        batch = self._batches.pop(sensor, None)
+        if not batch or self.recorder is None:
+            return
+        names = _field_names(type(batch[0]))
+        columns = {n: [getattr(m, n) for m in batch] for n in names if n != "sensor"}
+        obj = {"type": type(batch[0]).__name__, "sensor": sensor, "count": len(batch)}
+        first = batch[0]
+        log_ns = first.host_utc_ns
+        pub_ns = first.device_ns if first.device_ns is not None else log_ns
+        try:
+            data = json.dumps({**obj, "fields": columns}, separators=(",", ":"), allow_nan=False)
+        except (TypeError, ValueError):  # enums, arrays, NaN: the careful conversion
+            data = json.dumps(
+                {**obj, "fields": {n: [_jsonable(v) for v in c] for n, c in columns.items()}},
+                separators=(",", ":"),
+                allow_nan=False,
+            )
+        self.recorder.write(
+            f"/sensors/{sensor}",
+            "cslam.MessageBatch",
+            data.encode(),
+            log_time_ns=log_ns,
+            publish_time_ns=pub_ns,
+        )
+
+    def _flush_batches(self, now_mono_ns: int, force: bool = False) -> None:
+        for sensor, batch in list(self._batches.items()):
+            if force or now_mono_ns - batch[0].host_mono_ns >= _BATCH_NS:
+                self._flush_batch(sensor)
 
     def _record_map(self, stamp: Stamp) -> None:
         assert self.recorder is not None

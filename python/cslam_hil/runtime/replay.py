@@ -11,7 +11,6 @@ configuration the same raw data is re-processed under the new settings.
 
 from __future__ import annotations
 
-import base64
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ import tomllib
 from cslam_hil.config import BoatConfig, load_config, parse_config
 from cslam_hil.messages import Stamp
 from cslam_hil.recording import McapRecorder, ReadReport, read_messages, read_metadata
+from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime.clock import ReplayClock
 from cslam_hil.runtime.fusion import RAW_PREFIX, TICK_TOPIC, FusionCore
 
@@ -70,22 +70,24 @@ def replay(
     finished = False
     try:
         for m in events:
-            obj = json.loads(m.data)
-            stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])
-            clock.set(stamp)
             if m.topic == TICK_TOPIC:
+                obj = json.loads(m.data)
+                stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])
+                clock.set(stamp)
                 if obj.get("final"):
                     core.finish(stamp)
                     finished = True
                 else:
                     core.on_tick(stamp)
                 continue
+            kind, mono, utc, data = decode_raw(m.data)
+            stamp = Stamp(host_mono_ns=mono, host_utc_ns=utc)
+            clock.set(stamp)
             sensor = m.topic[len(RAW_PREFIX) :]
             if sensor not in cfg.sensors:
                 continue
-            kind = obj["event"]
             if kind == "data":
-                core.on_data(sensor, base64.b64decode(obj["data"]), stamp)
+                core.on_data(sensor, data, stamp)
             else:
                 core.on_connection(sensor, kind == "open", stamp)
         if not finished:

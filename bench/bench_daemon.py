@@ -1,0 +1,255 @@
+"""Daemon cost with emulated sensors on real ptys (issue 7, item 8).
+
+Sensors: DVL 10 Hz (Water Linked JSON), FOG 1000 Hz (KVH binary, delta angles), GPS 10 Hz
+(NMEA GGA+GST) plus a 10 Hz gyrocompass (HDT), and a SICK LMS111 at 25 Hz (the real CoLa-B
+telegrams of the shared capture, re-timed to 25 Hz). The emulators run in a separate process
+so their CPU is not counted; the daemon runs in this process with MCAP recording on.
+
+Printed: the daemon's CPU share of one core (process CPU time / wall time) against a
+reference measured in the same run — a bare asyncio reader of the same ptys that does
+nothing with the bytes (the I/O floor of any Python daemon) — and the latency from a
+measurement's bytes being read (arrival stamp) to the updated estimate having left (after
+the outputs' send, MAVLink to a UDP socket), per sensor that triggers an immediate
+publication (GPS, heading, laser). Targets: <= 10 % of one core; latency <= 2 ms median,
+<= 10 ms p99.
+
+    .venv/bin/python bench/bench_daemon.py [--seconds 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import random
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
+from cslam_hil.config import parse_config
+from cslam_hil.runtime.daemon import Daemon
+
+READ_INTERVAL_MS = 5.0  # FOG read every 5 ms: ~5 frames per read
+SICK = (
+    Path(__file__).resolve().parents[2]
+    / "shared"
+    / "data"
+    / "sick_cola"
+    / "20210302_lms111.pcapng.json"
+)
+
+_EMULATORS = r"""
+import asyncio, pickle, sys
+from pathlib import Path
+from cslam_drivers.transport.capture import Capture
+from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
+streams = pickle.loads(Path(sys.argv[1]).read_bytes())
+folder = Path(sys.argv[2])
+async def main():
+    opts = EmulatorOptions(rate=1.0, repeat=1)
+    emus = [PtyEmulator(Capture.from_timed(c), opts, link_path=folder / n)
+            for n, c in streams.items()]
+    for e in emus:
+        await e.start()
+    (folder / "ready").write_text("1")
+    while not (folder / "go").exists():
+        await asyncio.sleep(0.01)
+    await asyncio.gather(*(e.run() for e in emus), return_exceptions=True)
+    for e in emus:
+        await e.close()
+asyncio.run(main())
+"""
+
+
+def _streams(seconds: float) -> dict[str, list[tuple[int, bytes]]]:
+    from cslam_hil.runtime import emulated_boat as eb
+
+    # Moored: the SICK capture is of a static scene, so the boat must not move for its
+    # features to be re-observed (a moving boat would make every scan's features new ones
+    # and the map grow without bound, which is not what a boat at sea sees).
+    track = eb.BoatTrack(speed_mps=0.0, yaw_rate_radps=0.0)
+    out = {
+        "gps": eb.gps_stream(track, seconds, rng=random.Random(1)),
+        "gyro": eb.heading_stream(track, seconds),
+        "fog": eb.fog_stream(track, seconds),
+        "dvl": eb.dvl_stream(track, seconds),
+    }
+    if SICK.exists():
+        from cslam_drivers.laser.sick import sick_capture_payloads
+
+        scans = [p for _, p in sick_capture_payloads(SICK) if b"LMDscandata" in p[:30]]
+        n = int(seconds * 25)
+        out["sick"] = [(int(k * 40e6), scans[k % len(scans)]) for k in range(n)]
+    return out
+
+
+def _config(folder: Path, names: list[str], udp_port: int, mcap_dir: Path) -> object:
+    roles = {
+        "gps": ("gps", "nmea"),
+        "gyro": ("heading", "nmea"),
+        "fog": ("yaw_rate", "kvh"),
+        "dvl": ("velocity", "waterlinked"),
+        "sick": ("laser", "cola-b"),
+    }
+    sensors = {}
+    for n in names:
+        role, fmt = roles[n]
+        s: dict[str, object] = {"role": role, "format": fmt, "port": str(folder / n)}
+        if n == "fog":
+            s["rate_hz"] = 1000.0
+            s["read_interval_ms"] = READ_INTERVAL_MS
+        sensors[n] = s
+    return parse_config(
+        {
+            "vehicle_id": 1,
+            "sensors": sensors,
+            "outputs": {
+                "pose_rate_hz": 20.0,
+                "mcap": {"directory": str(mcap_dir)},
+                "mavlink": {"enabled": True, "url": f"udpout:127.0.0.1:{udp_port}"},
+            },
+            "submap": {"max_duration_s": 0.0, "max_distance_m": 0.0, "max_features": 0},
+        }
+    )
+
+
+def _start_emulators(
+    streams: dict[str, list[tuple[int, bytes]]], folder: Path
+) -> subprocess.Popen[bytes]:
+    import pickle
+
+    blob = folder / "streams.pkl"
+    blob.write_bytes(pickle.dumps(streams))
+    proc = subprocess.Popen([sys.executable, "-c", _EMULATORS, str(blob), str(folder)])
+    deadline = time.monotonic() + 30
+    while not (folder / "ready").exists():
+        if time.monotonic() > deadline or proc.poll() is not None:
+            raise RuntimeError("emulators did not start")
+        time.sleep(0.02)
+    return proc
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+async def _bare_reader(folder: Path, names: list[str], seconds: float) -> tuple[float, int]:
+    streams = {n: SerialStream(str(folder / n), SerialOptions()) for n in names}
+    total = 0
+
+    async def read(name: str, s: SerialStream) -> None:
+        nonlocal total
+        pause = READ_INTERVAL_MS / 1000 if name == "fog" else 0.0
+        while True:
+            if pause:
+                await asyncio.sleep(pause)
+            total += len(await s.read())
+
+    tasks = [asyncio.create_task(read(n, s)) for n, s in streams.items()]
+    await asyncio.sleep(0.2)
+    (folder / "go").write_text("1")
+    c0, w0 = time.process_time(), time.monotonic()
+    await asyncio.sleep(seconds)
+    cpu = (time.process_time() - c0) / (time.monotonic() - w0)
+    for t in tasks:
+        t.cancel()
+    for s in streams.values():
+        await s.close()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    return cpu, total
+
+
+async def _daemon(
+    folder: Path, names: list[str], seconds: float, mcap_dir: Path
+) -> tuple[float, Daemon]:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    cfg = _config(folder, names, sink.getsockname()[1], mcap_dir)
+    daemon = Daemon(cfg, mcap_path=mcap_dir / "bench.mcap", measure_latency=True)  # type: ignore[arg-type]
+    run = asyncio.create_task(daemon.run(seconds + 0.5))
+    await asyncio.sleep(0.2)
+    (folder / "go").write_text("1")
+    await asyncio.sleep(0.3)  # settle: ports open, first anchor
+    c0, w0 = time.process_time(), time.monotonic()
+    await asyncio.sleep(seconds - 0.6)
+    cpu = (time.process_time() - c0) / (time.monotonic() - w0)
+    await run
+    sink.close()
+    return cpu, daemon
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=12.0)
+    args = parser.parse_args()
+    seconds = args.seconds
+    streams = _streams(seconds + 1.0)
+    names = list(streams)
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp)
+        ref_dir, run_dir = base / "ref", base / "run"
+        ref_dir.mkdir()
+        run_dir.mkdir()
+        emu = _start_emulators(streams, ref_dir)
+        print("reference run ...", file=sys.stderr)
+        ref_cpu, ref_bytes = asyncio.run(_bare_reader(ref_dir, names, seconds))
+        _stop(emu)
+        emu = _start_emulators(streams, run_dir)
+        print("daemon run ...", file=sys.stderr)
+        cpu, daemon = asyncio.run(_daemon(run_dir, names, seconds, base))
+        _stop(emu)
+        size = (base / "bench.mcap").stat().st_size
+    s = daemon.core.stats
+    print(
+        f"sensors: {', '.join(names)}  ({seconds:.0f} s at real time, ptys, MCAP + MAVLink on, "
+        f"FOG read every {READ_INTERVAL_MS:.0f} ms by both)"
+    )
+    print(f"{'':28s}{'CPU % of one core':>20s}")
+    print(f"{'bare pty reader (ref)':28s}{100 * ref_cpu:>20.1f}")
+    print(f"{'cslam-hil daemon':28s}{100 * cpu:>20.1f}")
+    print(
+        f"ratio daemon / bare reader: {cpu / max(ref_cpu, 1e-9):.1f}x   target daemon <= 10 %: "
+        f"{'PASS' if cpu <= 0.10 else 'FAIL'}"
+    )
+    print(
+        f"messages {s.messages}, estimates {s.publishes}, MCAP {size / 1e6:.1f} MB, "
+        f"late dropped {s.late_dropped}, ref bytes read {ref_bytes}"
+    )
+    print(f"{'latency (ms)':16s}{'n':>7s}{'median':>9s}{'p99':>9s}{'max':>9s}")
+    ok = True
+    all_lat: list[int] = []
+    for sensor, lat in sorted(daemon.core.latencies_ns.items()):
+        a = np.array(lat) / 1e6
+        all_lat.extend(lat)
+        print(
+            f"{sensor:16s}{a.size:7d}{np.median(a):9.3f}{np.percentile(a, 99):9.3f}{a.max():9.3f}"
+        )
+    if all_lat:
+        a = np.array(all_lat) / 1e6
+        med, p99 = float(np.median(a)), float(np.percentile(a, 99))
+        ok = med <= 2.0 and p99 <= 10.0
+        print(
+            f"{'all':16s}{a.size:7d}{med:9.3f}{p99:9.3f}{a.max():9.3f}   target median <= 2, "
+            f"p99 <= 10: {'PASS' if ok else 'FAIL'}"
+        )
+    print(
+        "(DVL and FOG are inputs: their effect leaves with the next publication, "
+        f"every {1000 / 20:.0f} ms at 20 Hz)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main())
