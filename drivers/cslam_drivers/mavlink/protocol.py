@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import binascii
 import importlib
+import operator
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, cast
 
-from cslam_drivers.framing import DecoderStats
+from cslam_drivers.framing import DecoderStats, ParseError
 
 __all__ = [
     "MAGIC_V1",
@@ -29,6 +31,7 @@ __all__ = [
     "MavlinkFrame",
     "MavlinkFramer",
     "load_dialect",
+    "parse_mavlink",
     "x25_crc",
 ]
 
@@ -91,6 +94,7 @@ class MavlinkFramer:
         self.stats = DecoderStats()
         self._buf = bytearray()
         self._skipping = False  # inside a run of discarded bytes
+        self._plans: dict[int, _Plan] = {}
 
     def _skip(self, n: int) -> None:
         if n <= 0:
@@ -135,8 +139,10 @@ class MavlinkFramer:
                 msg_id = buf[i + 5]
             if n - i < total:
                 break
-            frame = self._check(bytes(buf[i : i + total]), header, length, msg_id, signed)
-            if frame is None:
+            try:
+                frame = self._check(bytes(buf[i : i + total]), header, length, msg_id, signed)
+            except ParseError as exc:
+                self._reject(str(exc))
                 i += 1
                 continue
             out.append(frame)
@@ -146,33 +152,60 @@ class MavlinkFramer:
         del buf[:i]
         return out
 
-    def flush(self) -> None:
-        """End of stream: what is left is an incomplete frame; count it as skipped."""
-        self._skip(len(self._buf))
-        self._buf.clear()
+    def flush(self) -> list[MavlinkFrame]:
+        """End of stream: frames still held behind a false start that cannot complete.
+
+        A magic byte near the end whose header claims more bytes than will ever come is no
+        frame: drop it and look again, until nothing is left.
+        """
+        out: list[MavlinkFrame] = []
+        while self._buf:
+            self._skip(1)
+            del self._buf[:1]
+            bytes_in = self.stats.bytes_in
+            out += self.feed(b"")
+            self.stats.bytes_in = bytes_in
+        return out
 
     def _reject(self, reason: str) -> None:
         self.stats.count_error(reason)
         self._skip(1)
 
+    def parse(self, raw: bytes) -> MavlinkFrame:
+        """Check and decode exactly one frame; ParseError names what is wrong."""
+        if len(raw) < HEADER_V1 + 2 or raw[0] not in (MAGIC_V1, MAGIC_V2):
+            raise ParseError("no frame start")
+        length = raw[1]
+        if raw[0] == MAGIC_V2:
+            if len(raw) < HEADER_V2 + 2:
+                raise ParseError("length")
+            if raw[2] & ~IFLAG_SIGNED:
+                raise ParseError("incompat_flags")
+            signed = bool(raw[2] & IFLAG_SIGNED)
+            header = HEADER_V2
+            total = HEADER_V2 + length + 2 + (SIGNATURE_LEN if signed else 0)
+            msg_id = raw[7] | (raw[8] << 8) | (raw[9] << 16)
+        else:
+            signed, header, total, msg_id = False, HEADER_V1, HEADER_V1 + length + 2, raw[5]
+        if len(raw) != total:
+            raise ParseError("length")
+        return self._check(bytes(raw), header, length, msg_id, signed)
+
     def _check(
         self, raw: bytes, header: int, length: int, msg_id: int, signed: bool
-    ) -> MavlinkFrame | None:
+    ) -> MavlinkFrame:
         cls = self._map.get(msg_id)
         if cls is None:
             # Without the definition there is no CRC_EXTRA to check the frame against.
-            self._reject("unknown_msgid")
-            return None
+            raise ParseError("unknown_msgid")
         crc_end = header + length
         (crc,) = struct.unpack_from("<H", raw, crc_end)
         if x25_crc(raw[1:crc_end] + bytes((cls.crc_extra,))) != crc:
-            self._reject("crc")
-            return None
+            raise ParseError("crc")
         try:
-            message = self._unpack(cls, raw, header, length, crc, signed)
-        except (struct.error, TypeError, ValueError):
-            self._reject("payload")
-            return None
+            message = self._unpack(cls, raw, header, length, crc)
+        except (struct.error, TypeError, ValueError) as exc:
+            raise ParseError("payload") from exc
         if header == HEADER_V2:
             version, seq, sysid, compid = 2, raw[4], raw[5], raw[6]
         else:
@@ -188,36 +221,91 @@ class MavlinkFramer:
         )
         return MavlinkFrame(version, seq, sysid, compid, msg_id, signed, message, raw)
 
-    @staticmethod
-    def _unpack(cls: Any, raw: bytes, header: int, length: int, crc: int, signed: bool) -> Any:
-        unpacker: struct.Struct = cls.unpacker
+    def _plan(self, cls: Any) -> _Plan:
+        plan = self._plans.get(cls.id)
+        if plan is None:
+            plan = self._plans[cls.id] = _Plan.of(cls)
+        return plan
+
+    def _unpack(self, cls: Any, raw: bytes, header: int, length: int, crc: int) -> Any:
+        plan = self._plan(cls)
         payload = raw[header : header + length]
-        if len(payload) < unpacker.size:
+        if length < plan.size:
             # MAVLink 2 senders drop trailing zero bytes; receivers put them back.
-            payload = payload + bytes(unpacker.size - len(payload))
-        t = unpacker.unpack(payload[: unpacker.size])
-        orders: list[int] = cls.orders
-        lengths: list[int] = cls.lengths
-        values: list[Any]
-        if sum(lengths) == len(lengths):
-            values = [t[orders[k]] for k in range(len(orders))]
-        else:
-            # Arrays occupy several struct items; wire order is by type size, so each
-            # field's first item is at the sum of the lengths before it in wire order.
-            starts = [0] * len(lengths)
-            acc = 0
-            for k, n in enumerate(lengths):
-                starts[k] = acc
-                acc += n
-            values = []
-            for order in orders:
-                n = lengths[order]
-                first = t[starts[order]]
-                values.append(first if n == 1 or isinstance(first, bytes) else list(t[starts[order] : starts[order] + n]))
-        values = [v.rstrip(b"\x00") if isinstance(v, bytes) else v for v in values]
+            payload = payload + bytes(plan.size - length)
+        elif length > plan.size:
+            payload = payload[: plan.size]
+        t = plan.unpacker.unpack(payload)
+        values = list(plan.pick(t))
+        for k in plan.strings:
+            values[k] = values[k].rstrip(b"\x00")
         message = cls(*values)
         message._signed = False  # signatures are checked by the link layer, which has the key
         message._msgbuf = bytearray(raw)
         message._payload = raw[header : header + length]
         message._crc = crc
         return message
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """How to turn one message type's unpacked wire tuple into its constructor arguments.
+
+    Wire order sorts fields by type size; ``orders[k]`` is the wire position of the k-th
+    field in XML order and ``lengths`` the struct items each wire field takes (arrays take
+    several), as pymavlink's generator wrote them into the class.
+    """
+
+    unpacker: struct.Struct
+    size: int
+    pick: Callable[[tuple[Any, ...]], Sequence[Any]]
+    strings: tuple[int, ...]  # argument positions holding char arrays
+
+    @staticmethod
+    def of(cls: Any) -> _Plan:
+        unpacker: struct.Struct = cls.unpacker
+        orders: list[int] = cls.orders
+        lengths: list[int] = cls.lengths
+        starts = [0] * len(lengths)
+        acc = 0
+        for k, n in enumerate(lengths):
+            starts[k] = acc
+            acc += n
+        types: list[str] = cls.fieldtypes
+        array_lengths: list[int] = cls.array_lengths
+        strings = tuple(
+            k
+            for k, (ftype, alen) in enumerate(zip(types, array_lengths, strict=True))
+            if ftype == "char" and alen > 0
+        )
+        spans: list[tuple[int, int]] = []
+        for k, order in enumerate(orders):
+            n = lengths[order]
+            # A char array is one struct item ("50s"); a numeric array is n items.
+            is_string = k in strings
+            spans.append((starts[order], 1 if is_string or n == 1 else n))
+        pick: Callable[[tuple[Any, ...]], Sequence[Any]]
+        if all(n == 1 for _, n in spans):
+            getter = operator.itemgetter(*[i for i, _ in spans])
+            if len(spans) == 1:
+                pick = lambda t: (getter(t),)  # noqa: E731 (itemgetter of one gives a scalar)
+            else:
+                pick = cast(Callable[[tuple[Any, ...]], Sequence[Any]], getter)
+        else:
+            pick = lambda t: [t[i] if n == 1 else list(t[i : i + n]) for i, n in spans]  # noqa: E731
+        return _Plan(unpacker, unpacker.size, pick, strings)
+
+
+_PARSERS: dict[str, MavlinkFramer] = {}
+
+
+def parse_mavlink(raw: bytes, dialect: str = "ardupilotmega") -> MavlinkFrame:
+    """One MAVLink v1/v2 frame, checked (length, flags, CRC with CRC_EXTRA) and decoded.
+
+    Raises :class:`~cslam_drivers.framing.ParseError` whose text is the reason (``crc``,
+    ``length``, ``unknown_msgid``, ...). Pure: the framer it uses keeps no state per call.
+    """
+    framer = _PARSERS.get(dialect)
+    if framer is None:
+        framer = _PARSERS[dialect] = MavlinkFramer(dialect)
+    return framer.parse(raw)
