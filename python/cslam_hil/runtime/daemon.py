@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from cslam_drivers.transport.base import ByteStream, TransportClosed
+from cslam_drivers.transport.base import ByteStream, TransportClosedError
 from cslam_drivers.transport.file import FileStream
 from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
 from cslam_drivers.transport.tcp import TcpClientStream
@@ -108,7 +108,7 @@ class Daemon:
                 await asyncio.sleep(pause)
             try:
                 data = await transport.read()
-            except TransportClosed:
+            except TransportClosedError:
                 return
             stamp = clock.now()
             if not self._connected[name] and transport.stats.connected:
