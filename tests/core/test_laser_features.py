@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import struct
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 import pytest
 
+from cslam_drivers.laser.sick import ColaBDecoder, sick_capture_payloads
 from cslam_hil import core
+from cslam_hil.messages import LaserScan, Stamp
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -85,25 +85,13 @@ def test_horizontal_slice_keeps_nearest_return_in_band() -> None:
 
 
 def _lmd_scans(path: Path) -> list[tuple[FloatArray, FloatArray]]:
-    """DIST1 channel of every LMDscandata telegram (minimal CoLa-B reading for this test)."""
+    """Every LMDscandata telegram of a capture, through the drivers' CoLa-B decoder."""
+    decoder = ColaBDecoder()
     scans = []
-    for entry in json.loads(path.read_text()):
-        payload = bytes.fromhex(entry["_source"]["layers"]["tcp"]["tcp.payload"].replace(":", ""))
-        if payload[:4] != b"\x02\x02\x02\x02":
-            continue
-        (length,) = struct.unpack(">I", payload[4:8])
-        body = payload[8 : 8 + length]
-        if not body.startswith(b"sSN LMDscandata "):
-            continue
-        pos = body.index(b"DIST1")
-        scale, offset = struct.unpack(">ff", body[pos + 5 : pos + 13])
-        start, step, count = struct.unpack(">iHH", body[pos + 13 : pos + 21])
-        raw = np.frombuffer(body[pos + 21 : pos + 21 + 2 * count], dtype=">u2").astype(float)
-        ranges = (raw * scale + offset) / 1000.0
-        ranges[raw == 0] = np.inf
-        # SICK angles: 0 deg at the sensor's right, 90 deg straight ahead.
-        angles = np.deg2rad((start + step * np.arange(count)) / 10000.0 - 90.0)
-        scans.append((ranges, angles))
+    for k, (_, payload) in enumerate(sick_capture_payloads(path)):
+        for msg in decoder.feed(payload, Stamp(k, k)):
+            if isinstance(msg, LaserScan):
+                scans.append((np.asarray(msg.ranges_m, dtype=np.float64), msg.angles_rad))
     return scans
 
 

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from cslam_hil.recording import McapRecorder, read_messages
 from cslam_hil.recording.rawchunk import RAW_ENCODING, decode_raw, encode_raw
 
@@ -18,7 +20,7 @@ from cslam_hil.recording.rawchunk import RAW_ENCODING, decode_raw, encode_raw
 _CHILD = r"""
 import sys, time
 from cslam_hil.recording import McapRecorder
-rec = McapRecorder(sys.argv[1], flush_interval_ns=500_000_000)
+rec = McapRecorder(sys.argv[1], flush_interval_ns=500_000_000, threaded=sys.argv[2] == "1")
 i = 0
 while True:
     now = time.monotonic_ns()
@@ -32,10 +34,13 @@ while True:
 """
 
 
-def test_sigkill_loses_at_most_the_last_second(tmp_path: Path) -> None:
+@pytest.mark.parametrize("threaded", [False, True])
+def test_sigkill_loses_at_most_the_last_second(tmp_path: Path, threaded: bool) -> None:
     path = tmp_path / "killed.mcap"
     child = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", _CHILD, str(path), "1" if threaded else "0"],
+        stdout=subprocess.PIPE,
+        text=True,
     )
     assert child.stdout is not None
     stamps = []

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import json
 import os
+import queue
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +42,7 @@ class McapRecorder:
         compression: str = "zstd",
         fsync: bool = False,
         metadata: dict[str, str] | None = None,
+        threaded: bool = False,
     ) -> None:
         if flush_interval_ns <= 0:
             raise ValueError("flush_interval_ns must be > 0")
@@ -68,6 +71,40 @@ class McapRecorder:
         self.messages_written = 0
         self.flushes = 0
         self._closed = False
+        # Threaded: chunk building, compression and file writes happen in a writer thread,
+        # so a flush (zstd over a whole chunk) never stalls the fusion loop. Messages are
+        # handed over already encoded, in order; only what sits in the queue at a crash
+        # (microseconds' worth) is added to what a crash can lose.
+        self._lock = threading.Lock()
+        self._queue: queue.SimpleQueue[tuple[int, int, bytes, int, int] | str] | None = None
+        self._thread: threading.Thread | None = None
+        self.write_errors: list[str] = []
+        if threaded:
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
+            self._thread.start()
+
+    def _drain(self) -> None:
+        assert self._queue is not None
+        while True:
+            item = self._queue.get()
+            try:
+                with self._lock:
+                    if item == "flush":
+                        self._flush_now()
+                    elif item == "stop":
+                        return
+                    elif isinstance(item, tuple):
+                        cid, log_ns, data, pub_ns, seq = item
+                        self._writer.add_message(
+                            channel_id=cid,
+                            log_time=log_ns,
+                            data=data,
+                            publish_time=pub_ns,
+                            sequence=seq,
+                        )
+            except Exception as exc:
+                self.write_errors.append(f"{type(exc).__name__}: {exc}")
 
     def channel(
         self,
@@ -84,6 +121,16 @@ class McapRecorder:
         cid = self._channels.get(topic)
         if cid is not None:
             return cid
+        with self._lock:
+            return self._register(topic, schema_name, metadata, message_encoding)
+
+    def _register(
+        self,
+        topic: str,
+        schema_name: str,
+        metadata: dict[str, str] | None,
+        message_encoding: str,
+    ) -> int:
         sid = self._schemas.get(schema_name, 0 if not schema_name else None)
         if sid is None:
             schema = SCHEMAS.get(schema_name)
@@ -118,13 +165,17 @@ class McapRecorder:
         if sequence is None:
             sequence = self._sequence.get(cid, 0)
             self._sequence[cid] = sequence + 1
-        self._writer.add_message(
-            channel_id=cid,
-            log_time=log_time_ns,
-            data=data,
-            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
-            sequence=sequence & 0xFFFFFFFF,
-        )
+        pub = log_time_ns if publish_time_ns is None else publish_time_ns
+        if self._queue is not None:
+            self._queue.put((cid, log_time_ns, data, pub, sequence & 0xFFFFFFFF))
+        else:
+            self._writer.add_message(
+                channel_id=cid,
+                log_time=log_time_ns,
+                data=data,
+                publish_time=pub,
+                sequence=sequence & 0xFFFFFFFF,
+            )
         self.messages_written += 1
 
     def write_json(
@@ -152,6 +203,12 @@ class McapRecorder:
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the OS (and the disk with fsync)."""
+        if self._queue is not None:
+            self._queue.put("flush")
+        else:
+            self._flush_now()
+
+    def _flush_now(self) -> None:
         self._writer.flush()  # type: ignore[no-untyped-call]
         if self._fsync:
             os.fsync(self._file.fileno())
@@ -162,6 +219,9 @@ class McapRecorder:
         if self._closed:
             return
         self._closed = True
+        if self._queue is not None and self._thread is not None:
+            self._queue.put("stop")
+            self._thread.join()
         self._writer.finish()  # type: ignore[no-untyped-call]
         self._file.close()
 

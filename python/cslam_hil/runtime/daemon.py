@@ -80,6 +80,7 @@ class Daemon:
                 compression=m.compression,
                 fsync=m.fsync,
                 metadata={"config": dump_toml(cfg), "vehicle_id": str(cfg.vehicle_id)},
+                threaded=False,  # a writer thread measured no better: the GIL is shared
             )
         outs: list[Output] = list(outputs or [])
         self._mavlink = None
