@@ -18,6 +18,9 @@ from cslam_hil import __version__
 # Subcommand modules, in the order --help lists them.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.doctor",
+    "cslam_hil.cli.config_cmd",
+    "cslam_hil.cli.run",
+    "cslam_hil.cli.replay",
     "cslam_hil.cli.decode",
     "cslam_hil.cli.emulate",
     "cslam_hil.cli.eval",
