@@ -37,6 +37,23 @@ std::map<std::string, int64_t> CountsDict(const UpdateCounts& c) {
           {"ambiguous", c.ambiguous}, {"non_finite", c.non_finite},   {"singular", c.singular}};
 }
 
+// UpdateResult as a plain tuple (accepted, nis, reason, feature_id or None): the typed
+// wrapper builds its dataclass from it, and a tuple is the cheapest object to hand over at
+// sensor rate.
+using ResultTupleT = std::tuple<bool, double, const char*, std::optional<int64_t>>;
+
+ResultTupleT ResultTuple(const UpdateResult& r) {
+  return {r.accepted, r.nis, ReasonName(r.reason),
+          r.feature_id < 0 ? std::nullopt : std::optional<int64_t>(r.feature_id)};
+}
+
+std::vector<ResultTupleT> ResultList(const std::vector<UpdateResult>& rs) {
+  std::vector<ResultTupleT> out;
+  out.reserve(rs.size());
+  for (const UpdateResult& r : rs) out.push_back(ResultTuple(r));
+  return out;
+}
+
 }  // namespace
 
 void BindEkfSlam(py::module_& m) {
@@ -79,13 +96,6 @@ void BindEkfSlam(py::module_& m) {
       .def_readwrite("odometry_scale_random_walk", &EkfSlamOptions::odometry_scale_random_walk)
       .def("validate", &EkfSlamOptions::Validate);
 
-  py::class_<UpdateResult>(m, "UpdateResult")
-      .def_readonly("accepted", &UpdateResult::accepted)
-      .def_readonly("nis", &UpdateResult::nis)
-      .def_property_readonly(
-          "reason", [](const UpdateResult& r) { return std::string(ReasonName(r.reason)); })
-      .def_readonly("feature_id", &UpdateResult::feature_id);
-
   py::class_<EkfSlam>(m, "EkfSlam")
       .def(py::init<const EkfSlamOptions&, const Pose2&, const Matrix3&, int64_t>(),
            py::arg("options"), py::arg("pose"), py::arg("pose_covariance"), py::arg("time_ns") = 0)
@@ -96,13 +106,23 @@ void BindEkfSlam(py::module_& m) {
       .def("set_yaw_rate", &EkfSlam::SetYawRate, py::arg("t_ns"), py::arg("r_radps"),
            py::arg("valid") = true)
       .def("advance_to", &EkfSlam::AdvanceTo, py::arg("t_ns"))
-      .def("update_gps", &EkfSlam::UpdateGps, py::arg("position_enu_m"), py::arg("covariance_m2"))
-      .def("update_heading", &EkfSlam::UpdateHeading, py::arg("psi_rad"), py::arg("variance_rad2"))
+      .def(
+          "update_gps",
+          [](EkfSlam& self, const Point2& z, const Matrix2& c) {
+            return ResultTuple(self.UpdateGps(z, c));
+          },
+          py::arg("position_enu_m"), py::arg("covariance_m2"))
+      .def(
+          "update_heading",
+          [](EkfSlam& self, double psi, double var) {
+            return ResultTuple(self.UpdateHeading(psi, var));
+          },
+          py::arg("psi_rad"), py::arg("variance_rad2"))
       .def(
           "update_range_bearing",
           [](EkfSlam& self, const Eigen::Ref<const Rows2>& z,
              const std::optional<std::vector<int64_t>>& ids, const Matrix2& covariance) {
-            return self.UpdateRangeBearing(z, ids ? &*ids : nullptr, covariance);
+            return ResultList(self.UpdateRangeBearing(z, ids ? &*ids : nullptr, covariance));
           },
           py::arg("observations"), py::arg("ids"), py::arg("covariance"))
       .def(

@@ -1,6 +1,7 @@
 #include "cslam/ekf_slam.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <functional>
@@ -37,6 +38,48 @@ void RequireCovariance(const Eigen::MatrixXd& C, const char* what, bool allow_se
       (allow_semidefinite ? ldlt.vectorD().minCoeff() >= tol : ldlt.vectorD().minCoeff() > 0.0);
   Require(ok, std::string(what) + (allow_semidefinite ? ": must be positive semi-definite"
                                                       : ": must be positive definite"));
+}
+
+// P(i, j) -= w0[i] w0[j] + w1[i] w1[j] for i >= j, over the lower triangle of a column-major
+// matrix with leading dimension ld: the one pass over the triangle that a rank-2 EKF
+// covariance update needs. Four columns per sweep, so each w0[i], w1[i] loaded serves four
+// entries of P (measured on Zen 1: 2 columns 1.6x, 4 columns 1.2x, 8 columns 2.2x the time of
+// a bare read+write pass, the last from too many concurrent streams). The arithmetic is
+// written as explicit std::fma, which rounds identically on every machine; target_clones
+// builds an FMA/AVX version picked at load time, and the baseline version gets the same
+// results from libm's fma (slowly) on the rare x86-64 without FMA.
+constexpr int kDowndateBlock = 4;
+
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+__attribute__((target_clones("fma", "default")))
+#endif
+void LowerRank2Downdate(double* P, Eigen::Index ld, int n, const double* __restrict w0,
+                        const double* __restrict w1) {
+  constexpr int B = kDowndateBlock;
+  int j = 0;
+  for (; j + B <= n; j += B) {
+    double* __restrict c[B];
+    double a[B], b[B];
+    for (int q = 0; q < B; ++q) {
+      c[q] = P + (j + q) * ld;
+      a[q] = w0[j + q];
+      b[q] = w1[j + q];
+    }
+    // The lower part of the B x B diagonal block, then B full-height column segments.
+    for (int q = 0; q < B; ++q)
+      for (int i = j + q; i < j + B; ++i)
+        c[q][i] = std::fma(-w1[i], b[q], std::fma(-w0[i], a[q], c[q][i]));
+    for (int i = j + B; i < n; ++i) {
+      const double p = w0[i];
+      const double r = w1[i];
+      for (int q = 0; q < B; ++q) c[q][i] = std::fma(-r, b[q], std::fma(-p, a[q], c[q][i]));
+    }
+  }
+  for (; j < n; ++j) {
+    double* c0 = P + j * ld;
+    const double a0 = w0[j], b0 = w1[j];
+    for (int i = j; i < n; ++i) c0[i] = std::fma(-w1[i], b0, std::fma(-w0[i], a0, c0[i]));
+  }
 }
 
 }  // namespace
@@ -436,38 +479,64 @@ UpdateResult EkfSlam::SparseUpdate(const std::array<int, K>& cols,
     return res;
   }
   // PHt = P(:, cols) H^T, gathering each touched column from the lower triangle: rows below
-  // the diagonal from the column itself, rows above from the row (stride = capacity).
+  // the diagonal from the column itself, rows above from the row (stride = capacity). It is
+  // built in a reused buffer, column-major, then turned into W = PHt L^-T in place row by
+  // row (M is 1 or 2), so that K nu = W y and K S K^T = W W^T.
   const int n = n_;
-  Eigen::Matrix<double, Eigen::Dynamic, M> PHt =
-      Eigen::Matrix<double, Eigen::Dynamic, M>::Zero(n, M);
+  if (work_.rows() < n || work_.cols() < M) work_.resize(P_.rows(), 2);
+  double* w[M];
+  for (int r = 0; r < M; ++r) {
+    w[r] = work_.data() + r * work_.rows();
+    std::fill(w[r], w[r] + n, 0.0);
+  }
+  const double* base = P_.data();
+  const Eigen::Index ld = P_.rows();
   for (int a = 0; a < K; ++a) {
     const int c = cols[a];
-    const Eigen::Matrix<double, 1, M> h = H.col(a).transpose();
-    for (int i = 0; i < c; ++i) PHt.row(i).noalias() += P_(c, i) * h;
-    for (int i = c; i < n; ++i) PHt.row(i).noalias() += P_(i, c) * h;
+    const double* col = base + static_cast<Eigen::Index>(c) * ld;
+    for (int r = 0; r < M; ++r) {
+      const double h = H(r, a);
+      if (h == 0.0) continue;
+      double* __restrict wr = w[r];
+      for (int i = 0; i < c; ++i) wr[i] += base[i * ld + c] * h;
+      for (int i = c; i < n; ++i) wr[i] += col[i] * h;
+    }
   }
-  // W = PHt L^-T, so K nu = W y and K S K^T = W W^T.
-  const Eigen::Matrix<double, Eigen::Dynamic, M> W =
-      L.template triangularView<Eigen::Lower>().solve(PHt.transpose()).transpose();
-  x_.head(n).noalias() += W * y;
+  // Row i of W solves L w_i = p_i (forward substitution; M <= 2 written out).
+  static_assert(M == 1 || M == 2, "SparseUpdate handles 1- and 2-row measurements");
+  const double l00 = L(0, 0);
+  if constexpr (M == 2) {
+    const double l10 = L(1, 0), l11 = L(1, 1);
+    const double y0 = y(0), y1 = y(1);
+    double* __restrict w0 = w[0];
+    double* __restrict w1 = w[1];
+    double* __restrict xs = x_.data();
+    for (int i = 0; i < n; ++i) {
+      const double a = w0[i] / l00;
+      const double b = (w1[i] - l10 * a) / l11;
+      w0[i] = a;
+      w1[i] = b;
+      xs[i] += a * y0 + b * y1;
+    }
+  } else {
+    const double y0 = y(0);
+    double* __restrict w0 = w[0];
+    double* __restrict xs = x_.data();
+    for (int i = 0; i < n; ++i) {
+      w0[i] /= l00;
+      xs[i] += w0[i] * y0;
+    }
+  }
   x_(2) = WrapAngle(x_(2));
-  // Symmetric rank-M downdate of the lower triangle, column by column (contiguous).
-  double* base = P_.data();
-  const Eigen::Index ld = P_.rows();
-  for (int j = 0; j < n; ++j) {
-    double* col = base + j * ld;
-    if constexpr (M == 2) {
-      const double* w0 = W.data();
-      const double* w1 = W.data() + n;
-      const double a0 = w0[j];
-      const double a1 = w1[j];
-      for (int i = j; i < n; ++i) col[i] -= w0[i] * a0 + w1[i] * a1;
-    } else if constexpr (M == 1) {
-      const double* w0 = W.data();
-      const double a0 = w0[j];
-      for (int i = j; i < n; ++i) col[i] -= w0[i] * a0;
-    } else {
-      for (int i = j; i < n; ++i) col[i] -= W.row(i).dot(W.row(j));
+  // Symmetric rank-M downdate of the lower triangle: P -= W W^T.
+  if constexpr (M == 2) {
+    LowerRank2Downdate(P_.data(), ld, n, w[0], w[1]);
+  } else {
+    double* Pd = P_.data();
+    for (int j = 0; j < n; ++j) {
+      double* __restrict col = Pd + j * ld;
+      const double a0 = w[0][j];
+      for (int i = j; i < n; ++i) col[i] -= w[0][i] * a0;
     }
   }
   res.accepted = true;
@@ -790,7 +859,11 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
                                                       const Matrix2& covariance) {
   const int nobs = static_cast<int>(z.rows());
   Require(covariance.allFinite(), "EkfSlam::UpdateRangeBearing: covariance must be finite");
-  RequireCovariance(covariance, "EkfSlam::UpdateRangeBearing: covariance", false);
+  // A 2x2 check by hand: this runs once per scan, and the general LDLT check allocates.
+  Require(std::abs(covariance(0, 1) - covariance(1, 0)) <=
+                  1e-12 * (std::abs(covariance(0, 0)) + std::abs(covariance(1, 1))) &&
+              covariance(0, 0) > 0.0 && covariance.determinant() > 0.0,
+          "EkfSlam::UpdateRangeBearing: covariance must be symmetric positive definite");
   std::vector<UpdateResult> results(nobs);
   std::vector<bool> finite(nobs);
   for (int i = 0; i < nobs; ++i) {
@@ -883,29 +956,42 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
   return results;
 }
 
-double EkfSlam::StreamReadPass() const {
+namespace {
+
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+__attribute__((target_clones("fma", "default")))
+#endif
+double
+ReadLowerTriangle(const double* base, Eigen::Index ld, int n) {
   // Eight independent accumulators: without them the adds form one dependency chain and the
   // kernel measures add latency instead of memory bandwidth (no -ffast-math reassociation).
-  const double* base = P_.data();
-  const Eigen::Index ld = P_.rows();
   double acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-  for (int j = 0; j < n_; ++j) {
+  for (int j = 0; j < n; ++j) {
     const double* col = base + j * ld;
     int i = j;
-    for (; i + 8 <= n_; i += 8)
+    for (; i + 8 <= n; i += 8)
       for (int q = 0; q < 8; ++q) acc[q] += col[i + q];
-    for (; i < n_; ++i) acc[0] += col[i];
+    for (; i < n; ++i) acc[0] += col[i];
   }
   return ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
 }
 
-void EkfSlam::StreamReadWritePass(double one, double zero) {
-  double* base = P_.data();
-  const Eigen::Index ld = P_.rows();
-  for (int j = 0; j < n_; ++j) {
-    double* col = base + j * ld;
-    for (int i = j; i < n_; ++i) col[i] = col[i] * one + zero;
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+__attribute__((target_clones("fma", "default")))
+#endif
+void ReadWriteLowerTriangle(double* base, Eigen::Index ld, int n, double one, double zero) {
+  for (int j = 0; j < n; ++j) {
+    double* __restrict col = base + j * ld;
+    for (int i = j; i < n; ++i) col[i] = std::fma(col[i], one, zero);
   }
+}
+
+}  // namespace
+
+double EkfSlam::StreamReadPass() const { return ReadLowerTriangle(P_.data(), P_.rows(), n_); }
+
+void EkfSlam::StreamReadWritePass(double one, double zero) {
+  ReadWriteLowerTriangle(P_.data(), P_.rows(), n_, one, zero);
 }
 
 // --- batch ----------------------------------------------------------------------------------

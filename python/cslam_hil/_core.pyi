@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'SelfCheckSummary', 'UpdateResult', 'build_info', 'chi_square_cdf', 'chi_square_quantile', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check']
+__all__: list[str] = ['BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'SelfCheckSummary', 'build_info', 'chi_square_cdf', 'chi_square_quantile', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check']
 class BuildInfo:
     @property
     def ceres_has_eigen_sparse(self) -> bool:
@@ -213,19 +213,6 @@ class EkfSlamOptions:
     @yaw_rate_noise_density.setter
     def yaw_rate_noise_density(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
-class UpdateResult:
-    @property
-    def accepted(self) -> bool:
-        ...
-    @property
-    def feature_id(self) -> int:
-        ...
-    @property
-    def nis(self) -> float:
-        ...
-    @property
-    def reason(self) -> str:
-        ...
 class EkfSlam:
     def __init__(self, options: EkfSlamOptions, pose: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], pose_covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], time_ns: typing.SupportsInt | typing.SupportsIndex = 0) -> None:
         ...
@@ -249,11 +236,11 @@ class EkfSlam:
         ...
     def stream_read_write_pass(self, one: typing.SupportsFloat | typing.SupportsIndex, zero: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
-    def update_gps(self, position_enu_m: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], covariance_m2: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"]) -> UpdateResult:
+    def update_gps(self, position_enu_m: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], covariance_m2: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"]) -> tuple[bool, float, str, int | None]:
         ...
-    def update_heading(self, psi_rad: typing.SupportsFloat | typing.SupportsIndex, variance_rad2: typing.SupportsFloat | typing.SupportsIndex) -> UpdateResult:
+    def update_heading(self, psi_rad: typing.SupportsFloat | typing.SupportsIndex, variance_rad2: typing.SupportsFloat | typing.SupportsIndex) -> tuple[bool, float, str, int | None]:
         ...
-    def update_range_bearing(self, observations: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], ids: collections.abc.Sequence[typing.SupportsInt | typing.SupportsIndex] | None, covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"]) -> list[UpdateResult]:
+    def update_range_bearing(self, observations: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], ids: collections.abc.Sequence[typing.SupportsInt | typing.SupportsIndex] | None, covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"]) -> list[tuple[bool, float, str, int | None]]:
         ...
     @property
     def counts(self) -> dict[str, int]:

@@ -309,8 +309,9 @@ class EkfSlam {
   Options options_;
   int vehicle_dim_ = 3;
   int n_ = 3;
-  Eigen::VectorXd x_;  // capacity-sized; the first n_ entries are the state
-  Eigen::MatrixXd P_;  // capacity-sized; lower triangle of the first n_ x n_ block is P
+  Eigen::VectorXd x_;     // capacity-sized; the first n_ entries are the state
+  Eigen::MatrixXd P_;     // capacity-sized; lower triangle of the first n_ x n_ block is P
+  Eigen::MatrixXd work_;  // capacity x 2 scratch for P H^T / W in the sparse update
   std::vector<Feature> features_;
   int64_t next_feature_id_ = 0;
   int64_t time_ns_ = 0;

@@ -20,7 +20,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -144,14 +144,17 @@ class EkfSlamOptions:
         self.to_core().validate()
 
 
-@dataclass(frozen=True, slots=True)
-class UpdateResult:
-    """The outcome of one update.
+class UpdateResult(NamedTuple):
+    """The outcome of one update (an immutable value).
 
     ``reason`` is one of "accepted", "initialized" (a new feature), "gated" (NIS above the
     gate), "ambiguous" (unknown association: near a feature but not compatible), "non_finite",
     "singular". ``nis`` is NaN when no innovation was formed (initialization, non-finite);
     for "ambiguous" it is the smallest squared Mahalanobis distance to a feature.
+    ``feature_id`` is the feature updated or created, None for GPS/heading or no feature.
+
+    A NamedTuple rather than a frozen dataclass because one is built per observation at
+    sensor rate, and building a tuple costs a fraction of a dataclass's __init__.
     """
 
     accepted: bool
@@ -201,13 +204,8 @@ class RunResult:
     REASONS = _REASONS
 
 
-def _update_result(r: _core.UpdateResult) -> UpdateResult:
-    return UpdateResult(
-        accepted=bool(r.accepted),
-        nis=float(r.nis),
-        reason=str(r.reason),
-        feature_id=None if r.feature_id < 0 else int(r.feature_id),
-    )
+def _update_result(r: tuple[bool, float, str, int | None]) -> UpdateResult:
+    return UpdateResult(*r)
 
 
 def _matrix(value: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -233,6 +231,8 @@ class EkfSlam:
         self._options = options if options is not None else EkfSlamOptions()
         core_options = self._options.to_core()
         cov = np.zeros((3, 3)) if pose_covariance is None else pose_covariance
+        o = self._options
+        self._default_rb_covariance = np.diag([o.range_sigma_m**2, o.bearing_sigma_rad**2])
         self._filter = _core.EkfSlam(
             core_options,
             _matrix(pose, (3,), "pose"),
@@ -285,12 +285,26 @@ class EkfSlam:
 
     def _rb_covariance(self, covariance: ArrayLike | None) -> FloatArray:
         if covariance is None:
-            o = self._options
-            return np.diag([o.range_sigma_m**2, o.bearing_sigma_rad**2])
+            return self._default_rb_covariance
+        if (
+            isinstance(covariance, np.ndarray)
+            and covariance.dtype == np.float64
+            and covariance.shape == (2, 2)
+        ):
+            return covariance
         return _matrix(covariance, (2, 2), "covariance")
 
     @staticmethod
     def _observations(observations: ArrayLike) -> FloatArray:
+        # Fast path first: this runs once per scan at sensor rate.
+        if (
+            isinstance(observations, np.ndarray)
+            and observations.dtype == np.float64
+            and observations.ndim == 2
+            and observations.shape[1] == 2
+            and observations.flags.c_contiguous
+        ):
+            return observations
         z = np.asarray(observations, dtype=np.float64)
         if z.ndim == 1 and z.size == 0:
             z = z.reshape(0, 2)
@@ -315,14 +329,22 @@ class EkfSlam:
         z = self._observations(observations)
         id_list: list[int] | None = None
         if ids is not None:
-            id_arr = np.asarray(ids)
-            if id_arr.shape != (z.shape[0],):
-                raise ValueError(f"ids must have shape ({z.shape[0]},), got {id_arr.shape}")
-            if id_arr.size and not np.issubdtype(id_arr.dtype, np.integer):
-                raise ValueError(f"ids must be integers, got dtype {id_arr.dtype}")
-            id_list = [int(i) for i in id_arr]
-        results = self._filter.update_range_bearing(z, id_list, self._rb_covariance(covariance))
-        return [_update_result(r) for r in results]
+            if isinstance(ids, list):
+                id_list = ids  # pybind11 checks every entry is an integer
+            else:
+                id_arr = np.asarray(ids)
+                if id_arr.size and id_arr.dtype.kind not in "iu":
+                    raise ValueError(f"ids must be integers, got dtype {id_arr.dtype}")
+                id_list = id_arr.reshape(-1).tolist() if id_arr.ndim == 1 else None
+            if id_list is None or len(id_list) != z.shape[0]:
+                raise ValueError(f"ids must have shape ({z.shape[0]},), got {np.shape(ids)}")
+        try:
+            results = self._filter.update_range_bearing(
+                z, id_list, self._rb_covariance(covariance)
+            )
+        except TypeError as exc:
+            raise ValueError(f"ids must be integers: {exc}") from exc
+        return [UpdateResult(*r) for r in results]
 
     def associate(
         self,
