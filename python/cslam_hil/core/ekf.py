@@ -339,9 +339,7 @@ class EkfSlam:
             if id_list is None or len(id_list) != z.shape[0]:
                 raise ValueError(f"ids must have shape ({z.shape[0]},), got {np.shape(ids)}")
         try:
-            results = self._filter.update_range_bearing(
-                z, id_list, self._rb_covariance(covariance)
-            )
+            results = self._filter.update_range_bearing(z, id_list, self._rb_covariance(covariance))
         except TypeError as exc:
             raise ValueError(f"ids must be integers: {exc}") from exc
         return [UpdateResult(*r) for r in results]
