@@ -485,22 +485,35 @@ UpdateResult EkfSlam::SparseUpdate(const std::array<int, K>& cols,
   const int n = n_;
   if (work_.rows() < n || work_.cols() < M) work_.resize(P_.rows(), 2);
   double* w[M];
-  for (int r = 0; r < M; ++r) {
-    w[r] = work_.data() + r * work_.rows();
-    std::fill(w[r], w[r] + n, 0.0);
-  }
+  for (int r = 0; r < M; ++r) w[r] = work_.data() + r * work_.rows();
   const double* base = P_.data();
   const Eigen::Index ld = P_.rows();
-  for (int a = 0; a < K; ++a) {
-    const int c = cols[a];
-    const double* col = base + static_cast<Eigen::Index>(c) * ld;
-    for (int r = 0; r < M; ++r) {
-      const double h = H(r, a);
-      if (h == 0.0) continue;
-      double* __restrict wr = w[r];
-      for (int i = 0; i < c; ++i) wr[i] += base[i * ld + c] * h;
-      for (int i = c; i < n; ++i) wr[i] += col[i] * h;
+  double h[M][K];
+  for (int r = 0; r < M; ++r)
+    for (int q = 0; q < K; ++q) h[r][q] = H(r, q);
+  // One sweep down the rows, in segments [lo, hi) between the (ascending) touched columns:
+  // inside a segment the columns left of it are read down the column (i >= c) and the others
+  // along row i of the stored triangle (stride ld), so each entry is read once and the two
+  // adjacent feature columns share the cache line of their strided part.
+  int lo = 0;
+  for (int seg = 0; seg <= K; ++seg) {
+    const int hi = seg < K ? cols[seg] : n;
+    const double* src[K];
+    Eigen::Index stride[K];
+    for (int q = 0; q < K; ++q) {
+      const bool down = q < seg;
+      src[q] = down ? base + cols[q] * ld : base + cols[q];
+      stride[q] = down ? 1 : ld;
     }
+    for (int i = lo; i < hi; ++i) {
+      double acc[M] = {};
+      for (int q = 0; q < K; ++q) {
+        const double p = src[q][i * stride[q]];
+        for (int r = 0; r < M; ++r) acc[r] += h[r][q] * p;
+      }
+      for (int r = 0; r < M; ++r) w[r][i] = acc[r];
+    }
+    lo = std::max(lo, hi);
   }
   // Row i of W solves L w_i = p_i (forward substitution; M <= 2 written out).
   static_assert(M == 1 || M == 2, "SparseUpdate handles 1- and 2-row measurements");
