@@ -14,6 +14,9 @@ run and on the same covariance:
   avoid) and ``stream_read_pass`` (reads only), called through the same wrapper so that the
   Python call overhead is included in both sides of the ratio.
 
+- ``c++``: the same updates timed one by one inside C++ (``time_known_updates`` on the core
+  object), i.e. without the Python wrapper's per-call overhead (~8-20 us here).
+
 Each figure is the minimum over rounds of the median of a batch of calls, the four kinds of
 call taking turns within each round (the machine is shared; the minimum of medians is the
 least disturbed estimate, and taking turns exposes all four to the same load). numpy runs
@@ -168,29 +171,38 @@ def main(argv: list[str] | None = None) -> int:
             ],
             rounds,
         )
+        # The same updates timed one by one inside C++ (no Python between them).
+        ks = np.arange(calls) % m
+        t_cxx = min(
+            statistics.median(ekf._filter.time_known_updates(z_all[ks], ks.tolist(), R))
+            for _ in range(rounds)
+        )
         tri_mb = n * (n + 1) / 2 * 8 / 1e6
-        rows.append((m, n, tri_mb, t_core, t_numpy, t_rw, t_read))
+        rows.append((m, n, tri_mb, t_core, t_cxx, t_numpy, t_rw, t_read))
 
     print("EKF-SLAM range-bearing update, one known-id observation (times per update, us)")
     print(
         "bound = C++ pass over the stored lower triangle through the same wrapper: "
         "rw = read+write in place, r = read only"
     )
+    print("core = through the Python wrapper; c++ = the same update timed inside C++")
     header = (
-        f"{'m':>5} {'n':>5} {'tri MB':>7} {'core':>9} {'numpy':>9} {'bound rw':>9} "
-        f"{'bound r':>9} {'numpy/core':>11} {'core/rw':>8} {'core/r':>7} {'GB/s rw':>8}"
+        f"{'m':>5} {'n':>5} {'tri MB':>7} {'core':>8} {'c++':>8} {'numpy':>8} {'bound rw':>9} "
+        f"{'bound r':>8} {'numpy/core':>11} {'core/rw':>8} {'c++/rw':>7} {'core/r':>7} "
+        f"{'GB/s rw':>8}"
     )
     print(header)
-    for m, n, tri_mb, t_core, t_numpy, t_rw, t_read in rows:
+    for m, n, tri_mb, t_core, t_cxx, t_numpy, t_rw, t_read in rows:
         print(
-            f"{m:>5} {n:>5} {tri_mb:>7.2f} {t_core * 1e6:>9.1f} {t_numpy * 1e6:>9.1f} "
-            f"{t_rw * 1e6:>9.1f} {t_read * 1e6:>9.1f} {t_numpy / t_core:>11.2f} "
-            f"{t_core / t_rw:>8.2f} {t_core / t_read:>7.2f} {2 * tri_mb / 1e3 / t_rw:>8.1f}"
+            f"{m:>5} {n:>5} {tri_mb:>7.2f} {t_core * 1e6:>8.1f} {t_cxx * 1e6:>8.1f} "
+            f"{t_numpy * 1e6:>8.1f} {t_rw * 1e6:>9.1f} {t_read * 1e6:>8.1f} "
+            f"{t_numpy / t_core:>11.2f} {t_core / t_rw:>8.2f} {t_cxx / t_rw:>7.2f} "
+            f"{t_core / t_read:>7.2f} {2 * tri_mb / 1e3 / t_rw:>8.1f}"
         )
-    m, n, tri_mb, t_core, t_numpy, t_rw, t_read = rows[-1]
+    m, n, tri_mb, t_core, t_cxx, t_numpy, t_rw, t_read = rows[-1]
     print(
         f"target m=400: numpy/core >= 2.5 -> {t_numpy / t_core:.2f}; "
-        f"core/bound(rw) <= 1.2 -> {t_core / t_rw:.2f}"
+        f"core/bound(rw) <= 1.2 -> {t_core / t_rw:.2f} (inside C++: {t_cxx / t_rw:.2f})"
     )
     return 0
 

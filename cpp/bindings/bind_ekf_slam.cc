@@ -6,6 +6,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <chrono>
 #include <cstring>
 #include <map>
 #include <optional>
@@ -207,6 +208,27 @@ void BindEkfSlam(py::module_& m) {
       .def("reset_submap", &EkfSlam::ResetSubmap)
       .def("set_state", &EkfSlam::SetState, py::arg("state"), py::arg("covariance"), py::arg("ids"),
            py::arg("confirmed"))
+      .def(
+          "time_known_updates",
+          [](EkfSlam& self, const Eigen::Ref<const Rows2>& z, const std::vector<int64_t>& ids,
+             const Matrix2& covariance) {
+            // Bench helper: one single-observation known-id update per row, each timed in
+            // C++ (no Python between them), so the bench can show the wrapper's share.
+            if (static_cast<size_t>(z.rows()) != ids.size())
+              throw std::invalid_argument("time_known_updates: one id per observation row");
+            std::vector<double> seconds(ids.size());
+            py::gil_scoped_release release;
+            for (size_t i = 0; i < ids.size(); ++i) {
+              const Rows2 zi = z.row(static_cast<Eigen::Index>(i));
+              const std::vector<int64_t> id = {ids[i]};
+              const auto t0 = std::chrono::steady_clock::now();
+              self.UpdateRangeBearing(zi, &id, covariance);
+              seconds[i] =
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            }
+            return seconds;
+          },
+          py::arg("observations"), py::arg("ids"), py::arg("covariance"))
       .def("stream_read_pass", &EkfSlam::StreamReadPass)
       .def("stream_read_write_pass", &EkfSlam::StreamReadWritePass, py::arg("one"),
            py::arg("zero"));
