@@ -289,3 +289,59 @@ TEST(EkfSlamAssociation, ClutterHeadingErrorNearestNeighbourFailsJcbbDoesNot) {
 
 }  // namespace
 }  // namespace cslam
+
+namespace cslam {
+namespace {
+
+// Commanded odometry that overstates the motion by 8 % in speed and understates the turn
+// rate by 5 % (as MRCLAM's does): with the scale states on and GPS fixes, the filter learns
+// both factors, and its position error ends far below that of a filter without them.
+TEST(EkfSlamOdometryScale, LearnsSpeedAndTurnScaleFromGps) {
+  const double true_scale_uv = 0.92;
+  const double true_scale_r = 1.05;
+  EkfSlamOptions with;
+  with.estimate_odometry_scale = true;
+  with.odometry_scale_initial_sigma = 0.2;
+  with.odometry_scale_random_walk = 1e-5;
+  with.velocity_u_noise_density = 0.02;
+  with.velocity_v_noise_density = 0.02;
+  with.yaw_rate_noise_density = 0.002;
+  EkfSlamOptions without = with;
+  without.estimate_odometry_scale = false;
+  without.velocity_u_noise_density = 0.1;  // a plain filter needs more noise to stay honest
+  without.velocity_v_noise_density = 0.1;
+  without.yaw_rate_noise_density = 0.01;
+  EkfSlam a(with, Pose2::Zero(), Matrix3::Identity() * 1e-4);
+  EkfSlam b(without, Pose2::Zero(), Matrix3::Identity() * 1e-4);
+  Gaussian g(3);
+  Pose2 truth = Pose2::Zero();
+  double max_err_a_last = 0.0, max_err_b_last = 0.0;
+  const double dt = 0.1;
+  for (int k = 1; k <= 3000; ++k) {
+    const double u_cmd = 1.0 + 0.5 * std::sin(0.01 * k);
+    const double r_cmd = 0.2 * std::sin(0.003 * k);
+    truth = PredictPose(truth, {u_cmd, 0.0, r_cmd, true_scale_uv, true_scale_r}, dt);
+    a.Predict(dt, Eigen::Vector2d(u_cmd, 0.0), r_cmd);
+    b.Predict(dt, Eigen::Vector2d(u_cmd, 0.0), r_cmd);
+    if (k % 50 == 0 && k <= 2000) {  // GPS for 200 s, then 100 s without
+      const Point2 z = truth.head<2>() + 0.5 * Point2(g(), g());
+      a.UpdateGps(z, Matrix2::Identity() * 0.25);
+      b.UpdateGps(z, Matrix2::Identity() * 0.25);
+    }
+    if (k > 2000) {
+      max_err_a_last = std::max(max_err_a_last, (a.pose().head<2>() - truth.head<2>()).norm());
+      max_err_b_last = std::max(max_err_b_last, (b.pose().head<2>() - truth.head<2>()).norm());
+    }
+  }
+  std::printf(
+      "odometry scale: estimated (%.4f, %.4f), true (%.2f, %.2f); dead-reckoning error "
+      "after GPS loss: %.2f m with scales, %.2f m without\n",
+      a.odometry_scale()(0), a.odometry_scale()(1), true_scale_uv, true_scale_r, max_err_a_last,
+      max_err_b_last);
+  EXPECT_NEAR(a.odometry_scale()(0), true_scale_uv, 0.01);
+  EXPECT_NEAR(a.odometry_scale()(1), true_scale_r, 0.03);
+  EXPECT_LT(max_err_a_last, 0.3 * max_err_b_last);
+}
+
+}  // namespace
+}  // namespace cslam
