@@ -6,6 +6,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <chrono>
 #include <cstring>
 #include <map>
 #include <optional>
@@ -35,6 +36,23 @@ py::array_t<T> ToArray(const std::vector<T>& v, std::vector<py::ssize_t> shape) 
 std::map<std::string, int64_t> CountsDict(const UpdateCounts& c) {
   return {{"accepted", c.accepted},   {"initialized", c.initialized}, {"gated", c.gated},
           {"ambiguous", c.ambiguous}, {"non_finite", c.non_finite},   {"singular", c.singular}};
+}
+
+// UpdateResult as a plain tuple (accepted, nis, reason, feature_id or None): the typed
+// wrapper builds its dataclass from it, and a tuple is the cheapest object to hand over at
+// sensor rate.
+using ResultTupleT = std::tuple<bool, double, const char*, std::optional<int64_t>>;
+
+ResultTupleT ResultTuple(const UpdateResult& r) {
+  return {r.accepted, r.nis, ReasonName(r.reason),
+          r.feature_id < 0 ? std::nullopt : std::optional<int64_t>(r.feature_id)};
+}
+
+std::vector<ResultTupleT> ResultList(const std::vector<UpdateResult>& rs) {
+  std::vector<ResultTupleT> out;
+  out.reserve(rs.size());
+  for (const UpdateResult& r : rs) out.push_back(ResultTuple(r));
+  return out;
 }
 
 }  // namespace
@@ -79,13 +97,6 @@ void BindEkfSlam(py::module_& m) {
       .def_readwrite("odometry_scale_random_walk", &EkfSlamOptions::odometry_scale_random_walk)
       .def("validate", &EkfSlamOptions::Validate);
 
-  py::class_<UpdateResult>(m, "UpdateResult")
-      .def_readonly("accepted", &UpdateResult::accepted)
-      .def_readonly("nis", &UpdateResult::nis)
-      .def_property_readonly(
-          "reason", [](const UpdateResult& r) { return std::string(ReasonName(r.reason)); })
-      .def_readonly("feature_id", &UpdateResult::feature_id);
-
   py::class_<EkfSlam>(m, "EkfSlam")
       .def(py::init<const EkfSlamOptions&, const Pose2&, const Matrix3&, int64_t>(),
            py::arg("options"), py::arg("pose"), py::arg("pose_covariance"), py::arg("time_ns") = 0)
@@ -96,13 +107,23 @@ void BindEkfSlam(py::module_& m) {
       .def("set_yaw_rate", &EkfSlam::SetYawRate, py::arg("t_ns"), py::arg("r_radps"),
            py::arg("valid") = true)
       .def("advance_to", &EkfSlam::AdvanceTo, py::arg("t_ns"))
-      .def("update_gps", &EkfSlam::UpdateGps, py::arg("position_enu_m"), py::arg("covariance_m2"))
-      .def("update_heading", &EkfSlam::UpdateHeading, py::arg("psi_rad"), py::arg("variance_rad2"))
+      .def(
+          "update_gps",
+          [](EkfSlam& self, const Point2& z, const Matrix2& c) {
+            return ResultTuple(self.UpdateGps(z, c));
+          },
+          py::arg("position_enu_m"), py::arg("covariance_m2"))
+      .def(
+          "update_heading",
+          [](EkfSlam& self, double psi, double var) {
+            return ResultTuple(self.UpdateHeading(psi, var));
+          },
+          py::arg("psi_rad"), py::arg("variance_rad2"))
       .def(
           "update_range_bearing",
           [](EkfSlam& self, const Eigen::Ref<const Rows2>& z,
              const std::optional<std::vector<int64_t>>& ids, const Matrix2& covariance) {
-            return self.UpdateRangeBearing(z, ids ? &*ids : nullptr, covariance);
+            return ResultList(self.UpdateRangeBearing(z, ids ? &*ids : nullptr, covariance));
           },
           py::arg("observations"), py::arg("ids"), py::arg("covariance"))
       .def(
@@ -187,6 +208,27 @@ void BindEkfSlam(py::module_& m) {
       .def("reset_submap", &EkfSlam::ResetSubmap)
       .def("set_state", &EkfSlam::SetState, py::arg("state"), py::arg("covariance"), py::arg("ids"),
            py::arg("confirmed"))
+      .def(
+          "time_known_updates",
+          [](EkfSlam& self, const Eigen::Ref<const Rows2>& z, const std::vector<int64_t>& ids,
+             const Matrix2& covariance) {
+            // Bench helper: one single-observation known-id update per row, each timed in
+            // C++ (no Python between them), so the bench can show the wrapper's share.
+            if (static_cast<size_t>(z.rows()) != ids.size())
+              throw std::invalid_argument("time_known_updates: one id per observation row");
+            std::vector<double> seconds(ids.size());
+            py::gil_scoped_release release;
+            for (size_t i = 0; i < ids.size(); ++i) {
+              const Rows2 zi = z.row(static_cast<Eigen::Index>(i));
+              const std::vector<int64_t> id = {ids[i]};
+              const auto t0 = std::chrono::steady_clock::now();
+              self.UpdateRangeBearing(zi, &id, covariance);
+              seconds[i] =
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            }
+            return seconds;
+          },
+          py::arg("observations"), py::arg("ids"), py::arg("covariance"))
       .def("stream_read_pass", &EkfSlam::StreamReadPass)
       .def("stream_read_write_pass", &EkfSlam::StreamReadWritePass, py::arg("one"),
            py::arg("zero"));
