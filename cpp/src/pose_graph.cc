@@ -1,0 +1,675 @@
+#include "cslam/pose_graph.h"
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+namespace cslam {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double SecondsSince(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// ----- SE(2) pieces -------------------------------------------------------------------
+
+// Adjoint of SE(2) in (v, omega) order: X Exp(tau) X^-1 = Exp(Ad_X tau).
+Matrix3 Adjoint2(const Pose2& x) {
+  const double c = std::cos(x.z());
+  const double s = std::sin(x.z());
+  Matrix3 ad;
+  ad << c, -s, x.y(),  //
+      s, c, -x.x(),    //
+      0.0, 0.0, 1.0;
+  return ad;
+}
+
+// Inverse of the right Jacobian of SE(2) (Sola et al. 2018, Eq. 163, inverted blockwise):
+// Log(X Exp(d)) ~= Log(X) + Jr^-1(Log(X)) d.
+Matrix3 RightJacobianInverse2(const Tangent2& tau) {
+  const double w = tau.z();
+  const double r1 = tau.x();
+  const double r2 = tau.y();
+  double a, b, c1, c2;  // Jr = [a b c1; -b a c2; 0 0 1]
+  if (std::abs(w) < 1e-5) {
+    a = 1.0 - w * w / 6.0;
+    b = w / 2.0;
+    c1 = -r2 / 2.0 + w * r1 / 6.0;
+    c2 = r1 / 2.0 + w * r2 / 6.0;
+  } else {
+    const double s = std::sin(w);
+    const double co = std::cos(w);
+    a = s / w;
+    b = (1.0 - co) / w;
+    c1 = (w * r1 - r2 + r2 * co - r1 * s) / (w * w);
+    c2 = (r1 + w * r2 - r1 * co - r2 * s) / (w * w);
+  }
+  const double det = a * a + b * b;
+  Matrix3 out;
+  // A^-1 = [a -b; b a] / det; top-right = -A^-1 (c1, c2).
+  out << a / det, -b / det, -(a * c1 - b * c2) / det,  //
+      b / det, a / det, -(b * c1 + a * c2) / det,      //
+      0.0, 0.0, 1.0;
+  return out;
+}
+
+struct Se2Ops {
+  static Pose2 Get(const double* p) { return Pose2(p[0], p[1], p[2]); }
+  static void Set(const Pose2& x, double* p) {
+    p[0] = x.x();
+    p[1] = x.y();
+    p[2] = WrapAngle(x.z());
+  }
+  static Pose2 Normalized(const Pose2& x) { return Pose2(x.x(), x.y(), WrapAngle(x.z())); }
+  static bool Finite(const Pose2& x) { return x.allFinite(); }
+  // r = Log(Z^-1 Xi^-1 Xj) and its Jacobians for right perturbations of Xi and Xj.
+  static Tangent2 Residual(const Pose2& Z, const Pose2& xi, const Pose2& xj, Matrix3* J_r_xi,
+                           Matrix3* J_r_xj) {
+    const Pose2 H = Between(xi, xj);
+    const Tangent2 r = Log(Between(Z, H));
+    if (J_r_xi != nullptr) {
+      const Matrix3 Jinv = RightJacobianInverse2(r);
+      *J_r_xj = Jinv;
+      *J_r_xi = -Jinv * Adjoint2(Inverse(H));
+    }
+    return r;
+  }
+};
+
+// ----- SE(3) pieces -------------------------------------------------------------------
+
+struct Se3Ops {
+  static Pose3 Get(const double* p) {
+    return Pose3(Eigen::Quaterniond(p[6], p[3], p[4], p[5]), Eigen::Vector3d(p[0], p[1], p[2]));
+  }
+  static void Set(const Pose3& x, double* p) {
+    p[0] = x.translation.x();
+    p[1] = x.translation.y();
+    p[2] = x.translation.z();
+    p[3] = x.rotation.x();
+    p[4] = x.rotation.y();
+    p[5] = x.rotation.z();
+    p[6] = x.rotation.w();
+  }
+  static Pose3 Normalized(const Pose3& x) {
+    return Pose3(x.rotation.normalized(), x.translation);
+  }
+  static bool Finite(const Pose3& x) {
+    return x.translation.allFinite() && x.rotation.coeffs().allFinite() &&
+           x.rotation.coeffs().norm() > 0.0;
+  }
+  static Tangent3 Residual(const Pose3& Z, const Pose3& xi, const Pose3& xj, Matrix6* J_r_xi,
+                           Matrix6* J_r_xj) {
+    const Pose3 H = Between(xi, xj);
+    const Tangent3 r = Log(Between(Z, H));
+    if (J_r_xi != nullptr) {
+      const Matrix6 Jinv = RightJacobianInverse(r);
+      *J_r_xj = Jinv;
+      *J_r_xi = -Jinv * Adjoint(Inverse(H));
+    }
+    return r;
+  }
+};
+
+template <class G>
+struct OpsOf;
+template <>
+struct OpsOf<Se2Group> {
+  using Type = Se2Ops;
+};
+template <>
+struct OpsOf<Se3Group> {
+  using Type = Se3Ops;
+};
+
+// ----- Ceres glue ---------------------------------------------------------------------
+
+// Residual S r with S^T S = Omega. The cost returns Jacobians that are already those of the
+// right perturbation (in the first kDof columns); the manifold's PlusJacobian is the
+// matching selection [I; 0], so Ceres' product J * PlusJacobian is the exact tangent
+// Jacobian without a chain rule through quaternion coordinates.
+template <class G>
+class EdgeCost final : public ceres::CostFunction {
+ public:
+  using Ops = typename OpsOf<G>::Type;
+  static constexpr int kDof = G::kDof;
+  static constexpr int kParams = PoseGraph<G>::kParams;
+  using Mat = Eigen::Matrix<double, kDof, kDof>;
+
+  EdgeCost(const typename G::Pose& Z, const Mat& S) : Z_(Z), S_(S) {
+    set_num_residuals(kDof);
+    mutable_parameter_block_sizes()->assign({kParams, kParams});
+  }
+
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override {
+    const auto xi = Ops::Get(parameters[0]);
+    const auto xj = Ops::Get(parameters[1]);
+    Eigen::Map<Eigen::Matrix<double, kDof, 1>> res(residuals);
+    if (jacobians == nullptr) {
+      res = S_ * Ops::Residual(Z_, xi, xj, nullptr, nullptr);
+      return true;
+    }
+    Mat J_i, J_j;
+    res = S_ * Ops::Residual(Z_, xi, xj, &J_i, &J_j);
+    using JacMap = Eigen::Map<Eigen::Matrix<double, kDof, kParams, Eigen::RowMajor>>;
+    if (jacobians[0] != nullptr) {
+      JacMap J(jacobians[0]);
+      J.template leftCols<kDof>() = S_ * J_i;
+      if constexpr (kParams > kDof) J.template rightCols<kParams - kDof>().setZero();
+    }
+    if (jacobians[1] != nullptr) {
+      JacMap J(jacobians[1]);
+      J.template leftCols<kDof>() = S_ * J_j;
+      if constexpr (kParams > kDof) J.template rightCols<kParams - kDof>().setZero();
+    }
+    return true;
+  }
+
+ private:
+  typename G::Pose Z_;
+  Mat S_;
+};
+
+// X (+) d = X * Exp(d), GTSAM's retraction for Pose2 and Pose3 (exact exponential map).
+template <class G>
+class RightPerturbationManifold final : public ceres::Manifold {
+ public:
+  using Ops = typename OpsOf<G>::Type;
+  static constexpr int kDof = G::kDof;
+  static constexpr int kParams = PoseGraph<G>::kParams;
+
+  int AmbientSize() const override { return kParams; }
+  int TangentSize() const override { return kDof; }
+  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
+    const Eigen::Matrix<double, kDof, 1> d = Eigen::Map<const Eigen::Matrix<double, kDof, 1>>(delta);
+    Ops::Set(Ops::Normalized(Compose(Ops::Get(x), Exp(d))), x_plus_delta);
+    return true;
+  }
+  bool PlusJacobian(const double*, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, kParams, kDof, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    J.template topRows<kDof>().setIdentity();
+    return true;
+  }
+  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
+    Eigen::Map<Eigen::Matrix<double, kDof, 1>> out(y_minus_x);
+    out = Log(Between(Ops::Get(x), Ops::Get(y)));
+    return true;
+  }
+  bool MinusJacobian(const double*, double* jacobian) const override {
+    Eigen::Map<Eigen::Matrix<double, kDof, kParams, Eigen::RowMajor>> J(jacobian);
+    J.setZero();
+    J.template leftCols<kDof>().setIdentity();
+    return true;
+  }
+};
+
+// Dynamic covariance scaling as a loss of s = r^T Omega r (Agarwal et al. 2013): the
+// closed-form optimum of switchable constraints. rho(s) = s up to Phi, then
+// Phi (3s - Phi) / (Phi + s), so rho'(s) = (2 Phi / (Phi + s))^2, the squared DCS scale.
+class DcsLoss final : public ceres::LossFunction {
+ public:
+  explicit DcsLoss(double phi) : phi_(phi) {}
+  void Evaluate(double s, double rho[3]) const override {
+    if (s <= phi_) {
+      rho[0] = s;
+      rho[1] = 1.0;
+      rho[2] = 0.0;
+      return;
+    }
+    const double d = phi_ + s;
+    rho[0] = phi_ * (3.0 * s - phi_) / d;
+    rho[1] = 4.0 * phi_ * phi_ / (d * d);
+    rho[2] = -8.0 * phi_ * phi_ / (d * d * d);
+  }
+
+ private:
+  double phi_;
+};
+
+std::unique_ptr<ceres::LossFunction> MakeLoss(const RobustLoss& loss) {
+  switch (loss.kernel) {
+    case RobustKernel::kNone:
+      return nullptr;
+    case RobustKernel::kHuber:
+      return std::make_unique<ceres::HuberLoss>(loss.width);
+    case RobustKernel::kCauchy:
+      return std::make_unique<ceres::CauchyLoss>(loss.width);
+    case RobustKernel::kDcs:
+      return std::make_unique<DcsLoss>(loss.width);
+  }
+  return nullptr;
+}
+
+// chi^2 quantile 0.9999 for 3 and 6 degrees of freedom.
+double DefaultRejectChi2(int dof) { return dof == 3 ? 21.1075 : 27.8563; }
+
+void RequirePositive(double v, const char* name) {
+  if (!(v > 0.0) || !std::isfinite(v)) {
+    throw std::invalid_argument(std::string(name) + " must be finite and > 0, got " +
+                                std::to_string(v));
+  }
+}
+
+}  // namespace
+
+const char* TerminationName(Termination t) {
+  switch (t) {
+    case Termination::kConverged:
+      return "converged";
+    case Termination::kMaxIterations:
+      return "max_iterations";
+    case Termination::kFailure:
+      return "failure";
+    case Termination::kNothingToSolve:
+      return "nothing_to_solve";
+  }
+  return "unknown";
+}
+
+void OutlierOptions::validate() const {
+  RequirePositive(dcs_phi, "OutlierOptions.dcs_phi");
+  if (!(reject_chi2 >= 0.0) || !std::isfinite(reject_chi2)) {
+    throw std::invalid_argument("OutlierOptions.reject_chi2 must be finite and >= 0");
+  }
+}
+
+void PoseGraphOptions::validate() const {
+  if (max_iterations < 1) throw std::invalid_argument("PoseGraphOptions.max_iterations must be >= 1");
+  if (!(function_tolerance >= 0.0)) {
+    throw std::invalid_argument("PoseGraphOptions.function_tolerance must be >= 0");
+  }
+  if (!(gradient_tolerance >= 0.0)) {
+    throw std::invalid_argument("PoseGraphOptions.gradient_tolerance must be >= 0");
+  }
+  if (!(parameter_tolerance >= 0.0)) {
+    throw std::invalid_argument("PoseGraphOptions.parameter_tolerance must be >= 0");
+  }
+  RequirePositive(initial_trust_region_radius, "PoseGraphOptions.initial_trust_region_radius");
+  RequirePositive(max_solve_seconds, "PoseGraphOptions.max_solve_seconds");
+  if (num_threads < 1) throw std::invalid_argument("PoseGraphOptions.num_threads must be >= 1");
+  if (sparse_library == SparseLibrary::kSuiteSparse &&
+      linear_solver == LinearSolver::kSparseNormalCholesky &&
+      !ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)) {
+    throw std::invalid_argument(
+        "PoseGraphOptions.sparse_library is SuiteSparse but Ceres was built without it");
+  }
+  outliers.validate();
+}
+
+// ----- PoseGraph ----------------------------------------------------------------------
+
+template <class G>
+std::size_t PoseGraph<G>::IndexOf(std::int64_t id) const {
+  const auto it = index_.find(id);
+  if (it == index_.end()) throw std::invalid_argument("unknown node id " + std::to_string(id));
+  return it->second;
+}
+
+template <class G>
+void PoseGraph<G>::AddNode(std::int64_t id, const Pose& pose) {
+  using Ops = typename OpsOf<G>::Type;
+  if (index_.count(id) != 0) throw std::invalid_argument("node id exists: " + std::to_string(id));
+  if (!Ops::Finite(pose)) throw std::invalid_argument("node pose not finite: " + std::to_string(id));
+  index_.emplace(id, ids_.size());
+  ids_.push_back(id);
+  params_.resize(params_.size() + kParams);
+  Ops::Set(Ops::Normalized(pose), params_.data() + (ids_.size() - 1) * kParams);
+  fixed_.push_back(0);
+}
+
+template <class G>
+typename PoseGraph<G>::Pose PoseGraph<G>::GetPose(std::int64_t id) const {
+  return OpsOf<G>::Type::Get(params_.data() + IndexOf(id) * kParams);
+}
+
+template <class G>
+void PoseGraph<G>::SetPose(std::int64_t id, const Pose& pose) {
+  using Ops = typename OpsOf<G>::Type;
+  const std::size_t i = IndexOf(id);
+  if (!Ops::Finite(pose)) throw std::invalid_argument("node pose not finite: " + std::to_string(id));
+  Ops::Set(Ops::Normalized(pose), params_.data() + i * kParams);
+}
+
+template <class G>
+void PoseGraph<G>::SetFixed(std::int64_t id, bool fixed) {
+  fixed_[IndexOf(id)] = fixed ? 1 : 0;
+}
+
+template <class G>
+bool PoseGraph<G>::IsFixed(std::int64_t id) const {
+  return fixed_[IndexOf(id)] != 0;
+}
+
+template <class G>
+std::size_t PoseGraph<G>::AddEdge(std::int64_t from_id, std::int64_t to_id,
+                                  const Pose& measurement, const Information& information,
+                                  const RobustLoss& loss, EdgeKind kind) {
+  using Ops = typename OpsOf<G>::Type;
+  IndexOf(from_id);
+  IndexOf(to_id);
+  if (from_id == to_id) {
+    throw std::invalid_argument("edge from a node to itself: " + std::to_string(from_id));
+  }
+  if (!Ops::Finite(measurement)) throw std::invalid_argument("edge measurement not finite");
+  if (!information.allFinite()) throw std::invalid_argument("edge information not finite");
+  if (loss.kernel != RobustKernel::kNone) RequirePositive(loss.width, "RobustLoss.width");
+  // Symmetrize (files store one triangle) and require positive definiteness for S.
+  const Information omega = 0.5 * (information + information.transpose());
+  Eigen::LLT<Information> llt(omega);
+  if (llt.info() != Eigen::Success) {
+    throw std::invalid_argument("edge information is not positive definite (edge " +
+                                std::to_string(from_id) + " -> " + std::to_string(to_id) + ")");
+  }
+  Edge e;
+  e.from_id = from_id;
+  e.to_id = to_id;
+  e.measurement = Ops::Normalized(measurement);
+  e.information = omega;
+  e.loss = loss;
+  if (kind == EdgeKind::kAuto) {
+    kind = (to_id - from_id == 1 || from_id - to_id == 1) ? EdgeKind::kOdometry
+                                                          : EdgeKind::kLoopClosure;
+  }
+  e.kind = kind;
+  edges_.push_back(e);
+  sqrt_information_.push_back(llt.matrixU());
+  return edges_.size() - 1;
+}
+
+template <class G>
+void PoseGraph<G>::SetEdgeActive(std::size_t index, bool active) {
+  if (index >= edges_.size()) throw std::invalid_argument("edge index out of range");
+  edges_[index].active = active;
+}
+
+template <class G>
+void PoseGraph<G>::SetEdgeLoss(std::size_t index, const RobustLoss& loss) {
+  if (index >= edges_.size()) throw std::invalid_argument("edge index out of range");
+  if (loss.kernel != RobustKernel::kNone) RequirePositive(loss.width, "RobustLoss.width");
+  edges_[index].loss = loss;
+}
+
+template <class G>
+typename PoseGraph<G>::Tangent PoseGraph<G>::Residual(std::size_t edge_index) const {
+  using Ops = typename OpsOf<G>::Type;
+  if (edge_index >= edges_.size()) throw std::invalid_argument("edge index out of range");
+  const Edge& e = edges_[edge_index];
+  return Ops::Residual(e.measurement, Ops::Get(params_.data() + index_.at(e.from_id) * kParams),
+                       Ops::Get(params_.data() + index_.at(e.to_id) * kParams), nullptr,
+                       nullptr);
+}
+
+template <class G>
+typename PoseGraph<G>::Tangent PoseGraph<G>::EdgeResidual(const Pose& measurement,
+                                                          const Pose& x_from, const Pose& x_to,
+                                                          Information* J_r_from,
+                                                          Information* J_r_to) {
+  using Ops = typename OpsOf<G>::Type;
+  if ((J_r_from == nullptr) != (J_r_to == nullptr)) {
+    Information a, b;
+    const Tangent r = Ops::Residual(measurement, x_from, x_to, &a, &b);
+    if (J_r_from != nullptr) *J_r_from = a;
+    if (J_r_to != nullptr) *J_r_to = b;
+    return r;
+  }
+  return Ops::Residual(measurement, x_from, x_to, J_r_from, J_r_to);
+}
+
+template <class G>
+Eigen::VectorXd PoseGraph<G>::EdgeChi2() const {
+  Eigen::VectorXd chi2(edges_.size());
+  for (std::size_t k = 0; k < edges_.size(); ++k) {
+    const Tangent r = Residual(k);
+    chi2(static_cast<Eigen::Index>(k)) = r.dot(edges_[k].information * r);
+  }
+  return chi2;
+}
+
+template <class G>
+double PoseGraph<G>::Error() const {
+  double sum = 0.0;
+  for (std::size_t k = 0; k < edges_.size(); ++k) {
+    if (!edges_[k].active) continue;
+    const Tangent r = Residual(k);
+    sum += r.dot(edges_[k].information * r);
+  }
+  return 0.5 * sum;
+}
+
+template <class G>
+PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
+                                     const PoseGraphOptions& options, bool dcs_on_loop_closures,
+                                     double dcs_phi) {
+  PoseGraphSummary summary;
+  ceres::Problem::Options problem_options;
+  problem_options.cost_function_ownership = ceres::TAKE_OWNERSHIP;
+  problem_options.loss_function_ownership = ceres::TAKE_OWNERSHIP;
+  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  // The problem is rebuilt per solve and never has blocks removed.
+  problem_options.enable_fast_removal = false;
+  ceres::Problem problem(problem_options);
+  RightPerturbationManifold<G> manifold;
+
+  const std::size_t n = ids_.size();
+  std::vector<char> in_problem(n, 0);
+  bool any_fixed = false;
+  for (std::size_t i = 0; i < n; ++i) any_fixed = any_fixed || fixed_[i] != 0;
+
+  auto is_variable = [&](std::size_t i) {
+    if (fixed_[i] != 0) return false;
+    if (!any_fixed && i == 0) return false;  // default gauge: the first node
+    return variable == nullptr || (*variable)[i] != 0;
+  };
+
+  int free_residuals = 0;
+  for (std::size_t k = 0; k < edges_.size(); ++k) {
+    const Edge& e = edges_[k];
+    if (!e.active) continue;
+    const std::size_t a = index_.at(e.from_id);
+    const std::size_t b = index_.at(e.to_id);
+    const bool va = is_variable(a);
+    const bool vb = is_variable(b);
+    if (variable != nullptr && !va && !vb) continue;  // not touching the subset
+    RobustLoss loss = e.loss;
+    if (dcs_on_loop_closures && e.kind == EdgeKind::kLoopClosure) {
+      loss = RobustLoss{RobustKernel::kDcs, dcs_phi};
+    }
+    double* pa = params_.data() + a * kParams;
+    double* pb = params_.data() + b * kParams;
+    problem.AddResidualBlock(new EdgeCost<G>(e.measurement, sqrt_information_[k]),
+                             MakeLoss(loss).release(), pa, pb);
+    for (std::size_t idx : {a, b}) {
+      if (in_problem[idx] != 0) continue;
+      in_problem[idx] = 1;
+      double* p = params_.data() + idx * kParams;
+      problem.SetManifold(p, &manifold);
+      if (!is_variable(idx)) problem.SetParameterBlockConstant(p);
+    }
+    if (va || vb) ++free_residuals;
+  }
+
+  if (free_residuals == 0) {
+    summary.termination = Termination::kNothingToSolve;
+    summary.message = "no active edge touches a free node";
+    return summary;
+  }
+
+  ceres::Solver::Options so;
+  so.minimizer_type = ceres::TRUST_REGION;
+  so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
+  switch (options.linear_solver) {
+    case LinearSolver::kSparseNormalCholesky:
+      so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+      break;
+    case LinearSolver::kDenseNormalCholesky:
+      so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
+      break;
+    case LinearSolver::kConjugateGradients:
+      so.linear_solver_type = ceres::CGNR;
+      break;
+  }
+  so.sparse_linear_algebra_library_type = options.sparse_library == SparseLibrary::kSuiteSparse
+                                              ? ceres::SUITE_SPARSE
+                                              : ceres::EIGEN_SPARSE;
+  so.max_num_iterations = options.max_iterations;
+  so.function_tolerance = options.function_tolerance;
+  so.gradient_tolerance = options.gradient_tolerance;
+  so.parameter_tolerance = options.parameter_tolerance;
+  so.initial_trust_region_radius = options.initial_trust_region_radius;
+  so.max_solver_time_in_seconds = options.max_solve_seconds;
+  so.num_threads = options.num_threads;
+  so.logging_type = ceres::SILENT;
+  so.minimizer_progress_to_stdout = false;
+
+  ceres::Solver::Summary cs;
+  ceres::Solve(so, &problem, &cs);
+  summary.initial_cost = cs.initial_cost;
+  summary.final_cost = cs.final_cost;
+  summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
+  summary.successful_iterations = cs.num_successful_steps;
+  summary.message = cs.message;
+  switch (cs.termination_type) {
+    case ceres::CONVERGENCE:
+      summary.termination = Termination::kConverged;
+      break;
+    case ceres::NO_CONVERGENCE:
+      summary.termination = Termination::kMaxIterations;
+      break;
+    default:
+      summary.termination = Termination::kFailure;
+      break;
+  }
+  // Ceres keeps the best point; wrap the stored angles (SE(2)) / normalize (SE(3)).
+  using Ops = typename OpsOf<G>::Type;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (in_problem[i] == 0) continue;
+    double* p = params_.data() + i * kParams;
+    Ops::Set(Ops::Normalized(Ops::Get(p)), p);
+  }
+  return summary;
+}
+
+template <class G>
+PoseGraphSummary PoseGraph<G>::Optimize(const PoseGraphOptions& options) {
+  return OptimizeSubset({}, options);
+}
+
+template <class G>
+PoseGraphSummary PoseGraph<G>::OptimizeSubset(const std::vector<std::int64_t>& variable_ids,
+                                              const PoseGraphOptions& options) {
+  options.validate();
+  const auto t0 = Clock::now();
+  std::vector<char> variable;
+  const std::vector<char>* subset = nullptr;
+  if (!variable_ids.empty()) {
+    variable.assign(ids_.size(), 0);
+    for (std::int64_t id : variable_ids) variable[IndexOf(id)] = 1;
+    subset = &variable;
+  }
+  const double initial_error = Error();
+  PoseGraphSummary summary;
+  if (!options.outliers.enabled) {
+    summary = Solve(subset, options, false, 0.0);
+  } else {
+    // Stage 1: DCS on every loop closure. Stage 2: switch off the loop closures still
+    // inconsistent with the robust solution; re-solve the rest with their own kernels.
+    PoseGraphSummary robust = Solve(subset, options, true, options.outliers.dcs_phi);
+    const double threshold = options.outliers.reject_chi2 > 0.0 ? options.outliers.reject_chi2
+                                                                : DefaultRejectChi2(kDof);
+    const Eigen::VectorXd chi2 = EdgeChi2();
+    std::vector<std::size_t> rejected;
+    for (std::size_t k = 0; k < edges_.size(); ++k) {
+      if (edges_[k].active && edges_[k].kind == EdgeKind::kLoopClosure &&
+          chi2(static_cast<Eigen::Index>(k)) > threshold) {
+        edges_[k].active = false;
+        rejected.push_back(k);
+      }
+    }
+    summary = Solve(subset, options, false, 0.0);
+    summary.initial_cost = robust.initial_cost;
+    summary.iterations += robust.iterations;
+    summary.successful_iterations += robust.successful_iterations;
+    summary.stages = 2;
+    if (robust.termination == Termination::kFailure) summary.termination = robust.termination;
+    summary.rejected_edges = std::move(rejected);
+  }
+  summary.initial_error = initial_error;
+  summary.final_error = Error();
+  summary.solve_seconds = SecondsSince(t0);
+  return summary;
+}
+
+template <class G>
+std::vector<typename PoseGraph<G>::Covariance> PoseGraph<G>::MarginalCovariances(
+    const std::vector<std::int64_t>& ids) const {
+  // Ceres needs mutable parameter pointers; work on a copy so the method stays const.
+  std::vector<double> params = params_;
+  ceres::Problem::Options problem_options;
+  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  problem_options.enable_fast_removal = false;
+  ceres::Problem problem(problem_options);
+  RightPerturbationManifold<G> manifold;
+  bool any_fixed = false;
+  for (char f : fixed_) any_fixed = any_fixed || f != 0;
+  std::vector<char> in_problem(ids_.size(), 0);
+  for (std::size_t k = 0; k < edges_.size(); ++k) {
+    const Edge& e = edges_[k];
+    if (!e.active) continue;
+    const std::size_t a = index_.at(e.from_id);
+    const std::size_t b = index_.at(e.to_id);
+    problem.AddResidualBlock(new EdgeCost<G>(e.measurement, sqrt_information_[k]),
+                             MakeLoss(e.loss).release(), params.data() + a * kParams,
+                             params.data() + b * kParams);
+    for (std::size_t idx : {a, b}) {
+      if (in_problem[idx] != 0) continue;
+      in_problem[idx] = 1;
+      double* p = params.data() + idx * kParams;
+      problem.SetManifold(p, &manifold);
+      if (fixed_[idx] != 0 || (!any_fixed && idx == 0)) problem.SetParameterBlockConstant(p);
+    }
+  }
+  std::vector<Covariance> out;
+  std::vector<std::pair<const double*, const double*>> blocks;
+  std::vector<std::size_t> indices;
+  for (std::int64_t id : ids) {
+    const std::size_t i = IndexOf(id);
+    if (in_problem[i] == 0) {
+      throw std::invalid_argument("node " + std::to_string(id) + " has no active edge");
+    }
+    indices.push_back(i);
+    const double* p = params.data() + i * kParams;
+    blocks.emplace_back(p, p);
+  }
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::SPARSE_QR;
+  co.sparse_linear_algebra_library_type =
+      ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE) ? ceres::SUITE_SPARSE
+                                                                            : ceres::EIGEN_SPARSE;
+  co.apply_loss_function = true;
+  co.num_threads = 1;
+  ceres::Covariance covariance(co);
+  if (!covariance.Compute(blocks, &problem)) {
+    throw std::runtime_error("marginal covariance: the information matrix is rank deficient");
+  }
+  for (std::size_t k = 0; k < indices.size(); ++k) {
+    Eigen::Matrix<double, kDof, kDof, Eigen::RowMajor> c;
+    covariance.GetCovarianceBlockInTangentSpace(blocks[k].first, blocks[k].second, c.data());
+    out.push_back(c);
+  }
+  return out;
+}
+
+template class PoseGraph<Se2Group>;
+template class PoseGraph<Se3Group>;
+
+}  // namespace cslam
