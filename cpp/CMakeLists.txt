@@ -9,6 +9,13 @@ target_include_directories(cslam_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
 target_link_libraries(cslam_core PUBLIC Eigen3::Eigen PRIVATE Ceres::ceres)
 target_compile_options(cslam_core PRIVATE -Wall -Wextra)
 target_compile_definitions(cslam_core PRIVATE CSLAM_VERSION="${PROJECT_VERSION}")
+# CHOLMOD runs OpenMP threads inside its factorization; the pose-graph solver sets their
+# number from its options (and restores it), which needs the OpenMP runtime API.
+find_package(OpenMP COMPONENTS CXX)
+if(OpenMP_CXX_FOUND)
+  target_link_libraries(cslam_core PRIVATE OpenMP::OpenMP_CXX)
+  target_compile_definitions(cslam_core PRIVATE CSLAM_HAVE_OPENMP=1)
+endif()
 
 if(CSLAM_BUILD_TESTS)
   find_package(GTest REQUIRED)

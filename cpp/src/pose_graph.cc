@@ -2,6 +2,10 @@
 
 #include <ceres/ceres.h>
 
+#ifdef CSLAM_HAVE_OPENMP
+#include <omp.h>
+#endif
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <chrono>
@@ -100,7 +104,10 @@ struct Se3Ops {
     p[6] = x.rotation.w();
   }
   static Pose3 Normalized(const Pose3& x) {
-    return Pose3(x.rotation.normalized(), x.translation);
+    // Unit to double precision already: leave the bits alone (exact file round trips).
+    const double n = x.rotation.norm();
+    if (std::abs(n - 1.0) <= 1e-15) return x;
+    return Pose3(Eigen::Quaterniond(x.rotation.coeffs() / n), x.translation);
   }
   static bool Finite(const Pose3& x) {
     return x.translation.allFinite() && x.rotation.coeffs().allFinite() &&
@@ -449,7 +456,7 @@ double PoseGraph<G>::Error() const {
 template <class G>
 PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
                                      const PoseGraphOptions& options, bool dcs_on_loop_closures,
-                                     double dcs_phi) {
+                                     double dcs_phi, std::vector<std::size_t>* used_edges) {
   PoseGraphSummary summary;
   ceres::Problem::Options problem_options;
   problem_options.cost_function_ownership = ceres::TAKE_OWNERSHIP;
@@ -496,6 +503,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
       if (!is_variable(idx)) problem.SetParameterBlockConstant(p);
     }
     if (va || vb) ++free_residuals;
+    if (used_edges != nullptr) used_edges->push_back(k);
   }
 
   if (free_residuals == 0) {
@@ -532,7 +540,16 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   so.minimizer_progress_to_stdout = false;
 
   ceres::Solver::Summary cs;
+#ifdef CSLAM_HAVE_OPENMP
+  // CHOLMOD's OpenMP threads follow num_threads too: on a busy machine, idle OpenMP workers
+  // spinning beside a single-threaded solve cost more than the factorization itself.
+  const int omp_threads_before = omp_get_max_threads();
+  omp_set_num_threads(options.num_threads);
+#endif
   ceres::Solve(so, &problem, &cs);
+#ifdef CSLAM_HAVE_OPENMP
+  omp_set_num_threads(omp_threads_before);
+#endif
   summary.initial_cost = cs.initial_cost;
   summary.final_cost = cs.final_cost;
   summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
@@ -576,14 +593,27 @@ PoseGraphSummary PoseGraph<G>::OptimizeSubset(const std::vector<std::int64_t>& v
     for (std::int64_t id : variable_ids) variable[IndexOf(id)] = 1;
     subset = &variable;
   }
-  const double initial_error = Error();
+  // A subset solve reports the error of the edges it touches: summing every edge would cost
+  // more than a small local solve.
+  std::vector<std::size_t> used;
+  auto partial_error = [&]() {
+    double sum = 0.0;
+    for (std::size_t k : used) {
+      if (!edges_[k].active) continue;
+      const Tangent r = Residual(k);
+      sum += r.dot(edges_[k].information * r);
+    }
+    return 0.5 * sum;
+  };
+  double initial_error = 0.0;
+  if (subset == nullptr) initial_error = Error();
   PoseGraphSummary summary;
   if (!options.outliers.enabled) {
-    summary = Solve(subset, options, false, 0.0);
+    summary = Solve(subset, options, false, 0.0, &used);
   } else {
     // Stage 1: DCS on every loop closure. Stage 2: switch off the loop closures still
     // inconsistent with the robust solution; re-solve the rest with their own kernels.
-    PoseGraphSummary robust = Solve(subset, options, true, options.outliers.dcs_phi);
+    PoseGraphSummary robust = Solve(subset, options, true, options.outliers.dcs_phi, &used);
     const double threshold = options.outliers.reject_chi2 > 0.0 ? options.outliers.reject_chi2
                                                                 : DefaultRejectChi2(kDof);
     const Eigen::VectorXd chi2 = EdgeChi2();
@@ -595,7 +625,8 @@ PoseGraphSummary PoseGraph<G>::OptimizeSubset(const std::vector<std::int64_t>& v
         rejected.push_back(k);
       }
     }
-    summary = Solve(subset, options, false, 0.0);
+    used.clear();
+    summary = Solve(subset, options, false, 0.0, &used);
     summary.initial_cost = robust.initial_cost;
     summary.iterations += robust.iterations;
     summary.successful_iterations += robust.successful_iterations;
@@ -603,8 +634,8 @@ PoseGraphSummary PoseGraph<G>::OptimizeSubset(const std::vector<std::int64_t>& v
     if (robust.termination == Termination::kFailure) summary.termination = robust.termination;
     summary.rejected_edges = std::move(rejected);
   }
-  summary.initial_error = initial_error;
-  summary.final_error = Error();
+  summary.initial_error = subset == nullptr ? initial_error : summary.initial_cost;
+  summary.final_error = subset == nullptr ? Error() : partial_error();
   summary.solve_seconds = SecondsSince(t0);
   return summary;
 }

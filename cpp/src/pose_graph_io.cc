@@ -1,6 +1,7 @@
 #include "cslam/pose_graph_io.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
 #include <charconv>
@@ -97,7 +98,8 @@ Eigen::Quaterniond ReadQuaternion(LineReader& r, std::string_view tag, int field
   Eigen::Quaterniond q(qw, qx, qy, qz);
   const double n = q.norm();
   if (!(n > 1e-9)) throw GraphParseError(r.number(), std::string(tag) + ": quaternion has zero norm");
-  q.coeffs() /= n;
+  // Leave unit quaternions bit-exact (a written file reads back identically).
+  if (std::abs(n - 1.0) > 1e-15) q.coeffs() /= n;
   return q;
 }
 
@@ -273,9 +275,24 @@ GraphFile ReadGraphFile(const std::string& path, GraphFormat format) {
 
 namespace {
 
+// Nearest symmetric positive-definite matrix: eigenvalues clamped to 1e-9 of the largest.
+template <int D>
+bool RepairInformation(Eigen::Matrix<double, D, D>* info) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, D, D>> eig(*info);
+  const auto& values = eig.eigenvalues();
+  const double largest = values.maxCoeff();
+  if (!(largest > 0.0)) return false;
+  const double floor = 1e-9 * largest;
+  if (values.minCoeff() >= floor) return true;
+  const Eigen::Matrix<double, D, 1> clamped = values.cwiseMax(floor);
+  *info = eig.eigenvectors() * clamped.asDiagonal() * eig.eigenvectors().transpose();
+  *info = 0.5 * (*info + info->transpose());
+  return true;
+}
+
 template <class G>
 PoseGraph<G> Build(const GraphRecords<G>& records, const std::vector<std::int64_t>& fixed_ids,
-                   InitMode init) {
+                   InitMode init, bool repair, std::size_t* repaired) {
   using Pose = typename G::Pose;
   std::vector<std::int64_t> ids;
   ids.reserve(records.vertices.size() + records.edges.size());
@@ -372,9 +389,17 @@ PoseGraph<G> Build(const GraphRecords<G>& records, const std::vector<std::int64_
 
   PoseGraph<G> graph;
   for (std::size_t i = 0; i < ids.size(); ++i) graph.AddNode(ids[i], poses[i]);
+  if (repaired != nullptr) *repaired = 0;
   for (const auto& e : records.edges) {
+    typename PoseGraph<G>::Information info = e.information;
+    if (repair && Eigen::LLT<typename PoseGraph<G>::Information>(info).info() != Eigen::Success) {
+      if (!RepairInformation<G::kDof>(&info)) {
+        throw GraphParseError(e.line, "edge information has no positive eigenvalue");
+      }
+      if (repaired != nullptr) ++*repaired;
+    }
     try {
-      graph.AddEdge(e.from_id, e.to_id, e.measurement, e.information);
+      graph.AddEdge(e.from_id, e.to_id, e.measurement, info);
     } catch (const std::invalid_argument& err) {
       throw GraphParseError(e.line, err.what());
     }
@@ -421,14 +446,16 @@ void AppendFixed(std::string* out, const std::vector<std::int64_t>& ids,
 
 }  // namespace
 
-PoseGraph2 BuildPoseGraph2(const GraphFile& file, InitMode init) {
+PoseGraph2 BuildPoseGraph2(const GraphFile& file, InitMode init, bool repair_information,
+                           std::size_t* repaired_edges) {
   if (file.dimension != 2) throw std::invalid_argument("the file holds a 3D graph");
-  return Build<Se2Group>(file.se2, file.fixed_ids, init);
+  return Build<Se2Group>(file.se2, file.fixed_ids, init, repair_information, repaired_edges);
 }
 
-PoseGraph3 BuildPoseGraph3(const GraphFile& file, InitMode init) {
+PoseGraph3 BuildPoseGraph3(const GraphFile& file, InitMode init, bool repair_information,
+                           std::size_t* repaired_edges) {
   if (file.dimension != 3) throw std::invalid_argument("the file holds a 2D graph");
-  return Build<Se3Group>(file.se3, file.fixed_ids, init);
+  return Build<Se3Group>(file.se3, file.fixed_ids, init, repair_information, repaired_edges);
 }
 
 std::string FormatG2o(const PoseGraph2& graph, bool include_inactive) {

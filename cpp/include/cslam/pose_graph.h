@@ -69,11 +69,11 @@ struct PoseGraphOptions {
   double function_tolerance = 1e-6;          // stop when the relative cost decrease is below
   double gradient_tolerance = 1e-10;         // stop when max |gradient| (tangent space) is below
   double parameter_tolerance = 1e-10;        // stop when |step| / |x| is below
-  double initial_trust_region_radius = 1e4;  // 1 / initial LM damping
+  double initial_trust_region_radius = 1e8;  // 1 / initial LM damping (large: start near GN)
   double max_solve_seconds = 1e6;            // wall-clock bound of one solve
   LinearSolver linear_solver = LinearSolver::kSparseNormalCholesky;  // see LinearSolver
   SparseLibrary sparse_library = SparseLibrary::kSuiteSparse;        // for sparse solvers
-  int num_threads = 1;                                               // Jacobian evaluation threads
+  int num_threads = 1;  // Jacobian evaluation and CHOLMOD OpenMP threads
   OutlierOptions outliers;                                           // see OutlierOptions
   void validate() const;  // throws std::invalid_argument naming the bad field
 };
@@ -165,7 +165,9 @@ class PoseGraph {
   // Levenberg-Marquardt over every non-fixed node, warm-started from the current poses.
   PoseGraphSummary Optimize(const PoseGraphOptions& options);
   // The same over the nodes in `variable_ids` only; every other node stays where it is
-  // (edges from the subset to it act as anchors). For bounded-time local updates.
+  // (edges from the subset to it act as anchors). For bounded-time local updates; the
+  // summary's errors then cover the edges touching the subset only, and initial_error is
+  // the initial cost (equal to it without robust kernels).
   PoseGraphSummary OptimizeSubset(const std::vector<std::int64_t>& variable_ids,
                                   const PoseGraphOptions& options);
 
@@ -180,7 +182,8 @@ class PoseGraph {
  private:
   std::size_t IndexOf(std::int64_t id) const;
   PoseGraphSummary Solve(const std::vector<char>* variable, const PoseGraphOptions& options,
-                         bool dcs_on_loop_closures, double dcs_phi);
+                         bool dcs_on_loop_closures, double dcs_phi,
+                         std::vector<std::size_t>* used_edges);
 
   std::vector<std::int64_t> ids_;
   std::unordered_map<std::int64_t, std::size_t> index_;

@@ -85,8 +85,15 @@ enum class InitMode {
 // Throws std::invalid_argument (naming the file line) for an edge with a non-positive-
 // definite information, a node without VERTEX line under kFile, or a node unreachable
 // from the first one under kOdometry / kSpanningTree.
-PoseGraph2 BuildPoseGraph2(const GraphFile& file, InitMode init = InitMode::kFile);
-PoseGraph3 BuildPoseGraph3(const GraphFile& file, InitMode init = InitMode::kFile);
+// repair_information replaces an information matrix that is not positive definite (some
+// published files have indefinite ones, e.g. cubicle.g2o) by the nearest one with
+// eigenvalues clamped to 1e-9 of the largest, counting them in *repaired_edges.
+PoseGraph2 BuildPoseGraph2(const GraphFile& file, InitMode init = InitMode::kFile,
+                           bool repair_information = false,
+                           std::size_t* repaired_edges = nullptr);
+PoseGraph3 BuildPoseGraph3(const GraphFile& file, InitMode init = InitMode::kFile,
+                           bool repair_information = false,
+                           std::size_t* repaired_edges = nullptr);
 
 // Text of the graph (current poses, active edges unless include_inactive) with 17
 // significant digits, so reading it back gives the same doubles.

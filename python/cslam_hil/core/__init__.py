@@ -5,6 +5,26 @@ their public names so ``from cslam_hil import core; core.compose(...)`` works.
 """
 
 from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
+from cslam_hil.core.pose_graph import (
+    EdgeArrays,
+    EdgeKind,
+    GraphFormat,
+    GraphParseError,
+    IncrementalOptions,
+    IncrementalPoseGraph,
+    InitMode,
+    LinearSolver,
+    LoadedGraph,
+    OutlierOptions,
+    PoseGraph,
+    PoseGraphOptions,
+    PoseGraphSummary,
+    RobustKernel,
+    SparseLibrary,
+    UpdateResult,
+    parse_pose_graph,
+    read_pose_graph,
+)
 from cslam_hil.core.se2 import (
     between,
     between_jacobians,
@@ -24,6 +44,22 @@ from cslam_hil.core.se2 import (
 
 __all__ = [
     "BuildInfo",
+    "EdgeArrays",
+    "EdgeKind",
+    "GraphFormat",
+    "GraphParseError",
+    "IncrementalOptions",
+    "IncrementalPoseGraph",
+    "InitMode",
+    "LinearSolver",
+    "LoadedGraph",
+    "OutlierOptions",
+    "PoseGraph",
+    "PoseGraphOptions",
+    "PoseGraphSummary",
+    "RobustKernel",
+    "SparseLibrary",
+    "UpdateResult",
     "SelfCheck",
     "between",
     "between_jacobians",
@@ -37,6 +73,8 @@ __all__ = [
     "inverse_transform_point",
     "log",
     "log_jacobians",
+    "parse_pose_graph",
+    "read_pose_graph",
     "self_check",
     "transform_point",
     "transform_point_jacobians",

@@ -1,0 +1,165 @@
+"""``cslam-hil pgo FILE``: optimize a g2o or TORO pose graph and report the result.
+
+Reads the file (SE(2) or SE(3), with or without VERTEX lines), optionally puts a robust
+kernel on the loop closures or runs the outlier mechanism, solves with Levenberg-Marquardt
+(Ceres, CHOLMOD) and prints the errors before and after. ``--json`` prints one JSON
+object with ``nodes``, ``edges``, ``initial_error``, ``final_error``, ``iterations``,
+``solve_seconds`` and ``termination`` among others. Exit codes: 0 solved, 1 the solver
+failed, 2 the file or the arguments are wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+_KERNELS = ("huber", "cauchy", "dcs")
+_FORMATS = {"auto": 0, "g2o": 1, "toro": 2, "gtsam": 3}
+_INITS = {"file": 0, "odometry": 1, "spanning-tree": 2}
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "pgo",
+        help="optimize a g2o/TORO pose graph (Levenberg-Marquardt on Ceres)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("file", help="g2o or TORO pose-graph file")
+    parser.add_argument("--out", help="write the optimized graph here (.g2o, or .graph for TORO)")
+    parser.add_argument(
+        "--format",
+        choices=sorted(_FORMATS),
+        default="auto",
+        help="file dialect (gtsam: EDGE2 entries are covariances, as in GTSAM's examples)",
+    )
+    parser.add_argument(
+        "--robust",
+        metavar="KERNEL:WIDTH",
+        help="robust kernel on every loop closure: huber:W, cauchy:W (W in whitened residual "
+        "units) or dcs:PHI",
+    )
+    parser.add_argument(
+        "--reject-outliers",
+        action="store_true",
+        help="outlier mechanism: DCS solve, switch off inconsistent loop closures, re-solve",
+    )
+    parser.add_argument("--init", choices=sorted(_INITS), default="file", help="initial guess")
+    parser.add_argument(
+        "--repair-information",
+        action="store_true",
+        help="replace information matrices that are not positive definite (cubicle.g2o has "
+        "indefinite ones) by the nearest positive-definite ones instead of failing",
+    )
+    parser.add_argument("--max-iterations", type=int, default=100, help="LM iterations")
+    parser.add_argument(
+        "--tolerance", type=float, default=1e-6, help="stop at this relative cost decrease"
+    )
+    parser.add_argument("--threads", type=int, default=1, help="solver threads")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def _parse_robust(text: str) -> tuple[str, float]:
+    kernel, sep, width_text = text.partition(":")
+    kernel = kernel.lower()
+    if kernel not in _KERNELS or not sep:
+        raise ValueError(f"--robust must be KERNEL:WIDTH with KERNEL in {_KERNELS}, got {text!r}")
+    try:
+        width = float(width_text)
+    except ValueError:
+        raise ValueError(f"--robust width must be a number, got {width_text!r}") from None
+    if not width > 0.0:
+        raise ValueError(f"--robust width must be > 0, got {width}")
+    return kernel, width
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cslam_hil.core import pose_graph as pg
+
+    try:
+        robust = _parse_robust(args.robust) if args.robust else None
+        options = pg.PoseGraphOptions(
+            max_iterations=args.max_iterations,
+            function_tolerance=args.tolerance,
+            num_threads=args.threads,
+            outliers=pg.OutlierOptions(enabled=args.reject_outliers),
+        )
+        options.to_core()  # validates
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    t0 = time.perf_counter()
+    try:
+        loaded = pg.read_pose_graph(
+            args.file,
+            pg.GraphFormat(_FORMATS[args.format]),
+            pg.InitMode(_INITS[args.init]),
+            repair_information=args.repair_information,
+        )
+    except ValueError as exc:  # GraphParseError is a ValueError naming the line
+        print(f"error: {args.file}: {exc}", file=sys.stderr)
+        return 2
+    load_seconds = time.perf_counter() - t0
+    graph = loaded.graph
+    edges = graph.edges()
+    loop_closures = int(edges.is_loop_closure.sum())
+    if robust is not None:
+        kernel = {"huber": pg.RobustKernel.HUBER, "cauchy": pg.RobustKernel.CAUCHY}.get(
+            robust[0], pg.RobustKernel.DCS
+        )
+        graph.set_edge_losses(np.flatnonzero(edges.is_loop_closure), kernel, robust[1])
+
+    summary = graph.optimize(options)
+    report: dict[str, Any] = {
+        "file": args.file,
+        "dimension": graph.dimension,
+        "nodes": graph.num_nodes,
+        "edges": graph.num_edges,
+        "loop_closures": loop_closures,
+        "init": args.init if loaded.num_vertices > 0 or args.init != "file" else "odometry",
+        "skipped_lines": loaded.skipped_tags,
+        "repaired_information": loaded.repaired_edges,
+        "initial_error": summary.initial_error,
+        "final_error": summary.final_error,
+        "final_cost": summary.final_cost,
+        "iterations": summary.iterations,
+        "solve_seconds": summary.solve_seconds,
+        "load_seconds": load_seconds,
+        "termination": summary.termination,
+        "message": summary.message,
+        "rejected_loop_closures": len(summary.rejected_edges),
+    }
+    if args.out:
+        fmt = "toro" if args.out.endswith(".graph") else "g2o"
+        try:
+            graph.write(args.out, fmt)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        report["out"] = args.out
+
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(
+            f"{args.file}: SE({graph.dimension}) {graph.num_nodes} nodes, {graph.num_edges} "
+            f"edges ({loop_closures} loop closures), read in {load_seconds:.3f} s"
+        )
+        print(
+            f"error {summary.initial_error:.6g} -> {summary.final_error:.6g} in "
+            f"{summary.iterations} iterations, {summary.solve_seconds:.3f} s "
+            f"({summary.termination}: {summary.message})"
+        )
+        if args.reject_outliers:
+            print(f"switched off {len(summary.rejected_edges)} loop closures as outliers")
+        if loaded.skipped_tags:
+            print(f"skipped non-pose-graph lines: {loaded.skipped_tags}")
+    return 1 if summary.termination == "failure" else 0
+

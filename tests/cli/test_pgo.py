@@ -1,0 +1,99 @@
+"""``cslam-hil pgo``: JSON report on every shared graph, --out, --robust, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cslam_hil.cli.main import main
+from cslam_hil.core import read_pose_graph
+
+FILES = [
+    "pose_graphs_2d/CSAIL.g2o",
+    "pose_graphs_2d/CSAIL_P_toro.graph",
+    "pose_graphs_2d/FR079_P_toro.graph",
+    "pose_graphs_2d/FRH_P_toro.graph",
+    "pose_graphs_2d/MIT.g2o",
+    "pose_graphs_2d/ais2klinik.g2o",
+    "pose_graphs_2d/gtsam_example.graph",
+    "pose_graphs_2d/gtsam_pose2example.txt",
+    "pose_graphs_2d/gtsam_w100.graph",
+    "pose_graphs_2d/input_INTEL_g2o.g2o",
+    "pose_graphs_2d/input_M3500_g2o.g2o",
+    "pose_graphs_2d/input_MITb_g2o.g2o",
+    "pose_graphs_2d/intel.g2o",
+    "pose_graphs_2d/manhattan.g2o",
+    "pose_graphs_3d/cubicle.g2o",
+    "pose_graphs_3d/gtsam_pose3example-grid.txt",
+    "pose_graphs_3d/gtsam_pose3example.txt",
+    "pose_graphs_3d/kitti_00.g2o",
+    "pose_graphs_3d/kitti_02.g2o",
+    "pose_graphs_3d/kitti_05.g2o",
+    "pose_graphs_3d/smallGrid3D.g2o",
+    "pose_graphs_3d/tinyGrid3D.g2o",
+    "pose_graphs_3d/torus3D.g2o",
+]
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, dict[str, object]]:
+    code = main(["pgo", *argv, "--json"])
+    out = capsys.readouterr().out
+    return code, json.loads(out) if out.strip() else {}
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_pgo_json_report_on_every_shared_graph(
+    shared_data: Path, capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    path = shared_data / name
+    extra = ["--init", "spanning-tree"] if "INTEL" in name else []
+    if "cubicle" in name:
+        extra = ["--repair-information"]
+    if "torus" in name:  # from its file guess LM crawls (see test_pose_graph.py)
+        extra = ["--max-iterations", "20"]
+    code, report = _run(capsys, str(path), *extra)
+    assert code == 0
+    loaded = read_pose_graph(path, repair_information=True)
+    assert report["nodes"] == loaded.graph.num_nodes
+    assert report["edges"] == loaded.graph.num_edges
+    assert isinstance(report["final_error"], float)
+    assert report["final_error"] < report["initial_error"]
+    assert report["termination"] in ("converged", "max_iterations")
+    assert isinstance(report["iterations"], int) and report["iterations"] >= 1
+    assert isinstance(report["solve_seconds"], float) and report["solve_seconds"] > 0.0
+
+
+def test_pgo_writes_the_optimized_graph(
+    shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "intel_opt.g2o"
+    code, report = _run(capsys, str(shared_data / "pose_graphs_2d/intel.g2o"), "--out", str(out))
+    assert code == 0
+    back = read_pose_graph(out).graph
+    assert back.error() == pytest.approx(report["final_error"], rel=1e-12)
+
+
+def test_pgo_robust_and_outlier_flags(
+    shared_data: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = str(shared_data / "pose_graphs_2d/intel.g2o")
+    code, plain = _run(capsys, path)
+    code_c, cauchy = _run(capsys, path, "--robust", "cauchy:1")
+    code_r, rejected = _run(capsys, path, "--reject-outliers")
+    assert code == code_c == code_r == 0
+    # A robust cost down-weights the largest residuals, so the plain error can only rise.
+    assert cauchy["final_error"] >= plain["final_error"] * (1 - 1e-9)
+    assert cauchy["final_cost"] < cauchy["final_error"]
+    assert isinstance(rejected["rejected_loop_closures"], int)
+
+
+def test_pgo_reports_the_bad_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.g2o"
+    bad.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0\n")
+    assert main(["pgo", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "line 2: VERTEX_SE2 field 4: missing number" in err
+    assert main(["pgo", str(bad), "--robust", "tukey:2"]) == 2
+    assert "--robust" in capsys.readouterr().err
