@@ -18,16 +18,18 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import math  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from pgo_reference import Run, g2o_available, run_g2o, run_gtsam, to_gtsam  # noqa: E402
+from pgo_reference import Run, g2o_available, run_g2o, run_gtsam, to_gtsam
 
-from cslam_hil.core import (  # noqa: E402
+from cslam_hil.core import (
     GraphFormat,
     InitMode,
     PoseGraphOptions,
@@ -65,7 +67,11 @@ GRAPHS = [
     ("pose_graphs_3d/torus3D.g2o", GraphFormat.AUTO, InitMode.SPANNING_TREE),
     ("pose_graphs_2d/ais2klinik.g2o", GraphFormat.AUTO, InitMode.FILE),
 ]
-SLOW = {"pose_graphs_2d/ais2klinik.g2o"}  # GTSAM LM takes minutes here
+SLOW = {  # GTSAM LM takes minutes here: one run each
+    "pose_graphs_2d/ais2klinik.g2o",
+    "pose_graphs_3d/cubicle.g2o",
+    "pose_graphs_3d/torus3D.g2o",
+}
 
 
 def run_ours(path: Path, fmt: GraphFormat, init: InitMode, repeat: int) -> tuple[Run, object]:
@@ -84,10 +90,16 @@ def run_ours(path: Path, fmt: GraphFormat, init: InitMode, repeat: int) -> tuple
     return Run(best, summary.iterations, summary.final_error), graph
 
 
-def best_of(fn, repeat: int) -> Run:  # type: ignore[no-untyped-def]
-    runs = [fn() for _ in range(repeat)]
-    best = min(runs, key=lambda r: r.seconds)
-    return best
+def best_of(fn: Callable[[], Run], repeat: int) -> Run:
+    return min((fn() for _ in range(repeat)), key=lambda r: r.seconds)
+
+
+def _gtsam_run(factors: object, values: object, method: str) -> Run:
+    return run_gtsam(factors, values, method, REL_TOL, MAX_IT)[0]
+
+
+def _g2o_run(graph: object) -> Run:
+    return run_g2o(graph, REL_TOL, MAX_IT)[0]  # type: ignore[arg-type]
 
 
 def fmt_run(r: Run | None) -> str:
@@ -112,8 +124,10 @@ def main() -> int:
         f" {'error':>12s} | {'g2o LM ms':>9s} {'it':>4s} {'error':>12s} | {'/LM':>5s}"
         f" {'/best':>5s} {'dErr':>8s}"
     )
-    print(f"stopping rule: relative decrease < {REL_TOL:g}, <= {MAX_IT} iterations; "
-          f"best of {args.repeat}; OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
+    print(
+        f"stopping rule: relative decrease < {REL_TOL:g}, <= {MAX_IT} iterations; "
+        f"best of {args.repeat}; OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}"
+    )
     if g2o_reason:
         print(f"g2o column empty: {g2o_reason}")
     print(header)
@@ -128,10 +142,12 @@ def main() -> int:
         ours, graph = run_ours(path, fmt, init, args.repeat)
         factors, values = to_gtsam(graph)  # type: ignore[arg-type]
         reps = 1 if name in SLOW else args.repeat
-        lm = best_of(lambda: run_gtsam(factors, values, "lm", REL_TOL, MAX_IT)[0], reps)
-        gn = best_of(lambda: run_gtsam(factors, values, "gn", REL_TOL, MAX_IT)[0], reps)
-        g2o = None if g2o_reason else best_of(lambda: run_g2o(graph, REL_TOL, MAX_IT)[0], reps)  # type: ignore[arg-type]
-        peers = [r for r in (lm, gn, g2o) if r is not None and not r.note and math.isfinite(r.error)]
+        lm = best_of(partial(_gtsam_run, factors, values, "lm"), reps)
+        gn = best_of(partial(_gtsam_run, factors, values, "gn"), reps)
+        g2o = None if g2o_reason else best_of(partial(_g2o_run, graph), reps)
+        peers = [
+            r for r in (lm, gn, g2o) if r is not None and not r.note and math.isfinite(r.error)
+        ]
         fastest = min(r.seconds for r in peers) if peers else math.nan
         ratio_lm = ours.seconds / lm.seconds if not lm.note else math.nan
         ratio_best = ours.seconds / fastest
@@ -148,7 +164,10 @@ def main() -> int:
     print("/LM = ours / GTSAM LM time (target <= 0.5); /best = ours / fastest peer (target <= 1);")
     print("dErr = (ours - GTSAM LM) / GTSAM LM final error.")
     if misses:
-        print("targets missed on: " + ", ".join(f"{n} (/LM {a:.2f}, /best {b:.2f})" for n, a, b in misses))
+        print(
+            "targets missed on: "
+            + ", ".join(f"{n} (/LM {a:.2f}, /best {b:.2f})" for n, a, b in misses)
+        )
     else:
         print("targets met on every graph")
     return 0

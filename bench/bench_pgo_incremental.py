@@ -19,19 +19,20 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
 
-import gtsam  # noqa: E402
-import numpy as np  # noqa: E402
+import gtsam
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from pgo_reference import gtsam_between, gtsam_pose, gtsam_prior  # noqa: E402
+from pgo_reference import gtsam_between, gtsam_pose, gtsam_prior
 
-from cslam_hil.core import (  # noqa: E402
+from cslam_hil.core import (
     IncrementalOptions,
     IncrementalPoseGraph,
     PoseGraphOptions,
@@ -39,8 +40,12 @@ from cslam_hil.core import (  # noqa: E402
 )
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-GRAPHS = ["pose_graphs_2d/intel.g2o", "pose_graphs_2d/input_M3500_g2o.g2o",
-          "pose_graphs_2d/FR079_P_toro.graph", "pose_graphs_3d/kitti_05.g2o"]
+GRAPHS = [
+    "pose_graphs_2d/intel.g2o",
+    "pose_graphs_2d/input_M3500_g2o.g2o",
+    "pose_graphs_2d/FR079_P_toro.graph",
+    "pose_graphs_3d/kitti_05.g2o",
+]
 
 
 def compose2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -59,7 +64,7 @@ def stream(graph) -> list[tuple[int, np.ndarray, list[int]]]:  # type: ignore[no
     for k in order:
         by_node.setdefault(int(later[k]), []).append(int(k))
     out = []
-    for prev, node in zip(ids[:-1], ids[1:], strict=True):
+    for prev, node in itertools.pairwise(ids):
         ks = by_node.get(int(node), [])
         odo = next(
             (e.measurements[k] for k in ks if e.from_ids[k] == prev and e.to_ids[k] == node), None
@@ -95,8 +100,12 @@ def run(name: str) -> dict[str, float]:
         t0 = time.perf_counter()
         inc.add_node(node, guess)
         for k in ks:
-            inc.add_edge(int(edges.from_ids[k]), int(edges.to_ids[k]), edges.measurements[k],
-                         edges.information[k])
+            inc.add_edge(
+                int(edges.from_ids[k]),
+                int(edges.to_ids[k]),
+                edges.measurements[k],
+                edges.information[k],
+            )
         inc.update()
         ours_t.append(time.perf_counter() - t0)
         last = view.poses()[-1]
@@ -123,8 +132,13 @@ def run(name: str) -> dict[str, float]:
         guess = compose2(np.array([p.x(), p.y(), p.theta()]), odo)
         nf = gtsam.NonlinearFactorGraph()
         for k in ks:
-            f = gtsam_between(int(edges.from_ids[k]), int(edges.to_ids[k]), edges.measurements[k],
-                              edges.information[k], False)
+            f = gtsam_between(
+                int(edges.from_ids[k]),
+                int(edges.to_ids[k]),
+                edges.measurements[k],
+                edges.information[k],
+                False,
+            )
             nf.add(f)
             all_factors.add(f)
         nv = gtsam.Values()
@@ -136,11 +150,18 @@ def run(name: str) -> dict[str, float]:
     isam_final = all_factors.error(isam.calculateEstimate())
     return {
         "n": len(arrivals),
-        "ours_p50": pct(ours_t, 50), "ours_p99": pct(ours_t, 99), "ours_max": max(ours_t),
-        "ours_total": sum(ours_t), "finish": finish_s,
-        "isam_p50": pct(isam_t, 50), "isam_p99": pct(isam_t, 99), "isam_max": max(isam_t),
+        "ours_p50": pct(ours_t, 50),
+        "ours_p99": pct(ours_t, 99),
+        "ours_max": max(ours_t),
+        "ours_total": sum(ours_t),
+        "finish": finish_s,
+        "isam_p50": pct(isam_t, 50),
+        "isam_p99": pct(isam_t, 99),
+        "isam_max": max(isam_t),
         "isam_total": sum(isam_t),
-        "optimum": optimum, "ours_online": online_error, "ours_final": ours_final,
+        "optimum": optimum,
+        "ours_online": online_error,
+        "ours_final": ours_final,
         "isam_final": isam_final,
     }
 
@@ -150,14 +171,18 @@ def main() -> int:
     parser.add_argument("--graphs", nargs="*")
     args = parser.parse_args()
     o = IncrementalOptions()
-    print(f"ours: window {o.window_nodes} nodes x {o.local_max_iterations} LM iterations, global "
-          f"solve every {o.global_every} insertions (<= {o.global_max_iterations} iterations, "
-          f"<= {o.global_max_seconds} s); iSAM2: default ISAM2Params; OMP_NUM_THREADS="
-          f"{os.environ['OMP_NUM_THREADS']}")
-    print(f"{'graph':24s} {'ins':>5s} | {'ours p50':>8s} {'p99':>7s} {'max':>7s} {'total':>7s} "
-          f"{'finish':>7s} | {'iSAM2 p50':>9s} {'p99':>7s} {'max':>7s} {'total':>7s} | "
-          f"{'p99 ratio':>9s} | {'batch opt':>10s} {'ours end':>10s} {'ours fin':>10s} "
-          f"{'iSAM2 fin':>10s} {'ours dE':>8s} {'iSAM2 dE':>8s}")
+    print(
+        f"ours: window {o.window_nodes} nodes x {o.local_max_iterations} LM iterations, global "
+        f"solve every {o.global_every} insertions (<= {o.global_max_iterations} iterations, "
+        f"<= {o.global_max_seconds} s); iSAM2: default ISAM2Params; OMP_NUM_THREADS="
+        f"{os.environ['OMP_NUM_THREADS']}"
+    )
+    print(
+        f"{'graph':24s} {'ins':>5s} | {'ours p50':>8s} {'p99':>7s} {'max':>7s} {'total':>7s} "
+        f"{'finish':>7s} | {'iSAM2 p50':>9s} {'p99':>7s} {'max':>7s} {'total':>7s} | "
+        f"{'p99 ratio':>9s} | {'batch opt':>10s} {'ours end':>10s} {'ours fin':>10s} "
+        f"{'iSAM2 fin':>10s} {'ours dE':>8s} {'iSAM2 dE':>8s}"
+    )
     misses = []
     for name in GRAPHS:
         if args.graphs and not any(s in name for s in args.graphs):
@@ -167,17 +192,22 @@ def main() -> int:
         d_ours = (r["ours_final"] - r["optimum"]) / r["optimum"]
         d_isam = (r["isam_final"] - r["optimum"]) / r["optimum"]
         ms = 1e3
-        print(f"{name.split('/')[-1]:24s} {int(r['n']):5d} | {r['ours_p50'] * ms:8.2f} "
-              f"{r['ours_p99'] * ms:7.2f} {r['ours_max'] * ms:7.1f} {r['ours_total']:7.2f} "
-              f"{r['finish']:7.2f} | {r['isam_p50'] * ms:9.2f} {r['isam_p99'] * ms:7.2f} "
-              f"{r['isam_max'] * ms:7.1f} {r['isam_total']:7.2f} | {ratio:9.2f} | "
-              f"{r['optimum']:10.5g} {r['ours_online']:10.5g} {r['ours_final']:10.5g} "
-              f"{r['isam_final']:10.5g} {d_ours:8.1e} {d_isam:8.1e}", flush=True)
+        print(
+            f"{name.split('/')[-1]:24s} {int(r['n']):5d} | {r['ours_p50'] * ms:8.2f} "
+            f"{r['ours_p99'] * ms:7.2f} {r['ours_max'] * ms:7.1f} {r['ours_total']:7.2f} "
+            f"{r['finish']:7.2f} | {r['isam_p50'] * ms:9.2f} {r['isam_p99'] * ms:7.2f} "
+            f"{r['isam_max'] * ms:7.1f} {r['isam_total']:7.2f} | {ratio:9.2f} | "
+            f"{r['optimum']:10.5g} {r['ours_online']:10.5g} {r['ours_final']:10.5g} "
+            f"{r['isam_final']:10.5g} {d_ours:8.1e} {d_isam:8.1e}",
+            flush=True,
+        )
         if ratio > 1.0 or d_ours > 1e-3:
             misses.append(name)
     print()
-    print("times in ms except total/finish (s); 'ours end' = error of the online estimate after "
-          "the last insertion, before finish(); dE = (final - batch optimum) / batch optimum")
+    print(
+        "times in ms except total/finish (s); 'ours end' = error of the online estimate after "
+        "the last insertion, before finish(); dE = (final - batch optimum) / batch optimum"
+    )
     print("targets missed on: " + ", ".join(misses) if misses else "targets met on every graph")
     return 0
 

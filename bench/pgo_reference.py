@@ -34,7 +34,9 @@ def gtsam_between(a: int, b: int, z: np.ndarray, info: np.ndarray, three_d: bool
     if three_d:
         model = gtsam.noiseModel.Gaussian.Information(info[np.ix_(_PERM, _PERM)])
         return gtsam.BetweenFactorPose3(a, b, gtsam_pose(z), model)
-    return gtsam.BetweenFactorPose2(a, b, gtsam_pose(z), gtsam.noiseModel.Gaussian.Information(info))
+    return gtsam.BetweenFactorPose2(
+        a, b, gtsam_pose(z), gtsam.noiseModel.Gaussian.Information(info)
+    )
 
 
 def gtsam_prior(node_id: int, row: np.ndarray) -> Any:
@@ -42,7 +44,9 @@ def gtsam_prior(node_id: int, row: np.ndarray) -> Any:
         return gtsam.PriorFactorPose3(
             node_id, gtsam_pose(row), gtsam.noiseModel.Isotropic.Sigma(6, 1e-6)
         )
-    return gtsam.PriorFactorPose2(node_id, gtsam_pose(row), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6))
+    return gtsam.PriorFactorPose2(
+        node_id, gtsam_pose(row), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)
+    )
 
 
 def to_gtsam(graph: PoseGraph) -> tuple[Any, Any]:
@@ -78,11 +82,10 @@ def values_to_rows(values: Any, ids: np.ndarray, three_d: bool) -> np.ndarray:
     return np.asarray(rows)
 
 
-def run_gtsam(factors: Any, values: Any, method: str, rel_tol: float, max_it: int) -> tuple[Run, Any]:
-    if method == "lm":
-        params = gtsam.LevenbergMarquardtParams()
-    else:
-        params = gtsam.GaussNewtonParams()
+def run_gtsam(
+    factors: Any, values: Any, method: str, rel_tol: float, max_it: int
+) -> tuple[Run, Any]:
+    params = gtsam.LevenbergMarquardtParams() if method == "lm" else gtsam.GaussNewtonParams()
     params.setRelativeErrorTol(rel_tol)
     params.setAbsoluteErrorTol(0.0)
     params.setMaxIterations(max_it)
@@ -94,9 +97,46 @@ def run_gtsam(factors: Any, values: Any, method: str, rel_tol: float, max_it: in
             opt = gtsam.GaussNewtonOptimizer(factors, values, params)
         result = opt.optimize()
     except RuntimeError as exc:  # indeterminant system
-        return Run(time.perf_counter() - t0, 0, float("nan"), f"failed: {str(exc).split(chr(10))[1][:40]}"), None
+        return Run(
+            time.perf_counter() - t0, 0, float("nan"), f"failed: {str(exc).split(chr(10))[1][:40]}"
+        ), None
     seconds = time.perf_counter() - t0
     return Run(seconds, int(opt.iterations()), float(factors.error(result))), result
+
+
+def _rotation(q_xyzw: np.ndarray) -> np.ndarray:
+    x, y, z, w = q_xyzw / np.linalg.norm(q_xyzw)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i] = s / 4
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+    return np.asarray(q)
+
+
+def _iso(g2o: Any, row: np.ndarray) -> Any:
+    m = np.eye(4)
+    m[:3, :3] = _rotation(row[3:7])
+    m[:3, 3] = row[:3]
+    return g2o.Isometry3d(m)
 
 
 def g2o_available() -> str:
@@ -127,14 +167,15 @@ def run_g2o(graph: PoseGraph, rel_tol: float, max_it: int) -> tuple[Run, np.ndar
     for k, (node_id, row) in enumerate(zip(ids, poses, strict=True)):
         if three_d:
             v = g2o.VertexSE3()
-            v.set_estimate(
-                g2o.Isometry3d(g2o.Quaternion(row[6], row[3], row[4], row[5]), row[:3])
-            )
+            v.set_estimate(_iso(g2o, row))
         else:
             v = g2o.VertexSE2()
             v.set_estimate(g2o.SE2(row[0], row[1], row[2]))
         v.set_id(int(node_id))
-        v.set_fixed(graph.is_fixed(int(node_id)) or (k == 0 and not any(graph.is_fixed(int(i)) for i in ids[:1])))
+        v.set_fixed(
+            graph.is_fixed(int(node_id))
+            or (k == 0 and not any(graph.is_fixed(int(i)) for i in ids[:1]))
+        )
         opt.add_vertex(v)
     edges = graph.edges()
     for a, b, z, info in zip(
@@ -142,7 +183,7 @@ def run_g2o(graph: PoseGraph, rel_tol: float, max_it: int) -> tuple[Run, np.ndar
     ):
         if three_d:
             e = g2o.EdgeSE3()
-            e.set_measurement(g2o.Isometry3d(g2o.Quaternion(z[6], z[3], z[4], z[5]), z[:3]))
+            e.set_measurement(_iso(g2o, z))
         else:
             e = g2o.EdgeSE2()
             e.set_measurement(g2o.SE2(z[0], z[1], z[2]))
@@ -162,10 +203,8 @@ def run_g2o(graph: PoseGraph, rel_tol: float, max_it: int) -> tuple[Run, np.ndar
     for node_id in ids:
         est = opt.vertex(int(node_id)).estimate()
         if three_d:
-            q = est.rotation()
-            qq = g2o.Quaternion(q)
-            t = est.translation()
-            rows.append([t[0], t[1], t[2], qq.x(), qq.y(), qq.z(), qq.w()])
+            m = np.asarray(est.matrix())
+            rows.append([*m[:3, 3], *_quaternion(m[:3, :3])])
         else:
             v = est.to_vector()
             rows.append([v[0], v[1], v[2]])

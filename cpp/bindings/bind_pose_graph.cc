@@ -30,9 +30,7 @@ struct Rows<Se2Group> {
   static Pose2 ToPose(const Eigen::Ref<const RowsX>& m, Eigen::Index i) {
     return Pose2(m(i, 0), m(i, 1), m(i, 2));
   }
-  static void FromPose(const Pose2& p, RowsX* m, Eigen::Index i) {
-    m->row(i) = p.transpose();
-  }
+  static void FromPose(const Pose2& p, RowsX* m, Eigen::Index i) { m->row(i) = p.transpose(); }
 };
 template <>
 struct Rows<Se3Group> {
@@ -74,17 +72,19 @@ void BindGraph(py::module_& m, const char* name) {
       .def(py::init<>())
       .def(
           "add_nodes",
-          [](Graph& g, const Eigen::Ref<const IdVector>& ids, const Eigen::Ref<const RowsX>& poses) {
+          [](Graph& g, const Eigen::Ref<const IdVector>& ids,
+             const Eigen::Ref<const RowsX>& poses) {
             RequireCols(poses, Rows<G>::kCols, "poses");
             if (poses.rows() != ids.size()) throw std::invalid_argument("ids and poses differ");
-            for (Eigen::Index i = 0; i < ids.size(); ++i) g.AddNode(ids(i), Rows<G>::ToPose(poses, i));
+            for (Eigen::Index i = 0; i < ids.size(); ++i)
+              g.AddNode(ids(i), Rows<G>::ToPose(poses, i));
           },
           py::arg("ids"), py::arg("poses"))
       .def(
           "add_edges",
           [](Graph& g, const Eigen::Ref<const IdVector>& from, const Eigen::Ref<const IdVector>& to,
-             const Eigen::Ref<const RowsX>& measurements, const Eigen::Ref<const RowsX>& information,
-             int kernel, double width, int kind) {
+             const Eigen::Ref<const RowsX>& measurements,
+             const Eigen::Ref<const RowsX>& information, int kernel, double width, int kind) {
             RequireCols(measurements, Rows<G>::kCols, "measurements");
             RequireCols(information, G::kDof * G::kDof, "information (flattened D x D rows)");
             const Eigen::Index n = from.size();
@@ -174,7 +174,8 @@ void BindGraph(py::module_& m, const char* name) {
             RowsX out(static_cast<Eigen::Index>(cov.size()), G::kDof * G::kDof);
             for (std::size_t k = 0; k < cov.size(); ++k) {
               for (int r = 0; r < G::kDof; ++r) {
-                for (int c = 0; c < G::kDof; ++c) out(static_cast<Eigen::Index>(k), r * G::kDof + c) = cov[k](r, c);
+                for (int c = 0; c < G::kDof; ++c)
+                  out(static_cast<Eigen::Index>(k), r * G::kDof + c) = cov[k](r, c);
               }
             }
             return out;
@@ -232,11 +233,11 @@ void BindPoseGraph(py::module_& m) {
       .def_readwrite("function_tolerance", &PoseGraphOptions::function_tolerance)
       .def_readwrite("gradient_tolerance", &PoseGraphOptions::gradient_tolerance)
       .def_readwrite("parameter_tolerance", &PoseGraphOptions::parameter_tolerance)
-      .def_readwrite("initial_trust_region_radius",
-                     &PoseGraphOptions::initial_trust_region_radius)
+      .def_readwrite("initial_trust_region_radius", &PoseGraphOptions::initial_trust_region_radius)
       .def_readwrite("max_solve_seconds", &PoseGraphOptions::max_solve_seconds)
       .def_property(
-          "linear_solver", [](const PoseGraphOptions& o) { return static_cast<int>(o.linear_solver); },
+          "linear_solver",
+          [](const PoseGraphOptions& o) { return static_cast<int>(o.linear_solver); },
           [](PoseGraphOptions& o, int v) {
             if (v < 0 || v > 2) throw std::invalid_argument("linear_solver must be 0, 1 or 2");
             o.linear_solver = static_cast<LinearSolver>(v);
@@ -259,8 +260,8 @@ void BindPoseGraph(py::module_& m) {
       .def_readonly("iterations", &PoseGraphSummary::iterations)
       .def_readonly("successful_iterations", &PoseGraphSummary::successful_iterations)
       .def_readonly("stages", &PoseGraphSummary::stages)
-      .def_property_readonly("termination",
-                             [](const PoseGraphSummary& s) { return TerminationName(s.termination); })
+      .def_property_readonly(
+          "termination", [](const PoseGraphSummary& s) { return TerminationName(s.termination); })
       .def_readonly("message", &PoseGraphSummary::message)
       .def_readonly("solve_seconds", &PoseGraphSummary::solve_seconds)
       .def_readonly("rejected_edges", &PoseGraphSummary::rejected_edges);
@@ -290,7 +291,8 @@ void BindPoseGraph(py::module_& m) {
       .def_readonly("lines", &GraphFile::lines)
       .def_property_readonly("num_vertices",
                              [](const GraphFile& f) {
-                               return f.dimension == 2 ? f.se2.vertices.size() : f.se3.vertices.size();
+                               return f.dimension == 2 ? f.se2.vertices.size()
+                                                       : f.se3.vertices.size();
                              })
       .def_property_readonly("num_edges", [](const GraphFile& f) {
         return f.dimension == 2 ? f.se2.edges.size() : f.se3.edges.size();

@@ -197,7 +197,8 @@ class RightPerturbationManifold final : public ceres::Manifold {
   int AmbientSize() const override { return kParams; }
   int TangentSize() const override { return kDof; }
   bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
-    const Eigen::Matrix<double, kDof, 1> d = Eigen::Map<const Eigen::Matrix<double, kDof, 1>>(delta);
+    const Eigen::Matrix<double, kDof, 1> d =
+        Eigen::Map<const Eigen::Matrix<double, kDof, 1>>(delta);
     Ops::Set(Ops::Normalized(Compose(Ops::Get(x), Exp(d))), x_plus_delta);
     return true;
   }
@@ -291,7 +292,8 @@ void OutlierOptions::validate() const {
 }
 
 void PoseGraphOptions::validate() const {
-  if (max_iterations < 1) throw std::invalid_argument("PoseGraphOptions.max_iterations must be >= 1");
+  if (max_iterations < 1)
+    throw std::invalid_argument("PoseGraphOptions.max_iterations must be >= 1");
   if (!(function_tolerance >= 0.0)) {
     throw std::invalid_argument("PoseGraphOptions.function_tolerance must be >= 0");
   }
@@ -326,7 +328,8 @@ template <class G>
 void PoseGraph<G>::AddNode(std::int64_t id, const Pose& pose) {
   using Ops = typename OpsOf<G>::Type;
   if (index_.count(id) != 0) throw std::invalid_argument("node id exists: " + std::to_string(id));
-  if (!Ops::Finite(pose)) throw std::invalid_argument("node pose not finite: " + std::to_string(id));
+  if (!Ops::Finite(pose))
+    throw std::invalid_argument("node pose not finite: " + std::to_string(id));
   index_.emplace(id, ids_.size());
   ids_.push_back(id);
   params_.resize(params_.size() + kParams);
@@ -343,7 +346,8 @@ template <class G>
 void PoseGraph<G>::SetPose(std::int64_t id, const Pose& pose) {
   using Ops = typename OpsOf<G>::Type;
   const std::size_t i = IndexOf(id);
-  if (!Ops::Finite(pose)) throw std::invalid_argument("node pose not finite: " + std::to_string(id));
+  if (!Ops::Finite(pose))
+    throw std::invalid_argument("node pose not finite: " + std::to_string(id));
   Ops::Set(Ops::Normalized(pose), params_.data() + i * kParams);
 }
 
@@ -358,9 +362,9 @@ bool PoseGraph<G>::IsFixed(std::int64_t id) const {
 }
 
 template <class G>
-std::size_t PoseGraph<G>::AddEdge(std::int64_t from_id, std::int64_t to_id,
-                                  const Pose& measurement, const Information& information,
-                                  const RobustLoss& loss, EdgeKind kind) {
+std::size_t PoseGraph<G>::AddEdge(std::int64_t from_id, std::int64_t to_id, const Pose& measurement,
+                                  const Information& information, const RobustLoss& loss,
+                                  EdgeKind kind) {
   using Ops = typename OpsOf<G>::Type;
   IndexOf(from_id);
   IndexOf(to_id);
@@ -412,8 +416,7 @@ typename PoseGraph<G>::Tangent PoseGraph<G>::Residual(std::size_t edge_index) co
   if (edge_index >= edges_.size()) throw std::invalid_argument("edge index out of range");
   const Edge& e = edges_[edge_index];
   return Ops::Residual(e.measurement, Ops::Get(params_.data() + index_.at(e.from_id) * kParams),
-                       Ops::Get(params_.data() + index_.at(e.to_id) * kParams), nullptr,
-                       nullptr);
+                       Ops::Get(params_.data() + index_.at(e.to_id) * kParams), nullptr, nullptr);
 }
 
 template <class G>
@@ -614,8 +617,8 @@ PoseGraphSummary PoseGraph<G>::OptimizeSubset(const std::vector<std::int64_t>& v
     // Stage 1: DCS on every loop closure. Stage 2: switch off the loop closures still
     // inconsistent with the robust solution; re-solve the rest with their own kernels.
     PoseGraphSummary robust = Solve(subset, options, true, options.outliers.dcs_phi, &used);
-    const double threshold = options.outliers.reject_chi2 > 0.0 ? options.outliers.reject_chi2
-                                                                : DefaultRejectChi2(kDof);
+    const double threshold =
+        options.outliers.reject_chi2 > 0.0 ? options.outliers.reject_chi2 : DefaultRejectChi2(kDof);
     const Eigen::VectorXd chi2 = EdgeChi2();
     std::vector<std::size_t> rejected;
     for (std::size_t k = 0; k < edges_.size(); ++k) {

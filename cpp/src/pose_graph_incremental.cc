@@ -37,8 +37,8 @@ void IncrementalPoseGraph<G>::AddNode(std::int64_t id, const Pose& pose) {
 template <class G>
 std::size_t IncrementalPoseGraph<G>::AddEdge(std::int64_t from_id, std::int64_t to_id,
                                              const Pose& measurement,
-                                             const Information& information,
-                                             const RobustLoss& loss, EdgeKind kind) {
+                                             const Information& information, const RobustLoss& loss,
+                                             EdgeKind kind) {
   const std::size_t k = graph_.AddEdge(from_id, to_id, measurement, information, loss, kind);
   return k;
 }

@@ -19,10 +19,17 @@ namespace {
 
 // Tags that belong to landmark SLAM or bookkeeping, not to a pose graph: skipped, counted.
 const std::set<std::string_view>& SkippableTags() {
-  static const std::set<std::string_view> tags = {
-      "BR",          "EQUIV",         "VERTEX_XY",          "EDGE_SE2_XY",
-      "LANDMARK",    "POINT2",        "EDGE_BEARING_SE2_XY", "VERTEX_TRACKXYZ",
-      "EDGE_SE3_TRACKXYZ", "PARAMS_SE3OFFSET", "ODOMETRY_OFFSET"};
+  static const std::set<std::string_view> tags = {"BR",
+                                                  "EQUIV",
+                                                  "VERTEX_XY",
+                                                  "EDGE_SE2_XY",
+                                                  "LANDMARK",
+                                                  "POINT2",
+                                                  "EDGE_BEARING_SE2_XY",
+                                                  "VERTEX_TRACKXYZ",
+                                                  "EDGE_SE3_TRACKXYZ",
+                                                  "PARAMS_SE3OFFSET",
+                                                  "ODOMETRY_OFFSET"};
   return tags;
 }
 
@@ -79,8 +86,8 @@ class LineReader {
   }
 
   [[noreturn]] void Fail(std::string_view tag, int field, const std::string& what) const {
-    throw GraphParseError(number_, std::string(tag) + " field " + std::to_string(field) + ": " +
-                                       what);
+    throw GraphParseError(number_,
+                          std::string(tag) + " field " + std::to_string(field) + ": " + what);
   }
 
   std::size_t number() const { return number_; }
@@ -97,7 +104,8 @@ Eigen::Quaterniond ReadQuaternion(LineReader& r, std::string_view tag, int field
   const double qw = r.Number(tag, field + 3);
   Eigen::Quaterniond q(qw, qx, qy, qz);
   const double n = q.norm();
-  if (!(n > 1e-9)) throw GraphParseError(r.number(), std::string(tag) + ": quaternion has zero norm");
+  if (!(n > 1e-9))
+    throw GraphParseError(r.number(), std::string(tag) + ": quaternion has zero norm");
   // Leave unit quaternions bit-exact (a written file reads back identically).
   if (std::abs(n - 1.0) > 1e-15) q.coeffs() /= n;
   return q;
@@ -149,10 +157,9 @@ GraphFile ParseGraph(std::string_view text, GraphFormat format) {
       dimension = d;
       dimension_line = line_no;
     } else if (dimension != d) {
-      throw GraphParseError(line_no, std::string(tag) + " is " + std::to_string(d) +
-                                         "D but line " + std::to_string(dimension_line) +
-                                         " made this a " + std::to_string(dimension) +
-                                         "D graph");
+      throw GraphParseError(line_no, std::string(tag) + " is " + std::to_string(d) + "D but line " +
+                                         std::to_string(dimension_line) + " made this a " +
+                                         std::to_string(dimension) + "D graph");
     }
   };
 

@@ -260,8 +260,10 @@ TEST(PoseGraphIo, Se3QuaternionsNormalizedAndRoundTripExact) {
   for (int r = 0; r < 6; ++r) {
     for (int c = r; c < 6; ++c) line += r == c ? " 5" : " 0.1";
   }
-  const GraphFile f = ParseGraph("VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 2 3 0 0 "
-                                 "0.6 0.8\n" + line + "\n");
+  const GraphFile f = ParseGraph(
+      "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 2 3 0 0 "
+      "0.6 0.8\n" +
+      line + "\n");
   EXPECT_EQ(f.dimension, 3);
   EXPECT_DOUBLE_EQ(f.se3.edges[0].measurement.rotation.w(), 1.0);
   PoseGraph3 g = BuildPoseGraph3(f);

@@ -61,8 +61,10 @@ def test_pgo_json_report_on_every_shared_graph(
     assert isinstance(report["final_error"], float)
     assert report["final_error"] < report["initial_error"]
     assert report["termination"] in ("converged", "max_iterations")
-    assert isinstance(report["iterations"], int) and report["iterations"] >= 1
-    assert isinstance(report["solve_seconds"], float) and report["solve_seconds"] > 0.0
+    assert isinstance(report["iterations"], int)
+    assert report["iterations"] >= 1
+    assert isinstance(report["solve_seconds"], float)
+    assert report["solve_seconds"] > 0.0
 
 
 def test_pgo_writes_the_optimized_graph(

@@ -109,9 +109,11 @@ def test_torus3d_spanning_tree_start_beats_the_file_start_plateau(shared_data: P
     summary = graph.graph.optimize(PoseGraphOptions(max_iterations=100))
     assert summary.final_error < 29_950.0
     # The same start with GTSAM reaches the same optimum.
-    factors, values = to_gtsam(read_pose_graph(
-        shared_data / "pose_graphs_3d/torus3D.g2o", init=InitMode.SPANNING_TREE
-    ).graph)
+    factors, values = to_gtsam(
+        read_pose_graph(
+            shared_data / "pose_graphs_3d/torus3D.g2o", init=InitMode.SPANNING_TREE
+        ).graph
+    )
     result, _ = gtsam_lm(factors, values, relative_tol=1e-6)
     assert summary.final_error == pytest.approx(factors.error(result), rel=1e-5)
 
@@ -184,15 +186,17 @@ def test_toro_information_order_differs_from_g2o(shared_data: Path) -> None:
     np.testing.assert_array_equal(g2o.from_ids, toro.from_ids)
     a, b = g2o.information, toro.information
     np.testing.assert_allclose(b[:, 2, 2], a[:, 2, 2], rtol=1e-6)
-    np.testing.assert_allclose(np.trace(b[:, :2, :2], axis1=1, axis2=2),
-                               np.trace(a[:, :2, :2], axis1=1, axis2=2), rtol=1e-6)
-    np.testing.assert_allclose(np.linalg.det(b[:, :2, :2]), np.linalg.det(a[:, :2, :2]),
-                               rtol=1e-4)
+    np.testing.assert_allclose(
+        np.trace(b[:, :2, :2], axis1=1, axis2=2),
+        np.trace(a[:, :2, :2], axis1=1, axis2=2),
+        rtol=1e-6,
+    )
+    np.testing.assert_allclose(np.linalg.det(b[:, :2, :2]), np.linalg.det(a[:, :2, :2]), rtol=1e-4)
 
 
 def test_indefinite_information_is_an_error_unless_repaired(shared_data: Path) -> None:
     path = shared_data / "pose_graphs_3d/cubicle.g2o"
-    with pytest.raises(GraphParseError, match="^line 5753: .*not positive definite"):
+    with pytest.raises(GraphParseError, match=r"^line 5753: .*not positive definite"):
         read_pose_graph(path)
     loaded = read_pose_graph(path, repair_information=True)
     assert loaded.repaired_edges > 0
@@ -275,7 +279,9 @@ def test_incremental_mode_reaches_the_batch_optimum(shared_data: Path) -> None:
         inc.add_node(node, guess)
         for e in order[k:j]:
             inc.add_edge(
-                int(edges.from_ids[e]), int(edges.to_ids[e]), edges.measurements[e],
+                int(edges.from_ids[e]),
+                int(edges.to_ids[e]),
+                edges.measurements[e],
                 edges.information[e],
             )
         k = j

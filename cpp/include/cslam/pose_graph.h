@@ -57,10 +57,10 @@ enum class SparseLibrary {
 };
 
 struct OutlierOptions {
-  bool enabled = false;     // run the explicit outlier mechanism on loop closures
-  double dcs_phi = 1.0;     // DCS Phi for the first, robust solve (chi^2 units)
-  double reject_chi2 = 0.0; // loop closures with r^T Omega r above this after the robust solve
-                            // are switched off; 0 picks the chi^2 0.9999 quantile of the dof
+  bool enabled = false;      // run the explicit outlier mechanism on loop closures
+  double dcs_phi = 1.0;      // DCS Phi for the first, robust solve (chi^2 units)
+  double reject_chi2 = 0.0;  // loop closures with r^T Omega r above this after the robust solve
+                             // are switched off; 0 picks the chi^2 0.9999 quantile of the dof
   void validate() const;
 };
 
@@ -73,9 +73,9 @@ struct PoseGraphOptions {
   double max_solve_seconds = 1e6;            // wall-clock bound of one solve
   LinearSolver linear_solver = LinearSolver::kSparseNormalCholesky;  // see LinearSolver
   SparseLibrary sparse_library = SparseLibrary::kSuiteSparse;        // for sparse solvers
-  int num_threads = 1;  // Jacobian evaluation and CHOLMOD OpenMP threads
-  OutlierOptions outliers;                                           // see OutlierOptions
-  void validate() const;  // throws std::invalid_argument naming the bad field
+  int num_threads = 1;      // Jacobian evaluation and CHOLMOD OpenMP threads
+  OutlierOptions outliers;  // see OutlierOptions
+  void validate() const;    // throws std::invalid_argument naming the bad field
 };
 
 enum class Termination {
@@ -94,10 +94,10 @@ struct PoseGraphSummary {
   double final_cost = 0.0;     // ... and after
   int iterations = 0;          // LM iterations (accepted and rejected steps), all stages
   int successful_iterations = 0;
-  int stages = 1;              // solves run: 2 when the outlier mechanism re-solves
+  int stages = 1;  // solves run: 2 when the outlier mechanism re-solves
   Termination termination = Termination::kConverged;
-  std::string message;         // the solver's reason for stopping
-  double solve_seconds = 0.0;  // wall time of Optimize, problem construction included
+  std::string message;                      // the solver's reason for stopping
+  double solve_seconds = 0.0;               // wall time of Optimize, problem construction included
   std::vector<std::size_t> rejected_edges;  // edges the outlier mechanism switched off
 };
 

@@ -28,9 +28,9 @@ struct IncrementalOptions {
 };
 
 struct UpdateResult {
-  bool global = false;             // this update ran the periodic global solve
-  std::size_t optimized_nodes = 0; // nodes free in this update's solve
-  PoseGraphSummary summary;        // that solve's summary
+  bool global = false;              // this update ran the periodic global solve
+  std::size_t optimized_nodes = 0;  // nodes free in this update's solve
+  PoseGraphSummary summary;         // that solve's summary
 };
 
 template <class Group>

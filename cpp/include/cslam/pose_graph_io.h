@@ -65,9 +65,9 @@ struct GraphFile {
   int dimension = 2;  // 2: se2 holds the graph; 3: se3 does
   GraphRecords<Se2Group> se2;
   GraphRecords<Se3Group> se3;
-  std::vector<std::int64_t> fixed_ids;                // from FIX lines
-  std::map<std::string, std::size_t> skipped_tags;    // tag -> number of lines skipped
-  std::size_t lines = 0;                              // lines read
+  std::vector<std::int64_t> fixed_ids;              // from FIX lines
+  std::map<std::string, std::size_t> skipped_tags;  // tag -> number of lines skipped
+  std::size_t lines = 0;                            // lines read
 };
 
 // Parses a whole file's text. Throws GraphParseError naming the first malformed line.
@@ -89,11 +89,9 @@ enum class InitMode {
 // published files have indefinite ones, e.g. cubicle.g2o) by the nearest one with
 // eigenvalues clamped to 1e-9 of the largest, counting them in *repaired_edges.
 PoseGraph2 BuildPoseGraph2(const GraphFile& file, InitMode init = InitMode::kFile,
-                           bool repair_information = false,
-                           std::size_t* repaired_edges = nullptr);
+                           bool repair_information = false, std::size_t* repaired_edges = nullptr);
 PoseGraph3 BuildPoseGraph3(const GraphFile& file, InitMode init = InitMode::kFile,
-                           bool repair_information = false,
-                           std::size_t* repaired_edges = nullptr);
+                           bool repair_information = false, std::size_t* repaired_edges = nullptr);
 
 // Text of the graph (current poses, active edges unless include_inactive) with 17
 // significant digits, so reading it back gives the same doubles.

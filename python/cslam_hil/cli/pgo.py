@@ -162,4 +162,3 @@ def run(args: argparse.Namespace) -> int:
         if loaded.skipped_tags:
             print(f"skipped non-pose-graph lines: {loaded.skipped_tags}")
     return 1 if summary.termination == "failure" else 0
-
