@@ -129,6 +129,10 @@ Matrix3 GtsamCovarianceToInformation(const double v[6], std::size_t line) {
 
 enum class Dialect { kNone, kG2o, kToro };
 
+// Eigen vectors are not zeroed by their default constructor: identities spelled out.
+Pose2 IdentityOf(const Pose2*) { return Pose2::Zero(); }
+Pose3 IdentityOf(const Pose3*) { return Pose3(); }
+
 }  // namespace
 
 GraphParseError::GraphParseError(std::size_t line, const std::string& message)
@@ -355,7 +359,8 @@ PoseGraph<G> Build(const GraphRecords<G>& records, const std::vector<std::int64_
       known[to] = 1;
     };
     const auto first = vertex_of.find(ids[0]);
-    poses[0] = first != vertex_of.end() ? records.vertices[first->second].pose : Pose();
+    poses[0] = first != vertex_of.end() ? records.vertices[first->second].pose
+                                        : IdentityOf(static_cast<const Pose*>(nullptr));
     known[0] = 1;
     std::deque<std::size_t> queue;
     if (init == InitMode::kOdometry) {

@@ -65,12 +65,12 @@ struct OutlierOptions {
 };
 
 struct PoseGraphOptions {
-  int max_iterations = 100;                  // LM iterations per solve (>= 1)
-  double function_tolerance = 1e-6;          // stop when the relative cost decrease is below
-  double gradient_tolerance = 1e-10;         // stop when max |gradient| (tangent space) is below
-  double parameter_tolerance = 1e-10;        // stop when |step| / |x| is below
-  double initial_trust_region_radius = 1e8;  // 1 / initial LM damping (large: start near GN)
-  double max_solve_seconds = 1e6;            // wall-clock bound of one solve
+  int max_iterations = 100;                   // LM iterations per solve (>= 1)
+  double function_tolerance = 1e-6;           // stop when the relative cost decrease is below
+  double gradient_tolerance = 1e-10;          // stop when max |gradient| (tangent space) is below
+  double parameter_tolerance = 1e-10;         // stop when |step| / |x| is below
+  double initial_trust_region_radius = 1e12;  // 1 / initial LM damping (large: start near GN)
+  double max_solve_seconds = 1e6;             // wall-clock bound of one solve
   LinearSolver linear_solver = LinearSolver::kSparseNormalCholesky;  // see LinearSolver
   SparseLibrary sparse_library = SparseLibrary::kSuiteSparse;        // for sparse solvers
   int num_threads = 1;      // Jacobian evaluation and CHOLMOD OpenMP threads

@@ -119,7 +119,7 @@ class PoseGraphOptions:
     function_tolerance: float = 1e-6  # stop when the relative cost decrease is below this
     gradient_tolerance: float = 1e-10  # stop when max |gradient| is below this
     parameter_tolerance: float = 1e-10  # stop when |step| / |x| is below this
-    initial_trust_region_radius: float = 1e8  # 1 / initial LM damping
+    initial_trust_region_radius: float = 1e12  # 1 / initial LM damping (start near GN)
     max_solve_seconds: float = 1e6  # wall-clock bound of one solve
     linear_solver: LinearSolver = LinearSolver.SPARSE_NORMAL_CHOLESKY
     sparse_library: SparseLibrary = SparseLibrary.SUITE_SPARSE
