@@ -145,10 +145,17 @@ def main() -> int:
         lm = best_of(partial(_gtsam_run, factors, values, "lm"), reps)
         gn = best_of(partial(_gtsam_run, factors, values, "gn"), reps)
         g2o = None if g2o_reason else best_of(partial(_g2o_run, graph), reps)
+        # A peer counts for "fastest" only at equal final error (within 0.1 % of ours, or
+        # lower): a solver that stops early at a worse point is not faster at the job.
         peers = [
-            r for r in (lm, gn, g2o) if r is not None and not r.note and math.isfinite(r.error)
+            r
+            for r in (lm, gn, g2o)
+            if r is not None
+            and not r.note
+            and math.isfinite(r.error)
+            and r.error <= ours.error * (1 + 1e-3) + 1e-9
         ]
-        fastest = min(r.seconds for r in peers) if peers else math.nan
+        fastest = min(r.seconds for r in peers) if peers else math.inf
         ratio_lm = ours.seconds / lm.seconds if not lm.note else math.nan
         ratio_best = ours.seconds / fastest
         d_err = (ours.error - lm.error) / lm.error if not lm.note and lm.error > 0 else math.nan
@@ -161,7 +168,10 @@ def main() -> int:
         if not (ratio_lm <= 0.5) or not (ratio_best <= 1.0):
             misses.append((name, ratio_lm, ratio_best))
     print()
-    print("/LM = ours / GTSAM LM time (target <= 0.5); /best = ours / fastest peer (target <= 1);")
+    print(
+        "/LM = ours / GTSAM LM time (target <= 0.5); /best = ours / fastest peer that reached"
+        " ours' final error within 0.1 % (target <= 1; 0.00 when none did);"
+    )
     print("dErr = (ours - GTSAM LM) / GTSAM LM final error.")
     if misses:
         print(

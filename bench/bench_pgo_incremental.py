@@ -124,6 +124,7 @@ def run(name: str) -> dict[str, float]:
     g0.add(gtsam_prior(first, np.zeros(3)))
     isam.update(g0, v0)
     isam_t = []
+    isam_failed_at = -1
     all_factors = gtsam.NonlinearFactorGraph()
     all_factors.add(gtsam_prior(first, np.zeros(3)))
     prev_id = first
@@ -144,10 +145,14 @@ def run(name: str) -> dict[str, float]:
         nv = gtsam.Values()
         nv.insert(node, gtsam_pose(guess))
         t0 = time.perf_counter()
-        isam.update(nf, nv)
+        try:
+            isam.update(nf, nv)
+        except RuntimeError:  # GTSAM's Cholesky: "indeterminate linear system"
+            isam_failed_at = node
+            break
         isam_t.append(time.perf_counter() - t0)
         prev_id = node
-    isam_final = all_factors.error(isam.calculateEstimate())
+    isam_final = all_factors.error(isam.calculateEstimate()) if isam_failed_at < 0 else float("nan")
     return {
         "n": len(arrivals),
         "ours_p50": pct(ours_t, 50),
@@ -163,6 +168,7 @@ def run(name: str) -> dict[str, float]:
         "ours_online": online_error,
         "ours_final": ours_final,
         "isam_final": isam_final,
+        "isam_failed_at": isam_failed_at,
     }
 
 
@@ -201,6 +207,11 @@ def main() -> int:
             f"{r['isam_final']:10.5g} {d_ours:8.1e} {d_isam:8.1e}",
             flush=True,
         )
+        if r["isam_failed_at"] >= 0:
+            print(
+                f"  iSAM2 failed at node {int(r['isam_failed_at'])} (indeterminate linear "
+                f"system); its columns cover the insertions before that"
+            )
         if ratio > 1.0 or d_ours > 1e-3:
             misses.append(name)
     print()
