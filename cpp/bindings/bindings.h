@@ -10,5 +10,6 @@ void BindBuildInfo(pybind11::module_& m);
 void BindLaserFeatures(pybind11::module_& m);
 void BindSe2(pybind11::module_& m);
 void BindEkfSlam(pybind11::module_& m);
+void BindPoseGraph(pybind11::module_& m);
 
 }  // namespace cslam::bindings

@@ -6,4 +6,5 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindSe2(m);
   cslam::bindings::BindLaserFeatures(m);
   cslam::bindings::BindEkfSlam(m);
+  cslam::bindings::BindPoseGraph(m);
 }

@@ -24,6 +24,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.decode",
     "cslam_hil.cli.emulate",
     "cslam_hil.cli.eval",
+    "cslam_hil.cli.pgo",
 )
 
 
