@@ -8,5 +8,6 @@ namespace cslam::bindings {
 
 void BindBuildInfo(pybind11::module_& m);
 void BindSe2(pybind11::module_& m);
+void BindSubmapFusion(pybind11::module_& m);
 
 }  // namespace cslam::bindings

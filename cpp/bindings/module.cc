@@ -4,4 +4,5 @@ PYBIND11_MODULE(_core, m) {
   m.doc() = "cslam-hil C++ core (private: import cslam_hil.core instead).";
   cslam::bindings::BindBuildInfo(m);
   cslam::bindings::BindSe2(m);
+  cslam::bindings::BindSubmapFusion(m);
 }

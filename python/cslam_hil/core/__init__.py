@@ -4,6 +4,16 @@ One module per part of the core (``se2``, ``build_info``, ...); this package re-
 their public names so ``from cslam_hil import core; core.compose(...)`` works.
 """
 
+from cslam_hil.core.clsf import (
+    AlignmentOptions,
+    AlignmentResult,
+    Clsf,
+    FusionOptions,
+    FusionPolicy,
+    FusionSummary,
+    LocalMap,
+    align_constellations,
+)
 from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
 from cslam_hil.core.se2 import (
     between,
@@ -23,6 +33,14 @@ from cslam_hil.core.se2 import (
 )
 
 __all__ = [
+    "AlignmentOptions",
+    "AlignmentResult",
+    "Clsf",
+    "FusionOptions",
+    "FusionPolicy",
+    "FusionSummary",
+    "LocalMap",
+    "align_constellations",
     "BuildInfo",
     "SelfCheck",
     "between",
