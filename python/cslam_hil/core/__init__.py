@@ -15,6 +15,16 @@ from cslam_hil.core.clsf import (
     align_constellations,
 )
 from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
+from cslam_hil.core.ekf import (
+    AssociationMode,
+    EkfSlam,
+    EkfSlamOptions,
+    EventKind,
+    RunResult,
+    UpdateResult,
+    chi_square_cdf,
+    chi_square_quantile,
+)
 from cslam_hil.core.se2 import (
     between,
     between_jacobians,
@@ -41,11 +51,19 @@ __all__ = [
     "FusionSummary",
     "LocalMap",
     "align_constellations",
+    "AssociationMode",
     "BuildInfo",
+    "EkfSlam",
+    "EkfSlamOptions",
+    "EventKind",
+    "RunResult",
     "SelfCheck",
+    "UpdateResult",
     "between",
     "between_jacobians",
     "build_info",
+    "chi_square_cdf",
+    "chi_square_quantile",
     "compose",
     "compose_jacobians",
     "exp",
