@@ -77,6 +77,9 @@ struct FusionOptions {
   // a rejected pair and not fused (protects the map from a mislabelled or wrong feature);
   // <= 0 trusts labels unconditionally.
   double known_id_reject_chi2 = 0.0;
+  // known_id_reject_chi2 applies only to labels >= this: callers put one-shot features
+  // (robot-to-robot sightings) in a label range of their own and leave landmarks trusted.
+  std::int64_t known_id_reject_min_label = 0;
   // Added to the diagonal of C P C^T before inversion (m^2); 0 for the exact update. A tiny
   // value keeps the solve defined when two duplicates are already perfectly correlated.
   double innovation_jitter_m2 = 0.0;
@@ -127,6 +130,10 @@ class SubmapFusion {
   // Fuses the given vehicles' local maps (any non-empty subset, each vehicle at most once).
   // On return each fused vehicle's origin is its fused global pose: reset its local filter.
   FusionSummary Fuse(const std::vector<LocalMap>& local_maps);
+
+  // Marginalizes out the global features with these labels (drops their rows and columns,
+  // exact for a Gaussian); returns how many were removed. Unknown labels are ignored.
+  int MarginalizeFeatures(const std::vector<std::int64_t>& labels);
 
   // o_i (+) x_v with covariance J_o P_oo J_o^T + J_x P_xx J_x^T (local filter independent).
   GlobalPose VehicleGlobalPose(const LocalMap& local_map) const;

@@ -134,6 +134,7 @@ class FusionOptions:
     jcbb_joint_probability: float = 0.999
     jcbb_max_nodes: int = 20000
     known_id_reject_chi2: float = 0.0
+    known_id_reject_min_label: int = 0
     innovation_jitter_m2: float = 0.0
     check_psd: bool = False
     psd_tolerance: float = 1e-9
@@ -147,6 +148,7 @@ class FusionOptions:
         o.jcbb_joint_probability = self.jcbb_joint_probability
         o.jcbb_max_nodes = self.jcbb_max_nodes
         o.known_id_reject_chi2 = self.known_id_reject_chi2
+        o.known_id_reject_min_label = self.known_id_reject_min_label
         o.innovation_jitter_m2 = self.innovation_jitter_m2
         o.check_psd = self.check_psd
         o.psd_tolerance = self.psd_tolerance
@@ -238,6 +240,10 @@ class Clsf:
             psd_ok=s.psd_ok,
             elapsed_s=s.elapsed_s,
         )
+
+    def marginalize_features(self, labels: Sequence[int]) -> int:
+        """Drops the global features with these labels (exact marginalization)."""
+        return int(self._core.marginalize_features([int(i) for i in labels]))
 
     def vehicle_global_pose(self, local_map: LocalMap) -> tuple[FloatArray, FloatArray]:
         """``(o_i (+) x_v, its 3x3 covariance)``: vehicle i's pose in ``G`` right now."""
