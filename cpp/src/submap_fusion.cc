@@ -373,6 +373,7 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
         if (options_.known_id_reject_chi2 > 0.0 && label >= options_.known_id_reject_min_label &&
             chi2 > options_.known_id_reject_chi2) {
           ++summary.known_id_rejected;
+          matched[i][k] = true;  // refused: dropped (marginalized), neither fused nor added
           continue;
         }
         pairs.emplace_back(a, b);

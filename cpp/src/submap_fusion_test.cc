@@ -429,6 +429,8 @@ TEST(SubmapFusion, KnownIdPairFarOutsideTheGateIsRejectedWhenAsked) {
   const FusionSummary s = fusion.Fuse({MakeLocalMap(1, Pose2::Zero(), {Point2(30, 1)}, {5}, p)});
   EXPECT_EQ(s.known_id_rejected, 1);
   EXPECT_EQ(s.duplicates_found, 0);
+  EXPECT_EQ(fusion.num_features(), 1);
+  EXPECT_NEAR(fusion.state()(fusion.FeatureIndex(0)), 3.0, 1e-12);
 }
 
 TEST(SubmapFusion, RejectionAppliesOnlyFromTheGivenLabelAndMarginalizationDropsFeatures) {
@@ -444,10 +446,11 @@ TEST(SubmapFusion, RejectionAppliesOnlyFromTheGivenLabelAndMarginalizationDropsF
       fusion.Fuse({MakeLocalMap(1, Pose2::Zero(), {Point2(30, 1), Point2(30, 2)}, {5, 1005}, p)});
   EXPECT_EQ(s.known_id_rejected, 1);  // label 1005 refused, label 5 trusted
   EXPECT_EQ(s.duplicates_found, 1);
-  ASSERT_EQ(fusion.num_features(), 3);
+  EXPECT_EQ(s.features_added, 0);  // the refused feature is dropped, not added
+  ASSERT_EQ(fusion.num_features(), 2);
   const VectorXd x = fusion.state();
   const MatrixXd pf = fusion.covariance();
-  EXPECT_EQ(fusion.MarginalizeFeatures({1005, 77}), 2);
+  EXPECT_EQ(fusion.MarginalizeFeatures({1005, 77}), 1);
   ASSERT_EQ(fusion.num_features(), 1);
   EXPECT_EQ(fusion.feature_ids()[0], 5);
   EXPECT_TRUE(fusion.state().isApprox(x.head(5)));

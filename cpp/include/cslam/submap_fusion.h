@@ -73,9 +73,11 @@ struct FusionOptions {
   double jcbb_joint_probability = 0.999;
   // Node budget for one JCBB search; beyond it the best hypothesis found so far is used.
   int jcbb_max_nodes = 20000;
-  // Under kKnownIds, a labelled pair whose Mahalanobis distance exceeds this is reported as
-  // a rejected pair and not fused (protects the map from a mislabelled or wrong feature);
-  // <= 0 trusts labels unconditionally.
+  // Under kKnownIds, a labelled pair whose Mahalanobis distance exceeds this is refused: the
+  // local feature is dropped (marginalized out), neither fused nor added, and counted in
+  // FusionSummary::known_id_rejected. It protects the map from a local feature initialized
+  // from an outlier (an initialization is never gated by the local filter); <= 0 trusts
+  // labels unconditionally.
   double known_id_reject_chi2 = 0.0;
   // known_id_reject_chi2 applies only to labels >= this: callers put one-shot features
   // (robot-to-robot sightings) in a label range of their own and leave landmarks trusted.

@@ -47,6 +47,18 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="let the filter estimate the odometry scale factors (EKF option, off by default)",
     )
+    mrclam.add_argument(
+        "--fuse-every",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="clsf: fuse the robots' sub-maps this often (default: the mode's, 1 s)",
+    )
+    mrclam.add_argument(
+        "--robot-sightings",
+        action="store_true",
+        help="clsf/centralized: use the robots' range-bearing sightings of each other",
+    )
     mrclam.add_argument("--json", action="store_true", help="print one JSON object")
     mrclam.set_defaults(func=run_mrclam)
 
@@ -101,6 +113,8 @@ def run_mrclam(args: argparse.Namespace) -> int:
         association=args.association,
         odometry_delay_s=args.odometry_delay_s,
         estimate_odometry_scale=args.estimate_odometry_scale,
+        fuse_every_s=args.fuse_every,
+        robot_sightings=args.robot_sightings,
     )
     report = _clean(evaluate(dataset, robots, args.mode, settings))
     if args.json:

@@ -77,6 +77,10 @@ class EvalSettings:
     odometry_delay_s: float = 0.0
     #: Let the filter estimate the odometry scale factors (an option of the EKF).
     estimate_odometry_scale: bool = False
+    #: Multi-robot modes (clsf): fuse the sub-maps this often [s]; 0 takes the mode's default.
+    fuse_every_s: float = 0.0
+    #: Multi-robot modes (clsf, centralized): use robot-to-robot sightings as measurements.
+    robot_sightings: bool = False
 
 
 @dataclass

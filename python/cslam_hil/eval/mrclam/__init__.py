@@ -30,6 +30,8 @@ __all__ = ["GROUNDTRUTH_MAX_GAP_NS", "MODES", "evaluate", "mode_runner", "score"
 MODES: dict[str, str] = {
     "deadreckoning": "cslam_hil.eval.mrclam.deadreckoning",
     "ekf": "cslam_hil.eval.mrclam.ekf",
+    "clsf": "cslam_hil.eval.mrclam.clsf",
+    "centralized": "cslam_hil.eval.mrclam.centralized",
 }
 
 # Vicon drops out now and then (up to ~2 s in Dataset 6); estimate samples inside a longer
