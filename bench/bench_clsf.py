@@ -30,8 +30,9 @@ MRCLAM_D6 = Path("/work/shared/data/mrclam/MRCLAM_Dataset6")
 
 
 def _spd(n: int, rng: np.random.Generator, scale: float) -> np.ndarray:
-    a = rng.standard_normal((n, n)) / np.sqrt(n)
-    return scale * (a @ a.T + 0.1 * np.eye(n))
+    """A dense, correlated covariance (rank-10 coupling over a diagonal), cheap to build."""
+    a = rng.standard_normal((n, 10)) / np.sqrt(10)
+    return scale * (0.5 * (a @ a.T) + np.eye(n))
 
 
 def _global_map(k: int, n_vehicles: int, rng: np.random.Generator) -> tuple[Clsf, np.ndarray]:
@@ -44,7 +45,9 @@ def _global_map(k: int, n_vehicles: int, rng: np.random.Generator) -> tuple[Clsf
     return clsf, pts
 
 
-def _local_maps(n_vehicles: int, pts: np.ndarray, next_id: int, rng: np.random.Generator) -> list[LocalMap]:
+def _local_maps(
+    n_vehicles: int, pts: np.ndarray, next_id: int, rng: np.random.Generator
+) -> list[LocalMap]:
     maps = []
     for v in range(n_vehicles):
         dup = rng.choice(pts.shape[0], 10, replace=False)
@@ -115,21 +118,28 @@ def _ekf_step_time(n_features: int, rng: np.random.Generator, reps: int = 200) -
     feats = rng.uniform(-20, 20, size=(n_features, 2))
     n = 3 + 2 * n_features
     ekf.set_state(
-        np.concatenate(([0.0, 0.0, 0.0], feats.reshape(-1))), _spd(n, rng, 0.01), np.arange(n_features)
+        np.concatenate(([0.0, 0.0, 0.0], feats.reshape(-1))),
+        _spd(n, rng, 0.01),
+        np.arange(n_features),
     )
     ids = np.array([0, 1, 2])
     t0 = time.perf_counter()
     for _ in range(reps):
         ekf.predict(0.1, (1.0, 0.0), 0.01)
         d = feats[ids] - ekf.pose[:2]
-        z = np.column_stack((np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0]) - ekf.pose[2]))
+        z = np.column_stack(
+            (np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0]) - ekf.pose[2])
+        )
         ekf.update_range_bearing(z, ids)
     return (time.perf_counter() - t0) / reps
 
 
 def bench_local(sizes: list[int]) -> None:
     print("\n2. one local step (predict + 3-observation scan) against global map size")
-    print(f"{'global':>7} {'CLSF local (20 features) [us]':>30} {'one filter over the whole map [us]':>35}")
+    print(
+        f"{'global':>7} {'CLSF local (20 features) [us]':>30} "
+        f"{'one filter over the whole map [us]':>35}"
+    )
     rng = np.random.default_rng(2)
     for k in sizes:
         clsf, _ = _global_map(k, 2, rng)
@@ -151,7 +161,12 @@ def bench_mrclam() -> None:
     dataset = load_mrclam(MRCLAM_D6)
     print(f"{'mode':>24} {'runtime [s]':>12} {'team ATE [m]':>13}")
     times = {}
-    for mode, sightings in (("clsf", False), ("centralized", False), ("clsf", True), ("centralized", True)):
+    for mode, sightings in (
+        ("clsf", False),
+        ("centralized", False),
+        ("clsf", True),
+        ("centralized", True),
+    ):
         t0 = time.perf_counter()
         report = evaluate(dataset, (1, 2, 3, 4, 5), mode, EvalSettings(robot_sightings=sightings))
         dt = time.perf_counter() - t0

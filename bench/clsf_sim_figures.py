@@ -54,7 +54,9 @@ def main() -> None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.legend(fontsize=7, loc="upper right")
-    ax.set_title("Two boats, CLSF fusion every %.0f s (3-sigma ellipses)" % TwoBoatOptions().fuse_every_s)
+    ax.set_title(
+        f"Two boats, CLSF fusion every {TwoBoatOptions().fuse_every_s:.0f} s (3-sigma ellipses)"
+    )
     fig.savefig(args.out_dir / "clsf_tracks.png", dpi=130)
 
     fig, ax = plt.subplots(figsize=(9, 4))

@@ -129,6 +129,22 @@ class Jcbb {
   int nodes_ = 0;
 };
 
+// J_q P_L J_q^T for the block-diagonal J_q of TransformLocalState, in O(n^2): J_q is
+// diag(J_pose, R, ..., R) with R = R(psi_o) and J_pose = d(o (+) x)/dx = diag(R, 1), so
+// every 2-row block of P_L is rotated from the left and every 2-column block from the right.
+MatrixXd RotateLocalCovariance(double origin_psi_rad, const MatrixXd& p_local) {
+  const Matrix2 R = Rotation(origin_psi_rad);
+  MatrixXd out = p_local;
+  const Eigen::Index n = out.rows();
+  // Rows: positions at 0, features at 3, 5, ...; the yaw row (2) is unchanged.
+  out.topRows<2>() = R * out.topRows<2>();
+  for (Eigen::Index k = 3; k < n; k += 2) out.middleRows<2>(k) = R * out.middleRows<2>(k);
+  out.leftCols<2>() = out.leftCols<2>() * R.transpose();
+  for (Eigen::Index k = 3; k < n; k += 2)
+    out.middleCols<2>(k) = out.middleCols<2>(k) * R.transpose();
+  return out;
+}
+
 double PositionTrace(const MatrixXd& p, int index) {
   return p(index, index) + p(index + 1, index + 1);
 }
@@ -324,9 +340,8 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
     VectorXd local(dim);
     local.head<3>() = lm.pose;
     for (int k = 0; k < lm.num_features(); ++k) local.segment<2>(3 + 2 * k) = lm.features_m.col(k);
-    MatrixXd J_q;
     y.segment(offset[i], dim) =
-        TransformLocalState(state_.segment<3>(origin_index[i]), local, &J_o[i], &J_q);
+        TransformLocalState(state_.segment<3>(origin_index[i]), local, &J_o[i], nullptr);
     // Cross-covariance with X_G flows only through o_i: J_o P_G(o_i, :).
     p.block(offset[i], 0, dim, n_g) = J_o[i] * covariance_.middleRows(origin_index[i], 3);
     p.block(0, offset[i], n_g, dim) = p.block(offset[i], 0, dim, n_g).transpose();
@@ -334,7 +349,7 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
       const int dim_j = 3 + 2 * maps[j].num_features();
       MatrixXd block =
           J_o[i] * covariance_.block<3, 3>(origin_index[i], origin_index[j]) * J_o[j].transpose();
-      if (i == j) block += J_q * lm.covariance * J_q.transpose();
+      if (i == j) block += RotateLocalCovariance(state_(origin_index[i] + 2), lm.covariance);
       p.block(offset[i], offset[j], dim, dim_j) = block;
       if (i != j) p.block(offset[j], offset[i], dim_j, dim) = block.transpose();
     }

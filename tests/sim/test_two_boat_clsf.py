@@ -50,8 +50,10 @@ def test_clsf_beats_single_vehicle_on_the_same_measurements(runs: list) -> None:
 
 def test_nees_of_both_boats_is_consistent_over_50_monte_carlo_runs() -> None:
     n_runs = 50
-    opts = dict(duration_s=200.0, run_single_vehicle=False)
-    per_run = [run_two_boats(TwoBoatOptions(seed=1000 + s, **opts)) for s in range(n_runs)]  # type: ignore[arg-type]
+    per_run = [
+        run_two_boats(TwoBoatOptions(seed=1000 + s, duration_s=200.0, run_single_vehicle=False))
+        for s in range(n_runs)
+    ]
     lo = chi_square_quantile(0.025, 3 * n_runs) / n_runs
     hi = chi_square_quantile(0.975, 3 * n_runs) / n_runs
     for v in (1, 2):

@@ -1,4 +1,4 @@
-"""Constrained Local Sub-map Filter fusion from the C++ core (``cpp/include/cslam/submap_fusion.h``).
+"""Constrained Local Sub-map Filter fusion from the C++ core (``cslam/submap_fusion.h``).
 
 Each vehicle runs EKF-SLAM in its own sub-map frame ``L_i`` (any filter: fusion takes a
 :class:`LocalMap` as data). :class:`Clsf` holds the global state ``[o_1..o_N, m_1..m_K]``
@@ -111,9 +111,7 @@ class LocalMap:
             idx += [vehicle_state_dim + 2 * int(k), vehicle_state_dim + 2 * int(k) + 1]
         sel = np.asarray(idx, dtype=np.int64)
         feats = x[sel[3:]].reshape(-1, 2)
-        return LocalMap.create(
-            vehicle_id, x[:3], ids[keep_mask], feats, p[np.ix_(sel, sel)]
-        )
+        return LocalMap.create(vehicle_id, x[:3], ids[keep_mask], feats, p[np.ix_(sel, sel)])
 
     def to_core(self) -> _core.LocalMap:
         return _core.LocalMap(
@@ -141,7 +139,9 @@ class FusionOptions:
 
     def to_core(self) -> _core.FusionOptions:
         if self.association not in ("known_ids", "gated"):
-            raise ValueError(f"association must be 'known_ids' or 'gated', got {self.association!r}")
+            raise ValueError(
+                f"association must be 'known_ids' or 'gated', got {self.association!r}"
+            )
         o = _core.FusionOptions()
         o.known_ids = self.association == "known_ids"
         o.gate_chi2 = self.gate_chi2

@@ -31,7 +31,7 @@ from cslam_hil.core.clsf import (
 from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions
 from cslam_hil.core.se2 import wrap_angle
 
-__all__ = ["TwoBoatOptions", "TwoBoatRun", "FusionEvent", "run_two_boats", "nees"]
+__all__ = ["FusionEvent", "TwoBoatOptions", "TwoBoatRun", "nees", "run_two_boats"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -170,9 +170,7 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     }
     yaw_rates = {1: o.speed_mps / r, 2: -o.speed_mps / r}
     p0 = np.diag([o.start_sigma_m**2, o.start_sigma_m**2, o.start_sigma_rad**2])
-    start_est = {
-        v: starts[v] + rng.multivariate_normal(np.zeros(3), p0) for v in starts
-    }
+    start_est = {v: starts[v] + rng.multivariate_normal(np.zeros(3), p0) for v in starts}
     ekf_opts = _ekf_options(o)
     clsf = Clsf(FusionOptions(association="known_ids"))
     local = {v: EkfSlam(ekf_opts) for v in starts}
@@ -180,12 +178,14 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     clsf.add_vehicle(1, start_est[1], p0)
     if registered[2]:
         clsf.add_vehicle(2, start_est[2], p0)
-    single = EkfSlam(ekf_opts, pose=start_est[1], pose_covariance=p0) if o.run_single_vehicle else None
+    single = (
+        EkfSlam(ekf_opts, pose=start_est[1], pose_covariance=p0) if o.run_single_vehicle else None
+    )
 
     truth = {v: starts[v].copy() for v in starts}
-    n_steps = int(round(o.duration_s / o.dt_s))
-    scan_every = int(round(o.scan_period_s / o.dt_s))
-    fuse_every = int(round(o.fuse_every_s / o.dt_s))
+    n_steps = round(o.duration_s / o.dt_s)
+    scan_every = round(o.scan_period_s / o.dt_s)
+    fuse_every = round(o.fuse_every_s / o.dt_s)
     sd_v = o.velocity_noise_density / math.sqrt(o.dt_s)
     sd_r = o.yaw_rate_noise_density / math.sqrt(o.dt_s)
     rb_cov = np.diag([o.range_sigma_m**2, o.bearing_sigma_rad**2])
@@ -198,9 +198,16 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     rec_single_cov: list[FloatArray] = []
     fusions: list[FusionEvent] = []
     run = TwoBoatRun(
-        t_s=np.zeros(0), truth={}, clsf_pose={}, clsf_cov={}, single_pose=np.zeros((0, 3)),
-        single_cov=np.zeros((0, 3, 3)), fusions=fusions, features_truth=feats,
-        global_features=np.zeros((0, 2)), global_feature_ids=np.zeros(0, dtype=np.int64),
+        t_s=np.zeros(0),
+        truth={},
+        clsf_pose={},
+        clsf_cov={},
+        single_pose=np.zeros((0, 3)),
+        single_cov=np.zeros((0, 3, 3)),
+        fusions=fusions,
+        features_truth=feats,
+        global_features=np.zeros((0, 2)),
+        global_feature_ids=np.zeros(0, dtype=np.int64),
     )
     for step in range(1, n_steps + 1):
         t = step * o.dt_s
@@ -214,7 +221,11 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
             chord = o.speed_mps * o.dt_s * (math.sin(dpsi / 2) / (dpsi / 2) if dpsi else 1.0)
             mid = psi + dpsi / 2
             truth[v] = np.array(
-                [x + chord * math.cos(mid), y + chord * math.sin(mid), float(wrap_angle(psi + dpsi))]
+                [
+                    x + chord * math.cos(mid),
+                    y + chord * math.sin(mid),
+                    float(wrap_angle(psi + dpsi)),
+                ]
             )
             u_meas = o.speed_mps + sd_v * rng.standard_normal()
             v_meas = sd_v * rng.standard_normal()
@@ -251,17 +262,21 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
                     )
             maps = [_local_map(v, local[v]) for v in starts if registered[v]]
             before = {
-                lm.vehicle_id: float(position_norm(clsf.vehicle_global_pose(_pose_only(lm.vehicle_id, local[lm.vehicle_id]))[1]))
+                lm.vehicle_id: float(
+                    position_norm(
+                        clsf.vehicle_global_pose(_pose_only(lm.vehicle_id, local[lm.vehicle_id]))[1]
+                    )
+                )
                 for lm in maps
             }
             s = clsf.fuse(maps)
             for lm in maps:
                 local[lm.vehicle_id].reset_submap()
-            after = {
-                v: float(position_norm(clsf.origin(v)[1])) for v in before
-            }
+            after = {v: float(position_norm(clsf.origin(v)[1])) for v in before}
             fusions.append(
-                FusionEvent(t, list(s.vehicles), s.duplicates_found, s.features_added, before, after)
+                FusionEvent(
+                    t, list(s.vehicles), s.duplicates_found, s.features_added, before, after
+                )
             )
         if step % scan_every == 0:
             t_rec.append(t)

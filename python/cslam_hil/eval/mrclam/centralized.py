@@ -99,7 +99,9 @@ class JointEkf:
         self.p = 0.5 * (self.p + self.p.T)
         return True
 
-    def update_landmark(self, r: int, label: int, z: FloatArray, r_cov: FloatArray, gate: float) -> bool:
+    def update_landmark(
+        self, r: int, label: int, z: FloatArray, r_cov: FloatArray, gate: float
+    ) -> bool:
         if label in self.landmark:
             return self._point_update(r, self.landmark[label], z, r_cov, gate)
         i = self.row[r]
@@ -121,7 +123,9 @@ class JointEkf:
         self.landmark[label] = n
         return True
 
-    def update_sighting(self, a: int, b: int, z: FloatArray, r_cov: FloatArray, gate: float) -> bool:
+    def update_sighting(
+        self, a: int, b: int, z: FloatArray, r_cov: FloatArray, gate: float
+    ) -> bool:
         return self._point_update(a, self.row[b], z, r_cov, gate)
 
 

@@ -103,7 +103,9 @@ def robot_inputs(log: RobotLog, settings: EvalSettings) -> _RobotInput:
     return _RobotInput(log.robot, t0_ns, pose0, t, kind, values, feature_id)
 
 
-def sightings(dataset: MrclamDataset, robots: Sequence[int]) -> list[tuple[int, int, int, float, float]]:
+def sightings(
+    dataset: MrclamDataset, robots: Sequence[int]
+) -> list[tuple[int, int, int, float, float]]:
     """Robot-to-robot sightings among the listed robots: (t_ns, observer, target, range,
     bearing), in time order."""
     out: list[tuple[int, int, int, float, float]] = []
@@ -112,7 +114,9 @@ def sightings(dataset: MrclamDataset, robots: Sequence[int]) -> list[tuple[int, 
         for i in range(len(s)):
             target = int(s.subject[i])
             if target in robots and target != r:
-                out.append((int(s.t_ns[i]), r, target, float(s.range_m[i]), float(s.bearing_rad[i])))
+                out.append(
+                    (int(s.t_ns[i]), r, target, float(s.range_m[i]), float(s.bearing_rad[i]))
+                )
     out.sort()
     return out
 
@@ -193,7 +197,10 @@ def run(
         if end > inp.cursor:
             sl = slice(inp.cursor, end)
             res = ekf[r].run(
-                inp.t_ns[sl], inp.kind[sl], inp.values[sl], feature_id=inp.feature_id[sl],
+                inp.t_ns[sl],
+                inp.kind[sl],
+                inp.values[sl],
+                feature_id=inp.feature_id[sl],
                 record=(EventKind.ODOMETRY,),
             )
             inp.cursor = end
