@@ -26,6 +26,7 @@ import numpy as np
 from cslam_hil.core.clsf import Clsf, FusionOptions, LocalMap, transform_local_state
 from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions
 
+DENSE_MAX_FEATURES = 500
 MRCLAM_D6 = Path("/work/shared/data/mrclam/MRCLAM_Dataset6")
 
 
@@ -104,7 +105,8 @@ def bench_fusion(sizes: list[int]) -> None:
         for k in sizes:
             clsf, pts = _global_map(k, n_vehicles, rng)
             maps = _local_maps(n_vehicles, pts, 10 * k, rng)
-            t_dense = _dense_reference(clsf, maps)
+            # The dense reference is O(n^3): measured up to DENSE_MAX_FEATURES only.
+            t_dense = _dense_reference(clsf, maps) if k <= DENSE_MAX_FEATURES else float("nan")
             s = clsf.fuse(maps)
             assert s.duplicates_found == 10 * n_vehicles
             print(
