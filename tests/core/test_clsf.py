@@ -31,7 +31,8 @@ def test_fusion_of_a_shared_feature_averages_it_and_shrinks_the_pose_covariance(
     p[4, 4] = 0.1
     second = LocalMap.create(1, [0.0, 0.0, 0.0], [7], [[5.2, 0.0]], p)
     s = clsf.fuse([second])
-    assert s.duplicates_found == 1 and s.features_added == 0
+    assert s.duplicates_found == 1
+    assert s.features_added == 0
     # x: global feature 5.0 (var 0.1); local: m - x_v = 5.2 - 0 measured with var 0.1, so the
     # pose x becomes 5.0 - 5.2 = -0.2 weighted: K = 0.3 / (0.1 + 0.4) on the residual -0.2.
     x = clsf.state
@@ -47,18 +48,19 @@ def test_transform_local_state_matches_se2() -> None:
     out, j_o, j_l = transform_local_state(origin, local)
     assert np.allclose(out[:3], se2.compose(origin, local[:3]))
     assert np.allclose(out[3:], se2.transform_point(origin, local[3:]))
-    assert j_o.shape == (5, 3) and j_l.shape == (5, 5)
+    assert j_o.shape == (5, 3)
+    assert j_l.shape == (5, 5)
 
 
 def test_misuse_raises_value_error() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="covariance must be 5x5"):
         LocalMap.create(1, [0, 0, 0], [1], [[1.0, 2.0]], np.eye(3))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="gate_chi2"):
         FusionOptions(gate_chi2=-1.0).validate()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="every_distance_m"):
         FusionPolicy(every_distance_m=-1.0).validate()
     clsf = Clsf()
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown vehicle id 3"):
         clsf.fuse([LocalMap.create(3, [0, 0, 0], [], np.zeros((0, 2)), np.zeros((3, 3)))])
 
 
