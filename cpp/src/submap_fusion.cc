@@ -349,12 +349,17 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
       const int dim_j = 3 + 2 * maps[j].num_features();
       MatrixXd block =
           J_o[i] * covariance_.block<3, 3>(origin_index[i], origin_index[j]) * J_o[j].transpose();
-      if (i == j) block += RotateLocalCovariance(state_(origin_index[i] + 2), lm.covariance);
+      if (i == j) {
+        block += RotateLocalCovariance(state_(origin_index[i] + 2), lm.covariance);
+        block = 0.5 * (block + block.transpose()).eval();  // exact symmetry of the small block
+      }
       p.block(offset[i], offset[j], dim, dim_j) = block;
       if (i != j) p.block(offset[j], offset[i], dim_j, dim) = block.transpose();
     }
   }
-  p = 0.5 * (p + p.transpose()).eval();
+  // Each block above is written together with its transpose, so P is symmetric up to the
+  // rounding of J_o P_oo J_o^T; the update below reads the lower triangle only and rewrites
+  // the upper from it, so no extra pass over the (possibly large) matrix is spent here.
 
   // 3. Association against a pool: global features, then features of earlier maps that
   // matched nothing (so a feature new to G but seen by two vehicles is kept once).

@@ -25,6 +25,7 @@ from cslam_hil.core.clsf import (
     AlignmentResult,
     Clsf,
     FusionOptions,
+    FusionPolicy,
     LocalMap,
     align_constellations,
 )
@@ -185,7 +186,8 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     truth = {v: starts[v].copy() for v in starts}
     n_steps = round(o.duration_s / o.dt_s)
     scan_every = round(o.scan_period_s / o.dt_s)
-    fuse_every = round(o.fuse_every_s / o.dt_s)
+    policy = FusionPolicy(every_ns=round(o.fuse_every_s * 1e9))
+    last_fusion_ns = 0
     sd_v = o.velocity_noise_density / math.sqrt(o.dt_s)
     sd_r = o.yaw_rate_noise_density / math.sqrt(o.dt_s)
     rb_cov = np.diag([o.range_sigma_m**2, o.bearing_sigma_rad**2])
@@ -250,7 +252,9 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
                 local[v].update_range_bearing(z, seen.astype(np.int64), rb_cov)
                 if v == 1 and single is not None:
                     single.update_range_bearing(z, seen.astype(np.int64), rb_cov)
-        if step % fuse_every == 0:
+        now_ns = round(t * 1e9)
+        if policy.due(now_ns, last_fusion_ns, 0.0, 0):
+            last_fusion_ns = now_ns
             if not registered[2]:
                 res = _try_align(clsf, local[2])
                 if res is not None:
