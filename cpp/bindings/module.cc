@@ -5,6 +5,7 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindBuildInfo(m);
   cslam::bindings::BindSe2(m);
   cslam::bindings::BindLaserFeatures(m);
+  cslam::bindings::BindSubmapFusion(m);
   cslam::bindings::BindEkfSlam(m);
   cslam::bindings::BindPoseGraph(m);
 }

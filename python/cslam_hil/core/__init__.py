@@ -5,6 +5,16 @@ their public names so ``from cslam_hil import core; core.compose(...)`` works.
 """
 
 from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
+from cslam_hil.core.clsf import (
+    AlignmentOptions,
+    AlignmentResult,
+    Clsf,
+    FusionOptions,
+    FusionPolicy,
+    FusionSummary,
+    LocalMap,
+    align_constellations,
+)
 from cslam_hil.core.ekf import (
     AssociationMode,
     EkfSlam,
@@ -23,6 +33,7 @@ from cslam_hil.core.laser_features import (
     LaserPoint,
     extract_laser_features,
     horizontal_slice,
+)
 from cslam_hil.core.pose_graph import (
     EdgeArrays,
     EdgeKind,
@@ -61,13 +72,20 @@ from cslam_hil.core.se2 import (
 )
 
 __all__ = [
+    "(",
+    "AlignmentOptions",
+    "AlignmentResult",
     "AssociationMode",
     "BuildInfo",
+    "Clsf",
     "EdgeArrays",
     "EdgeKind",
     "EkfSlam",
     "EkfSlamOptions",
     "EventKind",
+    "FusionOptions",
+    "FusionPolicy",
+    "FusionSummary",
     "GraphFormat",
     "GraphParseError",
     "IncrementalOptions",
@@ -81,6 +99,7 @@ __all__ = [
     "LaserPoint",
     "LinearSolver",
     "LoadedGraph",
+    "LocalMap",
     "OutlierOptions",
     "PoseGraph",
     "PoseGraphOptions",
@@ -90,6 +109,7 @@ __all__ = [
     "SelfCheck",
     "SparseLibrary",
     "UpdateResult",
+    "align_constellations",
     "between",
     "between_jacobians",
     "build_info",
@@ -97,10 +117,13 @@ __all__ = [
     "chi_square_quantile",
     "compose",
     "compose_jacobians",
+    "cslam_hil.core.pose_graph",
     "exp",
     "exp_jacobians",
     "extract_laser_features",
+    "from",
     "horizontal_slice",
+    "import",
     "inverse",
     "inverse_jacobians",
     "inverse_transform_point",

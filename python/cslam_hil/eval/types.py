@@ -77,6 +77,10 @@ class EvalSettings:
     odometry_delay_s: float = 0.0
     #: Let the filter estimate the odometry scale factors (an option of the EKF).
     estimate_odometry_scale: bool = False
+    #: Multi-robot modes (clsf): fuse the sub-maps this often [s]; 0 takes the mode's default.
+    fuse_every_s: float = 0.0
+    #: Multi-robot modes (clsf, centralized): use robot-to-robot sightings as measurements.
+    robot_sightings: bool = False
     #: Inflate the pose covariance after this many consecutive fully gated scans (0: never).
     #: 5 was the most robust of 0, 3, 5, 8 on MRCLAM Datasets 1 and 6 with every noise
     #: figure scaled by 0.8 and 1.25 (team ATE 0.34-0.59 m in 7 of 8 cases, against
