@@ -41,6 +41,7 @@ from cslam_hil.core.pose_graph import (
     GraphParseError,
     IncrementalOptions,
     IncrementalPoseGraph,
+    IncrementalUpdate,
     InitMode,
     LinearSolver,
     LoadedGraph,
@@ -50,7 +51,6 @@ from cslam_hil.core.pose_graph import (
     PoseGraphSummary,
     RobustKernel,
     SparseLibrary,
-    IncrementalUpdate,
     parse_pose_graph,
     read_pose_graph,
 )
@@ -72,7 +72,6 @@ from cslam_hil.core.se2 import (
 )
 
 __all__ = [
-    "(",
     "AlignmentOptions",
     "AlignmentResult",
     "AssociationMode",
@@ -109,6 +108,7 @@ __all__ = [
     "SelfCheck",
     "SparseLibrary",
     "UpdateResult",
+    "(",
     "align_constellations",
     "between",
     "between_jacobians",

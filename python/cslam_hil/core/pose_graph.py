@@ -29,6 +29,7 @@ __all__ = [
     "GraphParseError",
     "IncrementalOptions",
     "IncrementalPoseGraph",
+    "IncrementalUpdate",
     "InitMode",
     "LinearSolver",
     "LoadedGraph",
@@ -38,7 +39,6 @@ __all__ = [
     "PoseGraphSummary",
     "RobustKernel",
     "SparseLibrary",
-    "IncrementalUpdate",
     "parse_pose_graph",
     "read_pose_graph",
 ]
