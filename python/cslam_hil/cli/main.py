@@ -16,7 +16,10 @@ from collections.abc import Sequence
 from cslam_hil import __version__
 
 # Subcommand modules, in the order --help lists them.
-SUBCOMMAND_MODULES: tuple[str, ...] = ("cslam_hil.cli.doctor",)
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    "cslam_hil.cli.doctor",
+    "cslam_hil.cli.analyze",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

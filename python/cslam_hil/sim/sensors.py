@@ -296,10 +296,10 @@ class FogModel:
             if self.sense_earth_rate
             else 0.0
         )
-        rz: FloatArray = truth.r_radps[idx] + bias + earth + sigma * rng.standard_normal(n)
-        rx: FloatArray = self.roll_pitch_noise_radps * rng.standard_normal(n)
-        ry: FloatArray = self.roll_pitch_noise_radps * rng.standard_normal(n)
-        keep: npt.NDArray[np.bool_] = rng.random(n) >= self.drop_probability
+        rz: FloatArray = truth.r_radps[idx] + bias + earth + sigma * rng.standard_normal(size=(n,))
+        rx: FloatArray = self.roll_pitch_noise_radps * rng.standard_normal(size=(n,))
+        ry: FloatArray = self.roll_pitch_noise_radps * rng.standard_normal(size=(n,))
+        keep: npt.NDArray[np.bool_] = rng.random(size=(n,)) >= self.drop_probability
         lat_ns = int(self.latency_s * NS_PER_S)
         return [
             FogReading(

@@ -1,0 +1,211 @@
+"""Read cslam-hil MCAP logs into :class:`~cslam_hil.analysis.tracks.LogData`, salvaging
+truncated files.
+
+The reader walks records sequentially (``mcap.stream_reader.StreamReader``) instead of
+seeking to the summary, so a log cut short by a crash or SIGKILL still yields every complete
+message before the cut: the missing footer and the torn last record are reported as
+truncation, not as an error. A progress callback gets (bytes read, file size).
+
+Recognized content (schema name, else topic suffix), all JSON-encoded:
+
+- ``cslam.VehicleEstimate`` (topics ``/<vehicle>/estimate``, ``/<vehicle>/estimate/<label>``):
+  ``vehicle``, ``label`` ("clsf", "single", ...), ``x_m``, ``y_m``, ``yaw_rad``,
+  ``P_xy_m2`` (2x2) or ``covariance`` (3x3 row-major over x, y, yaw).
+- ``foxglove.PoseInFrame`` with a sibling covariance is not enough for the figures; poses
+  without covariance are read with zero covariance.
+- ``foxglove.LocationFix`` (GNSS fixes): converted to ENU with the log's origin
+  (metadata ``cslam`` ``origin_lat_deg``/``origin_lon_deg``, else the first fix).
+- ``cslam.GlobalMap``: ``features`` [{``x_m``, ``y_m``, ``P_xy_m2``}].
+- ``cslam.FusionSummary``: one per fusion (its log time is the fusion time).
+- metadata ``cslam``: vehicle, origin, ``gps_withheld_after_ns``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cslam_hil.analysis.tracks import FeatureMap, FixSeries, LogData, Track
+
+__all__ = ["ProgressFn", "load_logs"]
+
+ProgressFn = Callable[[int, int], None]
+
+
+class _TrackBuilder:
+    def __init__(self, vehicle: str, label: str) -> None:
+        self.vehicle, self.label = vehicle, label
+        self.t: list[int] = []
+        self.xy: list[tuple[float, float]] = []
+        self.yaw: list[float] = []
+        self.P: list[list[list[float]]] = []
+        self.Pyaw: list[float] = []
+
+    def build(self) -> Track:
+        return Track(
+            self.vehicle,
+            self.label,
+            np.asarray(self.t, dtype=np.int64),
+            np.asarray(self.xy, dtype=np.float64).reshape(-1, 2),
+            np.asarray(self.yaw, dtype=np.float64),
+            np.asarray(self.P, dtype=np.float64).reshape(-1, 2, 2),
+            np.asarray(self.Pyaw, dtype=np.float64) if self.Pyaw else None,
+        )
+
+
+def _vehicle_from_topic(topic: str) -> str:
+    parts = [p for p in topic.split("/") if p]
+    return parts[0] if parts else ""
+
+
+class _Collector:
+    def __init__(self) -> None:
+        self.data = LogData()
+        self.tracks: dict[tuple[str, str], _TrackBuilder] = {}
+        self.fixes: dict[str, list[tuple[int, float, float, float]]] = {}
+
+    def estimate(self, topic: str, log_time: int, doc: dict[str, Any]) -> None:
+        vehicle = str(doc.get("vehicle") or _vehicle_from_topic(topic))
+        label = str(doc.get("label") or "estimate")
+        b = self.tracks.setdefault((vehicle, label), _TrackBuilder(vehicle, label))
+        t = int(doc.get("t_ns", log_time))
+        if "P_xy_m2" in doc:
+            P = [[float(v) for v in row] for row in doc["P_xy_m2"]]
+            pyaw = doc.get("P_yaw_rad2")
+        elif "covariance" in doc:
+            c = [float(v) for v in doc["covariance"]]
+            P = [[c[0], c[1]], [c[3], c[4]]]
+            pyaw = c[8]
+        else:
+            P = [[0.0, 0.0], [0.0, 0.0]]
+            pyaw = None
+        b.t.append(t)
+        b.xy.append((float(doc["x_m"]), float(doc["y_m"])))
+        b.yaw.append(float(doc.get("yaw_rad", 0.0)))
+        b.P.append(P)
+        if pyaw is not None:
+            b.Pyaw.append(float(pyaw))
+
+    def location_fix(self, topic: str, log_time: int, doc: dict[str, Any]) -> None:
+        lat, lon = doc.get("latitude"), doc.get("longitude")
+        if lat is None or lon is None or not np.isfinite(lat) or not np.isfinite(lon):
+            return
+        cov = doc.get("position_covariance") or [0.0] * 9
+        sigma = float(np.sqrt(max(0.0, 0.5 * (float(cov[0]) + float(cov[4])))))
+        vehicle = _vehicle_from_topic(topic)
+        self.fixes.setdefault(vehicle, []).append((log_time, float(lat), float(lon), sigma))
+
+    def global_map(self, log_time: int, doc: dict[str, Any]) -> None:
+        feats = doc.get("features", [])
+        xy = np.asarray([(float(f["x_m"]), float(f["y_m"])) for f in feats], dtype=float)
+        P = np.asarray([f.get("P_xy_m2", [[0.0, 0.0], [0.0, 0.0]]) for f in feats], dtype=float)
+        self.data.feature_maps.append(
+            FeatureMap(
+                int(doc.get("t_ns", log_time)),
+                xy.reshape(-1, 2),
+                P.reshape(-1, 2, 2),
+                str(doc.get("label", "global")),
+            )
+        )
+
+    def finish(self) -> LogData:
+        from cslam_hil.sim.geodesy import LocalTangentPlane
+
+        d = self.data
+        for key, b in self.tracks.items():
+            d.tracks[key] = b.build()
+        if self.fixes:
+            if d.origin_lat_lon_deg is None:
+                first = min((f for fs in self.fixes.values() for f in fs), key=lambda f: f[0])
+                d.origin_lat_lon_deg = (first[1], first[2])
+            ltp = LocalTangentPlane(*d.origin_lat_lon_deg)
+            for vehicle, fs in self.fixes.items():
+                fs.sort()
+                enu = np.asarray([ltp.to_enu(lat, lon)[:2] for _, lat, lon, _ in fs])
+                d.gps[vehicle] = FixSeries(
+                    vehicle,
+                    np.asarray([f[0] for f in fs], dtype=np.int64),
+                    enu.reshape(-1, 2),
+                    np.asarray([f[3] for f in fs]),
+                )
+        d.fusion_times_ns = sorted(set(d.fusion_times_ns))
+        return d
+
+
+def _records(path: Path, progress: ProgressFn | None) -> Iterable[Any]:
+    from mcap.stream_reader import StreamReader
+
+    size = os.path.getsize(path)
+    with path.open("rb") as f:
+        reader = StreamReader(f, skip_magic=False, emit_chunks=False)
+        last = 0
+        for rec in reader.records:
+            yield rec
+            pos = f.tell()
+            if progress is not None and pos - last > (1 << 20):
+                last = pos
+                progress(pos, size)
+        if progress is not None:
+            progress(size, size)
+
+
+def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
+    """Read every log in ``paths`` into one :class:`LogData`."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata, Schema
+
+    col = _Collector()
+    for path in paths:
+        schemas: dict[int, str] = {}
+        channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
+        try:
+            for rec in _records(path, progress):
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+                elif isinstance(rec, Metadata) and rec.name == "cslam":
+                    col.data.metadata.update(rec.metadata)
+                    lat = rec.metadata.get("origin_lat_deg")
+                    lon = rec.metadata.get("origin_lon_deg")
+                    if lat and lon and col.data.origin_lat_lon_deg is None:
+                        col.data.origin_lat_lon_deg = (float(lat), float(lon))
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None:
+                        continue
+                    _dispatch(col, ch[0], ch[1], rec.log_time, rec.data)
+        except (McapError, EOFError, ValueError, OSError, AssertionError) as exc:
+            # A torn last record or missing footer: keep everything read before the cut.
+            col.data.truncated_files.append(f"{path}: {type(exc).__name__}: {exc}")
+    return col.finish()
+
+
+def _dispatch(col: _Collector, topic: str, schema: str, log_time: int, data: bytes) -> None:
+    kinds = {
+        "cslam.VehicleEstimate": "estimate",
+        "foxglove.LocationFix": "fix",
+        "cslam.GlobalMap": "map",
+        "cslam.FusionSummary": "fusion",
+    }
+    kind = kinds.get(schema)
+    if kind is None:
+        return
+    try:
+        doc = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        return
+    col.data.messages_read += 1
+    if kind == "estimate":
+        col.estimate(topic, log_time, doc)
+    elif kind == "fix":
+        col.location_fix(topic, log_time, doc)
+    elif kind == "map":
+        col.global_map(log_time, doc)
+    else:
+        col.data.fusion_times_ns.append(int(doc.get("t_ns", log_time)))
