@@ -5,4 +5,5 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindBuildInfo(m);
   cslam::bindings::BindSe2(m);
   cslam::bindings::BindEkfSlam(m);
+  cslam::bindings::BindLaserFeatures(m);
 }

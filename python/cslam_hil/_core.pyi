@@ -2,11 +2,10 @@
 cslam-hil C++ core (private: import cslam_hil.core instead).
 """
 from __future__ import annotations
-import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'SelfCheckSummary', 'UpdateResult', 'build_info', 'chi_square_cdf', 'chi_square_quantile', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check']
+__all__: list[str] = ['BuildInfo', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'SelfCheckSummary', 'build_info', 'extract_laser_features', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check']
 class BuildInfo:
     @property
     def ceres_has_eigen_sparse(self) -> bool:
@@ -51,17 +50,11 @@ class SelfCheckSummary:
     @property
     def sparse_library(self) -> str:
         ...
-class EkfSlamOptions:
-    estimate_odometry_scale: bool
+class LaserFeatureOptions:
+    circle_correction: bool
     def __init__(self) -> None:
         ...
     def validate(self) -> None:
-        ...
-    @property
-    def association(self) -> int:
-        ...
-    @association.setter
-    def association(self, arg1: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
     def bearing_sigma_rad(self) -> float:
@@ -70,88 +63,34 @@ class EkfSlamOptions:
     def bearing_sigma_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def delete_after_misses(self) -> int:
+    def breakpoint_incidence_rad(self) -> float:
         ...
-    @delete_after_misses.setter
-    def delete_after_misses(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def delete_confirmed_after_misses(self) -> int:
-        ...
-    @delete_confirmed_after_misses.setter
-    def delete_confirmed_after_misses(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+    @breakpoint_incidence_rad.setter
+    def breakpoint_incidence_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def dropout_velocity_noise_density(self) -> float:
+    def line_split_distance_m(self) -> float:
         ...
-    @dropout_velocity_noise_density.setter
-    def dropout_velocity_noise_density(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def dropout_yaw_rate_noise_density(self) -> float:
-        ...
-    @dropout_yaw_rate_noise_density.setter
-    def dropout_yaw_rate_noise_density(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    @line_split_distance_m.setter
+    def line_split_distance_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def field_of_view_rad(self) -> float:
+    def max_corner_gap_m(self) -> float:
         ...
-    @field_of_view_rad.setter
-    def field_of_view_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def gps_antenna_x_m(self) -> float:
-        ...
-    @gps_antenna_x_m.setter
-    def gps_antenna_x_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    @max_corner_gap_m.setter
+    def max_corner_gap_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def gps_antenna_y_m(self) -> float:
+    def max_missing_beams(self) -> int:
         ...
-    @gps_antenna_y_m.setter
-    def gps_antenna_y_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def gps_heading_gate_probability(self) -> float:
-        ...
-    @gps_heading_gate_probability.setter
-    def gps_heading_gate_probability(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    @max_missing_beams.setter
+    def max_missing_beams(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
-    def individual_gate_probability(self) -> float:
+    def max_point_extent_m(self) -> float:
         ...
-    @individual_gate_probability.setter
-    def individual_gate_probability(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def input_delay_ns(self) -> int:
-        ...
-    @input_delay_ns.setter
-    def input_delay_ns(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def input_timeout_s(self) -> float:
-        ...
-    @input_timeout_s.setter
-    def input_timeout_s(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def jcbb_max_nodes(self) -> int:
-        ...
-    @jcbb_max_nodes.setter
-    def jcbb_max_nodes(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def joint_gate_probability(self) -> float:
-        ...
-    @joint_gate_probability.setter
-    def joint_gate_probability(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def max_prediction_step_s(self) -> float:
-        ...
-    @max_prediction_step_s.setter
-    def max_prediction_step_s(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    @max_point_extent_m.setter
+    def max_point_extent_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def max_range_m(self) -> float:
@@ -160,34 +99,40 @@ class EkfSlamOptions:
     def max_range_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
+    def min_cluster_points(self) -> int:
+        ...
+    @min_cluster_points.setter
+    def min_cluster_points(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_corner_angle_rad(self) -> float:
+        ...
+    @min_corner_angle_rad.setter
+    def min_corner_angle_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_line_length_m(self) -> float:
+        ...
+    @min_line_length_m.setter
+    def min_line_length_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_line_points(self) -> int:
+        ...
+    @min_line_points.setter
+    def min_line_points(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def min_range_m(self) -> float:
         ...
     @min_range_m.setter
     def min_range_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
-    def new_feature_gate_probability(self) -> float:
+    def point_shape_sigma_fraction(self) -> float:
         ...
-    @new_feature_gate_probability.setter
-    def new_feature_gate_probability(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def odometry_scale_initial_sigma(self) -> float:
-        ...
-    @odometry_scale_initial_sigma.setter
-    def odometry_scale_initial_sigma(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def odometry_scale_random_walk(self) -> float:
-        ...
-    @odometry_scale_random_walk.setter
-    def odometry_scale_random_walk(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    @property
-    def promote_after_observations(self) -> int:
-        ...
-    @promote_after_observations.setter
-    def promote_after_observations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+    @point_shape_sigma_fraction.setter
+    def point_shape_sigma_fraction(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
     @property
     def range_sigma_m(self) -> float:
@@ -195,116 +140,99 @@ class EkfSlamOptions:
     @range_sigma_m.setter
     def range_sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
         ...
+class LaserFeature:
     @property
-    def velocity_u_noise_density(self) -> float:
-        ...
-    @velocity_u_noise_density.setter
-    def velocity_u_noise_density(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    def bearing_rad(self) -> float:
         ...
     @property
-    def velocity_v_noise_density(self) -> float:
-        ...
-    @velocity_v_noise_density.setter
-    def velocity_v_noise_density(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+    def corner_angle_rad(self) -> float:
         ...
     @property
-    def yaw_rate_noise_density(self) -> float:
-        ...
-    @yaw_rate_noise_density.setter
-    def yaw_rate_noise_density(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-class UpdateResult:
-    @property
-    def accepted(self) -> bool:
+    def covariance_range_bearing(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 2]"]:
         ...
     @property
-    def feature_id(self) -> int:
+    def covariance_xy(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 2]"]:
         ...
     @property
-    def nis(self) -> float:
+    def first_beam(self) -> int:
         ...
     @property
-    def reason(self) -> str:
-        ...
-class EkfSlam:
-    def __init__(self, options: EkfSlamOptions, pose: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], pose_covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], time_ns: typing.SupportsInt | typing.SupportsIndex = 0) -> None:
-        ...
-    def advance_to(self, t_ns: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
-    def associate(self, observations: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"], mode: typing.SupportsInt | typing.SupportsIndex) -> list[int]:
-        ...
-    def predict(self, dt_s: typing.SupportsFloat | typing.SupportsIndex, velocity_body_mps: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], yaw_rate_radps: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    def reset_submap(self) -> None:
-        ...
-    def run(self, t_ns: typing.Annotated[numpy.typing.ArrayLike, numpy.int64], kind: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], values: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], feature_id: typing.Annotated[numpy.typing.ArrayLike, numpy.int64] | None, record_kinds_mask: typing.SupportsInt | typing.SupportsIndex) -> tuple[numpy.typing.NDArray[numpy.int64], numpy.typing.NDArray[numpy.int64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.int8], numpy.typing.NDArray[numpy.int64], dict[int, dict[str, int]]]:
-        ...
-    def set_state(self, state: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 1]"], covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, n]"], ids: collections.abc.Sequence[typing.SupportsInt | typing.SupportsIndex], confirmed: collections.abc.Sequence[bool]) -> None:
-        ...
-    def set_velocity(self, t_ns: typing.SupportsInt | typing.SupportsIndex, u_mps: typing.SupportsFloat | typing.SupportsIndex, v_mps: typing.SupportsFloat | typing.SupportsIndex, valid: bool = True) -> None:
-        ...
-    def set_yaw_rate(self, t_ns: typing.SupportsInt | typing.SupportsIndex, r_radps: typing.SupportsFloat | typing.SupportsIndex, valid: bool = True) -> None:
-        ...
-    def stream_read_pass(self) -> float:
-        ...
-    def stream_read_write_pass(self, one: typing.SupportsFloat | typing.SupportsIndex, zero: typing.SupportsFloat | typing.SupportsIndex) -> None:
-        ...
-    def update_gps(self, position_enu_m: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], covariance_m2: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"]) -> UpdateResult:
-        ...
-    def update_heading(self, psi_rad: typing.SupportsFloat | typing.SupportsIndex, variance_rad2: typing.SupportsFloat | typing.SupportsIndex) -> UpdateResult:
-        ...
-    def update_range_bearing(self, observations: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], ids: collections.abc.Sequence[typing.SupportsInt | typing.SupportsIndex] | None, covariance: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 2]"]) -> list[UpdateResult]:
+    def is_corner(self) -> bool:
         ...
     @property
-    def counts(self) -> dict[str, int]:
+    def last_beam(self) -> int:
         ...
     @property
-    def covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]"]:
+    def position_m(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
         ...
     @property
-    def feature_confirmed(self) -> list[bool]:
+    def radius_m(self) -> float:
         ...
     @property
-    def feature_covariances(self) -> numpy.typing.NDArray[numpy.float64]:
+    def range_m(self) -> float:
+        ...
+class LaserLine:
+    @property
+    def alpha_rad(self) -> float:
         ...
     @property
-    def feature_ids(self) -> list[int]:
+    def cluster(self) -> int:
         ...
     @property
-    def feature_positions(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]"]:
+    def covariance_alpha_d(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 2]"]:
         ...
     @property
-    def health(self) -> dict[str, float]:
+    def d_m(self) -> float:
         ...
     @property
-    def num_features(self) -> int:
+    def end_m(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
         ...
     @property
-    def odometry_scale(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+    def first_beam(self) -> int:
         ...
     @property
-    def pose(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+    def last_beam(self) -> int:
         ...
     @property
-    def pose_covariance(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+    def rms_residual_m(self) -> float:
         ...
     @property
-    def state(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"]:
+    def start_m(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"]:
+        ...
+class LaserCluster:
+    @property
+    def first_beam(self) -> int:
         ...
     @property
-    def time_ns(self) -> int:
+    def last_beam(self) -> int:
         ...
     @property
-    def vehicle_state_dim(self) -> int:
+    def num_points(self) -> int:
+        ...
+class LaserFeatureSummary:
+    @property
+    def clusters(self) -> list[LaserCluster]:
+        ...
+    @property
+    def features(self) -> list[LaserFeature]:
+        ...
+    @property
+    def lines(self) -> list[LaserLine]:
+        ...
+    @property
+    def num_discarded_clusters(self) -> int:
+        ...
+    @property
+    def num_valid_returns(self) -> int:
         ...
 def build_info() -> BuildInfo:
     """
     Versions and capabilities the core was built with.
     """
-def chi_square_cdf(x: typing.SupportsFloat | typing.SupportsIndex, dof: typing.SupportsInt | typing.SupportsIndex) -> float:
-    ...
-def chi_square_quantile(probability: typing.SupportsFloat | typing.SupportsIndex, dof: typing.SupportsInt | typing.SupportsIndex) -> float:
-    ...
+def extract_laser_features(ranges_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], angles_rad: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], options: LaserFeatureOptions) -> LaserFeatureSummary:
+    """
+    Point and corner features of one 2D scan (see cpp/include/cslam/laser_features.h).
+    """
 def se2_between(a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], b: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]]:
     """
     ((-) a (+) b, J_out_a, J_out_b)

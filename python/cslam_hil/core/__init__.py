@@ -15,6 +15,15 @@ from cslam_hil.core.ekf import (
     chi_square_cdf,
     chi_square_quantile,
 )
+from cslam_hil.core.laser_features import (
+    LaserCorner,
+    LaserFeatureOptions,
+    LaserFeatures,
+    LaserLineFit,
+    LaserPoint,
+    extract_laser_features,
+    horizontal_slice,
+)
 from cslam_hil.core.se2 import (
     between,
     between_jacobians,
@@ -38,6 +47,11 @@ __all__ = [
     "EkfSlam",
     "EkfSlamOptions",
     "EventKind",
+    "LaserCorner",
+    "LaserFeatureOptions",
+    "LaserFeatures",
+    "LaserLineFit",
+    "LaserPoint",
     "RunResult",
     "SelfCheck",
     "UpdateResult",
@@ -50,6 +64,8 @@ __all__ = [
     "compose_jacobians",
     "exp",
     "exp_jacobians",
+    "extract_laser_features",
+    "horizontal_slice",
     "inverse",
     "inverse_jacobians",
     "inverse_transform_point",
