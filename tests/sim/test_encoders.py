@@ -58,7 +58,7 @@ def test_nmea_checksum_of_a_known_sentence() -> None:
 def test_gps_epoch_fields_and_checksums() -> None:
     lines = encode_gps_epoch(_gps(), UTC_NS).split(b"\r\n")
     assert lines[-1] == b""
-    gga, rmc, gst = (ln.decode() for ln in lines[:3])
+    gst, gga, rmc = (ln.decode() for ln in lines[:3])
     for s in (gga, rmc, gst):
         body, hh = s[1:].split("*")
         assert int(hh, 16) == nmea_checksum(body)
@@ -85,7 +85,7 @@ def test_gps_epoch_fields_and_checksums() -> None:
 
 
 def test_gps_outage_sends_empty_fields() -> None:
-    gga, rmc, gst = encode_gps_epoch(_gps(fix=False), UTC_NS).decode().split("\r\n")[:3]
+    gst, gga, rmc = encode_gps_epoch(_gps(fix=False), UTC_NS).decode().split("\r\n")[:3]
     assert gga.split(",")[2] == ""
     assert gga.split(",")[6] == "0"
     assert rmc.split(",")[2] == "V"

@@ -186,14 +186,23 @@ def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
     return col.finish()
 
 
+def _label_from_topic(topic: str) -> str:
+    parts = [p for p in topic.split("/") if p]
+    if len(parts) >= 3 and parts[-2] == "estimate":
+        return parts[-1]
+    return "estimate"
+
+
 def _dispatch(col: _Collector, topic: str, schema: str, log_time: int, data: bytes) -> None:
-    kinds = {
+    kind: str | None = {
         "cslam.VehicleEstimate": "estimate",
+        "cslam.Estimate": "core_estimate",
         "foxglove.LocationFix": "fix",
         "cslam.GlobalMap": "map",
         "cslam.FusionSummary": "fusion",
-    }
-    kind = kinds.get(schema)
+    }.get(schema)
+    if schema == "cslam.Message":  # generic JSON documents: told apart by topic
+        kind = {"/fusion/map": "map", "/fusion/summary": "fusion"}.get(topic)
     if kind is None:
         return
     try:
@@ -203,6 +212,30 @@ def _dispatch(col: _Collector, topic: str, schema: str, log_time: int, data: byt
     col.data.messages_read += 1
     if kind == "estimate":
         col.estimate(topic, log_time, doc)
+    elif kind == "core_estimate":
+        # The daemon's estimate: pose_global (x, y, yaw) and its 3x3 covariance, row-major.
+        pose = doc.get("pose_global")
+        if not pose or len(pose) < 3:
+            return
+        col.estimate(
+            topic,
+            log_time,
+            {
+                "vehicle": doc.get("vehicle")
+                or col.data.metadata.get("vehicle")
+                or _vehicle_from_topic(topic),
+                "label": doc.get("label") or _label_from_topic(topic),
+                "t_ns": int(doc.get("time_ns", log_time)),
+                "x_m": pose[0],
+                "y_m": pose[1],
+                "yaw_rad": pose[2],
+                **(
+                    {"covariance": doc["covariance_pose"]}
+                    if len(doc.get("covariance_pose") or []) == 9
+                    else {}
+                ),
+            },
+        )
     elif kind == "fix":
         col.location_fix(topic, log_time, doc)
     elif kind == "map":

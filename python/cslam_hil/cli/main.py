@@ -18,6 +18,7 @@ from cslam_hil import __version__
 # Subcommand modules, in the order --help lists them.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.doctor",
+    "cslam_hil.cli.demo",
     "cslam_hil.cli.analyze",
 )
 
