@@ -47,8 +47,10 @@ setup: $(VENV)/.installed
 
 # --- the two commands -------------------------------------------------------------------
 
+# The main job: the emulated two-boat harbour rig end to end, then its report.
 demo: setup
 	$(VENV)/bin/cslam-hil doctor
+	$(VENV)/bin/cslam-hil demo --out demo-out
 
 test: setup lint stubs-check test-cpp test-py
 

@@ -36,7 +36,7 @@ class DemoOptions:
     seed: int = 1
     step_ms: float = 20.0  # rig lock-step: arrival stamps are quantized to this
     fleet: FleetOptions = field(default_factory=FleetOptions)
-    figures: bool = True
+    sensors: tuple[str, ...] = ("gps", "compass", "dvl", "fog", "laser")
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def run_demo(out: Path, options: DemoOptions, progress: ProgressFn | None = None
     scenario = build_scenario(sopts)
     timings["simulate_s"] = time.monotonic() - t0
     start_utc = sopts.start_utc_ns
-    streams = {v.name: sensor_streams(v, start_utc) for v in scenario.vehicles}
+    streams = {v.name: sensor_streams(v, start_utc, options.sensors) for v in scenario.vehicles}
     truth_path = out / "truth.json"
     write_truth(scenario, truth_path)
     withheld_ns = start_utc + int(options.fleet.gps_withheld_after_s * 1e9)

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cslam_drivers.formats import decoder_for
+from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.source import SensorSource
 from cslam_drivers.transport import (
     Capture,
@@ -82,6 +83,17 @@ async def _consume(feed: _Feed) -> None:
         feed.progressed.set()
 
 
+def _decoder(fmt: str) -> StreamDecoder:
+    """The decoder of ``fmt``, configured as the simulated devices are set up."""
+    if fmt == "kvh":
+        # The DSP-1760 is set to rate output in radians (=ROTFMT,RATE; =ROTUNITS,RAD); it has
+        # no accelerometers (the 1750 IMU's bytes are reserved on the 1760).
+        from cslam_drivers.fog.protocol import KvhConfig, KvhDecoder, KvhOutput
+
+        return KvhDecoder(KvhConfig(output=KvhOutput.RATE, accelerometers=False))
+    return decoder_for(fmt)
+
+
 async def _open_feed(vehicle: str, stream: SensorStream, clock: SimClock) -> _Feed:
     empty = Capture(chunks=(), timed=True)
     emulator: Any
@@ -96,7 +108,7 @@ async def _open_feed(vehicle: str, stream: SensorStream, clock: SimClock) -> _Fe
         transport = TcpClientStream("127.0.0.1", emulator.port, name=f"{vehicle}/{stream.sensor}")
     else:
         raise ValueError(f"unknown transport {stream.transport!r}")
-    source = SensorSource(stream.sensor, transport, decoder_for(stream.format), clock)
+    source = SensorSource(stream.sensor, transport, _decoder(stream.format), clock)
     feed = _Feed(vehicle, stream, emulator, source)
     feed.task = asyncio.create_task(_consume(feed))
     if stream.transport == "tcp":
