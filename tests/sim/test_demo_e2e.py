@@ -53,9 +53,20 @@ def test_end_to_end_matches_golden(demo: DemoResult) -> None:
     got = _summary(demo)
     if os.environ.get("CSLAM_UPDATE_GOLDEN") == "1":
         GOLDEN.write_text(
-            json.dumps({"options": {"vehicles": OPTIONS.vehicles, "duration_s":
-                        OPTIONS.duration_s, "seed": OPTIONS.seed},
-                        "tolerance": TOLERANCE, **got}, indent=2, sort_keys=True) + "\n"
+            json.dumps(
+                {
+                    "options": {
+                        "vehicles": OPTIONS.vehicles,
+                        "duration_s": OPTIONS.duration_s,
+                        "seed": OPTIONS.seed,
+                    },
+                    "tolerance": TOLERANCE,
+                    **got,
+                },
+                indent=2,
+                sort_keys=True,
+            )
+            + "\n"
         )
     want = json.loads(GOLDEN.read_text())
     assert got["fusions"] == want["fusions"]

@@ -63,7 +63,8 @@ def truth_from_gps(log: LogData) -> TruthData:
     for v, g in log.gps.items():
         if len(g.t_ns) >= 2:
             traj[v] = (g.t_ns, g.xy_m, np.zeros(len(g.t_ns)))
-    return TruthData(traj, np.zeros((0, 2)), [], "gps")
+    # Fixes come at 1-10 Hz; a longer gap is an outage, not covered by the reference.
+    return TruthData(traj, np.zeros((0, 2)), [], "gps", max_gap_ns=2_100_000_000)
 
 
 def _feature_errors(log: LogData, truth: TruthData | None, gate_m: float = 3.0) -> dict[str, Any]:

@@ -114,11 +114,17 @@ class TruthData:
     features_xy_m: FloatArray  # (K, 2)
     feature_names: list[str]
     source: str  # "simulation", "gps", "file"
+    # Interpolate only between reference samples at most this far apart: a GNSS outage leaves
+    # a gap across which a straight line is no reference for a turning boat.
+    max_gap_ns: int | None = None
 
     def position_at(self, vehicle: str, t_ns: IntArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-        """Truth positions at ``t_ns`` by linear interpolation; mask of times inside it."""
+        """Truth positions at ``t_ns`` by linear interpolation; mask of times covered by it."""
         tt, xy, _ = self.trajectories[vehicle]
         inside = (t_ns >= tt[0]) & (t_ns <= tt[-1])
+        if self.max_gap_ns is not None and len(tt) >= 2:
+            j = np.clip(np.searchsorted(tt, t_ns, side="right"), 1, len(tt) - 1)
+            inside &= (tt[j] - tt[j - 1]) <= self.max_gap_ns
         tf = tt.astype(np.float64)
         q = t_ns.astype(np.float64)
         out = np.stack([np.interp(q, tf, xy[:, 0]), np.interp(q, tf, xy[:, 1])], axis=1)

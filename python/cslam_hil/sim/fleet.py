@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from cslam_hil.core.clsf import Clsf, FusionOptions, LocalMap
 from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions
@@ -50,13 +51,17 @@ from cslam_hil.sim.geodesy import LocalTangentPlane
 __all__ = ["BoatEstimators", "Fleet", "FleetOptions"]
 
 EARTH_RATE_RADPS = 7.2921150e-5
+FloatArray = npt.NDArray[np.float64]
 
 
 def _default_ekf() -> EkfSlamOptions:
     return EkfSlamOptions(
-        velocity_u_noise_density=0.02,
-        velocity_v_noise_density=0.02,
-        yaw_rate_noise_density=0.002,
+        # The simulated DVL: 8 mm/s at 5 Hz (3.6 mm/s/sqrt(Hz)) plus an unmodelled 0.3 % scale
+        # error; the FOG: 0.012 deg/sqrt(h) ARW plus an uncompensated turn-on bias. Densities
+        # a few times those, so the filters stay consistent with the unmodelled errors.
+        velocity_u_noise_density=0.01,
+        velocity_v_noise_density=0.01,
+        yaw_rate_noise_density=2e-4,
         dropout_velocity_noise_density=0.3,
         input_timeout_s=0.5,
         association="jcbb",
@@ -75,11 +80,14 @@ class FleetOptions:
     """How the fleet estimates; the defaults match the simulated sensors' data sheets."""
 
     gps_withheld_after_s: float = 60.0  # GNSS and heading go to the estimators until then
-    fusion_period_s: float = 15.0  # CLSF fuses all boats' sub-maps this often
+    fusion_period_s: float = 10.0  # CLSF fuses all boats' sub-maps this often
     output_period_s: float = 0.2  # estimates are logged this often
     compensate_earth_rate: bool = True  # remove Omega sin(lat) from the FOG's z rate
     gps_uere_m: float = 1.0  # sigma = HDOP x UERE when no GST came with the fix
-    gps_sigma_floor_m: float = 0.3
+    gps_sigma_floor_m: float = 0.1
+    # GNSS errors wander over minutes; fixes 1 s apart are not independent, and a filter fed
+    # all of them believes the average far too much. One fix per this period is used.
+    gps_update_period_s: float = 5.0
     heading_sigma_rad: float = math.radians(1.0)
     range_sigma_m: float = 0.15  # laser feature noise handed to the filters (model errors
     bearing_sigma_rad: float = 0.015  # included: circle model, corner fit)
@@ -110,6 +118,7 @@ class BoatEstimators:
     submap: int = 0
     counts: dict[str, int] = field(default_factory=dict)
     last_output_ns: int = -(10**18)
+    last_gps_ns: int = -(10**18)
 
     def count(self, key: str, n: int = 1) -> None:
         self.counts[key] = self.counts.get(key, 0) + n
@@ -145,8 +154,11 @@ class Fleet:
             if self.options.compensate_earth_rate
             else 0.0
         )
-        self._next_fusion_ns = int(self.options.fusion_period_s * 1e9)
         self._withheld_ns = int(self.options.gps_withheld_after_s * 1e9)
+        # The first sub-map lives in G and takes GNSS directly, so it spans the GNSS period:
+        # the first fusion is when GNSS is withheld (a later sub-map's frame is not G, and a
+        # GNSS fix in it would need the uncertain origin, correlations the local filter lacks).
+        self._next_fusion_ns = max(self._withheld_ns, int(self.options.fusion_period_s * 1e9))
 
     # --- messages --------------------------------------------------------------------------
 
@@ -212,6 +224,10 @@ class Fleet:
                 b.pending_fix = (t, float(e), float(n), sigma)
                 self._try_init(b)
                 return
+            if t - b.last_gps_ns < int(self.options.gps_update_period_s * 1e9) - 1_000_000:
+                b.count("gps_skipped")
+                return
+            b.last_gps_ns = t
             for f in self._filters(b):
                 f.advance_to(t)
             cov = np.eye(2) * sigma * sigma
@@ -247,10 +263,10 @@ class Fleet:
             R = np.diag([self.options.range_sigma_m**2, self.options.bearing_sigma_rad**2])
             for f in self._filters(b):
                 f.advance_to(t)
-                results = f.update_range_bearing(z, covariance=R)
+                outcomes = f.update_range_bearing(z, covariance=R)
                 if f is b.single:
-                    for r in results:
-                        b.count(f"rb_{r.reason}")
+                    for o in outcomes:
+                        b.count(f"rb_{o.reason}")
             b.count("features_observed", int(z.shape[0]))
 
     def _try_init(self, b: BoatEstimators) -> None:
@@ -299,30 +315,34 @@ class Fleet:
             keep=np.asarray(f.feature_confirmed, dtype=bool),
         )
 
-    def global_pose(self, b: BoatEstimators) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+    def global_pose(self, b: BoatEstimators) -> tuple[FloatArray, FloatArray]:
         return self.clsf.vehicle_global_pose(self.local_map(b, with_features=False))
 
     def fuse(self, t_ns: int) -> None:
         boats = [b for b in self.boats.values() if b.ready]
         if not boats:
             return
-        maps = [self.local_map(b, with_features=True) for b in boats]
-        s = self.clsf.fuse(maps)
+        # One boat at a time against the global map: each sub-map's features are associated
+        # with everything fused before, including another boat's features of this round
+        # (the constraint update itself is the same whichever subset is fused).
+        parts = []
         for b in boats:
+            parts.append(self.clsf.fuse([self.local_map(b, with_features=True)]))
             assert b.local is not None
             b.local.reset_submap()
             b.submap += 1
+        s = parts[-1]
         event = {
             "t_ns": self.start_utc_ns + t_ns,
             "vehicles": [b.name for b in boats],
-            "duplicates_found": s.duplicates_found,
-            "features_added": s.features_added,
+            "duplicates_found": sum(p.duplicates_found for p in parts),
+            "features_added": sum(p.features_added for p in parts),
             "global_features": s.global_features,
-            "max_constraint_chi2": s.max_constraint_chi2,
-            "trace_reduction": s.trace_reduction,
-            "position_trace_before_m2": s.position_trace_before_m2,
-            "position_trace_after_m2": s.position_trace_after_m2,
-            "elapsed_s": s.elapsed_s,
+            "max_constraint_chi2": max(p.max_constraint_chi2 for p in parts),
+            "trace_reduction": sum(p.trace_reduction for p in parts),
+            "position_trace_before_m2": [p.position_trace_before_m2[0] for p in parts],
+            "position_trace_after_m2": [p.position_trace_after_m2[0] for p in parts],
+            "elapsed_s": sum(p.elapsed_s for p in parts),
         }
         self.fusions.append(event)
         feats = self.global_features()
@@ -348,7 +368,7 @@ class Fleet:
                 self.start_utc_ns + t_ns,
             )
 
-    def global_features(self) -> list[tuple[np.ndarray, np.ndarray]]:  # type: ignore[type-arg]
+    def global_features(self) -> list[tuple[FloatArray, FloatArray]]:
         x = self.clsf.state
         P = self.clsf.covariance
         out = []

@@ -174,14 +174,17 @@ async def run_lockstep(
                 progress(t, end_ns)
     finally:
         for f in feeds:
+            # The emulator first: it closes its side of a TCP connection only while the
+            # client is still connected (its handler forgets a connection the peer closed).
+            with contextlib.suppress(Exception):
+                await f.emulator.close()
             with contextlib.suppress(Exception):
                 await f.source.close()
             if f.task is not None:
                 f.task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await f.task
-            with contextlib.suppress(Exception):
-                await f.emulator.close()
+        await asyncio.sleep(0)  # let the server's connection handlers finish
 
 
 def source_health(feeds: list[_Feed]) -> dict[str, Any]:

@@ -8,7 +8,7 @@ sends; nothing here knows about bytes.
 Error models and where their figures come from (data sheets of the devices named; the
 defaults are the typical values, every one is an option):
 
-- GNSS receiver (NMEA GGA/RMC/GST at 1 Hz): white noise plus a first-order Gauss-Markov
+- GNSS receiver (RTK float, NMEA GGA/RMC/GST at 1 Hz): white noise plus a first-order Gauss-Markov
   bias (multipath and atmosphere wander over minutes); outages where the receiver keeps
   talking but reports no fix (quality 0, RMC status V, empty position fields).
 - DVL (Teledyne Explorer 600 kHz, PD0 at 5 Hz): per-axis white noise, a scale-factor error
@@ -17,7 +17,7 @@ defaults are the typical values, every one is an option):
 - FOG (KVH DSP-1760, 100 Hz, rate mode): angle random walk, a constant bias plus the vertical
   component of Earth's rotation, which a FOG senses (a real system must compensate it).
 - Heading (NMEA HDT/ROT gyrocompass, 1 Hz): heading white noise plus a slow bias.
-- Laser (SICK LMS1xx, 270 deg, 0.5 deg, scanning at 25 Hz and sending every 5th scan):
+- Laser (SICK LMS111, 270 deg, 0.5 deg, scanning at 25 Hz and sending every 5th scan):
   range noise, no echo past the maximum range or at grazing incidence, occlusion by the
   barge, buoys and the other boats, random spray returns.
 """
@@ -116,10 +116,13 @@ class GpsReading:
 @dataclass(frozen=True, slots=True)
 class GpsModel:
     rate_hz: float = 1.0
-    white_sigma_m: float = 0.35  # per axis, epoch to epoch
-    bias_sigma_m: float = 0.5  # per axis, stationary std of the slow wander
-    bias_tau_s: float = 120.0
-    quality: int = 2  # DGPS (SBAS) as a harbour receiver usually has
+    # An RTK receiver on float solutions, as survey boats carry: decimetre-level errors that
+    # wander slowly (the seed paper's reference; a DGPS/SBAS receiver is white 0.4, bias
+    # 0.3, quality 2).
+    white_sigma_m: float = 0.08  # per axis, epoch to epoch
+    bias_sigma_m: float = 0.08  # per axis, stationary std of the slow wander
+    bias_tau_s: float = 300.0
+    quality: int = 5  # RTK float
     outage_mean_interval_s: float = 150.0  # mean time between outages
     outage_mean_duration_s: float = 8.0
     latency_s: float = 0.06  # sentence output after the epoch
@@ -383,7 +386,7 @@ class LaserModel:
     start_angle_deg: float = -45.0
     step_deg: float = 0.5
     n_beams: int = 541
-    max_range_m: float = 20.0
+    max_range_m: float = 20.0  # LMS111: 20 m on 10 % reflectivity
     range_sigma_m: float = 0.012
     grazing_limit_deg: float = 82.0  # beams hitting a surface more obliquely see no echo
     dropout_probability: float = 0.01

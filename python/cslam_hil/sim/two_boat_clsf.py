@@ -20,7 +20,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from cslam_hil.core.clsf import AlignmentOptions, Clsf, FusionOptions, LocalMap, align_constellations
+from cslam_hil.core.clsf import (
+    AlignmentOptions,
+    Clsf,
+    FusionOptions,
+    LocalMap,
+    align_constellations,
+)
 from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions
 from cslam_hil.core.se2 import compose, exp, wrap_angle
 
@@ -162,9 +168,7 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     }
     yaw_rates = {1: o.speed_mps / r, 2: -o.speed_mps / r}
     p0 = np.diag([o.start_sigma_m**2, o.start_sigma_m**2, o.start_sigma_rad**2])
-    start_est = {
-        v: starts[v] + rng.multivariate_normal(np.zeros(3), p0) for v in starts
-    }
+    start_est = {v: starts[v] + rng.multivariate_normal(np.zeros(3), p0) for v in starts}
     ekf_opts = _ekf_options(o)
     clsf = Clsf(FusionOptions(association="known_ids"))
     local = {v: EkfSlam(ekf_opts) for v in starts}
@@ -172,7 +176,9 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     clsf.add_vehicle(1, start_est[1], p0)
     if registered[2]:
         clsf.add_vehicle(2, start_est[2], p0)
-    single = EkfSlam(ekf_opts, pose=start_est[1], pose_covariance=p0) if o.run_single_vehicle else None
+    single = (
+        EkfSlam(ekf_opts, pose=start_est[1], pose_covariance=p0) if o.run_single_vehicle else None
+    )
 
     truth = {v: starts[v].copy() for v in starts}
     n_steps = int(round(o.duration_s / o.dt_s))
@@ -190,9 +196,16 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     rec_single_cov: list[FloatArray] = []
     fusions: list[FusionEvent] = []
     run = TwoBoatRun(
-        t_s=np.zeros(0), truth={}, clsf_pose={}, clsf_cov={}, single_pose=np.zeros((0, 3)),
-        single_cov=np.zeros((0, 3, 3)), fusions=fusions, features_truth=feats,
-        global_features=np.zeros((0, 2)), global_feature_ids=np.zeros(0, dtype=np.int64),
+        t_s=np.zeros(0),
+        truth={},
+        clsf_pose={},
+        clsf_cov={},
+        single_pose=np.zeros((0, 3)),
+        single_cov=np.zeros((0, 3, 3)),
+        fusions=fusions,
+        features_truth=feats,
+        global_features=np.zeros((0, 2)),
+        global_feature_ids=np.zeros(0, dtype=np.int64),
     )
     for step in range(1, n_steps + 1):
         t = step * o.dt_s
@@ -230,17 +243,21 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
                 registered[2] = clsf.num_features > 0 and 2 in clsf.vehicle_ids
             maps = [_local_map(v, local[v]) for v in starts if registered[v]]
             before = {
-                lm.vehicle_id: float(position_norm(clsf.vehicle_global_pose(_pose_only(lm.vehicle_id, local[lm.vehicle_id]))[1]))
+                lm.vehicle_id: float(
+                    position_norm(
+                        clsf.vehicle_global_pose(_pose_only(lm.vehicle_id, local[lm.vehicle_id]))[1]
+                    )
+                )
                 for lm in maps
             }
             s = clsf.fuse(maps)
             for lm in maps:
                 local[lm.vehicle_id].reset_submap()
-            after = {
-                v: float(position_norm(clsf.origin(v)[1])) for v in before
-            }
+            after = {v: float(position_norm(clsf.origin(v)[1])) for v in before}
             fusions.append(
-                FusionEvent(t, list(s.vehicles), s.duplicates_found, s.features_added, before, after)
+                FusionEvent(
+                    t, list(s.vehicles), s.duplicates_found, s.features_added, before, after
+                )
             )
         if step % scan_every == 0:
             t_rec.append(t)

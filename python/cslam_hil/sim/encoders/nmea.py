@@ -76,8 +76,9 @@ def encode_gga(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
     lat, ns = _lat(r.lat_deg)
     lon, ew = _lon(r.lon_deg)
     geoid_m = 49.6  # geoid separation at the site; altitude printed above MSL
-    age = "1.2" if r.quality == 2 else ""
-    station = "0131" if r.quality == 2 else ""
+    differential = r.quality in (2, 4, 5)  # DGPS and RTK carry a correction age and station
+    age = "1.2" if differential else ""
+    station = "0131" if differential else ""
     return nmea_sentence(
         f"{talker}GGA,{hms},{lat},{ns},{lon},{ew},{r.quality},{r.satellites:02d},{r.hdop:.2f},"
         f"{r.alt_m - geoid_m:.2f},M,{geoid_m:.1f},M,{age},{station}"
@@ -90,7 +91,7 @@ def encode_rmc(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
         return nmea_sentence(f"{talker}RMC,{hms},V,,,,,,,{dmy},,,N,V")
     lat, ns = _lat(r.lat_deg)
     lon, ew = _lon(r.lon_deg)
-    mode = "D" if r.quality == 2 else "A"
+    mode = {2: "D", 4: "R", 5: "F"}.get(r.quality, "A")
     return nmea_sentence(
         f"{talker}RMC,{hms},A,{lat},{ns},{lon},{ew},{r.speed_mps * KNOTS_PER_MPS:.3f},"
         f"{r.course_deg:.2f},{dmy},,,{mode},V"
