@@ -92,6 +92,13 @@ def fig_tracks(
             for k in range(len(fm.xy_m)):
                 _ellipse(ax, fm.xy_m[k], fm.P_xy_m2[k], "k", lw=0.7)
     if truth is not None and len(truth.features_xy_m):
+        corners = [
+            truth.features_xy_m[k]
+            for k, n in enumerate(truth.feature_names)
+            if n.startswith("barge_corner")
+        ]
+        if len(corners) == 4:
+            ax.fill(*np.asarray(corners).T, color="0.85", zorder=0, label="barge")
         ax.plot(
             truth.features_xy_m[:, 0],
             truth.features_xy_m[:, 1],
@@ -150,7 +157,7 @@ def fig_cov_norm(log: LogData, path: Path, t0: int) -> None:
             tr = log.tracks.get((v, label))
             if tr is None or not len(tr):
                 continue
-            ax.plot(_rel_s(tr.t_ns, t0), cov_norm_m2(tr.P_xy_m2), color=color, lw=0.9, label=label)
+            ax.semilogy(_rel_s(tr.t_ns, t0), cov_norm_m2(tr.P_xy_m2), color=color, lw=0.9, label=label)
         for tf in log.fusion_times_ns:
             ax.axvline((tf - t0) * 1e-9, color="0.8", lw=0.5)
         ax.set_ylabel(f"{v}\n‖P_xy‖₂ (m²)")

@@ -98,7 +98,13 @@ class _Collector:
         cov = doc.get("position_covariance") or [0.0] * 9
         sigma = float(np.sqrt(max(0.0, 0.5 * (float(cov[0]) + float(cov[4])))))
         vehicle = _vehicle_from_topic(topic)
-        self.fixes.setdefault(vehicle, []).append((log_time, float(lat), float(lon), sigma))
+        # The fix's own epoch when recorded (LocationFix.timestamp): NMEA arrives tens of
+        # milliseconds after the epoch it describes, 5-10 cm at a boat's speed.
+        ts = doc.get("timestamp")
+        t = log_time
+        if isinstance(ts, dict) and "sec" in ts:
+            t = int(ts["sec"]) * 1_000_000_000 + int(ts.get("nsec", 0))
+        self.fixes.setdefault(vehicle, []).append((t, float(lat), float(lon), sigma))
 
     def global_map(self, log_time: int, doc: dict[str, Any]) -> None:
         feats = doc.get("features", [])

@@ -196,7 +196,10 @@ def analyze(
     eval_start_ns: int | None = None,
     progress: ProgressFn | None = None,
     exports: bool = True,
+    features_file: Path | None = None,
 ) -> AnalysisResult:
+    """Analyse ``logs`` into ``out``; ``features_file`` (a truth document) supplies the true
+    features when the trajectories' reference is GNSS."""
     if truth_file is not None and gps_as_truth:
         raise ValueError("give either a truth file or gps_as_truth, not both")
     out.mkdir(parents=True, exist_ok=True)
@@ -206,6 +209,10 @@ def analyze(
         truth = load_truth_file(truth_file)
     elif gps_as_truth:
         truth = truth_from_gps(log)
+        if features_file is not None:
+            known = load_truth_file(features_file)
+            truth.features_xy_m = known.features_xy_m
+            truth.feature_names = known.feature_names
     if eval_start_ns is None and "gps_withheld_after_ns" in log.metadata:
         eval_start_ns = int(log.metadata["gps_withheld_after_ns"])
     scores: dict[tuple[str, str], TrackScore] = {}

@@ -29,6 +29,12 @@ def register(subparsers: Any) -> None:
     ref.add_argument("--gps-as-truth", action="store_true", help="use the logs' GNSS fixes")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument(
+        "--features",
+        type=Path,
+        default=None,
+        help="true features from a truth document, with --gps-as-truth",
+    )
+    p.add_argument(
         "--from-s",
         type=float,
         default=None,
@@ -65,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
             eval_start_ns=start_ns,
             progress=None if bar is None else bar.update,
             exports=not args.no_exports,
+            features_file=args.features,
         )
     except ValueError as exc:
         print(f"analyze: {exc}", file=sys.stderr)

@@ -116,7 +116,7 @@ def run_demo(out: Path, options: DemoOptions, progress: ProgressFn | None = None
     t2 = time.monotonic()
     if progress:
         progress("analysing", 0, 1)
-    result = analyze(mcaps, out / "report", gps_as_truth=True)
+    result = analyze(mcaps, out / "report", gps_as_truth=True, features_file=truth_path)
     metrics = result.metrics
     # The same tracks against the simulation's exact truth (the GNSS reference has its own
     # error of about a metre), with NEES.

@@ -80,11 +80,11 @@ class FleetOptions:
     """How the fleet estimates; the defaults match the simulated sensors' data sheets."""
 
     gps_withheld_after_s: float = 60.0  # GNSS and heading go to the estimators until then
-    fusion_period_s: float = 10.0  # CLSF fuses all boats' sub-maps this often
+    fusion_period_s: float = 5.0  # CLSF fuses all boats' sub-maps this often
     output_period_s: float = 0.2  # estimates are logged this often
     compensate_earth_rate: bool = True  # remove Omega sin(lat) from the FOG's z rate
     gps_uere_m: float = 1.0  # sigma = HDOP x UERE when no GST came with the fix
-    gps_sigma_floor_m: float = 0.1
+    gps_sigma_floor_m: float = 0.03
     # GNSS errors wander over minutes; fixes 1 s apart are not independent, and a filter fed
     # all of them believes the average far too much. One fix per this period is used.
     gps_update_period_s: float = 5.0
@@ -119,6 +119,7 @@ class BoatEstimators:
     counts: dict[str, int] = field(default_factory=dict)
     last_output_ns: int = -(10**18)
     last_gps_ns: int = -(10**18)
+    velocity_body_mps: tuple[float, float] = (0.0, 0.0)
 
     def count(self, key: str, n: int = 1) -> None:
         self.counts[key] = self.counts.get(key, 0) + n
@@ -179,6 +180,7 @@ class Fleet:
             u, v, ok = 0.0, 0.0, False
             if m.valid and m.velocity_mps is not None and m.frame is DvlFrame.SHIP:
                 u, v, ok = m.velocity_mps[1], -m.velocity_mps[0], True
+                b.velocity_body_mps = (u, v)
             for f in self._filters(b):
                 f.set_velocity(t, u, v, ok)
             b.count("dvl" if ok else "dvl_invalid")
@@ -191,6 +193,10 @@ class Fleet:
             if m.sentence != "GGA" or not m.valid or m.lat_deg is None or m.lon_deg is None:
                 return
             e, n, _ = self.ltp.to_enu(m.lat_deg, m.lon_deg, 0.0)
+            # Sentences arrive after the epoch they describe; the epoch (UTC) is known once
+            # the receiver has sent its date.
+            epoch_utc = m.device_ns if m.device_ns is not None else m.host_utc_ns
+            latency_s = min(max((m.host_utc_ns - epoch_utc) * 1e-9, 0.0), 0.5)
             if m.std_east_m is not None and m.std_north_m is not None:
                 sigma = max(
                     self.options.gps_sigma_floor_m, math.hypot(m.std_east_m, m.std_north_m) / 1.4142
@@ -206,7 +212,7 @@ class Fleet:
                     f"/{vehicle}/gps/fix",
                     "foxglove.LocationFix",
                     location_fix(
-                        self.start_utc_ns + t,
+                        epoch_utc,
                         "enu",
                         m.lat_deg,
                         m.lon_deg,
@@ -231,9 +237,10 @@ class Fleet:
             for f in self._filters(b):
                 f.advance_to(t)
             cov = np.eye(2) * sigma * sigma
-            res_single = b.single.update_gps((e, n), cov) if b.single else None
-            if b.local is not None and b.submap == 0:  # GNSS is in G: only the first sub-map
-                b.local.update_gps((e, n), cov)
+            assert b.single is not None and b.local is not None
+            res_single = b.single.update_gps(self._ahead(b, b.single, e, n, latency_s), cov)
+            if b.submap == 0:  # GNSS is in G: only the first sub-map takes it
+                b.local.update_gps(self._ahead(b, b.local, e, n, latency_s), cov)
             b.count("gps_accepted" if res_single and res_single.accepted else "gps_rejected")
         elif isinstance(m, Heading):
             if m.yaw_enu_rad is None or not m.valid:
@@ -268,6 +275,16 @@ class Fleet:
                     for o in outcomes:
                         b.count(f"rb_{o.reason}")
             b.count("features_observed", int(z.shape[0]))
+
+    def _ahead(
+        self, b: BoatEstimators, f: EkfSlam, e: float, n: float, latency_s: float
+    ) -> tuple[float, float]:
+        """The fix carried forward to the filter's time: where the antenna was ``latency_s``
+        after the epoch, along the boat's current velocity (DVL) and heading (filter)."""
+        u, v = b.velocity_body_mps
+        yaw = float(f.pose[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        return e + (c * u - s * v) * latency_s, n + (s * u + c * v) * latency_s
 
     def _try_init(self, b: BoatEstimators) -> None:
         if b.pending_fix is None or b.heading is None:

@@ -46,7 +46,7 @@ class ScenarioOptions:
     n_vehicles: int = 2  # boats, named boat1..boatN
     duration_s: float = 300.0  # length of the mission
     seed: int = 1  # drives everything random
-    clutter: bool = False  # add a row of pier piles (unmapped-looking clutter)
+    clutter: bool = True  # the pier: a row of piles (features where boat 2 starts)
     current_enu_mps: tuple[float, float] = (0.12, -0.07)  # tidal current, east/north
     laser_sees_other_boats: bool = True  # boats occlude and appear in each other's scans
     start_utc_ns: int = DEFAULT_START_UTC_NS
@@ -93,14 +93,48 @@ class Scenario:
         raise KeyError(name)
 
 
-def _plan(world: HarbourWorld, i: int) -> tuple[Path, float]:
-    """Path and starting arc of the i-th boat: the seed paper's two boats circling the barge
-    (inner loop one way, outer loop the other), then survey legs overlapping them."""
+def _joining(world: HarbourWorld, loop: Path, start_local: tuple[float, float], laps: int) -> Path:
+    """An open path: a transit from ``start_local`` (barge frame) to the nearest vertex of
+    ``loop``, then ``laps`` times round the loop: a boat that joins the survey from afar."""
+    b = world.barge
+    c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
+    start = np.array(
+        [c * start_local[0] - s * start_local[1], s * start_local[0] + c * start_local[1]]
+    ) + np.asarray(b.center_enu_m)
+    w = loop.waypoints_enu_m
+    k = int(np.argmin(np.hypot(*(w - start).T)))
+    ring = np.concatenate([w[k:], w[:k]])
+    pts = [start, *np.tile(ring, (laps, 1)), ring[0]]
+    return Path(np.asarray(pts), closed=False)
+
+
+def _barge_frame(world: HarbourWorld, pts: list[tuple[float, float]]) -> np.ndarray:  # type: ignore[type-arg]
+    b = world.barge
+    c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
+    a = np.asarray(pts, dtype=float)
+    return np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]], axis=1) + np.asarray(
+        b.center_enu_m
+    )
+
+
+def _plan(world: HarbourWorld, i: int, duration_s: float) -> tuple[Path, float]:
+    """Path and starting arc of the i-th boat.
+
+    The two-boat mission swaps work areas, which is where sharing maps pays: boat 1 starts
+    circling the barge close in (mapping it while it has GNSS), then after a lap and a half
+    leaves for the pier and circles the pier piles; boat 2 starts at the pier (mapping the
+    piles with GNSS) and joins the barge survey, circling it farther out the other way, as the
+    seed paper's two boats did. Further boats run survey legs and a middle loop.
+    """
     inner = around_barge(world, 9.0, clockwise=False)
     outer = around_barge(world, 16.0, clockwise=True)
+    pier_loop = _barge_frame(world, [(-42.0, -22.0), (-88.0, -22.0), (-88.0, -38.0), (-42.0, -38.0)])
+    laps = int(duration_s * 2.0 / 100.0) + 2
+    w = inner.waypoints_enu_m
+    boat1 = np.concatenate([w, w[:6], np.tile(pier_loop, (laps, 1))])
     plans: list[tuple[Path, float]] = [
-        (inner, 0.0),
-        (outer, 0.35 * outer.length_m()),
+        (Path(boat1, closed=False), 0.0),
+        (_joining(world, outer, (-85.0, -40.0), laps), 0.0),
         (lawnmower((-30.0, -40.0), math.radians(20.0), 60.0, 8.0, 4), 0.0),
         (around_barge(world, 12.5, clockwise=True), 0.5 * inner.length_m()),
     ]
@@ -121,7 +155,7 @@ def build_scenario(options: ScenarioOptions | None = None) -> Scenario:
     truths: list[tuple[str, Path, Truth, list[np.random.Generator]]] = []
     for i, seq in enumerate(vehicle_seqs):
         gens = [np.random.default_rng(s) for s in seq.spawn(6)]
-        path, start = _plan(world, i)
+        path, start = _plan(world, i, opts.duration_s)
         truth = follow_path(
             path,
             duration_s=opts.duration_s,

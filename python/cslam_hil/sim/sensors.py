@@ -8,7 +8,7 @@ sends; nothing here knows about bytes.
 Error models and where their figures come from (data sheets of the devices named; the
 defaults are the typical values, every one is an option):
 
-- GNSS receiver (RTK float, NMEA GGA/RMC/GST at 1 Hz): white noise plus a first-order Gauss-Markov
+- GNSS receiver (RTK fixed, NMEA GGA/RMC/GST at 1 Hz): white noise plus a first-order Gauss-Markov
   bias (multipath and atmosphere wander over minutes); outages where the receiver keeps
   talking but reports no fix (quality 0, RMC status V, empty position fields).
 - DVL (Teledyne Explorer 600 kHz, PD0 at 5 Hz): per-axis white noise, a scale-factor error
@@ -116,13 +116,13 @@ class GpsReading:
 @dataclass(frozen=True, slots=True)
 class GpsModel:
     rate_hz: float = 1.0
-    # An RTK receiver on float solutions, as survey boats carry: decimetre-level errors that
-    # wander slowly (the seed paper's reference; a DGPS/SBAS receiver is white 0.4, bias
-    # 0.3, quality 2).
-    white_sigma_m: float = 0.08  # per axis, epoch to epoch
-    bias_sigma_m: float = 0.08  # per axis, stationary std of the slow wander
+    # An RTK receiver with fixed ambiguities, as survey boats carry, so that GNSS can be the
+    # reference (the seed paper's): centimetre-level errors that wander slowly. A DGPS/SBAS
+    # receiver is about white 0.4 m, bias 0.3 m, quality 2.
+    white_sigma_m: float = 0.02  # per axis, epoch to epoch
+    bias_sigma_m: float = 0.015  # per axis, stationary std of the slow wander
     bias_tau_s: float = 300.0
-    quality: int = 5  # RTK float
+    quality: int = 4  # RTK fixed
     outage_mean_interval_s: float = 150.0  # mean time between outages
     outage_mean_duration_s: float = 8.0
     latency_s: float = 0.06  # sentence output after the epoch

@@ -170,8 +170,9 @@ def harbour_world(
     for i, ((a, b), (ja, jb)) in enumerate(zip(nominal_buoys, jitter, strict=True)):
         circles.append(Circle(f"buoy_{i}", "buoy", place(a + float(ja), b + float(jb)), 0.45))
     if clutter:
+        # The pier the second boat leaves from: a row of piles west of the barge.
         for k in range(6):
-            circles.append(Circle(f"pile_{k}", "pile", place(-25.0 + 5.0 * k, -33.0), 0.25))
+            circles.append(Circle(f"pile_{k}", "pile", place(-80.0 + 6.0 * k, -30.0), 0.3))
     return HarbourWorld(
         barge=barge,
         circles=tuple(circles),
