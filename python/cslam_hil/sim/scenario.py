@@ -121,7 +121,7 @@ def _plan(world: HarbourWorld, i: int, duration_s: float) -> tuple[Path, float]:
     """Path and starting arc of the i-th boat.
 
     The two-boat mission swaps work areas, which is where sharing maps pays: boat 1 starts
-    circling the barge close in (mapping it while it has GNSS), then after a lap and a half
+    circling the barge close in (mapping it while it has GNSS), then after a lap
     leaves for the pier and circles the pier piles; boat 2 starts at the pier (mapping the
     piles with GNSS) and joins the barge survey, circling it farther out the other way, as the
     seed paper's two boats did. Further boats run survey legs and a middle loop.
@@ -131,7 +131,7 @@ def _plan(world: HarbourWorld, i: int, duration_s: float) -> tuple[Path, float]:
     pier_loop = _barge_frame(world, [(-42.0, -22.0), (-88.0, -22.0), (-88.0, -38.0), (-42.0, -38.0)])
     laps = int(duration_s * 2.0 / 100.0) + 2
     w = inner.waypoints_enu_m
-    boat1 = np.concatenate([w, w[:6], np.tile(pier_loop, (laps, 1))])
+    boat1 = np.concatenate([w[2:], w[:6], np.tile(pier_loop, (laps, 1))])
     plans: list[tuple[Path, float]] = [
         (Path(boat1, closed=False), 0.0),
         (_joining(world, outer, (-85.0, -40.0), laps), 0.0),
