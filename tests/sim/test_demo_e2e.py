@@ -1,7 +1,7 @@
 """End to end: simulated harbour -> encoders -> emulators (ptys, TCP) -> real drivers ->
 EKF-SLAM + CLSF -> one MCAP per boat -> analysis, against golden values.
 
-The scenario is short (90 s, GNSS withheld after 60 s) and seeded; the rig runs in lock
+The scenario is short (60 s, GNSS withheld after 30 s) and seeded; the rig runs in lock
 step, so the run is deterministic and the numbers are compared with
 ``tests/golden/demo_e2e.json`` within the tolerances stored there (they absorb floating
 point differences between compilers and BLAS builds, not behaviour changes). After a
@@ -21,10 +21,13 @@ import pytest
 
 from cslam_hil.analysis import analyze
 from cslam_hil.sim.demo import DemoOptions, DemoResult, run_demo
+from cslam_hil.sim.fleet import FleetOptions
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "demo_e2e.json"
-OPTIONS = DemoOptions(vehicles=2, duration_s=90.0, seed=3)
-TOLERANCE = {"ate_rmse_m": {"abs": 0.05, "rel": 0.05}, "mean_cov_norm_m2": {"rel": 0.05}}
+OPTIONS = DemoOptions(
+    vehicles=2, duration_s=60.0, seed=3, fleet=FleetOptions(gps_withheld_after_s=30.0)
+)
+TOLERANCE = {"ate_rmse_m": {"abs": 0.02, "rel": 0.05}, "mean_cov_norm_m2": {"rel": 0.05}}
 
 
 @pytest.fixture(scope="module")
@@ -86,18 +89,23 @@ def test_every_sensor_went_through_its_driver(demo: DemoResult) -> None:
         assert set(sensors[v]) == {"gps", "compass", "dvl", "fog", "laser"}
         assert sensors[v]["laser"]["transport"] == "tcp"
         assert sensors[v]["fog"]["transport"] == "pty"
-        # 100 Hz FOG, 5 Hz DVL and laser over 90 s, all decoded by the drivers.
-        assert counts["fog"] > 8900
-        assert counts.get("dvl", 0) + counts.get("dvl_invalid", 0) == pytest.approx(450, abs=2)
-        assert counts["scans"] == pytest.approx(450, abs=3)
+        # 100 Hz FOG, 5 Hz DVL and laser over 60 s, all decoded by the drivers.
+        assert counts["fog"] > 5900
+        assert counts.get("dvl", 0) + counts.get("dvl_invalid", 0) == pytest.approx(300, abs=2)
+        assert counts["scans"] == pytest.approx(300, abs=3)
         assert counts["gps_withheld"] > 25
         assert counts.get("rb_accepted", 0) > 100
 
 
 def test_clsf_fuses_and_lowers_covariance(demo: DemoResult) -> None:
-    assert demo.fusions == 6  # every 15 s
-    for ev in demo.metrics["fusion_events"][1:]:
-        assert ev["duplicates_found"] > 0
+    # The first when GNSS is withheld (30 s), then every 5 s to the end at 60 s.
+    assert demo.fusions == 7
+    events = demo.metrics["fusion_events"]
+    # Sub-maps re-observe mapped features, so fusions impose constraints; not all of them:
+    # at the first the boats are at the barge and the pier (nothing in common), and a boat
+    # in open water between them brings no features.
+    assert sum(ev["duplicates_found"] > 0 for ev in events) >= len(events) // 2
+    for ev in events:
         for before, after in zip(
             ev["position_trace_before_m2"], ev["position_trace_after_m2"], strict=True
         ):

@@ -99,7 +99,7 @@ def test_sensor_rates_and_noise(scenario) -> None:  # type: ignore[no-untyped-de
         )
         for g in v.gps
     ]
-    assert 0.1 < float(np.sqrt(np.mean(np.square(err)))) < 2.0
+    assert 0.01 < float(np.sqrt(np.mean(np.square(err)))) < 0.2  # RTK fixed
     # FOG: integrated rate minus true yaw change is the bias + Earth rate over the run.
     t = np.array([f.t_ns for f in v.fog]) * 1e-9
     rz = np.array([f.rate_radps[2] for f in v.fog])

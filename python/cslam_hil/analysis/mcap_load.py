@@ -160,35 +160,45 @@ def _records(path: Path, progress: ProgressFn | None) -> Iterable[Any]:
             progress(size, size)
 
 
+def _salvaged(records: Iterable[Any], errors: list[str], path: Path) -> Iterable[Any]:
+    """``records`` until the first that cannot be read: a torn record at the cut of a
+    truncated file shows up as whatever the reader or decompressor raises there."""
+    it = iter(records)
+    while True:
+        try:
+            rec = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:  # any failure to decode bytes: the log ends here
+            errors.append(f"{path}: {type(exc).__name__}: {exc}")
+            return
+        yield rec
+
+
 def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
     """Read every log in ``paths`` into one :class:`LogData`."""
-    from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Metadata, Schema
 
     col = _Collector()
     for path in paths:
         schemas: dict[int, str] = {}
         channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
-        try:
-            for rec in _records(path, progress):
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec.name
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
-                elif isinstance(rec, Metadata) and rec.name == "cslam":
-                    col.data.metadata.update(rec.metadata)
-                    lat = rec.metadata.get("origin_lat_deg")
-                    lon = rec.metadata.get("origin_lon_deg")
-                    if lat and lon and col.data.origin_lat_lon_deg is None:
-                        col.data.origin_lat_lon_deg = (float(lat), float(lon))
-                elif isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        continue
-                    _dispatch(col, ch[0], ch[1], rec.log_time, rec.data)
-        except (McapError, EOFError, ValueError, OSError, AssertionError) as exc:
-            # A torn last record or missing footer: keep everything read before the cut.
-            col.data.truncated_files.append(f"{path}: {type(exc).__name__}: {exc}")
+        for rec in _salvaged(_records(path, progress), col.data.truncated_files, path):
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec.name
+            elif isinstance(rec, Channel):
+                channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+            elif isinstance(rec, Metadata) and rec.name == "cslam":
+                col.data.metadata.update(rec.metadata)
+                lat = rec.metadata.get("origin_lat_deg")
+                lon = rec.metadata.get("origin_lon_deg")
+                if lat and lon and col.data.origin_lat_lon_deg is None:
+                    col.data.origin_lat_lon_deg = (float(lat), float(lon))
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    continue
+                _dispatch(col, ch[0], ch[1], rec.log_time, rec.data)
     return col.finish()
 
 

@@ -93,18 +93,16 @@ class Scenario:
         raise KeyError(name)
 
 
-def _joining(world: HarbourWorld, loop: Path, start_local: tuple[float, float], laps: int) -> Path:
-    """An open path: a transit from ``start_local`` (barge frame) to the nearest vertex of
-    ``loop``, then ``laps`` times round the loop: a boat that joins the survey from afar."""
-    b = world.barge
-    c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
-    start = np.array(
-        [c * start_local[0] - s * start_local[1], s * start_local[0] + c * start_local[1]]
-    ) + np.asarray(b.center_enu_m)
+def _joining(
+    world: HarbourWorld, loop: Path, approach_local: list[tuple[float, float]], laps: int
+) -> Path:
+    """An open path: a transit along ``approach_local`` (barge frame) to the nearest vertex
+    of ``loop``, then ``laps`` times round the loop: a boat that joins the survey from afar."""
+    approach = _barge_frame(world, approach_local)
     w = loop.waypoints_enu_m
-    k = int(np.argmin(np.hypot(*(w - start).T)))
+    k = int(np.argmin(np.hypot(*(w - approach[-1]).T)))
     ring = np.concatenate([w[k:], w[:k]])
-    pts = [start, *np.tile(ring, (laps, 1)), ring[0]]
+    pts = [*approach, *np.tile(ring, (laps, 1)), ring[0]]
     return Path(np.asarray(pts), closed=False)
 
 
@@ -134,7 +132,7 @@ def _plan(world: HarbourWorld, i: int, duration_s: float) -> tuple[Path, float]:
     boat1 = np.concatenate([w[2:], w[:6], np.tile(pier_loop, (laps, 1))])
     plans: list[tuple[Path, float]] = [
         (Path(boat1, closed=False), 0.0),
-        (_joining(world, outer, (-85.0, -40.0), laps), 0.0),
+        (_joining(world, outer, [(-95.0, -43.0), (-35.0, -43.0)], laps), 0.0),
         (lawnmower((-30.0, -40.0), math.radians(20.0), 60.0, 8.0, 4), 0.0),
         (around_barge(world, 12.5, clockwise=True), 0.5 * inner.length_m()),
     ]

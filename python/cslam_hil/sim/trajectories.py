@@ -72,14 +72,22 @@ class Path:
         out: FloatArray = seg[:2] + f * (seg[2:] - seg[:2])
         return out
 
-    def project(self, xy: FloatArray) -> float:
-        """Arc length of the point of the path nearest to ``xy``."""
+    def project(
+        self, xy: FloatArray, near_arc_m: float | None = None, window_m: float = 30.0
+    ) -> float:
+        """Arc length of the point of the path nearest to ``xy``; with ``near_arc_m``, only
+        segments within ``window_m`` of that arc count (a path that passes the same place
+        twice, a repeated lap, must not jump to the later pass)."""
         a, b = self._seg[:, :2], self._seg[:, 2:]
         ab = b - a
         ln2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
         f = np.clip(np.einsum("ij,ij->i", xy - a, ab) / ln2, 0.0, 1.0)
         proj = a + f[:, None] * ab
         d = np.hypot(proj[:, 0] - xy[0], proj[:, 1] - xy[1])
+        if near_arc_m is not None and not self.closed:
+            seg_start, seg_end = self._cum[:-1], self._cum[1:]
+            outside = (seg_end < near_arc_m - window_m) | (seg_start > near_arc_m + window_m)
+            d = np.where(outside, np.inf, d)
         k = int(np.argmin(d))
         return float(self._cum[k] + f[k] * self._len[k])
 
@@ -175,7 +183,7 @@ def follow_path(
     for k in range(n):
         if k % guidance_every == 0:
             # LOS guidance toward a point ahead of the nearest path point.
-            arc_here = path.project(np.array([px, py]))
+            arc_here = path.project(np.array([px, py]), near_arc_m=arc)
             if path.closed:
                 # Take the projection on the lap nearest the previous arc (no lap jumps).
                 arc_here += round((arc - arc_here) / total) * total

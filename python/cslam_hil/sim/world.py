@@ -158,7 +158,7 @@ def harbour_world(
         # scene keeps its shape whatever the barge's orientation.
         return (c * along_m - s * across_m, s * along_m + c * across_m)
 
-    nominal_buoys = [(-20.0, 26.0), (15.0, 26.0), (-10.0, -26.0), (20.0, -26.0), (38.0, 0.0)]
+    nominal_buoys = [(-20.0, 28.0), (15.0, 28.0), (-10.0, -28.0), (20.0, -28.0), (38.0, 0.0)]
     jitter = (
         rng.uniform(-1.0, 1.0, size=(len(nominal_buoys), 2))
         if rng is not None

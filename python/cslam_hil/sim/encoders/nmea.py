@@ -114,11 +114,12 @@ def encode_gst(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
 
 
 def encode_gps_epoch(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
-    """Everything a receiver sends for one epoch, in its usual order: GGA, RMC, GST."""
+    """Everything the receiver sends for one epoch: GST first (configured so, as survey
+    receivers allow, so the error estimate is known when the fix arrives), then GGA, RMC."""
     return (
-        encode_gga(r, utc_ns, talker)
+        encode_gst(r, utc_ns, talker)
+        + encode_gga(r, utc_ns, talker)
         + encode_rmc(r, utc_ns, talker)
-        + encode_gst(r, utc_ns, talker)
     )
 
 
