@@ -157,7 +157,9 @@ def fig_cov_norm(log: LogData, path: Path, t0: int) -> None:
             tr = log.tracks.get((v, label))
             if tr is None or not len(tr):
                 continue
-            ax.semilogy(_rel_s(tr.t_ns, t0), cov_norm_m2(tr.P_xy_m2), color=color, lw=0.9, label=label)
+            ax.semilogy(
+                _rel_s(tr.t_ns, t0), cov_norm_m2(tr.P_xy_m2), color=color, lw=0.9, label=label
+            )
         for tf in log.fusion_times_ns:
             ax.axvline((tf - t0) * 1e-9, color="0.8", lw=0.5)
         ax.set_ylabel(f"{v}\n‖P_xy‖₂ (m²)")

@@ -237,7 +237,8 @@ class Fleet:
             for f in self._filters(b):
                 f.advance_to(t)
             cov = np.eye(2) * sigma * sigma
-            assert b.single is not None and b.local is not None
+            assert b.single is not None
+            assert b.local is not None
             res_single = b.single.update_gps(self._ahead(b, b.single, e, n, latency_s), cov)
             if b.submap == 0:  # GNSS is in G: only the first sub-map takes it
                 b.local.update_gps(self._ahead(b, b.local, e, n, latency_s), cov)

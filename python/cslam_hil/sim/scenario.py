@@ -15,6 +15,7 @@ from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from cslam_hil.sim.geodesy import LocalTangentPlane
 from cslam_hil.sim.sensors import (
@@ -36,6 +37,7 @@ __all__ = ["Scenario", "ScenarioOptions", "SimVehicle", "build_scenario", "write
 
 # 2026-06-15T09:00:00Z: the sim clock's zero, so NMEA and device clocks carry real dates.
 GEOID_SEPARATION_M = 49.6
+FloatArray = npt.NDArray[np.float64]
 DEFAULT_START_UTC_NS = 1_781_514_000 * 1_000_000_000
 
 
@@ -106,13 +108,14 @@ def _joining(
     return Path(np.asarray(pts), closed=False)
 
 
-def _barge_frame(world: HarbourWorld, pts: list[tuple[float, float]]) -> np.ndarray:  # type: ignore[type-arg]
+def _barge_frame(world: HarbourWorld, pts: list[tuple[float, float]]) -> FloatArray:
+    """Points given in the barge's frame (along, across) in ENU."""
     b = world.barge
     c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
     a = np.asarray(pts, dtype=float)
-    return np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]], axis=1) + np.asarray(
-        b.center_enu_m
-    )
+    out: FloatArray = np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1]], axis=1)
+    out += np.asarray(b.center_enu_m)
+    return out
 
 
 def _plan(world: HarbourWorld, i: int, duration_s: float) -> tuple[Path, float]:
@@ -126,7 +129,9 @@ def _plan(world: HarbourWorld, i: int, duration_s: float) -> tuple[Path, float]:
     """
     inner = around_barge(world, 9.0, clockwise=False)
     outer = around_barge(world, 16.0, clockwise=True)
-    pier_loop = _barge_frame(world, [(-42.0, -22.0), (-88.0, -22.0), (-88.0, -38.0), (-42.0, -38.0)])
+    pier_loop = _barge_frame(
+        world, [(-42.0, -22.0), (-88.0, -22.0), (-88.0, -38.0), (-42.0, -38.0)]
+    )
     laps = int(duration_s * 2.0 / 100.0) + 2
     w = inner.waypoints_enu_m
     boat1 = np.concatenate([w[2:], w[:6], np.tile(pier_loop, (laps, 1))])
