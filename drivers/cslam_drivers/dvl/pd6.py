@@ -220,7 +220,11 @@ class Pd6Decoder:
         rest = lines.pop()  # after the last line end: incomplete
         for line in lines:
             self._take(line, stamp, out)
-        if len(rest) > _MAX_LINE:
+        if self._dropping and not lines:
+            # Still inside the over-long line being dropped.
+            self.stats.skipped_bytes += len(rest)
+            rest = b""
+        elif len(rest) > _MAX_LINE:
             # No line end where one must be: drop it, go on at the next line.
             self._garbage = False
             self._skip(len(rest))
@@ -240,7 +244,7 @@ class Pd6Decoder:
             self._garbage = False
             self._skip(len(line))
             return
-        colon = line.find(b":")
+        colon = line.rfind(b":")  # a PD6 line has one ':', at its start
         if colon != 0:
             # Bytes before a line start are garbage; the line from its ':' is still read.
             self._skip(len(line) if colon < 0 else colon)
