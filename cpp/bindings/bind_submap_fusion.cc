@@ -78,6 +78,7 @@ void BindSubmapFusion(py::module_& m) {
       .def_readwrite("jcbb_joint_probability", &FusionOptions::jcbb_joint_probability)
       .def_readwrite("jcbb_max_nodes", &FusionOptions::jcbb_max_nodes)
       .def_readwrite("known_id_reject_chi2", &FusionOptions::known_id_reject_chi2)
+      .def_readwrite("known_id_reject_min_label", &FusionOptions::known_id_reject_min_label)
       .def_readwrite("innovation_jitter_m2", &FusionOptions::innovation_jitter_m2)
       .def_readwrite("check_psd", &FusionOptions::check_psd)
       .def_readwrite("psd_tolerance", &FusionOptions::psd_tolerance)
@@ -109,6 +110,7 @@ void BindSubmapFusion(py::module_& m) {
             return f.Fuse(maps);
           },
           py::arg("local_maps"))
+      .def("marginalize_features", &SubmapFusion::MarginalizeFeatures, py::arg("labels"))
       .def(
           "vehicle_global_pose",
           [](const SubmapFusion& f, const LocalMap& lm) {

@@ -10,6 +10,9 @@
 #include <map>
 #include <stdexcept>
 #include <unordered_map>
+#include <unordered_set>
+
+#include "cslam/chi_square.h"
 
 namespace cslam {
 namespace {
@@ -19,39 +22,6 @@ using Eigen::VectorXd;
 
 void Require(bool ok, const std::string& what) {
   if (!ok) throw std::invalid_argument(what);
-}
-
-// Standard normal quantile (Acklam's rational approximation, |error| < 1.2e-9), used for the
-// chi-square quantiles of the JCBB joint test.
-double NormalQuantile(double p) {
-  static const double a[] = {-3.969683028665376e+01, 2.209460984245205e+02,  -2.759285104469687e+02,
-                             1.383577518672690e+02,  -3.066479806614716e+01, 2.506628277459239e+00};
-  static const double b[] = {-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02,
-                             6.680131188771972e+01, -1.328068155288572e+01};
-  static const double c[] = {-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00,
-                             -2.549732539343734e+00, 4.374664141464968e+00,  2.938163982698783e+00};
-  static const double d[] = {7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00,
-                             3.754408661907416e+00};
-  const double plow = 0.02425;
-  if (p < plow) {
-    const double q = std::sqrt(-2 * std::log(p));
-    return (((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) /
-           ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1);
-  }
-  if (p > 1 - plow) return -NormalQuantile(1 - p);
-  const double q = p - 0.5;
-  const double r = q * q;
-  return (((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q /
-         (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1);
-}
-
-// Chi-square quantile: exact for 2 dof, Wilson-Hilferty otherwise (within ~1 % for dof >= 4).
-double ChiSquareQuantile(double p, int dof) {
-  if (dof == 2) return -2.0 * std::log(1.0 - p);
-  const double k = dof;
-  const double z = NormalQuantile(p);
-  const double h = 2.0 / (9.0 * k);
-  return k * std::pow(1.0 - h + z * std::sqrt(h), 3);
 }
 
 // One state entry that a local feature may be a duplicate of.
@@ -127,9 +97,8 @@ class Jcbb {
       for (const auto& pr : *current) used = used || pr.second == b;
       if (used) continue;
       current->emplace_back(a, b);
-      const int dof = 2 * static_cast<int>(current->size());
       const double chi2 = JointChi2(y_, p_, *current, options_.innovation_jitter_m2);
-      if (chi2 < ChiSquareQuantile(options_.jcbb_joint_probability, dof)) {
+      if (chi2 < JointGate(current->size())) {
         Recurse(level + 1, current);
       }
       current->pop_back();
@@ -139,6 +108,17 @@ class Jcbb {
     if (current->size() + remaining >= best_.size()) Recurse(level + 1, current);
   }
 
+  // Chi-square(2 pairs) quantile of the joint test, computed once per pair count.
+  double JointGate(size_t pairs) {
+    while (gates_.size() <= pairs) {
+      gates_.push_back(gates_.empty() ? 0.0
+                                      : ChiSquareQuantile(options_.jcbb_joint_probability,
+                                                          2 * static_cast<int>(gates_.size())));
+    }
+    return gates_[pairs];
+  }
+
+  std::vector<double> gates_;
   const VectorXd& y_;
   const MatrixXd& p_;
   const std::vector<int>& features_;
@@ -148,6 +128,22 @@ class Jcbb {
   double best_chi2_ = std::numeric_limits<double>::infinity();
   int nodes_ = 0;
 };
+
+// J_q P_L J_q^T for the block-diagonal J_q of TransformLocalState, in O(n^2): J_q is
+// diag(J_pose, R, ..., R) with R = R(psi_o) and J_pose = d(o (+) x)/dx = diag(R, 1), so
+// every 2-row block of P_L is rotated from the left and every 2-column block from the right.
+MatrixXd RotateLocalCovariance(double origin_psi_rad, const MatrixXd& p_local) {
+  const Matrix2 R = Rotation(origin_psi_rad);
+  MatrixXd out = p_local;
+  const Eigen::Index n = out.rows();
+  // Rows: positions at 0, features at 3, 5, ...; the yaw row (2) is unchanged.
+  out.topRows<2>() = R * out.topRows<2>();
+  for (Eigen::Index k = 3; k < n; k += 2) out.middleRows<2>(k) = R * out.middleRows<2>(k);
+  out.leftCols<2>() = out.leftCols<2>() * R.transpose();
+  for (Eigen::Index k = 3; k < n; k += 2)
+    out.middleCols<2>(k) = out.middleCols<2>(k) * R.transpose();
+  return out;
+}
 
 double PositionTrace(const MatrixXd& p, int index) {
   return p(index, index) + p(index + 1, index + 1);
@@ -273,6 +269,33 @@ Eigen::Matrix2Xd SubmapFusion::FeaturePositions() const {
   return out;
 }
 
+int SubmapFusion::MarginalizeFeatures(const std::vector<std::int64_t>& labels) {
+  const std::unordered_set<std::int64_t> drop(labels.begin(), labels.end());
+  std::vector<int> kept;
+  std::vector<std::int64_t> kept_ids;
+  const int n_origins = 3 * static_cast<int>(vehicle_ids_.size());
+  for (int i = 0; i < n_origins; ++i) kept.push_back(i);
+  for (int k = 0; k < num_features(); ++k) {
+    if (feature_ids_[k] >= 0 && drop.count(feature_ids_[k])) continue;
+    kept.push_back(FeatureIndex(k));
+    kept.push_back(FeatureIndex(k) + 1);
+    kept_ids.push_back(feature_ids_[k]);
+  }
+  const int removed = num_features() - static_cast<int>(kept_ids.size());
+  if (removed == 0) return 0;
+  const int n = static_cast<int>(kept.size());
+  VectorXd x(n);
+  MatrixXd p(n, n);
+  for (int r = 0; r < n; ++r) x(r) = state_(kept[r]);
+  for (int c = 0; c < n; ++c) {
+    for (int r = 0; r < n; ++r) p(r, c) = covariance_(kept[r], kept[c]);
+  }
+  state_ = std::move(x);
+  covariance_ = std::move(p);
+  feature_ids_ = std::move(kept_ids);
+  return removed;
+}
+
 GlobalPose SubmapFusion::VehicleGlobalPose(const LocalMap& local_map) const {
   Require(local_map.covariance.rows() >= 3 && local_map.covariance.cols() >= 3,
           "VehicleGlobalPose: local covariance must hold at least the 3x3 pose block");
@@ -317,9 +340,8 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
     VectorXd local(dim);
     local.head<3>() = lm.pose;
     for (int k = 0; k < lm.num_features(); ++k) local.segment<2>(3 + 2 * k) = lm.features_m.col(k);
-    MatrixXd J_q;
     y.segment(offset[i], dim) =
-        TransformLocalState(state_.segment<3>(origin_index[i]), local, &J_o[i], &J_q);
+        TransformLocalState(state_.segment<3>(origin_index[i]), local, &J_o[i], nullptr);
     // Cross-covariance with X_G flows only through o_i: J_o P_G(o_i, :).
     p.block(offset[i], 0, dim, n_g) = J_o[i] * covariance_.middleRows(origin_index[i], 3);
     p.block(0, offset[i], n_g, dim) = p.block(offset[i], 0, dim, n_g).transpose();
@@ -327,7 +349,7 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
       const int dim_j = 3 + 2 * maps[j].num_features();
       MatrixXd block =
           J_o[i] * covariance_.block<3, 3>(origin_index[i], origin_index[j]) * J_o[j].transpose();
-      if (i == j) block += J_q * lm.covariance * J_q.transpose();
+      if (i == j) block += RotateLocalCovariance(state_(origin_index[i] + 2), lm.covariance);
       p.block(offset[i], offset[j], dim, dim_j) = block;
       if (i != j) p.block(offset[j], offset[i], dim_j, dim) = block.transpose();
     }
@@ -363,8 +385,10 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
         if (it == pool_by_label.end()) continue;
         const int b = pool[it->second].index;
         const double chi2 = PairChi2(y, p, a, b, jitter);
-        if (options_.known_id_reject_chi2 > 0.0 && chi2 > options_.known_id_reject_chi2) {
+        if (options_.known_id_reject_chi2 > 0.0 && label >= options_.known_id_reject_min_label &&
+            chi2 > options_.known_id_reject_chi2) {
           ++summary.known_id_rejected;
+          matched[i][k] = true;  // refused: dropped (marginalized), neither fused nor added
           continue;
         }
         pairs.emplace_back(a, b);

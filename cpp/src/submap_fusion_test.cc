@@ -429,6 +429,32 @@ TEST(SubmapFusion, KnownIdPairFarOutsideTheGateIsRejectedWhenAsked) {
   const FusionSummary s = fusion.Fuse({MakeLocalMap(1, Pose2::Zero(), {Point2(30, 1)}, {5}, p)});
   EXPECT_EQ(s.known_id_rejected, 1);
   EXPECT_EQ(s.duplicates_found, 0);
+  EXPECT_EQ(fusion.num_features(), 1);
+  EXPECT_NEAR(fusion.state()(fusion.FeatureIndex(0)), 3.0, 1e-12);
+}
+
+TEST(SubmapFusion, RejectionAppliesOnlyFromTheGivenLabelAndMarginalizationDropsFeatures) {
+  FusionOptions options;
+  options.known_id_reject_chi2 = 30.0;
+  options.known_id_reject_min_label = 1000;
+  SubmapFusion fusion(options);
+  fusion.AddVehicle(1, Pose2(0, 0, 0), Matrix3::Zero());
+  const MatrixXd p = 0.01 * MatrixXd::Identity(7, 7);
+  fusion.Fuse({MakeLocalMap(1, Pose2::Zero(), {Point2(3, 1), Point2(8, 2)}, {5, 1005}, p)});
+  const MatrixXd before = fusion.covariance();
+  const FusionSummary s =
+      fusion.Fuse({MakeLocalMap(1, Pose2::Zero(), {Point2(30, 1), Point2(30, 2)}, {5, 1005}, p)});
+  EXPECT_EQ(s.known_id_rejected, 1);  // label 1005 refused, label 5 trusted
+  EXPECT_EQ(s.duplicates_found, 1);
+  EXPECT_EQ(s.features_added, 0);  // the refused feature is dropped, not added
+  ASSERT_EQ(fusion.num_features(), 2);
+  const VectorXd x = fusion.state();
+  const MatrixXd pf = fusion.covariance();
+  EXPECT_EQ(fusion.MarginalizeFeatures({1005, 77}), 1);
+  ASSERT_EQ(fusion.num_features(), 1);
+  EXPECT_EQ(fusion.feature_ids()[0], 5);
+  EXPECT_TRUE(fusion.state().isApprox(x.head(5)));
+  EXPECT_TRUE(fusion.covariance().isApprox(pf.topLeftCorner(5, 5)));
 }
 
 TEST(SubmapFusion, MisuseThrows) {

@@ -73,10 +73,15 @@ struct FusionOptions {
   double jcbb_joint_probability = 0.999;
   // Node budget for one JCBB search; beyond it the best hypothesis found so far is used.
   int jcbb_max_nodes = 20000;
-  // Under kKnownIds, a labelled pair whose Mahalanobis distance exceeds this is reported as
-  // a rejected pair and not fused (protects the map from a mislabelled or wrong feature);
-  // <= 0 trusts labels unconditionally.
+  // Under kKnownIds, a labelled pair whose Mahalanobis distance exceeds this is refused: the
+  // local feature is dropped (marginalized out), neither fused nor added, and counted in
+  // FusionSummary::known_id_rejected. It protects the map from a local feature initialized
+  // from an outlier (an initialization is never gated by the local filter); <= 0 trusts
+  // labels unconditionally.
   double known_id_reject_chi2 = 0.0;
+  // known_id_reject_chi2 applies only to labels >= this: callers put one-shot features
+  // (robot-to-robot sightings) in a label range of their own and leave landmarks trusted.
+  std::int64_t known_id_reject_min_label = 0;
   // Added to the diagonal of C P C^T before inversion (m^2); 0 for the exact update. A tiny
   // value keeps the solve defined when two duplicates are already perfectly correlated.
   double innovation_jitter_m2 = 0.0;
@@ -127,6 +132,10 @@ class SubmapFusion {
   // Fuses the given vehicles' local maps (any non-empty subset, each vehicle at most once).
   // On return each fused vehicle's origin is its fused global pose: reset its local filter.
   FusionSummary Fuse(const std::vector<LocalMap>& local_maps);
+
+  // Marginalizes out the global features with these labels (drops their rows and columns,
+  // exact for a Gaussian); returns how many were removed. Unknown labels are ignored.
+  int MarginalizeFeatures(const std::vector<std::int64_t>& labels);
 
   // o_i (+) x_v with covariance J_o P_oo J_o^T + J_x P_xx J_x^T (local filter independent).
   GlobalPose VehicleGlobalPose(const LocalMap& local_map) const;

@@ -4,6 +4,7 @@ One module per part of the core (``se2``, ``build_info``, ...); this package re-
 their public names so ``from cslam_hil import core; core.compose(...)`` works.
 """
 
+from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
 from cslam_hil.core.clsf import (
     AlignmentOptions,
     AlignmentResult,
@@ -14,7 +15,6 @@ from cslam_hil.core.clsf import (
     LocalMap,
     align_constellations,
 )
-from cslam_hil.core.build_info import BuildInfo, SelfCheck, build_info, self_check
 from cslam_hil.core.ekf import (
     AssociationMode,
     EkfSlam,
@@ -54,25 +54,25 @@ from cslam_hil.core.se2 import (
 __all__ = [
     "AlignmentOptions",
     "AlignmentResult",
-    "Clsf",
-    "FusionOptions",
-    "FusionPolicy",
-    "FusionSummary",
-    "LocalMap",
-    "align_constellations",
     "AssociationMode",
     "BuildInfo",
+    "Clsf",
     "EkfSlam",
     "EkfSlamOptions",
     "EventKind",
+    "FusionOptions",
+    "FusionPolicy",
+    "FusionSummary",
     "LaserCorner",
     "LaserFeatureOptions",
     "LaserFeatures",
     "LaserLineFit",
     "LaserPoint",
+    "LocalMap",
     "RunResult",
     "SelfCheck",
     "UpdateResult",
+    "align_constellations",
     "between",
     "between_jacobians",
     "build_info",

@@ -1,4 +1,4 @@
-"""Constrained Local Sub-map Filter fusion from the C++ core (``cpp/include/cslam/submap_fusion.h``).
+"""Constrained Local Sub-map Filter fusion from the C++ core (``cslam/submap_fusion.h``).
 
 Each vehicle runs EKF-SLAM in its own sub-map frame ``L_i`` (any filter: fusion takes a
 :class:`LocalMap` as data). :class:`Clsf` holds the global state ``[o_1..o_N, m_1..m_K]``
@@ -111,9 +111,7 @@ class LocalMap:
             idx += [vehicle_state_dim + 2 * int(k), vehicle_state_dim + 2 * int(k) + 1]
         sel = np.asarray(idx, dtype=np.int64)
         feats = x[sel[3:]].reshape(-1, 2)
-        return LocalMap.create(
-            vehicle_id, x[:3], ids[keep_mask], feats, p[np.ix_(sel, sel)]
-        )
+        return LocalMap.create(vehicle_id, x[:3], ids[keep_mask], feats, p[np.ix_(sel, sel)])
 
     def to_core(self) -> _core.LocalMap:
         return _core.LocalMap(
@@ -134,19 +132,23 @@ class FusionOptions:
     jcbb_joint_probability: float = 0.999
     jcbb_max_nodes: int = 20000
     known_id_reject_chi2: float = 0.0
+    known_id_reject_min_label: int = 0
     innovation_jitter_m2: float = 0.0
     check_psd: bool = False
     psd_tolerance: float = 1e-9
 
     def to_core(self) -> _core.FusionOptions:
         if self.association not in ("known_ids", "gated"):
-            raise ValueError(f"association must be 'known_ids' or 'gated', got {self.association!r}")
+            raise ValueError(
+                f"association must be 'known_ids' or 'gated', got {self.association!r}"
+            )
         o = _core.FusionOptions()
         o.known_ids = self.association == "known_ids"
         o.gate_chi2 = self.gate_chi2
         o.jcbb_joint_probability = self.jcbb_joint_probability
         o.jcbb_max_nodes = self.jcbb_max_nodes
         o.known_id_reject_chi2 = self.known_id_reject_chi2
+        o.known_id_reject_min_label = self.known_id_reject_min_label
         o.innovation_jitter_m2 = self.innovation_jitter_m2
         o.check_psd = self.check_psd
         o.psd_tolerance = self.psd_tolerance
@@ -238,6 +240,10 @@ class Clsf:
             psd_ok=s.psd_ok,
             elapsed_s=s.elapsed_s,
         )
+
+    def marginalize_features(self, labels: Sequence[int]) -> int:
+        """Drops the global features with these labels (exact marginalization)."""
+        return int(self._core.marginalize_features([int(i) for i in labels]))
 
     def vehicle_global_pose(self, local_map: LocalMap) -> tuple[FloatArray, FloatArray]:
         """``(o_i (+) x_v, its 3x3 covariance)``: vehicle i's pose in ``G`` right now."""

@@ -22,15 +22,16 @@ import numpy.typing as npt
 
 from cslam_hil.core.clsf import (
     AlignmentOptions,
+    AlignmentResult,
     Clsf,
     FusionOptions,
     LocalMap,
     align_constellations,
 )
 from cslam_hil.core.ekf import EkfSlam, EkfSlamOptions
-from cslam_hil.core.se2 import compose, exp, wrap_angle
+from cslam_hil.core.se2 import wrap_angle
 
-__all__ = ["TwoBoatOptions", "TwoBoatRun", "FusionEvent", "run_two_boats", "nees"]
+__all__ = ["FusionEvent", "TwoBoatOptions", "TwoBoatRun", "nees", "run_two_boats"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -140,6 +141,7 @@ def _ekf_options(opts: TwoBoatOptions) -> EkfSlamOptions:
         # Known labels: the gate only guards against gross errors, which this sim has none of;
         # a tight gate would censor the tails and bias the NEES test.
         individual_gate_probability=0.999999,
+        new_feature_gate_probability=0.999999,
         max_range_m=opts.max_range_m,
     )
 
@@ -181,9 +183,9 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
     )
 
     truth = {v: starts[v].copy() for v in starts}
-    n_steps = int(round(o.duration_s / o.dt_s))
-    scan_every = int(round(o.scan_period_s / o.dt_s))
-    fuse_every = int(round(o.fuse_every_s / o.dt_s))
+    n_steps = round(o.duration_s / o.dt_s)
+    scan_every = round(o.scan_period_s / o.dt_s)
+    fuse_every = round(o.fuse_every_s / o.dt_s)
     sd_v = o.velocity_noise_density / math.sqrt(o.dt_s)
     sd_r = o.yaw_rate_noise_density / math.sqrt(o.dt_s)
     rb_cov = np.diag([o.range_sigma_m**2, o.bearing_sigma_rad**2])
@@ -213,7 +215,18 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
             # Truth moves with the commanded inputs (plus a slow yaw-rate wiggle so the loops
             # are not perfect circles); the boat measures them with white noise.
             r_true = yaw_rates[v] * (1.0 + 0.3 * math.sin(0.05 * t + v))
-            truth[v] = compose(truth[v], exp([o.speed_mps * o.dt_s, 0.0, r_true * o.dt_s]))
+            x, y, psi = truth[v]
+            # Exact arc for constant speed and yaw rate over the step (chord along mid-heading).
+            dpsi = r_true * o.dt_s
+            chord = o.speed_mps * o.dt_s * (math.sin(dpsi / 2) / (dpsi / 2) if dpsi else 1.0)
+            mid = psi + dpsi / 2
+            truth[v] = np.array(
+                [
+                    x + chord * math.cos(mid),
+                    y + chord * math.sin(mid),
+                    float(wrap_angle(psi + dpsi)),
+                ]
+            )
             u_meas = o.speed_mps + sd_v * rng.standard_normal()
             v_meas = sd_v * rng.standard_normal()
             r_meas = r_true + sd_r * rng.standard_normal()
@@ -239,8 +252,14 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
                     single.update_range_bearing(z, seen.astype(np.int64), rb_cov)
         if step % fuse_every == 0:
             if not registered[2]:
-                _try_align(clsf, local[2], run)
-                registered[2] = clsf.num_features > 0 and 2 in clsf.vehicle_ids
+                res = _try_align(clsf, local[2])
+                if res is not None:
+                    registered[2] = True
+                    run.alignment_inliers = res.inliers
+                    run.aligned_at_s = t
+                    run.alignment_error_m = float(
+                        np.linalg.norm(res.T_global_local[:2] - starts[2][:2])
+                    )
             maps = [_local_map(v, local[v]) for v in starts if registered[v]]
             before = {
                 lm.vehicle_id: float(
@@ -281,24 +300,21 @@ def run_two_boats(opts: TwoBoatOptions | None = None) -> TwoBoatRun:
         run.single_cov = np.asarray(rec_single_cov)
     run.global_features = clsf.feature_positions()
     run.global_feature_ids = clsf.feature_ids
-    if o.unknown_start and not math.isnan(run.aligned_at_s):
-        run.extra["boat2_true_start_x_m"] = float(starts[2][0])
     return run
 
 
-def _try_align(clsf: Clsf, ekf2: EkfSlam, run: TwoBoatRun) -> None:
+def _try_align(clsf: Clsf, ekf2: EkfSlam) -> AlignmentResult | None:
     """Aligns boat 2's first sub-map to the global map by feature constellations (labels are
-    not used for this), and registers boat 2 at the aligned pose when it is accepted."""
+    not used for this) and registers boat 2 at the aligned pose when it is accepted."""
     if clsf.num_features == 0 or ekf2.num_features == 0:
-        return
+        return None
     res = align_constellations(
         ekf2.feature_positions, clsf.feature_positions(), AlignmentOptions(inlier_distance_m=1.5)
     )
     if not res.aligned:
-        return
+        return None
     # The aligned pose is only a linearization point: the origin gets a wide prior so that
     # the first fusion's constraints (not the alignment) determine it, and the neglected
     # correlation between the alignment and the global features cannot make it overconfident.
     clsf.add_vehicle(2, res.T_global_local, np.diag([25.0, 25.0, 0.25]))
-    run.alignment_inliers = res.inliers
-    run.aligned_at_s = float(ekf2.time_ns) * 1e-9
+    return res
