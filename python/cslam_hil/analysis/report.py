@@ -75,17 +75,24 @@ def _feature_errors(log: LogData, truth: TruthData | None, gate_m: float = 3.0) 
         return out
     est = log.feature_maps[-1].xy_m
     out["true"] = len(truth.features_xy_m)
-    errs = []
-    matched = set()
-    for p in est:
-        d = np.hypot(*(truth.features_xy_m - p).T)
-        k = int(np.argmin(d))
-        if d[k] <= gate_m:
-            errs.append(float(d[k]))
-            matched.add(k)
-    out["matched"] = len(errs)
-    out["true_features_found"] = len(matched)
-    out["rmse_m"] = float(np.sqrt(np.mean(np.square(errs)))) if errs else None
+    if not len(est):
+        return out
+    # Map accuracy: each true feature against its nearest estimate (within the gate); the
+    # estimates that are nobody's nearest are extra (duplicates, clutter, other boats).
+    d = np.hypot(
+        truth.features_xy_m[:, None, 0] - est[None, :, 0],
+        truth.features_xy_m[:, None, 1] - est[None, :, 1],
+    )
+    nearest = np.argmin(d, axis=1)
+    best = d[np.arange(len(truth.features_xy_m)), nearest]
+    found = best <= gate_m
+    out["true_features_found"] = int(np.count_nonzero(found))
+    out["rmse_m"] = float(np.sqrt(np.mean(best[found] ** 2))) if np.any(found) else None
+    out["extra_estimates"] = int(len(est) - len(set(nearest[found].tolist())))
+    out["per_feature_error_m"] = {
+        truth.feature_names[k]: (float(best[k]) if found[k] else None)
+        for k in range(len(truth.features_xy_m))
+    }
     return out
 
 
@@ -169,8 +176,10 @@ table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;te
 Reference: <b>{html.escape(metrics["truth"])}</b>;
 scored from t = {_fmt(metrics["eval_start_s"], 1)} s
 (relative to the first sample); fusions: {metrics["fusions"]};
-features estimated: {feats.get("estimated")}, true: {feats.get("true")},
-feature RMSE: {_fmt(feats.get("rmse_m"))} m.</p>
+features estimated: {feats.get("estimated")}, true: {feats.get("true")}
+(found {feats.get("true_features_found", "–")},
+extra estimates {feats.get("extra_estimates", "–")}),
+RMSE of each true feature's nearest estimate: {_fmt(feats.get("rmse_m"))} m.</p>
 {trunc}
 <h2>CLSF against single-boat EKF-SLAM</h2><ul>{"".join(ratios) or "<li>no pair of tracks</li>"}</ul>
 <h2>ATE / RPE</h2>
