@@ -25,6 +25,8 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.emulate",
     "cslam_hil.cli.eval",
     "cslam_hil.cli.pgo",
+    "cslam_hil.cli.demo",
+    "cslam_hil.cli.analyze",
 )
 
 
