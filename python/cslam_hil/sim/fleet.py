@@ -23,7 +23,6 @@ and the real drivers (:mod:`cslam_hil.sim.rig`).
 
 from __future__ import annotations
 
-import base64
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -44,6 +43,7 @@ from cslam_hil.messages import (
     LaserScan,
     Message,
 )
+from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.recording.schemas import location_fix, pose_in_frame, scene_update_features
 from cslam_hil.recording.writer import McapRecorder
 from cslam_hil.sim.geodesy import LocalTangentPlane
@@ -433,14 +433,12 @@ class Fleet:
         rec = self.recorders.get(vehicle)
         if rec is None:
             return
-        rec.write_json(
+        # The runtime's raw record (recording/rawchunk.py), so `replay` and any re-parse read
+        # the demo's raw channels exactly as a boat daemon's.
+        rec.write(
             f"/{vehicle}/raw/{sensor}",
-            "cslam.RawChunk",
-            {
-                "event": "data",
-                "host_mono_ns": utc_ns - self.start_utc_ns,
-                "host_utc_ns": utc_ns,
-                "data": base64.b64encode(data).decode("ascii"),
-            },
-            utc_ns,
+            "",
+            encode_raw("data", utc_ns - self.start_utc_ns, utc_ns, data),
+            log_time_ns=utc_ns,
+            message_encoding=RAW_ENCODING,
         )
