@@ -35,7 +35,7 @@ from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
 from cslam_hil.config import parse_config
 from cslam_hil.runtime.daemon import Daemon
 
-READ_INTERVAL_MS = 5.0  # FOG read every 5 ms: ~5 frames per read
+READ_INTERVAL_MS = 10.0  # FOG read every 10 ms: ~10 frames per read
 SICK = (
     Path(__file__).resolve().parents[2]
     / "shared"

@@ -29,6 +29,10 @@ from cslam_hil.recording.schemas import SCHEMAS
 
 __all__ = ["McapRecorder"]
 
+# One encoder for every record: json.dumps with non-default arguments builds a new
+# JSONEncoder (and its C scanner) per call; the output is the same.
+_ENCODE_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
 
 class McapRecorder:
     """Writes one MCAP file; not thread-safe (the fusion loop is single-threaded)."""
@@ -187,7 +191,7 @@ class McapRecorder:
         publish_time_ns: int | None = None,
         sequence: int | None = None,
     ) -> None:
-        data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+        data = _ENCODE_JSON(obj).encode()
         self.write(topic, schema_name, data, log_time_ns, publish_time_ns, sequence)
 
     def maybe_flush(self, now_mono_ns: int) -> bool:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,8 +125,9 @@ class Daemon:
     async def _ticker(self) -> None:
         period = self.cfg.tick_ms / 1000.0
         while not self.stop_event.is_set():
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self.stop_event.wait(), timeout=period)
+            # A plain sleep: wait_for(stop_event.wait()) made a task and a timer per tick
+            # (100 a second), a measurable share of the daemon's CPU; run() cancels us.
+            await asyncio.sleep(period)
             if self.stop_event.is_set():
                 return  # shutting down: closing our own ports is not a sensor fault
             stamp = self.clock.now()
@@ -137,6 +139,10 @@ class Daemon:
             self.core.on_tick(stamp)
 
     async def run(self, duration_s: float | None = None) -> DaemonResult:
+        # Everything built so far (modules, config, core) lives as long as the daemon: out
+        # of the collector's sight, the full collections triggered by the loop's short-lived
+        # objects no longer walk it.
+        gc.freeze()
         tasks = [
             asyncio.create_task(self._reader(n, t), name=f"read-{n}")
             for n, t in self.transports.items()

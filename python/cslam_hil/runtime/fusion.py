@@ -372,11 +372,13 @@ class FusionCore:
         pose, cov = self.estimator.global_pose()
         t = self.estimator.time_ns
         assert t is not None
+        # tolist() gives the same Python floats as float() per element, in one call.
+        px, py, pyaw = pose.tolist()
         est = EstimateOut(
             time_ns=t,
             host_utc_ns=stamp.host_utc_ns,
-            pose=(float(pose[0]), float(pose[1]), float(pose[2])),
-            covariance=tuple(float(v) for v in cov.reshape(-1)),
+            pose=(px, py, pyaw),
+            covariance=tuple(cov.reshape(-1).tolist()),
             velocity_body_mps=self.estimator.velocity_body_mps,
             yaw_rate_radps=self.estimator.yaw_rate_radps,
             degraded=self.health.degraded,
@@ -400,11 +402,11 @@ class FusionCore:
             {
                 "time_ns": t,
                 "submap": est.submap,
-                "pose_local": [float(v) for v in ekf.pose],
-                "covariance_local": [float(v) for v in ekf.pose_covariance.reshape(-1)],
+                "pose_local": ekf.pose.tolist(),
+                "covariance_local": ekf.pose_covariance.reshape(-1).tolist(),
                 "pose_global": list(est.pose),
                 "covariance_pose": list(est.covariance),
-                "origin": [float(v) for v in self.estimator.origin],
+                "origin": np.asarray(self.estimator.origin, dtype=np.float64).tolist(),
                 "num_features": ekf.num_features,
                 "velocity_body_mps": list(est.velocity_body_mps),
                 "degraded": est.degraded,
