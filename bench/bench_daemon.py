@@ -22,6 +22,7 @@ import argparse
 import asyncio
 import os
 import random
+import shutil
 import socket
 import subprocess
 import sys
@@ -192,6 +193,9 @@ async def _daemon(
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument(
+        "--keep-mcap", type=Path, default=None, help="copy the daemon's recording here"
+    )
     args = parser.parse_args()
     seconds = args.seconds
     streams = _streams(seconds + 1.0)
@@ -210,6 +214,8 @@ def main() -> int:
         cpu, daemon = asyncio.run(_daemon(run_dir, names, seconds, base))
         _stop(emu)
         size = (base / "bench.mcap").stat().st_size
+        if args.keep_mcap is not None:
+            shutil.copyfile(base / "bench.mcap", args.keep_mcap)
     s = daemon.core.stats
     print(
         f"sensors: {', '.join(names)}  ({seconds:.0f} s at real time, ptys, MCAP + MAVLink on, "

@@ -50,6 +50,7 @@ RAW_PREFIX = "/raw/"
 _STATUS_PERIOD_NS = 1_000_000_000
 _BATCH_NS = 100_000_000
 _BATCH_MAX = 200
+_ENCODE_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,6 +108,46 @@ def _ranges_json(ranges: Any) -> list[float | None]:
     return out
 
 
+_SPACE, _COMMA, _DOT, _ZERO = 32, 44, 46, 48
+_MAX_TENTHS_MM = 10**15  # 100 km: beyond it (or negative) the general path
+
+
+def ranges_json_text(ranges: Any) -> str:
+    """``_ranges_json(ranges)`` as JSON text, built with array operations.
+
+    The numbers are written as fixed-width decimals with four places (``"  5.1230"``,
+    JSON allows the padding), which parse to exactly the floats ``_ranges_json`` gives
+    (``round(r * 1e4) / 1e4`` is the double nearest the decimal); non-finite ranges are
+    ``null``. Encoding a 541-beam scan this way costs a few percent of ``json``'s
+    shortest-repr conversion of every float, the largest single cost of a 25 Hz scanner.
+    Negative, negative-zero and huge values take the general path.
+    """
+    a = np.asarray(ranges, dtype=np.float64).reshape(-1)
+    n = a.shape[0]
+    finite = np.isfinite(a)
+    q = np.rint(np.where(finite, a, 0.0) * 1e4)
+    if n == 0 or np.signbit(a[finite]).any() or q.max() >= _MAX_TENTHS_MM:
+        return json.dumps(_ranges_json(a), separators=(",", ":"), allow_nan=False)
+    qi = q.astype(np.int64)
+    digits = len(str(int(qi.max()) // 10_000))
+    width = max(digits + 5, 4)  # "null" fits
+    # Every digit at once: qi // 10^p % 10 for the integer digits then the four places.
+    powers = 10 ** np.arange(digits + 3, -1, -1, dtype=np.int64)
+    d = (qi[:, None] // powers % 10).astype(np.uint8) + np.uint8(_ZERO)
+    # Leading zeros of the integer part blank; the units digit always shown.
+    shown = qi[:, None] >= np.where(powers > 10_000, powers, 0)[:digits]
+    d[:, :digits][~shown] = _SPACE
+    buf = np.full((n, width + 1), _SPACE, dtype=np.uint8)
+    lead = width - (digits + 5)
+    buf[:, lead : lead + digits] = d[:, :digits]
+    buf[:, lead + digits] = _DOT
+    buf[:, lead + digits + 1 : width] = d[:, digits:]
+    buf[:, width] = _COMMA
+    if not finite.all():
+        buf[~finite, :width] = np.frombuffer(b"null".rjust(width), dtype=np.uint8)
+    return "[" + buf.reshape(-1)[:-1].tobytes().decode("ascii") + "]"
+
+
 def _is_delta_imu(m: Message) -> bool:
     return isinstance(m, ImuSample) and m.delta_angle_rad is not None
 
@@ -115,15 +156,42 @@ def _merge_delta_imu(frames: list[Message]) -> Message:
     # The frames of one read, as one sample: the summed delta angles over the summed
     # periods (the rotation integral is kept exactly; the filter sees the read's mean rate
     # instead of each frame's, a few ms of zero-order hold at the FOG's noise level).
-    imus = [m for m in frames if isinstance(m, ImuSample)]
-    deltas = [m.delta_angle_rad for m in imus if m.delta_angle_rad is not None]
-    total = tuple(sum(d[k] for d in deltas) for k in range(3))
-    valid = tuple(all(m.gyro_valid[k] for m in imus) for k in range(3))
-    return dataclasses.replace(
-        imus[-1],
-        delta_angle_rad=(total[0], total[1], total[2]),
-        gyro_valid=(valid[0], valid[1], valid[2]),
-        missed_before=sum(m.missed_before for m in imus) + len(imus) - 1,
+    # Built field by field: dataclasses.replace walks fields() on every call, at 100 reads
+    # a second a visible cost; the sums are in frame order as before (same floats).
+    dx = dy = dz = 0.0
+    vx = vy = vz = True
+    missed = 0
+    count = 0
+    last: ImuSample | None = None
+    for m in frames:
+        if not isinstance(m, ImuSample):
+            continue
+        last = m
+        count += 1
+        missed += m.missed_before
+        gv = m.gyro_valid
+        vx, vy, vz = vx and gv[0], vy and gv[1], vz and gv[2]
+        d = m.delta_angle_rad
+        if d is not None:
+            dx += d[0]
+            dy += d[1]
+            dz += d[2]
+    assert last is not None
+    return ImuSample(
+        host_mono_ns=last.host_mono_ns,
+        host_utc_ns=last.host_utc_ns,
+        device_ns=last.device_ns,
+        sensor=last.sensor,
+        angular_rate_radps=last.angular_rate_radps,
+        delta_angle_rad=(dx, dy, dz),
+        acceleration_mps2=last.acceleration_mps2,
+        gyro_valid=(bool(vx), bool(vy), bool(vz)),
+        accel_valid=last.accel_valid,
+        status=last.status,
+        sequence=last.sequence,
+        missed_before=missed + count - 1,
+        temperature_c=last.temperature_c,
+        source=last.source,
     )
 
 
@@ -252,8 +320,12 @@ class FusionCore:
         self.stats.late_dropped = self.reorder.stats.late_dropped
         for r in self.reorder.pop_ready(stamp.host_mono_ns):
             self._apply(r.sensor, r.time_ns, r.item, stamp)
-        for msg in messages:
-            self._record_message(sensor, msg)
+        if self.recorder is not None:
+            for msg in messages:
+                if isinstance(msg, (GpsFix, LaserScan, PointCloud)) or not self._record_decoded:
+                    self._record_message(sensor, msg)
+                else:  # a FOG read: ten frames, nothing but the decoded batch to record
+                    self._batch(sensor, msg)
 
     def on_connection(self, sensor: str, connected: bool, stamp: Stamp) -> None:
         seq = self._next_seq()
@@ -456,18 +528,21 @@ class FusionCore:
             )
         elif isinstance(msg, LaserScan):
             n = int(msg.ranges_m.shape[0])
-            rec.write_json(
-                f"/laser/{sensor}",
-                "foxglove.LaserScan",
+            head = _ENCODE_JSON(
                 {
                     "timestamp": fx.time_json(log_ns),
                     "frame_id": sensor,
                     "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
                     "start_angle": msg.angle_start_rad,
                     "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
-                    "ranges": _ranges_json(msg.ranges_m),
-                    "intensities": [],
-                },
+                }
+            )
+            # The ranges are spliced in as text (see ranges_json_text): same JSON object.
+            text = f'{head[:-1]},"ranges":{ranges_json_text(msg.ranges_m)},"intensities":[]}}'
+            rec.write(
+                f"/laser/{sensor}",
+                "foxglove.LaserScan",
+                text.encode(),
                 log_time_ns=log_ns,
                 publish_time_ns=pub_ns,
             )
