@@ -29,9 +29,7 @@ def test_random_scans_parse_to_the_same_floats(scale: float) -> None:
         assert [repr(v) for v in got] == [repr(v) for v in want]
 
 
-@pytest.mark.parametrize(
-    "ranges", [[], [-0.0, 1.0], [-1.0, 2.0], [1e12], [np.nan], [-np.inf, 3.0]]
-)
+@pytest.mark.parametrize("ranges", [[], [-0.0, 1.0], [-1.0, 2.0], [1e12], [np.nan], [-np.inf, 3.0]])
 def test_edge_cases_take_the_general_path(ranges: list[float]) -> None:
     a = np.array(ranges, dtype=np.float64)
     got = json.loads(ranges_json_text(a))
