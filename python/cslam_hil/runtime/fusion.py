@@ -575,7 +575,7 @@ class FusionCore:
         log_ns = first.host_utc_ns
         pub_ns = first.device_ns if first.device_ns is not None else log_ns
         try:
-            data = json.dumps({**obj, "fields": columns}, separators=(",", ":"), allow_nan=False)
+            data = _ENCODE_JSON({**obj, "fields": columns})
         except (TypeError, ValueError):  # enums, arrays, NaN: the careful conversion
             data = json.dumps(
                 {**obj, "fields": {n: [_jsonable(v) for v in c] for n, c in columns.items()}},
