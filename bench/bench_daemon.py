@@ -22,6 +22,7 @@ import argparse
 import asyncio
 import os
 import random
+import shutil
 import socket
 import subprocess
 import sys
@@ -35,7 +36,7 @@ from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
 from cslam_hil.config import parse_config
 from cslam_hil.runtime.daemon import Daemon
 
-READ_INTERVAL_MS = 5.0  # FOG read every 5 ms: ~5 frames per read
+READ_INTERVAL_MS = 10.0  # FOG read every 10 ms: ~10 frames per read
 SICK = (
     Path(__file__).resolve().parents[2]
     / "shared"
@@ -192,6 +193,9 @@ async def _daemon(
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=12.0)
+    parser.add_argument(
+        "--keep-mcap", type=Path, default=None, help="copy the daemon's recording here"
+    )
     args = parser.parse_args()
     seconds = args.seconds
     streams = _streams(seconds + 1.0)
@@ -210,6 +214,8 @@ def main() -> int:
         cpu, daemon = asyncio.run(_daemon(run_dir, names, seconds, base))
         _stop(emu)
         size = (base / "bench.mcap").stat().st_size
+        if args.keep_mcap is not None:
+            shutil.copyfile(base / "bench.mcap", args.keep_mcap)
     s = daemon.core.stats
     print(
         f"sensors: {', '.join(names)}  ({seconds:.0f} s at real time, ptys, MCAP + MAVLink on, "
