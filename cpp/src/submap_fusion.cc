@@ -413,8 +413,14 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
         gated_candidates.push_back(std::move(cands));
       }
     }
-    // Unambiguous pairs (one candidate, wanted by no other feature) are taken directly; the
-    // rest compete and go to JCBB.
+    // Pairs must also be jointly compatible: each pair's gate is as wide as the vehicle's
+    // origin uncertainty (0.6 m after a DVL dropout), so a spurious feature (a false corner on
+    // an occluded edge) can gate with a true one that lies 0.7 m away while another pair of the
+    // same sub-map puts the vehicle 0.1 m from its feature; only the joint test sees that the
+    // two pairs disagree on where the vehicle is. With two or more gated features all of them
+    // go to JCBB; a lone gated feature has nothing to be checked against and is taken when it
+    // is unambiguous (one candidate, wanted by no other feature).
+    const bool joint = gated_features.size() >= 2;
     std::map<int, int> demand;
     for (const auto& c : gated_candidates) {
       for (int e : c) ++demand[e];
@@ -424,7 +430,7 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
     for (size_t g = 0; g < gated_features.size(); ++g) {
       const auto& c = gated_candidates[g];
       const int k = gated_features[g];
-      if (c.size() == 1 && demand[c[0]] == 1 && !pool_used[c[0]]) {
+      if (!joint && c.size() == 1 && demand[c[0]] == 1 && !pool_used[c[0]]) {
         pairs.emplace_back(offset[i] + 3 + 2 * k, pool[c[0]].index);
         pool_used[c[0]] = true;
         matched[i][k] = true;
