@@ -29,8 +29,6 @@ void BindLaserFeatures(py::module_& m) {
       .def_readwrite("min_line_length_m", &LaserFeatureOptions::min_line_length_m)
       .def_readwrite("min_corner_angle_rad", &LaserFeatureOptions::min_corner_angle_rad)
       .def_readwrite("max_corner_gap_m", &LaserFeatureOptions::max_corner_gap_m)
-      .def_readwrite("max_circle_radius_m", &LaserFeatureOptions::max_circle_radius_m)
-      .def_readwrite("circle_fit_max_rms_m", &LaserFeatureOptions::circle_fit_max_rms_m)
       .def("validate", &LaserFeatureOptions::Validate);
 
   py::class_<LaserFeature>(m, "LaserFeature")

@@ -186,78 +186,6 @@ LaserFeature MakePointFeature(const std::vector<ScanPoint>& cluster, double beam
   return f;
 }
 
-// Circle through a long cluster: algebraic (Kasa) start, then Gauss-Newton on the geometric
-// residuals |p - c| - R (the algebraic fit is biased on the short arcs a scanner sees).
-// Fills a point feature at the centre when the fit is a plausible object seen from outside.
-bool FitCircleFeature(const std::vector<ScanPoint>& cluster, const LaserFeatureOptions& options,
-                      LaserFeature* out) {
-  const int n = static_cast<int>(cluster.size());
-  if (n < 5) return false;
-  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
-  Eigen::Vector3d b = Eigen::Vector3d::Zero();
-  for (const ScanPoint& sp : cluster) {
-    const Eigen::Vector3d row(sp.p.x(), sp.p.y(), 1.0);
-    const double rhs = -sp.p.squaredNorm();
-    A += row * row.transpose();
-    b += row * rhs;
-  }
-  const Eigen::Vector3d abc = A.fullPivLu().solve(b);
-  if (!abc.allFinite()) return false;
-  Point2 c(-0.5 * abc(0), -0.5 * abc(1));
-  double radius2 = c.squaredNorm() - abc(2);
-  if (!(radius2 > 0.0)) return false;
-  double radius = std::sqrt(radius2);
-  if (radius > 4.0 * options.max_circle_radius_m) return false;  // a straight edge
-  Eigen::Matrix3d JtJ;
-  for (int it = 0; it < 10; ++it) {
-    JtJ.setZero();
-    Eigen::Vector3d Jtr = Eigen::Vector3d::Zero();
-    for (const ScanPoint& sp : cluster) {
-      const Point2 d = sp.p - c;
-      const double dn = d.norm();
-      if (!(dn > 0.0)) return false;
-      const Eigen::Vector3d J(-d.x() / dn, -d.y() / dn, -1.0);
-      const double r = dn - radius;
-      JtJ += J * J.transpose();
-      Jtr += J * r;
-    }
-    const Eigen::Vector3d step = -JtJ.fullPivLu().solve(Jtr);
-    if (!step.allFinite()) return false;
-    c += step.head<2>();
-    radius += step(2);
-    if (step.norm() < 1e-9) break;
-  }
-  double ss = 0.0;
-  for (const ScanPoint& sp : cluster) {
-    const double r = (sp.p - c).norm() - radius;
-    ss += r * r;
-  }
-  const double rms = std::sqrt(ss / n);
-  // Seen from outside: the centre lies beyond the returns, and the radius is an object's.
-  if (!(radius > 0.0) || radius > options.max_circle_radius_m ||
-      rms > options.circle_fit_max_rms_m || c.norm() <= cluster[n / 2].range) {
-    return false;
-  }
-  // The visible arc of a circle seen from outside spans a chord of at most 2R, and a fit on
-  // less than a sixth of the circle (chord < R) cannot tell a hull from a gently bent edge.
-  const double chord = (cluster.back().p - cluster.front().p).norm();
-  if (chord < radius || chord > 2.0 * radius + 3.0 * options.range_sigma_m) return false;
-  const double sigma = std::max(options.range_sigma_m, rms);
-  const Eigen::Matrix3d cov = sigma * sigma * JtJ.inverse();
-  LaserFeature f;
-  f.kind = LaserFeatureKind::kPoint;
-  f.first_beam = cluster.front().beam;
-  f.last_beam = cluster.back().beam;
-  f.position_m = c;
-  f.range_m = c.norm();
-  f.bearing_rad = std::atan2(c.y(), c.x());
-  f.covariance_xy = cov.topLeftCorner<2, 2>();
-  f.covariance_range_bearing = RangeBearingCovarianceFromXy(c, f.covariance_xy);
-  f.radius_m = radius;
-  *out = f;
-  return true;
-}
-
 }  // namespace
 
 void LaserFeatureOptions::Validate() const {
@@ -284,10 +212,6 @@ void LaserFeatureOptions::Validate() const {
           "min_corner_angle_rad must be in (0, pi/2]");
   Require(std::isfinite(max_corner_gap_m) && max_corner_gap_m >= 0.0,
           "max_corner_gap_m must be >= 0");
-  Require(std::isfinite(max_circle_radius_m) && max_circle_radius_m >= 0.0,
-          "max_circle_radius_m must be >= 0 (0 disables)");
-  Require(std::isfinite(circle_fit_max_rms_m) && circle_fit_max_rms_m > 0.0,
-          "circle_fit_max_rms_m must be > 0");
 }
 
 LaserLine FitLineTotalLeastSquares(const std::vector<Point2>& points,
@@ -447,11 +371,6 @@ LaserFeatureSummary ExtractLaserFeatures(const Eigen::VectorXd& ranges_m,
     // 2. Small clusters: point features.
     if (extent <= options.max_point_extent_m) {
       summary.features.push_back(MakePointFeature(cluster, beam_step_rad, options));
-      continue;
-    }
-    LaserFeature circle;
-    if (options.max_circle_radius_m > 0.0 && FitCircleFeature(cluster, options, &circle)) {
-      summary.features.push_back(circle);
       continue;
     }
     // 3. Lines by split-and-merge.

@@ -406,6 +406,39 @@ TEST(SubmapFusion, GatedAssociationUsesJcbbWhenCandidatesCompete) {
   EXPECT_NEAR(fusion.state()(3), 0.6, 0.05);
 }
 
+TEST(SubmapFusion, UnambiguousPairsMustBeJointlyCompatible) {
+  // The demo's case: a vehicle whose origin is uncertain (0.45 m per axis after a DVL
+  // dropout) brings a buoy 0.1 m from the mapped buoy and a spurious corner 0.7 m from the
+  // mapped corner. Each pair alone passes the gate and has one candidate; together they
+  // disagree on the origin by 0.6 m while the local map knows its geometry to 3 cm.
+  FusionOptions options;
+  options.association = FusionOptions::Association::kGated;
+  SubmapFusion fusion(options);
+  fusion.AddVehicle(1, Pose2(0, 0, 0), Matrix3::Zero());
+  Matrix3 p_o2 = Matrix3::Zero();
+  p_o2.diagonal() << 0.2, 0.2, 1e-6;
+  fusion.AddVehicle(2, Pose2(0, 0, 0), p_o2);
+  const std::vector<Point2> mapped = {Point2(10, 0), Point2(0, 10)};
+  MatrixXd p1 = 1e-4 * MatrixXd::Identity(7, 7);
+  p1.topLeftCorner<3, 3>().setZero();
+  fusion.Fuse({MakeLocalMap(1, Pose2::Zero(), mapped, {-1, -1}, p1)});
+  ASSERT_EQ(fusion.num_features(), 2);
+  const std::vector<Point2> seen = {Point2(10.1, 0), Point2(0.7, 10)};
+  MatrixXd pl = 1e-3 * MatrixXd::Identity(7, 7);
+  for (int k = 0; k < 2; ++k) {
+    const Point2 d = mapped[k] + Point2(0.0, 0.0) - seen[k];
+    // Alone, each pair is inside the 99.9 % gate.
+    EXPECT_LT(d.squaredNorm() / (0.2 + 1e-3 + 1e-4), 13.82);
+  }
+  const FusionSummary s = fusion.Fuse({MakeLocalMap(2, Pose2::Zero(), seen, {-1, -1}, pl)});
+  EXPECT_EQ(s.duplicates_found, 1);
+  EXPECT_EQ(s.features_added, 1);
+  EXPECT_EQ(fusion.num_features(), 3);
+  // The buoy (the smaller joint chi2) is kept: vehicle 2's origin moves by -0.1 m in x.
+  EXPECT_NEAR(fusion.state()(3), -0.1, 0.01);
+  EXPECT_NEAR(fusion.state()(4), 0.0, 0.01);
+}
+
 TEST(SubmapFusion, FeatureNewToTheMapSeenByTwoVehiclesIsKeptOnce) {
   SubmapFusion fusion;
   fusion.AddVehicle(1, Pose2(0, 0, 0), 0.01 * Matrix3::Identity());

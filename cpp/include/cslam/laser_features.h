@@ -66,14 +66,6 @@ struct LaserFeatureOptions {
   double min_corner_angle_rad = 0.5;
   // The adjacent ends of the two lines must each lie within this of their intersection, m.
   double max_corner_gap_m = 0.5;
-  // Clusters longer than max_point_extent_m whose returns lie on a circle of at most this
-  // radius become one point feature at the fitted centre (a hull or a large buoy seen whole:
-  // split into lines, its arc would give a "corner" on the hull surface, about R from the
-  // true centre and moving with the viewpoint), m. 0 disables the test.
-  double max_circle_radius_m = 0.0;
-  // The circle test passes when the RMS distance of the returns from the fitted circle is at
-  // most this (a right-angle corner or a straight edge fits far worse), m.
-  double circle_fit_max_rms_m = 0.05;
 
   // Throws std::invalid_argument naming the first field that is out of range.
   void Validate() const;

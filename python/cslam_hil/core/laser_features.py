@@ -67,12 +67,6 @@ class LaserFeatureOptions:
     """Consecutive lines meeting at less than this angle give no corner, rad."""
     max_corner_gap_m: float = 0.5
     """The lines' adjacent ends must lie within this of their intersection, m."""
-    max_circle_radius_m: float = 0.0
-    """Long clusters lying on a circle of at most this radius become one point at the fitted
-    centre (hulls seen whole; split into lines they give false corners on the hull), m.
-    0 disables."""
-    circle_fit_max_rms_m: float = 0.05
-    """The circle test passes when the returns' RMS distance from the circle is at most this, m."""
 
     def to_core(self) -> _core.LaserFeatureOptions:
         out = _core.LaserFeatureOptions()

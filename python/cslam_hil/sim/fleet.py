@@ -93,9 +93,7 @@ class FleetOptions:
     bearing_sigma_rad: float = 0.015  # included: circle model, corner fit)
     ekf: EkfSlamOptions = field(default_factory=_default_ekf)
     laser: LaserFeatureOptions = field(
-        default_factory=lambda: LaserFeatureOptions(
-            max_range_m=19.5, range_sigma_m=0.02, max_circle_radius_m=2.0
-        )
+        default_factory=lambda: LaserFeatureOptions(max_range_m=19.5, range_sigma_m=0.02)
     )
     fusion: FusionOptions = field(default_factory=lambda: FusionOptions(association="gated"))
 
