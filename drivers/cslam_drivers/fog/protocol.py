@@ -21,6 +21,8 @@ import struct
 import zlib
 from dataclasses import dataclass
 
+import numpy as np
+
 from cslam_drivers.framing import DecoderStats, ParseError
 from cslam_hil.messages import ImuSample, Message, Stamp
 
@@ -30,6 +32,7 @@ __all__ = [
     "AngleUnit",
     "KvhConfig",
     "KvhDecoder",
+    "KvhFrames",
     "KvhOutput",
     "crc32_mpeg2",
     "encode_kvh",
@@ -96,13 +99,27 @@ def parse_kvh(frame: bytes, stamp: Stamp, config: KvhConfig = KvhConfig()) -> Im
 
 
 def _decode(frame: bytes, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSample:
-    gx, gy, gz, ax, ay, az, status, seq, temp = _BODY.unpack_from(frame, 4)
-    if status & 0x88:
+    return _sample(_values(frame), stamp, config, missed)
+
+
+_Values = tuple[float, float, float, float, float, float, int, int, int]
+
+
+def _values(frame: bytes) -> _Values:
+    """The checked body fields of a frame whose header and CRC held (ParseError if bad)."""
+    v: _Values = _BODY.unpack_from(frame, 4)
+    if v[6] & 0x88:
         raise ParseError("status bits 3/7 set")
-    if seq > 127:
+    if v[7] > 127:
         raise ParseError("sequence counter out of range")
-    if not all(math.isfinite(v) for v in (gx, gy, gz, ax, ay, az)):
+    # float32 values summed in double cannot overflow: the sum is finite iff all six are.
+    if not math.isfinite(v[0] + v[1] + v[2] + v[3] + v[4] + v[5]):
         raise ParseError("non-finite value")
+    return v
+
+
+def _sample(v: _Values, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSample:
+    gx, gy, gz, ax, ay, az, status, seq, temp = v
     scale = math.pi / 180.0 if config.angle_unit is AngleUnit.DEG else 1.0
     rot = (gx * scale, gy * scale, gz * scale)
     t = temp / 100.0 if config.temperature_hundredths else float(temp)
@@ -128,6 +145,101 @@ def _decode(frame: bytes, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSa
         temperature_c=t,
         source="KVH",
     )
+
+
+@dataclass(frozen=True, slots=True)
+class KvhFrames:
+    """The good frames of one chunk as raw field tuples (no per-frame objects).
+
+    For a high-rate consumer that merges a read into one input: ``merged()`` is the sum
+    of the frames the way the fusion loop merges ``ImuSample`` lists (same floats, summed
+    in frame order), ``samples()`` the per-frame messages ``KvhDecoder.feed`` gives, and
+    ``columns()`` the per-field value lists of those messages (for columnar records).
+    """
+
+    stamp: Stamp
+    config: KvhConfig
+    values: list[_Values]
+    missed: list[int]
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def samples(self) -> list[ImuSample]:
+        return [
+            _sample(v, self.stamp, self.config, m)
+            for v, m in zip(self.values, self.missed, strict=True)
+        ]
+
+    def merged(self) -> ImuSample:
+        """One sample for the whole chunk (needs at least one frame).
+
+        Rotation: the summed per-frame rotations (delta angles add up over the read);
+        ``missed_before`` counts the frames the sum stands for beyond one, plus the lost
+        ones; gyro valid only where every frame says so; the rest from the last frame.
+        """
+        n = len(self.values)
+        if n == 0:
+            raise ValueError("no frames to merge")
+        last = _sample(self.values[-1], self.stamp, self.config, self.missed[-1])
+        if n == 1:
+            return last
+        scale = math.pi / 180.0 if self.config.angle_unit is AngleUnit.DEG else 1.0
+        dx = dy = dz = 0.0
+        status_and = 0x07
+        for v in self.values:
+            dx += v[0] * scale
+            dy += v[1] * scale
+            dz += v[2] * scale
+            status_and &= v[6]
+        rot = (dx, dy, dz)
+        rate = self.config.output is KvhOutput.RATE
+        return ImuSample(
+            host_mono_ns=last.host_mono_ns,
+            host_utc_ns=last.host_utc_ns,
+            angular_rate_radps=last.angular_rate_radps if rate else None,
+            delta_angle_rad=None if rate else rot,
+            acceleration_mps2=last.acceleration_mps2,
+            gyro_valid=(bool(status_and & 1), bool(status_and & 2), bool(status_and & 4)),
+            accel_valid=last.accel_valid,
+            status=last.status,
+            sequence=last.sequence,
+            missed_before=sum(self.missed) + n - 1,
+            temperature_c=last.temperature_c,
+            source="KVH",
+        )
+
+    def columns(self) -> dict[str, list[object]]:
+        """``ImuSample`` field name -> the frames' values (``sensor`` left out), as lists."""
+        n = len(self.values)
+        cfg = self.config
+        a = np.array(self.values, dtype=np.float64).reshape(n, 9)
+        scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
+        rot: list[object] = (a[:, 0:3] * scale).tolist() if n else []
+        status = a[:, 6].astype(np.int64)
+        bits = ((status[:, None] >> np.arange(7)[None, :]) & 1).astype(bool)
+        temp = a[:, 8] / 100.0 if cfg.temperature_hundredths else a[:, 8].copy()
+        if cfg.fahrenheit:
+            temp = (temp - 32.0) * 5.0 / 9.0
+        none: list[object] = [None] * n
+        rate = cfg.output is KvhOutput.RATE
+        return {
+            "host_mono_ns": [self.stamp.host_mono_ns] * n,
+            "host_utc_ns": [self.stamp.host_utc_ns] * n,
+            "device_ns": list(none),
+            "angular_rate_radps": rot if rate else list(none),
+            "delta_angle_rad": list(none) if rate else rot,
+            "acceleration_mps2": (a[:, 3:6] * STANDARD_GRAVITY_MPS2).tolist()
+            if cfg.accelerometers
+            else list(none),
+            "gyro_valid": bits[:, 0:3].tolist(),
+            "accel_valid": bits[:, 4:7].tolist() if cfg.accelerometers else list(none),
+            "status": status.tolist(),
+            "sequence": a[:, 7].astype(np.int64).tolist(),
+            "missed_before": list(self.missed),
+            "temperature_c": temp.tolist(),
+            "source": ["KVH"] * n,
+        }
 
 
 def encode_kvh(
@@ -170,11 +282,21 @@ class KvhDecoder:
         self._aligned = False
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
+        values, missed = self._scan(data)
+        return [_sample(v, stamp, self.config, m) for v, m in zip(values, missed, strict=True)]
+
+    def feed_frames(self, data: bytes, stamp: Stamp) -> KvhFrames:
+        """``feed`` without building per-frame messages: same state, stats and counting."""
+        values, missed = self._scan(data)
+        return KvhFrames(stamp, self.config, values, missed)
+
+    def _scan(self, data: bytes) -> tuple[list[_Values], list[int]]:
         st = self.stats
         st.bytes_in += len(data)
         buf = self._buf
         buf += data
-        out: list[Message] = []
+        values: list[_Values] = []
+        missed_out: list[int] = []
         pos, n = 0, len(buf)
         while True:
             start = buf.find(HEADER, pos)
@@ -200,7 +322,7 @@ class KvhDecoder:
             if self._last_seq is not None and seq <= 127:
                 missed = (seq - self._last_seq - 1) % 128
             try:
-                sample = _decode(frame, stamp, self.config, missed)
+                v = _values(frame)
             except ParseError as e:
                 st.count_error(str(e))
                 self._skip(FRAME_BYTES)
@@ -211,10 +333,11 @@ class KvhDecoder:
             self._garbage = False
             self._aligned = True
             st.frames += 1
-            out.append(sample)
+            values.append(v)
+            missed_out.append(missed)
             pos += FRAME_BYTES
         del buf[:pos]
-        return out
+        return values, missed_out
 
     def flush(self, stamp: Stamp) -> list[Message]:
         if self._buf:

@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from cslam_drivers.fog.protocol import KvhDecoder, KvhFrames, KvhOutput
 from cslam_drivers.formats import decoder_for
 from cslam_hil.config import BoatConfig
 from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
@@ -278,6 +279,9 @@ class FusionCore:
         self._frame = "enu"
         self._started = False
         self._batches: dict[str, list[Message]] = {}
+        # KVH reads batched as columns (see _batch_frames): first frame's stamps, the
+        # reads' column dicts, the frame count.
+        self._frame_batches: dict[str, tuple[int, int, list[dict[str, list[object]]], int]] = {}
 
     # --- events ----------------------------------------------------------------------------
 
@@ -295,19 +299,50 @@ class FusionCore:
             )
         self.health.on_bytes(sensor, len(data), stamp.host_mono_ns)
         decoder = self.decoders[sensor]
+        spacing = self._spacing_ns[sensor]
+        if (
+            spacing
+            and isinstance(decoder, KvhDecoder)
+            and decoder.config.output is KvhOutput.DELTA_ANGLE
+        ):
+            # A 1 kHz FOG: the read's frames merged without per-frame message objects.
+            self._on_kvh(sensor, decoder, decoder.feed_frames(data, stamp), spacing, stamp)
+            return
         messages = decoder.feed(data, stamp)
         self.health.on_decoder_stats(sensor, decoder.stats)
         # The estimate first, the records after: what an autopilot waits for leaves before
         # the (slower) JSON views of the same data are written. Messages keep the decoder's
         # empty ``sensor`` field; the sensor travels beside them (copying frozen messages
         # to set it costs more than all of the filter's input handling).
-        spacing = self._spacing_ns[sensor]
         inputs = messages
         if spacing and len(messages) > 1 and all(_is_delta_imu(m) for m in messages):
             inputs = [_merge_delta_imu(messages)]
             spacing *= len(messages)  # one input standing for the whole read
-        n = len(inputs)
         self.stats.messages += len(messages)
+        self._feed_inputs(sensor, inputs, spacing, stamp)
+        if self.recorder is not None:
+            for msg in messages:
+                if isinstance(msg, (GpsFix, LaserScan, PointCloud)) or not self._record_decoded:
+                    self._record_message(sensor, msg)
+                else:  # a FOG read: ten frames, nothing but the decoded batch to record
+                    self._batch(sensor, msg)
+
+    def _on_kvh(
+        self, sensor: str, decoder: KvhDecoder, frames: KvhFrames, spacing: int, stamp: Stamp
+    ) -> None:
+        # Same decisions as the generic path with the frames merged by _merge_delta_imu
+        # (KvhFrames.merged gives the same floats); the frames are recorded as columns.
+        self.health.on_decoder_stats(sensor, decoder.stats)
+        n = len(frames)
+        self.stats.messages += n
+        self._feed_inputs(sensor, [frames.merged()] if n else [], spacing * max(n, 1), stamp)
+        if n and self.recorder is not None and self._record_decoded:
+            self._batch_frames(sensor, frames)
+
+    def _feed_inputs(
+        self, sensor: str, inputs: Sequence[Message], spacing: int, stamp: Stamp
+    ) -> None:
+        n = len(inputs)
         for i, msg in enumerate(inputs):
             self.health.on_message(sensor, stamp.host_mono_ns)
             # Frames that arrived in one read were measured one sample period apart, the
@@ -320,12 +355,6 @@ class FusionCore:
         self.stats.late_dropped = self.reorder.stats.late_dropped
         for r in self.reorder.pop_ready(stamp.host_mono_ns):
             self._apply(r.sensor, r.time_ns, r.item, stamp)
-        if self.recorder is not None:
-            for msg in messages:
-                if isinstance(msg, (GpsFix, LaserScan, PointCloud)) or not self._record_decoded:
-                    self._record_message(sensor, msg)
-                else:  # a FOG read: ten frames, nothing but the decoded batch to record
-                    self._batch(sensor, msg)
 
     def on_connection(self, sensor: str, connected: bool, stamp: Stamp) -> None:
         seq = self._next_seq()
@@ -564,7 +593,49 @@ class FusionCore:
         else:
             batch.append(msg)
 
+    def _batch_frames(self, sensor: str, frames: KvhFrames) -> None:
+        # The KVH reads' frames, batched like _batch does per message (whole reads, so a
+        # batch may pass _BATCH_MAX by less than one read) into the same record.
+        if sensor in self._batches:
+            self._flush_batch(sensor)
+        batch = self._frame_batches.get(sensor)
+        if batch is not None and (
+            batch[3] >= _BATCH_MAX or frames.stamp.host_mono_ns - batch[0] >= _BATCH_NS
+        ):
+            self._flush_frame_batch(sensor)
+            batch = None
+        if batch is None:
+            st = frames.stamp
+            self._frame_batches[sensor] = (
+                st.host_mono_ns,
+                st.host_utc_ns,
+                [frames.columns()],
+                len(frames),
+            )
+        else:
+            batch[2].append(frames.columns())
+            self._frame_batches[sensor] = (batch[0], batch[1], batch[2], batch[3] + len(frames))
+
+    def _flush_frame_batch(self, sensor: str) -> None:
+        batch = self._frame_batches.pop(sensor, None)
+        if batch is None or self.recorder is None:
+            return
+        _, log_ns, reads, count = batch
+        columns: dict[str, list[object]] = {}
+        for name in _field_names(ImuSample):
+            if name != "sensor":
+                columns[name] = [v for cols in reads for v in cols[name]]
+        obj = {"type": "ImuSample", "sensor": sensor, "count": count, "fields": columns}
+        self.recorder.write(
+            f"/sensors/{sensor}",
+            "cslam.MessageBatch",
+            _ENCODE_JSON(obj).encode(),
+            log_time_ns=log_ns,
+            publish_time_ns=log_ns,
+        )
+
     def _flush_batch(self, sensor: str) -> None:
+        self._flush_frame_batch(sensor)
         batch = self._batches.pop(sensor, None)
         if not batch or self.recorder is None:
             return
@@ -591,6 +662,9 @@ class FusionCore:
         )
 
     def _flush_batches(self, now_mono_ns: int, force: bool = False) -> None:
+        for sensor, fb in list(self._frame_batches.items()):
+            if force or now_mono_ns - fb[0] >= _BATCH_NS:
+                self._flush_frame_batch(sensor)
         for sensor, batch in list(self._batches.items()):
             if force or now_mono_ns - batch[0].host_mono_ns >= _BATCH_NS:
                 self._flush_batch(sensor)
