@@ -131,3 +131,59 @@ def test_kvh_1750_recording_integrates_to_the_documented_angle(shared_data: Path
     # The counter's jumps (mod 128) are the frames the sequence says were lost.
     expected_missed = sum(b - a - 1 for a, b in itertools.pairwise(counters))
     assert dec.missed_frames == expected_missed > 0
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        KvhConfig(),
+        KvhConfig(angle_unit=AngleUnit.DEG, temperature_hundredths=True, fahrenheit=True),
+        KvhConfig(accelerometers=False),
+    ],
+)
+def test_feed_frames_matches_feed_and_per_frame_merge(config: KvhConfig) -> None:
+    # The same stream (good frames, a sequence gap, a corrupted CRC at a frame boundary,
+    # garbage, a bad status byte, chunks split mid-frame) through feed and feed_frames:
+    # identical samples, stats and gap counts; merged() equals the fusion loop's merge of
+    # the per-frame samples, float for float; columns() equals the samples' fields.
+    from cslam_hil.runtime.fusion import _merge_delta_imu
+
+    rng = random.Random(7)
+    stream = bytearray()
+    seq = 0
+    for i in range(60):
+        rot = (rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3))
+        acc = (rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), 1.0 + rng.uniform(-0.1, 0.1))
+        status = 0x77 if i % 11 else 0x75
+        frame = bytearray(encode_kvh(rot, acc, status, seq, 2150 + i))
+        if i == 20:
+            frame[10] ^= 0xFF  # CRC fails
+        if i == 30:
+            stream += b"\x01\x02garbage"
+        if i == 40:
+            frame = bytearray(encode_kvh(rot, acc, 0x08, seq, 0))  # status bit 3 set
+        stream += frame
+        seq = (seq + (3 if i == 15 else 1)) % 128
+    chunks = [bytes(stream[i : i + 250]) for i in range(0, len(stream), 250)]
+    a, b = KvhDecoder(config), KvhDecoder(config)
+    n_total = 0
+    for k, chunk in enumerate(chunks):
+        stamp = Stamp(host_mono_ns=1000 + k, host_utc_ns=2000 + k)
+        per_frame = a.feed(chunk, stamp)
+        frames = b.feed_frames(chunk, stamp)
+        assert frames.samples() == per_frame
+        assert len(frames) == len(per_frame)
+        n_total += len(frames)
+        if per_frame:
+            merged = frames.merged()
+            expected = per_frame[0] if len(per_frame) == 1 else _merge_delta_imu(per_frame)
+            assert merged == expected
+            cols = frames.columns()
+            for name, values in cols.items():
+                want = [getattr(m, name) for m in per_frame]
+                want = [list(v) if isinstance(v, tuple) else v for v in want]
+                assert values == want, name
+    assert n_total == 58  # 60 frames less the CRC-failed and the bad-status one
+    assert a.stats == b.stats
+    assert a.missed_frames == b.missed_frames == 2 + 1 + 1
+    assert a.stats.errors == b.stats.errors

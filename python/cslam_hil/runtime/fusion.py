@@ -515,6 +515,10 @@ class FusionCore:
             },
             log_time_ns=log_ns,
         )
+        if trigger:
+            # The Foxglove views are for a person looking at the run: at the configured
+            # pose rate (the timer's publications) only. /estimate keeps every publication.
+            return
         self.recorder.write_json(
             "/pose",
             "foxglove.PoseInFrame",
