@@ -19,6 +19,7 @@ import enum
 import math
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,7 @@ __all__ = [
     "KvhOutput",
     "crc32_mpeg2",
     "encode_kvh",
+    "kvh_columns",
     "parse_kvh",
 ]
 
@@ -211,35 +213,42 @@ class KvhFrames:
 
     def columns(self) -> dict[str, list[object]]:
         """``ImuSample`` field name -> the frames' values (``sensor`` left out), as lists."""
-        n = len(self.values)
-        cfg = self.config
-        a = np.array(self.values, dtype=np.float64).reshape(n, 9)
-        scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
-        rot: list[object] = (a[:, 0:3] * scale).tolist() if n else []
-        status = a[:, 6].astype(np.int64)
-        bits = ((status[:, None] >> np.arange(7)[None, :]) & 1).astype(bool)
-        temp = a[:, 8] / 100.0 if cfg.temperature_hundredths else a[:, 8].copy()
-        if cfg.fahrenheit:
-            temp = (temp - 32.0) * 5.0 / 9.0
-        none: list[object] = [None] * n
-        rate = cfg.output is KvhOutput.RATE
-        return {
-            "host_mono_ns": [self.stamp.host_mono_ns] * n,
-            "host_utc_ns": [self.stamp.host_utc_ns] * n,
-            "device_ns": list(none),
-            "angular_rate_radps": rot if rate else list(none),
-            "delta_angle_rad": list(none) if rate else rot,
-            "acceleration_mps2": (a[:, 3:6] * STANDARD_GRAVITY_MPS2).tolist()
-            if cfg.accelerometers
-            else list(none),
-            "gyro_valid": bits[:, 0:3].tolist(),
-            "accel_valid": bits[:, 4:7].tolist() if cfg.accelerometers else list(none),
-            "status": status.tolist(),
-            "sequence": a[:, 7].astype(np.int64).tolist(),
-            "missed_before": list(self.missed),
-            "temperature_c": temp.tolist(),
-            "source": ["KVH"] * n,
-        }
+        return kvh_columns([self])
+
+
+def kvh_columns(reads: Sequence[KvhFrames]) -> dict[str, list[object]]:
+    """``KvhFrames.columns`` of several reads concatenated, built in one pass (array
+    operations pay off over a batch of reads, not over the ten frames of one)."""
+    values = [v for r in reads for v in r.values]
+    n = len(values)
+    cfg = reads[0].config if reads else KvhConfig()
+    a = np.array(values, dtype=np.float64).reshape(n, 9)
+    scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
+    rot: list[object] = (a[:, 0:3] * scale).tolist()
+    status = a[:, 6].astype(np.int64)
+    bits = ((status[:, None] >> np.arange(7)[None, :]) & 1).astype(bool)
+    temp = a[:, 8] / 100.0 if cfg.temperature_hundredths else a[:, 8].copy()
+    if cfg.fahrenheit:
+        temp = (temp - 32.0) * 5.0 / 9.0
+    none: list[object] = [None] * n
+    rate = cfg.output is KvhOutput.RATE
+    return {
+        "host_mono_ns": [r.stamp.host_mono_ns for r in reads for _ in r.values],
+        "host_utc_ns": [r.stamp.host_utc_ns for r in reads for _ in r.values],
+        "device_ns": list(none),
+        "angular_rate_radps": rot if rate else list(none),
+        "delta_angle_rad": list(none) if rate else rot,
+        "acceleration_mps2": (a[:, 3:6] * STANDARD_GRAVITY_MPS2).tolist()
+        if cfg.accelerometers
+        else list(none),
+        "gyro_valid": bits[:, 0:3].tolist(),
+        "accel_valid": bits[:, 4:7].tolist() if cfg.accelerometers else list(none),
+        "status": status.tolist(),
+        "sequence": a[:, 7].astype(np.int64).tolist(),
+        "missed_before": [m for r in reads for m in r.missed],
+        "temperature_c": temp.tolist(),
+        "source": ["KVH"] * n,
+    }
 
 
 def encode_kvh(

@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cslam_drivers.fog.protocol import KvhDecoder, KvhFrames, KvhOutput
+from cslam_drivers.fog.protocol import KvhDecoder, KvhFrames, KvhOutput, kvh_columns
 from cslam_drivers.formats import decoder_for
 from cslam_hil.config import BoatConfig
 from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
@@ -281,7 +281,7 @@ class FusionCore:
         self._batches: dict[str, list[Message]] = {}
         # KVH reads batched as columns (see _batch_frames): first frame's stamps, the
         # reads' column dicts, the frame count.
-        self._frame_batches: dict[str, tuple[int, int, list[dict[str, list[object]]], int]] = {}
+        self._frame_batches: dict[str, tuple[int, int, list[KvhFrames], int]] = {}
 
     # --- events ----------------------------------------------------------------------------
 
@@ -613,11 +613,11 @@ class FusionCore:
             self._frame_batches[sensor] = (
                 st.host_mono_ns,
                 st.host_utc_ns,
-                [frames.columns()],
+                [frames],
                 len(frames),
             )
         else:
-            batch[2].append(frames.columns())
+            batch[2].append(frames)
             self._frame_batches[sensor] = (batch[0], batch[1], batch[2], batch[3] + len(frames))
 
     def _flush_frame_batch(self, sensor: str) -> None:
@@ -625,10 +625,7 @@ class FusionCore:
         if batch is None or self.recorder is None:
             return
         _, log_ns, reads, count = batch
-        columns: dict[str, list[object]] = {}
-        for name in _field_names(ImuSample):
-            if name != "sensor":
-                columns[name] = [v for cols in reads for v in cols[name]]
+        columns = kvh_columns(reads)
         obj = {"type": "ImuSample", "sensor": sensor, "count": count, "fields": columns}
         self.recorder.write(
             f"/sensors/{sensor}",
