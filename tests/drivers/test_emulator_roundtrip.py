@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import random
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -35,14 +34,10 @@ from cslam_drivers.transport import (
 )
 from cslam_hil.cli.jsonl import message_json
 from cslam_hil.messages import Message, Stamp
+from cslam_hil.runtime.clock import WallClock
 
 TIMEOUT_S = 30.0
 REPO = Path(__file__).resolve().parents[2]
-
-
-class HostClock:
-    def now(self) -> Stamp:
-        return Stamp(time.monotonic_ns(), time.time_ns())
 
 
 def comparable(messages: list[Message]) -> list[dict[str, Any]]:
@@ -82,7 +77,7 @@ async def decode_live(fmt: str, capture: Capture, kind: str, max_read: int) -> l
         await stream.open()
         emu = UdpEmulator(capture, stream.local_port, opts)
         await emu.start()
-    source = SensorSource("dut", stream, formats.decoder_for(fmt), HostClock())
+    source = SensorSource("dut", stream, formats.decoder_for(fmt), WallClock())
     out: list[Message] = []
     total = capture.total_bytes
 

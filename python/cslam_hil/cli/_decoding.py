@@ -8,7 +8,6 @@ import json
 import os
 import stat
 import sys
-import time
 from pathlib import Path
 from typing import Any, TextIO
 from urllib.parse import urlsplit
@@ -28,13 +27,7 @@ from cslam_drivers.transport import (
 )
 from cslam_hil.cli.jsonl import message_json
 from cslam_hil.messages import Stamp
-
-
-class _HostClock:
-    """The host clocks, for live decoding from the command line."""
-
-    def now(self) -> Stamp:
-        return Stamp(time.monotonic_ns(), time.time_ns())
+from cslam_hil.runtime.clock import WallClock
 
 
 def _emit(messages: Any, out: TextIO, stamps: bool) -> int:
@@ -84,7 +77,7 @@ async def _decode_live(
     args: argparse.Namespace,
     out: TextIO,
 ) -> int:
-    source = SensorSource(args.fmt, stream, decoder, _HostClock())
+    source = SensorSource(args.fmt, stream, decoder, WallClock())
     idle = args.idle_timeout if args.idle_timeout is not None else 5.0
     loop = asyncio.get_running_loop()
     deadline = None if args.duration is None else loop.time() + args.duration
@@ -105,7 +98,7 @@ async def _decode_live(
     finally:
         await batches.aclose()
         await source.close()
-    count += _emit(decoder.flush(_HostClock().now()), out, not args.no_stamps)
+    count += _emit(decoder.flush(WallClock().now()), out, not args.no_stamps)
     h = source.health()
     print(
         _summary(
