@@ -76,7 +76,7 @@ class _Emulator(abc.ABC):
     async def run(self) -> EmulatorStats:
         """Play the capture (``repeat`` times), then wait for the reader to drain it."""
         await self.start()
-        await self._before_play()
+        await self.await_reader()
         loop = asyncio.get_running_loop()
         rate = self.options.rate
         passes = 0
@@ -91,7 +91,7 @@ class _Emulator(abc.ABC):
                     else:
                         late_ns = int(-wait * 1e9)
                         self.stats.max_late_ns = max(self.stats.max_late_ns, late_ns)
-                await self._send(chunk.data)
+                await self.send(chunk.data)
                 self.stats.chunks_sent += 1
                 self.stats.bytes_sent += len(chunk.data)
             passes += 1
@@ -103,12 +103,17 @@ class _Emulator(abc.ABC):
     async def start(self) -> None:
         """Create the pty or socket, so its path or port can be handed to the reader."""
 
-    async def _before_play(self) -> None:
-        """Wait for whatever must exist before bytes flow (a TCP client)."""
+    async def await_reader(self) -> None:
+        """Wait for whatever must exist before bytes flow (a TCP client).
+
+        ``run`` calls it; a caller that paces delivery itself (the simulation rig) calls it
+        once, then :meth:`send` chunk by chunk.
+        """
         await asyncio.sleep(0)
 
     @abc.abstractmethod
-    async def _send(self, data: bytes) -> None: ...
+    async def send(self, data: bytes) -> None:
+        """Deliver ``data`` to the reader now (no pacing, not counted in ``stats``)."""
 
     async def _drain(self) -> None:
         """Wait until the reader took what was sent (bounded by ``drain_timeout_s``)."""
@@ -199,7 +204,7 @@ class PtyEmulator(_Emulator):
             return False
         return not any(ev & select.POLLHUP for _, ev in self._poll.poll(0))
 
-    async def _before_play(self) -> None:
+    async def await_reader(self) -> None:
         if not self.wait_for_reader:
             return
         loop = asyncio.get_running_loop()
@@ -227,7 +232,7 @@ class PtyEmulator(_Emulator):
                     flushed = True
         return flushed
 
-    async def _send(self, data: bytes) -> None:
+    async def send(self, data: bytes) -> None:
         assert self._master is not None
         self._take_input()
         view = memoryview(data)
@@ -340,11 +345,11 @@ class TcpServerEmulator(_Emulator):
         finally:
             self._writers.discard(writer)
 
-    async def _before_play(self) -> None:
+    async def await_reader(self) -> None:
         assert self._client_arrived is not None
         await asyncio.wait_for(self._client_arrived.wait(), timeout=self.client_timeout_s)
 
-    async def _send(self, data: bytes) -> None:
+    async def send(self, data: bytes) -> None:
         for writer in list(self._writers):
             try:
                 writer.write(data)
@@ -396,7 +401,7 @@ class UdpEmulator(_Emulator):
             self._sock.setblocking(False)
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
 
-    async def _send(self, data: bytes) -> None:
+    async def send(self, data: bytes) -> None:
         assert self._sock is not None
         loop = asyncio.get_running_loop()
         await loop.sock_sendto(self._sock, data, (self.host, self.port))

@@ -13,7 +13,7 @@ ptys and sockets, read boundaries included, but the stamps are the simulated arr
 repeatable, which a wall-clock replay on a loaded machine is not.
 
 The emulators' own ``run()`` paces a whole capture by the wall clock; the rig instead drives
-their delivery (``start``, the client wait of TCP, ``_send``) step by step.
+their delivery (``start``, the client wait of TCP, ``send``) step by step.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ async def _open_feed(vehicle: str, stream: SensorStream, clock: SimClock) -> _Fe
     feed = _Feed(vehicle, stream, emulator, source)
     feed.task = asyncio.create_task(_consume(feed))
     if stream.transport == "tcp":
-        await emulator._before_play()  # the scanner streams once its client has connected
+        await emulator.await_reader()  # the scanner streams once its client has connected
     return feed
 
 
@@ -148,7 +148,7 @@ async def run_lockstep(
                 cursors[i] = k
                 if data:
                     f.sent += len(data)
-                    await f.emulator._send(bytes(data))
+                    await f.emulator.send(bytes(data))
                     touched.append(f)
             for f in touched:
                 while f.consumed < f.sent:
