@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cslam_hil.datasets.mrclam import EVENT_ODOMETRY, MrclamDataset, RobotLog
+from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
 from cslam_hil.eval.mrclam.ekf import ekf_options
-from cslam_hil.eval.mrclam.start import start_state
+from cslam_hil.eval.mrclam.events import robot_events
 from cslam_hil.eval.types import EvalSettings, RobotRun
 
 __all__ = ["DEFAULT_FUSE_EVERY_S", "SIGHTING_LABEL_BASE", "global_poses", "run"]
@@ -70,37 +70,18 @@ def robot_inputs(log: RobotLog, settings: EvalSettings) -> _RobotInput:
     """One robot's odometry and landmark events from its start, as EkfSlam.run arrays."""
     from cslam_hil.core.ekf import EventKind
 
-    noise = settings.noise
-    t0_ns, pose0 = start_state(log)
-    events = log.events()
-    use = (events.kind != 2) & (events.t_ns >= t0_ns)
-    kind_src = events.kind[use]
-    index = events.index[use]
-    n = int(use.sum())
-    odo = kind_src == EVENT_ODOMETRY
-    kind = np.where(odo, int(EventKind.ODOMETRY), int(EventKind.RANGE_BEARING)).astype(np.int32)
-    values = np.zeros((n, 5))
-    feature_id = np.full(n, -1, dtype=np.int64)
-    values[odo, 0] = log.odometry_v_mps[index[odo]]
-    values[odo, 1] = log.odometry_omega_radps[index[odo]]
-    lm = ~odo
-    values[lm, 0] = log.landmarks.range_m[index[lm]]
-    values[lm, 1] = log.landmarks.bearing_rad[index[lm]]
-    values[lm, 2] = noise.range_sd_m**2
-    values[lm, 3] = noise.bearing_sd_rad**2
-    if settings.association == "known":
-        feature_id[lm] = log.landmarks.subject[index[lm]]
-    # The last command before the start holds at the start.
-    before = int(np.searchsorted(log.odometry_t_ns, t0_ns, side="right")) - 1
-    if before >= 0:
-        first = np.array([[log.odometry_v_mps[before], log.odometry_omega_radps[before], 0, 0, 0]])
-        t = np.concatenate(([t0_ns], events.t_ns[use]))
-        kind = np.concatenate(([int(EventKind.ODOMETRY)], kind)).astype(np.int32)
-        values = np.vstack((first, values))
-        feature_id = np.concatenate(([-1], feature_id))
-    else:
-        t = events.t_ns[use]
-    return _RobotInput(log.robot, t0_ns, pose0, t, kind, values, feature_id)
+    ev = robot_events(log, settings)
+    if ev.held_command is None:
+        return _RobotInput(
+            log.robot, ev.t0_ns, ev.pose0, ev.t_ns, ev.kind, ev.values, ev.feature_id
+        )
+    # The last command before the start holds at the start: an odometry event at t0.
+    first = np.array([[ev.held_command[0], ev.held_command[1], 0, 0, 0]])
+    t = np.concatenate(([ev.t0_ns], ev.t_ns))
+    kind = np.concatenate(([int(EventKind.ODOMETRY)], ev.kind)).astype(np.int32)
+    values = np.vstack((first, ev.values))
+    feature_id = np.concatenate(([-1], ev.feature_id))
+    return _RobotInput(log.robot, ev.t0_ns, ev.pose0, t, kind, values, feature_id)
 
 
 def sightings(

@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
-from cslam_hil.eval.mrclam.start import start_state
+from cslam_hil.eval.mrclam.events import robot_events
 from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun
 
 __all__ = [
@@ -167,37 +167,21 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
     started = time.perf_counter()
     noise = settings.noise
     options = ekf_options(noise, settings)
-    t0_ns, pose0 = start_state(log)
-    events = log.events()
-    use = (events.kind != 2) & (events.t_ns >= t0_ns)  # robot sightings are not ours
-    kind_src = events.kind[use]
-    index = events.index[use]
-    n = int(use.sum())
-    kind = np.where(kind_src == 0, int(EventKind.ODOMETRY), int(EventKind.RANGE_BEARING))
-    values = np.zeros((n, 5))
-    feature_id = np.full(n, -1, dtype=np.int64)
-    odo = kind_src == 0
-    values[odo, 0] = log.odometry_v_mps[index[odo]]
-    values[odo, 1] = log.odometry_omega_radps[index[odo]]
-    lm = ~odo
-    values[lm, 0] = log.landmarks.range_m[index[lm]]
-    values[lm, 1] = log.landmarks.bearing_rad[index[lm]]
-    values[lm, 2] = noise.range_sd_m**2
-    values[lm, 3] = noise.bearing_sd_rad**2
-    if settings.association == "known":
-        feature_id[lm] = log.landmarks.subject[index[lm]]
-    # The last command before the start holds at the start.
-    before = np.searchsorted(log.odometry_t_ns, t0_ns, side="right") - 1
-    ekf = EkfSlam(options, pose=pose0, pose_covariance=np.diag(np.square(_START_SD)), time_ns=t0_ns)
-    if before >= 0:
+    ev = robot_events(log, settings)
+    kind = ev.kind.astype(np.int64)
+    ekf = EkfSlam(
+        options, pose=ev.pose0, pose_covariance=np.diag(np.square(_START_SD)), time_ns=ev.t0_ns
+    )
+    if ev.held_command is not None:
+        # The last command before the start holds at the start.
         ekf.run(
-            np.array([t0_ns]),
+            np.array([ev.t0_ns]),
             np.array([int(EventKind.ODOMETRY)]),
-            np.array([[log.odometry_v_mps[before], log.odometry_omega_radps[before], 0, 0, 0]]),
+            np.array([[ev.held_command[0], ev.held_command[1], 0, 0, 0]]),
             record=(),
         )
     outcome, nis, rec_t, rec_pose, rec_cov, recoveries = _run_events(
-        ekf, events.t_ns[use], kind, values, feature_id, settings.recover_after_gated_scans
+        ekf, ev.t_ns, kind, ev.values, ev.feature_id, settings.recover_after_gated_scans
     )
     runtime = time.perf_counter() - started
     reasons = _reasons()
@@ -226,8 +210,8 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         extra["odometry_scale"] = {"speed": float(scale[0]), "yaw_rate": float(scale[1])}
     if settings.recover_after_gated_scans:
         extra["recoveries"] = recoveries
-    t_ns = np.concatenate(([t0_ns], rec_t))
-    pose = np.vstack((pose0, rec_pose))
+    t_ns = np.concatenate(([ev.t0_ns], rec_t))
+    pose = np.vstack((ev.pose0, rec_pose))
     cov = np.concatenate((np.diag(np.square(_START_SD))[None], rec_cov))
     run_result = RobotRun(
         t_ns=t_ns,
