@@ -21,6 +21,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import math
 import sys
+import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -180,7 +181,23 @@ def main() -> int:
         )
     else:
         print("targets met on every graph")
+    print_reading_speed(args.repeat)
     return 0
+
+
+def print_reading_speed(repeat: int) -> None:
+    """File reading (parse + initialization) speed of the largest 2D and 3D files."""
+    print()
+    print(f"{'file reading':32s} {'MB':>6s} {'ms':>8s} {'MB/s':>7s}  (best of {repeat})")
+    for name in ("pose_graphs_2d/ais2klinik.g2o", "pose_graphs_3d/kitti_00.g2o"):
+        path = DATA / name
+        best = math.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            read_pose_graph(path)
+            best = min(best, time.perf_counter() - t0)
+        mb = path.stat().st_size / 1e6
+        print(f"{name.split('/')[-1]:32s} {mb:6.2f} {best * 1e3:8.1f} {mb / best:7.1f}")
 
 
 if __name__ == "__main__":

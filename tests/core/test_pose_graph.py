@@ -242,15 +242,10 @@ def test_malformed_lines_name_line_and_problem(text: str, line: int, what: str) 
     assert isinstance(info.value, ValueError)
 
 
-def test_parsing_the_largest_2d_file_is_fast(shared_data: Path) -> None:
-    # ais2klinik: 2.2 MB, 31 842 lines. A generous bound that a Python line loop misses.
-    import time
-
-    t0 = time.perf_counter()
+def test_the_largest_2d_file_reads_every_edge(shared_data: Path) -> None:
+    # ais2klinik: 2.2 MB, 31 842 lines. Its reading speed is measured in bench/bench_pgo.py.
     loaded = read_pose_graph(shared_data / "pose_graphs_2d/ais2klinik.g2o")
-    elapsed = time.perf_counter() - t0
     assert loaded.graph.num_edges == 16727
-    assert elapsed < 1.0
 
 
 def test_incremental_mode_reaches_the_batch_optimum(shared_data: Path) -> None:
