@@ -1,5 +1,6 @@
-"""End to end: simulated harbour -> encoders -> emulators (ptys, TCP) -> real drivers ->
-EKF-SLAM + CLSF -> one MCAP per boat -> analysis, against golden values.
+"""End to end: simulated harbour -> encoders -> emulators (ptys, TCP) -> boat daemons built
+from configuration files (real drivers, EKF-SLAM sub-maps) + the fusion node (CLSF) -> one
+MCAP per boat -> single-boat replays -> analysis, against golden values.
 
 The scenario is short (60 s, GNSS withheld after 30 s) and seeded; the rig runs in lock
 step, so the run is deterministic and the numbers are compared with
@@ -20,13 +21,13 @@ from typing import Any
 import pytest
 
 from cslam_hil.analysis import analyze
+from cslam_hil.config import load_config
+from cslam_hil.recording import read_messages
+from cslam_hil.runtime.replay import replay
 from cslam_hil.sim.demo import DemoOptions, DemoResult, run_demo
-from cslam_hil.sim.fleet import FleetOptions
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "demo_e2e.json"
-OPTIONS = DemoOptions(
-    vehicles=2, duration_s=60.0, seed=3, fleet=FleetOptions(gps_withheld_after_s=30.0)
-)
+OPTIONS = DemoOptions(vehicles=2, duration_s=60.0, seed=3, gps_withheld_after_s=30.0)
 TOLERANCE = {"ate_rmse_m": {"abs": 0.02, "rel": 0.05}, "mean_cov_norm_m2": {"rel": 0.05}}
 
 
@@ -89,12 +90,38 @@ def test_every_sensor_went_through_its_driver(demo: DemoResult) -> None:
         assert set(sensors[v]) == {"gps", "compass", "dvl", "fog", "laser"}
         assert sensors[v]["laser"]["transport"] == "tcp"
         assert sensors[v]["fog"]["transport"] == "pty"
+        est = counts["estimator"]
         # 100 Hz FOG, 5 Hz DVL and laser over 60 s, all decoded by the drivers.
-        assert counts["fog"] > 5900
-        assert counts.get("dvl", 0) + counts.get("dvl_invalid", 0) == pytest.approx(300, abs=2)
-        assert counts["scans"] == pytest.approx(300, abs=3)
-        assert counts["gps_withheld"] > 25
-        assert counts.get("rb_accepted", 0) > 100
+        assert est["yaw_rate"]["input"] > 5900
+        assert sum(est["velocity"].values()) == pytest.approx(300, abs=3)
+        assert sum(est["laser"].values()) > 300  # outcomes per feature and per scan
+        assert est["laser"]["accepted"] > 100
+        assert counts["submaps_closed"] == demo.fusions
+
+
+def test_boats_are_daemons_from_config_files(demo: DemoResult) -> None:
+    for path, name in zip(demo.configs, ("boat1", "boat2"), strict=True):
+        cfg = load_config(path)  # an ordinary configuration (config check passes)
+        assert cfg.display_name == name
+        assert {s.transport for s in cfg.sensors.values()} == {"serial", "tcp"}
+        assert cfg.sensors["fog"].port.startswith("/dev/pts/")
+        assert cfg.sensors["laser"].host == "127.0.0.1"
+
+
+def test_boat_log_replays_bit_identically_with_the_link(
+    demo: DemoResult, tmp_path: Path
+) -> None:
+    # The fusion node's sub-map closings and origin updates are link events in the log: a
+    # replay with them reproduces the live CLSF estimates exactly, without them the
+    # single-boat baseline (which the demo wrote).
+    again = tmp_path / "boat1_again.mcap"
+    replay(demo.mcaps[0], again)
+    live = [m.data for m in read_messages(demo.mcaps[0])[0] if m.topic == "/estimate"]
+    rerun = [m.data for m in read_messages(again)[0] if m.topic == "/estimate"]
+    assert len(live) > 100
+    assert rerun == live
+    single = [m.data for m in read_messages(demo.single_mcaps[0])[0] if m.topic == "/estimate"]
+    assert single != live
 
 
 def test_clsf_fuses_and_lowers_covariance(demo: DemoResult) -> None:

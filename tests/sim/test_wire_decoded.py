@@ -12,6 +12,9 @@ import math
 import numpy as np
 import pytest
 
+from cslam_drivers.fog.protocol import KvhConfig, KvhDecoder, KvhOutput
+from cslam_drivers.formats import decoder_for
+from cslam_drivers.framing import StreamDecoder
 from cslam_hil.messages import (
     DvlFrame,
     DvlVelocity,
@@ -23,8 +26,15 @@ from cslam_hil.messages import (
     YawRate,
 )
 from cslam_hil.sim import ScenarioOptions, build_scenario
-from cslam_hil.sim.rig import _decoder
 from cslam_hil.sim.wire import sensor_streams
+
+
+def _decoder(fmt: str) -> StreamDecoder:
+    """The decoder of ``fmt``, set up as the simulated devices are (the boat configs say the
+    same with ``kvh_output = "rate"``): the DSP-1760 sends rates in radians."""
+    if fmt == "kvh":
+        return KvhDecoder(KvhConfig(output=KvhOutput.RATE, accelerometers=False))
+    return decoder_for(fmt)
 
 
 @pytest.fixture(scope="module")

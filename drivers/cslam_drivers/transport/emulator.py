@@ -343,7 +343,12 @@ class TcpServerEmulator(_Emulator):
         except OSError:
             pass
         finally:
+            # The client hung up (or the server is closing): our side of the socket goes
+            # too, or it would stay open until the server object is collected.
             self._writers.discard(writer)
+            writer.close()
+            with contextlib.suppress(OSError):
+                await writer.wait_closed()
 
     async def await_reader(self) -> None:
         assert self._client_arrived is not None

@@ -91,13 +91,15 @@ class _Collector:
         if pyaw is not None:
             b.Pyaw.append(float(pyaw))
 
-    def location_fix(self, topic: str, log_time: int, doc: dict[str, Any]) -> None:
+    def location_fix(
+        self, topic: str, log_time: int, doc: dict[str, Any], vehicle: str | None = None
+    ) -> None:
         lat, lon = doc.get("latitude"), doc.get("longitude")
         if lat is None or lon is None or not np.isfinite(lat) or not np.isfinite(lon):
             return
         cov = doc.get("position_covariance") or [0.0] * 9
         sigma = float(np.sqrt(max(0.0, 0.5 * (float(cov[0]) + float(cov[4])))))
-        vehicle = _vehicle_from_topic(topic)
+        vehicle = vehicle or _vehicle_from_topic(topic)
         # The fix's own epoch when recorded (LocationFix.timestamp): NMEA arrives tens of
         # milliseconds after the epoch it describes, 5-10 cm at a boat's speed.
         ts = doc.get("timestamp")
@@ -131,7 +133,8 @@ class _Collector:
                 d.origin_lat_lon_deg = (first[1], first[2])
             ltp = LocalTangentPlane(*d.origin_lat_lon_deg)
             for vehicle, fs in self.fixes.items():
-                fs.sort()
+                # Sorted, one per epoch: a boat's log and its replay both hold its fixes.
+                fs = sorted({f[0]: f for f in fs}.values())
                 enu = np.asarray([ltp.to_enu(lat, lon)[:2] for _, lat, lon, _ in fs])
                 d.gps[vehicle] = FixSeries(
                     vehicle,
@@ -183,13 +186,17 @@ def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
     for path in paths:
         schemas: dict[int, str] = {}
         channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
+        file_meta: dict[str, str] = {}  # this file's: vehicle and label of a daemon's log
         for rec in _salvaged(_records(path, progress), col.data.truncated_files, path):
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec.name
             elif isinstance(rec, Channel):
                 channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
             elif isinstance(rec, Metadata) and rec.name == "cslam":
-                col.data.metadata.update(rec.metadata)
+                file_meta.update(rec.metadata)
+                col.data.metadata.update(
+                    {k: v for k, v in rec.metadata.items() if k not in ("vehicle", "label")}
+                )
                 lat = rec.metadata.get("origin_lat_deg")
                 lon = rec.metadata.get("origin_lon_deg")
                 if lat and lon and col.data.origin_lat_lon_deg is None:
@@ -198,7 +205,7 @@ def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
                 ch = channels.get(rec.channel_id)
                 if ch is None:
                     continue
-                _dispatch(col, ch[0], ch[1], rec.log_time, rec.data)
+                _dispatch(col, ch[0], ch[1], rec.log_time, rec.data, file_meta)
     return col.finish()
 
 
@@ -209,7 +216,15 @@ def _label_from_topic(topic: str) -> str:
     return "estimate"
 
 
-def _dispatch(col: _Collector, topic: str, schema: str, log_time: int, data: bytes) -> None:
+def _dispatch(
+    col: _Collector,
+    topic: str,
+    schema: str,
+    log_time: int,
+    data: bytes,
+    file_meta: dict[str, str] | None = None,
+) -> None:
+    meta = file_meta or {}
     kind: str | None = {
         "cslam.VehicleEstimate": "estimate",
         "cslam.Estimate": "core_estimate",
@@ -237,11 +252,10 @@ def _dispatch(col: _Collector, topic: str, schema: str, log_time: int, data: byt
             topic,
             log_time,
             {
-                "vehicle": doc.get("vehicle")
-                or col.data.metadata.get("vehicle")
-                or _vehicle_from_topic(topic),
-                "label": doc.get("label") or _label_from_topic(topic),
-                "t_ns": int(doc.get("time_ns", log_time)),
+                "vehicle": doc.get("vehicle") or meta.get("vehicle") or _vehicle_from_topic(topic),
+                "label": doc.get("label") or meta.get("label") or _label_from_topic(topic),
+                # A daemon's time_ns is its monotonic clock; time_utc_ns the same instant in UTC.
+                "t_ns": int(doc.get("time_utc_ns", doc.get("time_ns", log_time))),
                 "x_m": pose[0],
                 "y_m": pose[1],
                 "yaw_rad": pose[2],
@@ -253,7 +267,9 @@ def _dispatch(col: _Collector, topic: str, schema: str, log_time: int, data: byt
             },
         )
     elif kind == "fix":
-        col.location_fix(topic, log_time, doc)
+        # A daemon records its receivers' fixes on /gps/<sensor>: the vehicle is the file's.
+        vehicle = meta.get("vehicle") if topic.startswith("/gps/") else None
+        col.location_fix(topic, log_time, doc, vehicle)
     elif kind == "map":
         col.global_map(log_time, doc)
     else:

@@ -4,8 +4,10 @@ Runs the desk rig end to end: a seeded harbour simulation (two boats circling a 
 four corners, the moored safety boat and buoys as features); every sensor encoded as the real
 device sends it (NMEA GGA/GST/RMC, HDT/ROT, RDI PD0, KVH binary, SICK CoLa-B) and written
 through the emulators into ptys and TCP sockets; the real drivers read and decode them; each
-boat runs EKF-SLAM, the sub-maps are fused periodically by CLSF (boats share this process
-and an in-memory link); one MCAP per boat; then the post-analysis report. GNSS reaches the
+boat is a daemon built from a generated configuration file (<out>/config/), running its
+EKF-SLAM sub-map; the fusion node fuses the sub-maps periodically by CLSF (boats share this
+process and an in-memory link); one MCAP per boat; each boat's log replayed without the link
+as the single-boat baseline; then the post-analysis report. GNSS reaches the
 estimators for the first minute only and is the reference afterwards.
 """
 
@@ -62,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     print()
     print(
         f"cslam-hil demo: {opts.vehicles} boats, {opts.duration_s:.0f} s, seed {opts.seed}; "
-        f"GNSS withheld after {opts.fleet.gps_withheld_after_s:.0f} s and used as the reference"
+        f"GNSS withheld after {opts.gps_withheld_after_s:.0f} s and used as the reference"
     )
     print(
         f"{'boat':<8}{'ATE CLSF':>10}{'ATE single':>12}{'ratio':>7}"
@@ -89,9 +91,12 @@ def run(args: argparse.Namespace) -> int:
     )
     t = result.timings_s
     print(
-        f"time: simulate {t['simulate_s']:.1f} s, rig {t['rig_s']:.1f} s, "
-        f"analysis {t['analyze_s']:.1f} s"
+        f"time: simulate {t['simulate_s']:.1f} s, rig {t['rig_s']:.1f} s, single-boat "
+        f"re-runs {t['single_s']:.1f} s, analysis {t['analyze_s']:.1f} s"
     )
-    print(f"MCAP: {', '.join(str(p) for p in result.mcaps)}")
+    print(f"configs: {', '.join(str(p) for p in result.configs)}")
+    print(f"MCAP (boat daemons, CLSF): {', '.join(str(p) for p in result.mcaps)}")
+    print(f"MCAP (single-boat re-runs): {', '.join(str(p) for p in result.single_mcaps)}")
+    print(f"MCAP (fusion node): {result.fusion_mcap}")
     print(f"report: {result.report_path}")
     return 0

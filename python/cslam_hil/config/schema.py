@@ -88,6 +88,9 @@ class SensorConfig:
     rate_hz: float = 0.0
     """Nominal output rate, Hz: a FOG giving delta angles (KVH) needs it to form rates; also
     the expected rate in health reports (0 = not checked)."""
+    kvh_output: Literal["delta_angle", "rate"] = "delta_angle"
+    """KVH FOG: what the unit is set to send (=ROTFMT): delta angles or angular rates; the
+    frames do not say which."""
     use: bool = True
     """False: decode and record only (for evaluation against GPS withheld from the filter)."""
 

@@ -176,6 +176,7 @@ SCHEMAS: dict[str, JsonObject] = {
         "cslam.Estimate",
         {
             "time_ns": {"type": "integer"},
+            "time_utc_ns": {"type": "integer"},
             "submap": {"type": "integer"},
             "pose_local": {"type": "array", "items": {"type": "number"}},
             "pose_global": {"type": "array", "items": {"type": "number"}},
@@ -185,6 +186,17 @@ SCHEMAS: dict[str, JsonObject] = {
         },
     ),
     "cslam.Health": _obj("cslam.Health", {"degraded": {"type": "boolean"}}),
+    "cslam.LinkEvent": _obj(
+        "cslam.LinkEvent",
+        {
+            "kind": {"type": "string", "enum": ["close_submap", "origin"]},
+            "submap": {"type": "integer"},
+            "origin": {"type": "array", "items": {"type": "number"}},
+            "covariance": {"type": "array", "items": {"type": "number"}},
+            "host_mono_ns": {"type": "integer"},
+            "host_utc_ns": {"type": "integer"},
+        },
+    ),
     "cslam.Message": {"title": "cslam.Message", "type": "object"},
     "cslam.MessageBatch": _obj(
         "cslam.MessageBatch",

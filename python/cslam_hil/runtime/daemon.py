@@ -45,6 +45,16 @@ def recording_path(cfg: BoatConfig, utc_ns: int) -> Path:
     return Path(cfg.outputs.mcap.directory) / f"{cfg.display_name}_{stamp}.mcap"
 
 
+def _frame_metadata(cfg: BoatConfig) -> dict[str, str]:
+    """The plane's origin for post-analysis (GNSS fixes to ENU), when it is configured."""
+    if cfg.frame.origin != "configured":
+        return {}
+    return {
+        "origin_lat_deg": repr(cfg.frame.origin_lat_deg),
+        "origin_lon_deg": repr(cfg.frame.origin_lon_deg),
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class DaemonResult:
     mcap_path: Path | None
@@ -64,6 +74,7 @@ class Daemon:
         outputs: list[Output] | None = None,
         transports: dict[str, ByteStream] | None = None,
         measure_latency: bool = False,
+        metadata: dict[str, str] | None = None,
     ) -> None:
         self.cfg = cfg
         self.clock: Clock = clock if clock is not None else WallClock()
@@ -80,7 +91,13 @@ class Daemon:
                 flush_interval_ns=int(m.flush_interval_s * 1e9),
                 compression=m.compression,
                 fsync=m.fsync,
-                metadata={"config": dump_toml(cfg), "vehicle_id": str(cfg.vehicle_id)},
+                metadata={
+                    "config": dump_toml(cfg),
+                    "vehicle_id": str(cfg.vehicle_id),
+                    "vehicle": cfg.display_name,
+                    **_frame_metadata(cfg),
+                    **(metadata or {}),
+                },
                 threaded=False,  # a writer thread measured no better: the GIL is shared
             )
         outs: list[Output] = list(outputs or [])
@@ -101,6 +118,7 @@ class Daemon:
         }
         self._connected = dict.fromkeys(self.transports, False)
         self.stop_event = asyncio.Event()
+        self._tasks: list[asyncio.Task[None]] = []
 
     async def _reader(self, name: str, transport: ByteStream) -> None:
         core, clock = self.core, self.clock
@@ -138,16 +156,42 @@ class Daemon:
                     self.core.on_connection(name, up, stamp)
             self.core.on_tick(stamp)
 
-    async def run(self, duration_s: float | None = None) -> DaemonResult:
+    def start(self, ticker: bool = True) -> None:
+        """Start the reader tasks (and the tick, unless the caller ticks the core itself,
+        as the lock-step desk rig does); :meth:`shutdown` ends them."""
         # Everything built so far (modules, config, core) lives as long as the daemon: out
         # of the collector's sight, the full collections triggered by the loop's short-lived
         # objects no longer walk it.
         gc.freeze()
-        tasks = [
+        self._tasks = [
             asyncio.create_task(self._reader(n, t), name=f"read-{n}")
             for n, t in self.transports.items()
         ]
-        tasks.append(asyncio.create_task(self._ticker(), name="tick"))
+        if ticker:
+            self._tasks.append(asyncio.create_task(self._ticker(), name="tick"))
+
+    async def shutdown(self) -> DaemonResult:
+        """Stop reading, close the ports, let the core finish, close the recording."""
+        self.stop_event.set()
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        self._tasks = []
+        for t in self.transports.values():
+            await t.close()
+        self.core.finish(self.clock.now())
+        if self.recorder is not None:
+            self.recorder.close()
+        if self._mavlink is not None:
+            self._mavlink.close()
+        return DaemonResult(
+            self.recorder.path if self.recorder else None,
+            self.core.stats.events,
+            self.core.stats.publishes,
+        )
+
+    async def run(self, duration_s: float | None = None) -> DaemonResult:
+        self.start()
         try:
             if duration_s is None:
                 await self.stop_event.wait()
@@ -155,22 +199,8 @@ class Daemon:
                 with contextlib.suppress(asyncio.TimeoutError):
                     await asyncio.wait_for(self.stop_event.wait(), timeout=duration_s)
         finally:
-            self.stop_event.set()
-            for task in tasks:
-                task.cancel()
-            await asyncio.gather(*tasks, return_exceptions=True)
-            for t in self.transports.values():
-                await t.close()
-            self.core.finish(self.clock.now())
-            if self.recorder is not None:
-                self.recorder.close()
-            if self._mavlink is not None:
-                self._mavlink.close()
-        return DaemonResult(
-            self.recorder.path if self.recorder else None,
-            self.core.stats.events,
-            self.core.stats.publishes,
-        )
+            result = await self.shutdown()
+        return result
 
     def stop(self) -> None:
         self.stop_event.set()

@@ -95,6 +95,17 @@ class ClosedSubmap:
     covariance: tuple[float, ...]  # n x n row-major
     feature_ids: tuple[int, ...]
     reason: str
+    feature_confirmed: tuple[bool, ...] = ()  # per feature: promoted (not tentative)
+    vehicle_state_dim: int = 3  # state entries before the first feature
+
+    @property
+    def state_array(self) -> FloatArray:
+        return np.asarray(self.state, dtype=np.float64)
+
+    @property
+    def covariance_array(self) -> FloatArray:
+        n = len(self.state)
+        return np.asarray(self.covariance, dtype=np.float64).reshape(n, n)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -108,7 +119,17 @@ class ClosedSubmap:
             "covariance": list(self.covariance),
             "feature_ids": list(self.feature_ids),
             "reason": self.reason,
+            "feature_confirmed": list(self.feature_confirmed),
+            "vehicle_state_dim": self.vehicle_state_dim,
         }
+
+
+def _floored(cov: FloatArray, floor: tuple[float, float]) -> FloatArray:
+    """``cov`` symmetrized with its diagonal raised to at least ``floor``."""
+    out = 0.5 * (cov + cov.T)
+    out[0, 0] = max(out[0, 0], floor[0])
+    out[1, 1] = max(out[1, 1], floor[1])
+    return out
 
 
 def _rot(psi: float) -> FloatArray:
@@ -459,16 +480,21 @@ class VehicleEstimator:
             return Applied(sensor, "laser", False, reason=f"{len(body)} features")
         self.ekf.advance_to(t_ns)
         results: list[core.UpdateResult] = []
+        # The extractor's covariance is the range noise propagated through the fit; the
+        # filter's range_sigma_m / bearing_sigma_rad are the floor of its diagonal (model
+        # errors the propagation lacks: the circle model, corners of rounded edges, the
+        # scan's motion). Raising diagonal entries keeps the matrix positive definite.
+        floor = (self._options.range_sigma_m**2, self._options.bearing_sigma_rad**2)
         if self._options.association == "jcbb":
             # JCBB associates the scan jointly; the filter takes one covariance per scan, so
             # the largest (conservative) is used.
             z = np.array([[b[0], b[1]] for b in body])
-            cov = np.max(np.array([b[2] for b in body]), axis=0)
-            results = self.ekf.update_range_bearing(z, covariance=0.5 * (cov + cov.T))
+            cov = _floored(np.max(np.array([b[2] for b in body]), axis=0), floor)
+            results = self.ekf.update_range_bearing(z, covariance=cov)
         else:
             for rho, beta, cov in body:
                 results.extend(
-                    self.ekf.update_range_bearing([[rho, beta]], covariance=0.5 * (cov + cov.T))
+                    self.ekf.update_range_bearing([[rho, beta]], covariance=_floored(cov, floor))
                 )
         acc = sum(1 for r in results if r.accepted and r.reason == "accepted")
         ini = sum(1 for r in results if r.reason == "initialized")
@@ -510,6 +536,8 @@ class VehicleEstimator:
             covariance=tuple(float(v) for v in self.ekf.covariance.reshape(-1)),
             feature_ids=tuple(int(i) for i in self.ekf.feature_ids),
             reason=reason,
+            feature_confirmed=tuple(bool(c) for c in self.ekf.feature_confirmed),
+            vehicle_state_dim=int(self.ekf.vehicle_state_dim),
         )
         # The new sub-map starts at the vehicle's global pose, which carries the old origin's
         # uncertainty and the sub-map's pose uncertainty (CLSF: a state augmentation).
@@ -522,3 +550,12 @@ class VehicleEstimator:
         self._last_xy = np.zeros(2)
         self.counters.add("submap", reason)
         return closed
+
+    def set_origin(self, origin: FloatArray, covariance: FloatArray) -> None:
+        """Replace the current sub-map's origin (ENU) and its covariance, e.g. by the fusion
+        node's estimate after a CLSF fusion; the local filter is untouched."""
+        if covariance.shape != (3, 3) or origin.shape != (3,):
+            raise ValueError("origin must be (3,) and covariance (3, 3)")
+        self.origin = np.array(origin, dtype=np.float64)
+        self.origin_cov = 0.5 * (covariance + covariance.T)
+        self.counters.add("submap", "origin_from_link")

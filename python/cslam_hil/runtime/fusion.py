@@ -33,9 +33,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cslam_drivers.fog.protocol import KvhDecoder, KvhFrames, KvhOutput, kvh_columns
+from cslam_drivers.fog.protocol import KvhConfig, KvhDecoder, KvhFrames, KvhOutput, kvh_columns
 from cslam_drivers.formats import decoder_for
-from cslam_hil.config import BoatConfig
+from cslam_drivers.framing import StreamDecoder
+from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
@@ -44,9 +45,10 @@ from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
 from cslam_hil.runtime.health import HealthChange, HealthMonitor
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
 
-__all__ = ["EstimateOut", "FusionCore", "Output", "message_to_json"]
+__all__ = ["LINK_TOPIC", "EstimateOut", "FusionCore", "Output", "message_to_json"]
 
 TICK_TOPIC = "/cslam/tick"
+LINK_TOPIC = "/link/in"
 RAW_PREFIX = "/raw/"
 _STATUS_PERIOD_NS = 1_000_000_000
 _BATCH_NS = 100_000_000
@@ -199,6 +201,14 @@ def _merge_delta_imu(frames: list[Message]) -> Message:
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
+def _decoder(s: SensorConfig) -> StreamDecoder:
+    """The sensor's decoder, set up as the configuration says the device is."""
+    if s.format == "kvh":
+        output = KvhOutput.RATE if s.kvh_output == "rate" else KvhOutput.DELTA_ANGLE
+        return KvhDecoder(KvhConfig(output=output))
+    return decoder_for(s.format)
+
+
 def _field_names(cls: type) -> tuple[str, ...]:
     names = _FIELD_NAMES.get(cls)
     if names is None:
@@ -253,7 +263,7 @@ class FusionCore:
         self.outputs = list(outputs)
         self.latency_clock = latency_clock
         self.latencies_ns: dict[str, list[int]] = {}
-        self.decoders = {name: decoder_for(s.format) for name, s in cfg.sensors.items()}
+        self.decoders = {name: _decoder(s) for name, s in cfg.sensors.items()}
         self._latency_ns = {n: int(s.latency_ms * 1e6) for n, s in cfg.sensors.items()}
         self._spacing_ns = {
             n: int(1e9 / s.rate_hz) if s.rate_hz > 0 else 0 for n, s in cfg.sensors.items()
@@ -426,6 +436,48 @@ class FusionCore:
             self.recorder.maybe_flush(now)
         return did
 
+    def on_link(self, event: dict[str, Any], stamp: Stamp) -> ClosedSubmap | None:
+        """A message from the fleet link (the fusion node), applied at once and recorded on
+        ``/link/in`` with its sequence number, so a replay applies it at the same point of
+        the event stream (or leaves all of them out: the same data as a single boat).
+
+        - ``{"kind": "close_submap"}``: close the current sub-map now (CLSF fusion time);
+          the closed sub-map is returned (and recorded on ``/submap/closed``).
+        - ``{"kind": "origin", "submap": k, "origin": [x, y, yaw], "covariance": [9]}``:
+          the fused estimate of sub-map ``k``'s origin replaces the boat's own; ignored
+          (and logged) when ``k`` is no longer the current sub-map.
+        """
+        seq = self._next_seq()
+        self._start(stamp)
+        if self.recorder is not None:
+            self.recorder.write_json(
+                LINK_TOPIC,
+                "cslam.LinkEvent",
+                {**event, "host_mono_ns": stamp.host_mono_ns, "host_utc_ns": stamp.host_utc_ns},
+                log_time_ns=stamp.host_utc_ns,
+                sequence=seq,
+            )
+        kind = event.get("kind")
+        est = self.estimator
+        if kind == "close_submap":
+            if not est.anchored:
+                self._log(stamp, 4, "link: sub-map close asked before the first sub-map")
+                return None
+            t = est.time_ns
+            assert t is not None
+            closed = est.close_submap(t, "fusion")
+            self._submap_closed(closed, stamp)
+            return closed
+        if kind == "origin":
+            if event.get("submap") != est.submap_sequence or not est.anchored:
+                self._log(stamp, 4, f"link: origin for sub-map {event.get('submap')} ignored")
+                return None
+            origin = np.asarray(event["origin"], dtype=np.float64).reshape(3)
+            cov = np.asarray(event["covariance"], dtype=np.float64).reshape(3, 3)
+            est.set_origin(origin, cov)
+            return None
+        raise ValueError(f"unknown link event kind {kind!r}")
+
     def finish(self, stamp: Stamp) -> None:
         """End of input: release what the buffer holds and publish a last estimate.
 
@@ -502,6 +554,8 @@ class FusionCore:
             "cslam.Estimate",
             {
                 "time_ns": t,
+                # The same instant on the UTC scale (scoring against GNSS or truth).
+                "time_utc_ns": stamp.host_utc_ns - (stamp.host_mono_ns - t),
                 "submap": est.submap,
                 "pose_local": ekf.pose.tolist(),
                 "covariance_local": ekf.pose_covariance.reshape(-1).tolist(),

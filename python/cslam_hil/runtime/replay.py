@@ -22,7 +22,7 @@ from cslam_hil.messages import Stamp
 from cslam_hil.recording import McapRecorder, ReadReport, read_messages, read_metadata
 from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime.clock import ReplayClock
-from cslam_hil.runtime.fusion import RAW_PREFIX, TICK_TOPIC, FusionCore
+from cslam_hil.runtime.fusion import LINK_TOPIC, RAW_PREFIX, TICK_TOPIC, FusionCore
 
 __all__ = ["ReplayResult", "recorded_config", "replay"]
 
@@ -45,7 +45,16 @@ def replay(
     log_path: str | Path,
     out_path: str | Path | None,
     config: BoatConfig | str | Path | None = None,
+    *,
+    apply_link: bool = True,
+    metadata: dict[str, str] | None = None,
 ) -> ReplayResult:
+    """Replay ``log_path`` (see the module docstring) into ``out_path``.
+
+    ``apply_link=False`` leaves out the fleet link's events (the fusion node's sub-map
+    closings and origin updates): the boat's own data re-run as a single boat. The new
+    file keeps the source's metadata (vehicle, origin, ...) updated by ``metadata``.
+    """
     if config is None:
         cfg = recorded_config(log_path)
     elif isinstance(config, BoatConfig):
@@ -54,22 +63,41 @@ def replay(
         cfg = load_config(config)
     messages, report = read_messages(log_path)
     events = sorted(
-        (m for m in messages if m.topic.startswith(RAW_PREFIX) or m.topic == TICK_TOPIC),
+        (
+            m
+            for m in messages
+            if m.topic.startswith(RAW_PREFIX)
+            or m.topic == TICK_TOPIC
+            or (apply_link and m.topic == LINK_TOPIC)
+        ),
         key=lambda m: m.sequence,
     )
     recorder = None
     if out_path is not None:
         from cslam_hil.config import dump_toml
 
+        source_meta = read_metadata(log_path).get("cslam", {})
         recorder = McapRecorder(
             out_path,
-            metadata={"config": dump_toml(cfg), "replayed_from": str(log_path)},
+            metadata={
+                **source_meta,
+                "config": dump_toml(cfg),
+                "replayed_from": str(log_path),
+                **(metadata or {}),
+            },
         )
     core = FusionCore(cfg, recorder)
     clock = ReplayClock()
     finished = False
     try:
         for m in events:
+            if m.topic == LINK_TOPIC:
+                obj = json.loads(m.data)
+                stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])
+                clock.set(stamp)
+                event = {k: v for k, v in obj.items() if k not in ("host_mono_ns", "host_utc_ns")}
+                core.on_link(event, stamp)
+                continue
             if m.topic == TICK_TOPIC:
                 obj = json.loads(m.data)
                 stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])

@@ -1,43 +1,40 @@
-"""The desk rig: simulated sensors -> emulators (ptys, TCP) -> the real drivers.
+"""The desk rig: simulated sensors -> emulators (ptys, TCP) -> boat daemons from config files.
 
 Every sensor of every boat gets the emulator its real installation needs (a pseudo-terminal
-for serial devices, a TCP server for the SICK scanner) and is read by the real transport
-(``SerialStream`` on the pty path, ``TcpClientStream`` on the port) and decoder of its wire
-format, inside a ``SensorSource`` that stamps each read with the rig's clock.
+for serial devices, a TCP server for the SICK scanner). Each boat is a
+:class:`~cslam_hil.runtime.daemon.Daemon` built from a configuration file that names those
+endpoints (``/dev/pts/N``, ``127.0.0.1:PORT``); its transports, decoders, reorder buffer,
+estimator, health and MCAP recording are the ones ``cslam-hil run`` uses. The boats share
+this process; the fleet link is in memory: at each fusion the rig asks every daemon to
+close its sub-map, hands the closed sub-maps to the :class:`FusionNode` and gives each
+daemon its fused origin back, all as the daemons' link events (recorded, replayable).
 
 Pacing is in virtual time, in lock step: the rig advances its clock to the end of the next
-step, writes every chunk due in that step into its emulator, and waits until each source has
-read and decoded all of it before the next step. The drivers see real bytes through real
-ptys and sockets, read boundaries included, but the stamps are the simulated arrival times
-(quantized to the step), so a run is as fast as the machine allows and bit-for-bit
-repeatable, which a wall-clock replay on a loaded machine is not.
-
-The emulators' own ``run()`` paces a whole capture by the wall clock; the rig instead drives
-their delivery (``start``, the client wait of TCP, ``send``) step by step.
+step, writes every chunk due in that step into its emulator, waits until each daemon has
+read and processed all of it, then ticks every daemon (the daemons' own wall-clock tick is
+off). The drivers see real bytes through real ptys and sockets, read boundaries included,
+but the stamps are the simulated arrival times (quantized to the step), so a run is as fast
+as the machine allows and bit-for-bit repeatable, which a wall-clock replay on a loaded
+machine is not.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from cslam_drivers.formats import decoder_for
-from cslam_drivers.framing import StreamDecoder
-from cslam_drivers.source import SensorSource
-from cslam_drivers.transport import (
-    Capture,
-    PtyEmulator,
-    SerialStream,
-    TcpClientStream,
-    TcpServerEmulator,
-)
-from cslam_hil.messages import Message, Stamp
+from cslam_drivers.transport import Capture, PtyEmulator, TcpServerEmulator
+from cslam_drivers.transport.base import ByteStream
+from cslam_hil.messages import Stamp
+from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.sim.wire import SensorStream
 
-__all__ = ["RigStep", "SimClock", "run_lockstep"]
+__all__ = ["CountedStream", "Endpoint", "FleetRun", "SimClock", "open_endpoints", "run_lockstep"]
 
 
 class SimClock:
@@ -50,142 +47,169 @@ class SimClock:
     def now(self) -> Stamp:
         return Stamp(host_mono_ns=self.t_ns, host_utc_ns=self.start_utc_ns + self.t_ns)
 
+    def monotonic_ns(self) -> int:
+        return self.t_ns
+
 
 @dataclass
-class _Feed:
+class Endpoint:
+    """One emulated sensor: its byte stream and the emulator serving it."""
+
     vehicle: str
     stream: SensorStream
-    emulator: Any
-    source: SensorSource
+    emulator: Any  # PtyEmulator | TcpServerEmulator
     sent: int = 0
-    consumed: int = 0
-    inbox: list[Message] = field(default_factory=list)
-    raw: list[tuple[int, bytes]] = field(default_factory=list)  # (utc ns, bytes) per read
-    progressed: asyncio.Event = field(default_factory=asyncio.Event)
-    task: asyncio.Task[None] | None = None
+    cursor: int = 0
+
+    @property
+    def address(self) -> dict[str, Any]:
+        """The sensor's transport keys for a boat configuration file."""
+        if isinstance(self.emulator, PtyEmulator):
+            return {"transport": "serial", "port": self.emulator.path}
+        return {"transport": "tcp", "host": "127.0.0.1", "net_port": self.emulator.port}
 
 
-@dataclass(frozen=True)
-class RigStep:
-    """What the drivers produced during one step, per vehicle, in a deterministic order."""
+class CountedStream(ByteStream):
+    """A transport that counts what its reader has taken, so the rig knows when a daemon
+    has processed a step's bytes (the daemon handles a chunk before its next ``read()``)."""
 
-    t_ns: int  # end of the step (sim clock)
-    messages: dict[str, list[Message]]
-    raw: dict[str, list[tuple[str, int, bytes]]]  # vehicle -> (sensor, utc ns, bytes)
+    def __init__(self, inner: ByteStream) -> None:
+        super().__init__(inner.name)
+        self.inner = inner
+        self.stats = inner.stats
+        self.consumed = 0
+        self.progressed = asyncio.Event()
+
+    async def open(self) -> None:
+        await self.inner.open()
+
+    async def read(self) -> bytes:
+        data = await self.inner.read()
+        self.consumed += len(data)
+        self.progressed.set()
+        return data
+
+    async def close(self) -> None:
+        await self.inner.close()
+        await super().close()
+
+    async def _release(self) -> None:
+        return None
 
 
-async def _consume(feed: _Feed) -> None:
-    async for batch in feed.source.batches():
-        if batch.raw is not None:
-            feed.consumed += len(batch.raw.data)
-            feed.raw.append((batch.raw.stamp.host_utc_ns, batch.raw.data))
-        feed.inbox.extend(batch.messages)
-        feed.progressed.set()
-
-
-def _decoder(fmt: str) -> StreamDecoder:
-    """The decoder of ``fmt``, configured as the simulated devices are set up."""
-    if fmt == "kvh":
-        # The DSP-1760 is set to rate output in radians (=ROTFMT,RATE; =ROTUNITS,RAD); it has
-        # no accelerometers (the 1750 IMU's bytes are reserved on the 1760).
-        from cslam_drivers.fog.protocol import KvhConfig, KvhDecoder, KvhOutput
-
-        return KvhDecoder(KvhConfig(output=KvhOutput.RATE, accelerometers=False))
-    return decoder_for(fmt)
-
-
-async def _open_feed(vehicle: str, stream: SensorStream, clock: SimClock) -> _Feed:
+async def open_endpoints(streams: dict[str, list[SensorStream]]) -> list[Endpoint]:
+    """Start an emulator for every stream (a pty for serial devices, a TCP server)."""
+    out = []
     empty = Capture(chunks=(), timed=True)
-    emulator: Any
-    transport: Any
-    if stream.transport == "pty":
-        emulator = PtyEmulator(empty)
-        await emulator.start()
-        transport = SerialStream(emulator.path, name=f"{vehicle}/{stream.sensor}")
-    elif stream.transport == "tcp":
-        emulator = TcpServerEmulator(empty)
-        await emulator.start()
-        transport = TcpClientStream("127.0.0.1", emulator.port, name=f"{vehicle}/{stream.sensor}")
-    else:
-        raise ValueError(f"unknown transport {stream.transport!r}")
-    source = SensorSource(stream.sensor, transport, _decoder(stream.format), clock)
-    feed = _Feed(vehicle, stream, emulator, source)
-    feed.task = asyncio.create_task(_consume(feed))
-    if stream.transport == "tcp":
-        await emulator.await_reader()  # the scanner streams once its client has connected
-    return feed
+    for vehicle, ss in streams.items():
+        for s in ss:
+            emulator: Any
+            if s.transport == "pty":
+                emulator = PtyEmulator(empty)
+            elif s.transport == "tcp":
+                emulator = TcpServerEmulator(empty)
+            else:
+                raise ValueError(f"unknown transport {s.transport!r}")
+            await emulator.start()
+            out.append(Endpoint(vehicle, s, emulator))
+    return out
+
+
+@dataclass
+class FleetRun:
+    """What happened in :func:`run_lockstep`."""
+
+    fusions: int = 0
+    closed: dict[str, list[ClosedSubmap]] = field(default_factory=dict)
+    node: FusionNode | None = None
+    counts: dict[str, dict[str, Any]] = field(default_factory=dict)  # filled by the caller
 
 
 async def run_lockstep(
-    streams: dict[str, list[SensorStream]],
+    daemons: dict[str, Daemon],
+    endpoints: list[Endpoint],
     clock: SimClock,
     end_ns: int,
+    node: FusionNode | None = None,
     step_ns: int = 20_000_000,
     progress: Callable[[int, int], None] | None = None,
     read_timeout_s: float = 10.0,
-) -> AsyncIterator[RigStep]:
-    """Yield one :class:`RigStep` per ``step_ns`` of sim time up to ``end_ns``."""
+) -> FleetRun:
+    """Drive the daemons through ``end_ns`` of sim time; shuts them down at the end."""
     if step_ns <= 0:
         raise ValueError("step_ns must be positive")
-    feeds: list[_Feed] = []
+    counted: dict[tuple[str, str], CountedStream] = {}
+    for vehicle, d in daemons.items():
+        for name, t in d.transports.items():
+            if not isinstance(t, CountedStream):
+                raise ValueError(f"{vehicle}/{name}: the rig needs CountedStream transports")
+            counted[(vehicle, name)] = t
+    run = FleetRun(closed={v: [] for v in daemons}, node=node)
     try:
-        for vehicle, ss in streams.items():
-            for s in ss:
-                feeds.append(await _open_feed(vehicle, s, clock))
-        cursors = [0] * len(feeds)
+        for d in daemons.values():
+            d.start(ticker=False)
+        for ep in endpoints:
+            if isinstance(ep.emulator, TcpServerEmulator):
+                await ep.emulator.await_reader()  # the scanner streams once a client is on
         t = 0
         while t < end_ns:
             t = min(t + step_ns, end_ns)
             clock.t_ns = t
             touched = []
-            for i, f in enumerate(feeds):
-                chunks = f.stream.chunks
-                k = cursors[i]
+            for ep in endpoints:
+                chunks = ep.stream.chunks
+                k = ep.cursor
                 data = bytearray()
                 while k < len(chunks) and chunks[k][0] <= t:
                     data += chunks[k][1]
                     k += 1
-                cursors[i] = k
+                ep.cursor = k
                 if data:
-                    f.sent += len(data)
-                    await f.emulator.send(bytes(data))
-                    touched.append(f)
-            for f in touched:
-                while f.consumed < f.sent:
-                    f.progressed.clear()
+                    ep.sent += len(data)
+                    await ep.emulator.send(bytes(data))
+                    touched.append(ep)
+            for ep in touched:
+                c = counted[(ep.vehicle, ep.stream.sensor)]
+                while c.consumed < ep.sent:
+                    c.progressed.clear()
                     try:
-                        await asyncio.wait_for(f.progressed.wait(), timeout=read_timeout_s)
+                        await asyncio.wait_for(c.progressed.wait(), timeout=read_timeout_s)
                     except asyncio.TimeoutError:
                         raise RuntimeError(
-                            f"{f.vehicle}/{f.stream.sensor}: the driver read {f.consumed} of "
-                            f"{f.sent} bytes within {read_timeout_s} s"
+                            f"{ep.vehicle}/{ep.stream.sensor}: the daemon read {c.consumed} "
+                            f"of {ep.sent} bytes within {read_timeout_s} s"
                         ) from None
-            msgs: dict[str, list[Message]] = {v: [] for v in streams}
-            raw: dict[str, list[tuple[str, int, bytes]]] = {v: [] for v in streams}
-            for f in feeds:  # feed order (vehicle, sensor) makes the merge deterministic
-                if f.inbox:
-                    msgs[f.vehicle].extend(f.inbox)
-                    f.inbox.clear()
-                if f.raw:
-                    raw[f.vehicle].extend((f.stream.sensor, u, d) for u, d in f.raw)
-                    f.raw.clear()
-            yield RigStep(t, msgs, raw)
+            stamp = clock.now()
+            for d in daemons.values():
+                d.core.on_tick(stamp)
+            if node is not None and node.due(t):
+                _fuse(daemons, node, stamp, run)
+            if node is not None and node.recorder is not None:
+                node.recorder.maybe_flush(t)
             if progress is not None:
                 progress(t, end_ns)
     finally:
-        for f in feeds:
-            # The emulator first: it closes its side of a TCP connection only while the
-            # client is still connected (its handler forgets a connection the peer closed).
+        for d in daemons.values():
             with contextlib.suppress(Exception):
-                await f.emulator.close()
+                await d.shutdown()
+        for ep in endpoints:
             with contextlib.suppress(Exception):
-                await f.source.close()
-            if f.task is not None:
-                f.task.cancel()
-                with contextlib.suppress(asyncio.CancelledError, Exception):
-                    await f.task
-        await asyncio.sleep(0)  # let the server's connection handlers finish
+                await ep.emulator.close()
+        await asyncio.sleep(0)  # let the servers' connection handlers finish
+    return run
 
 
-def source_health(feeds: list[_Feed]) -> dict[str, Any]:
-    return {f"{f.vehicle}/{f.stream.sensor}": f.source.health() for f in feeds}
+def _fuse(daemons: dict[str, Daemon], node: FusionNode, stamp: Stamp, run: FleetRun) -> None:
+    """One CLSF fusion over the in-memory link: close, fuse, origins back."""
+    closed: dict[str, ClosedSubmap] = {}
+    for vehicle, d in daemons.items():
+        c = d.core.on_link({"kind": "close_submap"}, stamp)
+        if c is not None:
+            closed[vehicle] = c
+            run.closed[vehicle].append(c)
+    if not closed:
+        return
+    replies = node.fuse(closed, stamp.host_utc_ns)
+    for vehicle, event in replies.items():
+        daemons[vehicle].core.on_link(event, stamp)
+    run.fusions += 1
