@@ -98,3 +98,95 @@ def test_cli_check_and_dump(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "[estimator]" in dumped
     assert "max_wait_ms = 50.0" in dumped
     parse_config(tomllib.loads(dumped))  # the defaults dump is itself a valid config
+
+
+def test_estimator_keys_are_validated_with_their_paths() -> None:
+    bad = {
+        "vehicle_id": 4,
+        "sensors": {
+            "gnss": {
+                "role": "gps",
+                "format": "nmea",
+                "port": "/dev/x",
+                "min_interval_s": -1.0,
+                "correlated_std": -0.5,
+                "correlation_time_s": float("inf"),
+                "use_for_s": -2.0,
+                "remove_earth_rate": True,
+            },
+            "dvl": {
+                "role": "velocity",
+                "format": "waterlinked",
+                "port": "/dev/y",
+                "min_interval_s": 1.0,
+                "correlated_std": 0.1,
+                "use_heading": True,
+            },
+            "fog": {"role": "yaw_rate", "format": "kvh", "port": "/dev/z", "use_for_s": "60"},
+        },
+    }
+    with pytest.raises(ConfigError) as info:
+        parse_config(bad)
+    by_path = {i.path: i.message for i in info.value.issues}
+    assert by_path == {
+        "sensors.gnss.min_interval_s": "must be a finite number >= 0",
+        "sensors.gnss.correlated_std": "must be a finite number >= 0",
+        "sensors.gnss.correlation_time_s": "must be a finite number >= 0",
+        "sensors.gnss.use_for_s": "must be a finite number >= 0",
+        "sensors.gnss.remove_earth_rate": "only for role yaw_rate",
+        "sensors.dvl.min_interval_s": "only for role gps, heading or autopilot",
+        "sensors.dvl.correlated_std": "only for role gps or heading",
+        "sensors.dvl.use_heading": "only for role gps",
+        "sensors.fog.use_for_s": "expected a number, got '60'",
+    }
+    ok = parse_config(
+        {
+            "vehicle_id": 4,
+            "sensors": {
+                "gnss": {
+                    "role": "gps",
+                    "format": "nmea",
+                    "port": "/dev/x",
+                    "min_interval_s": 5.0,
+                    "correlated_std": 1.5,
+                    "correlation_time_s": 300.0,
+                    "use_for_s": 60.0,
+                    "use_heading": True,
+                },
+                "fog": {"role": "yaw_rate", "format": "kvh", "port": "/dev/z"},
+            },
+        }
+    )
+    g = ok.sensors["gnss"]
+    assert (g.min_interval_s, g.correlated_std, g.correlation_time_s) == (5.0, 1.5, 300.0)
+    assert (g.use_for_s, g.use_heading) == (60.0, True)
+    f = ok.sensors["fog"]
+    assert (f.remove_earth_rate, f.use_for_s, f.min_interval_s, f.correlated_std) == (
+        False,
+        0.0,
+        0.0,
+        0.0,
+    )
+
+
+def test_dump_shows_the_estimator_keys_with_their_comments(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["config", "dump"]) == 0
+    dumped = capsys.readouterr().out
+    for key, words in (
+        ("use_for_s = 0.0", "withheld"),
+        ("min_interval_s = 0.0", "decimated"),
+        ("correlated_std = 0.0", "inflated"),
+        ("correlation_time_s = 0.0", "Gauss-Markov"),
+        ("remove_earth_rate = false", "Earth's rotation"),
+        ("use_heading = false", "dual-antenna"),
+    ):
+        before = dumped.split(f"\n{key}\n", 1)[0]
+        comment = " ".join(line[2:] for line in before.splitlines()[-6:] if line.startswith("# "))
+        assert words in comment, key
+    # The examples' FOGs remove Earth's rate, their dual-antenna receivers give heading.
+    for path in EXAMPLES:
+        cfg = load_config(path)
+        assert cfg.sensors["fog"].remove_earth_rate
+        assert cfg.sensors["gnss"].use_heading

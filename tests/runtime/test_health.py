@@ -98,9 +98,10 @@ def test_gps_outage_garbage_duplicates_and_reordering(tmp_path: Path) -> None:
     assert any("DEGRADED" in t and "gps" in t and "dead reckoning" in t for t in logs)
     assert any(t == "gps OK" for t in logs)
 
-    # Dead reckoning: the position covariance grows through the outage.
-    # (The sub-map frame's own covariance: the global one adds the constant uncertainty of
-    # the sub-map origin.) At least the DVL velocity noise integrated over the outage.
+    # Dead reckoning: the position covariance grows through the outage, by the DVL velocity
+    # noise integrated over it (the yaw uncertainty adds a little). The first sub-map is the
+    # tangent plane itself, so its covariance is the global one: it starts from what the GPS
+    # updates left, not from zero.
     def pos_var(e: dict[str, object]) -> float:
         c = np.array(e["covariance_local"]).reshape(3, 3)
         return float(np.trace(c[:2, :2]))
@@ -109,8 +110,7 @@ def test_gps_outage_garbage_duplicates_and_reordering(tmp_path: Path) -> None:
     opts = daemon.cfg.estimator
     dt = (end["time_ns"] - start["time_ns"]) * 1e-9
     expected = (opts.velocity_u_noise_density**2 + opts.velocity_v_noise_density**2) * dt
-    assert pos_var(end) - pos_var(start) >= 0.8 * expected
-    assert pos_var(end) > 2.0 * pos_var(start)
+    assert 0.8 * expected <= pos_var(end) - pos_var(start) <= 1.5 * expected
 
     # Return: the first GPS update after the outage is accepted through the gate, and the
     # correction is no larger than the gate allows.

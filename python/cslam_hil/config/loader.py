@@ -273,9 +273,30 @@ def _check_sensor(
         )
     if s.baudrate <= 0:
         issues.append(ConfigIssue(f"{p}.baudrate", "must be > 0"))
-    for key in ("latency_ms", "max_delay_ms", "std", "read_interval_ms", "rate_hz"):
+    for key in (
+        "latency_ms",
+        "max_delay_ms",
+        "std",
+        "read_interval_ms",
+        "rate_hz",
+        "use_for_s",
+        "min_interval_s",
+        "correlated_std",
+        "correlation_time_s",
+    ):
         if getattr(s, key) < 0 or not math.isfinite(getattr(s, key)):
             issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number >= 0"))
+    # Keys that only mean something for some roles: set elsewhere they would be silently
+    # without effect, which hides a mistake in the file.
+    if s.min_interval_s > 0 and s.role not in ("gps", "heading", "autopilot"):
+        issues.append(ConfigIssue(f"{p}.min_interval_s", "only for role gps, heading or autopilot"))
+    for key in ("correlated_std", "correlation_time_s"):
+        if getattr(s, key) > 0 and s.role not in ("gps", "heading"):
+            issues.append(ConfigIssue(f"{p}.{key}", "only for role gps or heading"))
+    if s.remove_earth_rate and s.role != "yaw_rate":
+        issues.append(ConfigIssue(f"{p}.remove_earth_rate", "only for role yaw_rate"))
+    if s.use_heading and s.role != "gps":
+        issues.append(ConfigIssue(f"{p}.use_heading", "only for role gps"))
     if s.max_delay_ms < s.latency_ms:
         issues.append(ConfigIssue(f"{p}.max_delay_ms", "must be >= latency_ms"))
     if not s.timeout_s > 0:

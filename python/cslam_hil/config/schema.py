@@ -90,6 +90,30 @@ class SensorConfig:
     the expected rate in health reports (0 = not checked)."""
     use: bool = True
     """False: decode and record only (for evaluation against GPS withheld from the filter)."""
+    use_for_s: float = 0.0
+    """Use the sensor only for this long after the estimator's first message, s (0 = always);
+    afterwards decode and record only, counted as withheld (GNSS given for the first minute,
+    then kept to score the estimate against)."""
+    min_interval_s: float = 0.0
+    """GPS, heading, autopilot: use at most one position or heading update per this
+    interval, s (0 = every one); the others are counted as decimated. Fixes closer together
+    than the correlation time of their errors add little (see correlated_std)."""
+    correlated_std: float = 0.0
+    """GPS, heading: standard deviation of the slow error successive measurements share
+    (multipath and atmosphere for GNSS, a gyrocompass's settling and speed error), in the
+    role's unit (gps m, heading deg), 0 = none; each update's variance is inflated to
+    std^2 + correlated_std^2 x max(1, correlation_time_s / spacing of used updates)."""
+    correlation_time_s: float = 0.0
+    """GPS, heading: time constant of that slow error (first-order Gauss-Markov), s; 0 = the
+    correlated_std part is white and simply adds to std."""
+    remove_earth_rate: bool = False
+    """Yaw rate: subtract the vertical component of Earth's rotation, 7.2921150e-5 rad/s x
+    sin(latitude), which a FOG senses; the latitude is the local tangent plane's (configured
+    origin or first fix), uncompensated (and counted) until one is known."""
+    use_heading: bool = False
+    """GPS: also use the receiver's true heading (HDT/THS of a dual-antenna receiver) as a
+    heading update; off because a single-antenna receiver may send HDT made from its course
+    over ground, which is not where the bow points."""
 
 
 @dataclass(frozen=True, slots=True)

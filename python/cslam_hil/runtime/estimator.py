@@ -11,13 +11,30 @@ covariance, converts every measurement into the sub-map frame and every estimate
 - Headings: ENU yaw minus the origin yaw, with the origin's yaw variance added.
 - DVL velocity: to body axes (x forward, y port) by the message's frame and the mount yaw,
   lever arm removed with the latest yaw rate.
-- FOG yaw rate (or KVH delta angles at the configured rate): the z axis, sensor upright.
+- FOG yaw rate (or KVH delta angles at the configured rate): the z axis, sensor upright,
+  Earth's rate removed when the sensor says so (``remove_earth_rate``).
 - Laser scans (and Velodyne slices): features extracted by the core, moved from the sensor
   to the body frame, one range-bearing update each with its own covariance.
 
-Anchoring: with a GPS configured the first sub-map opens at the first usable fix and the
-first heading (or the configured initial yaw); its origin covariance is that fix's and that
-heading's. Without GPS it opens at the first message, at the origin.
+Roles: a sensor feeds the filter only the kinds of message its ``role`` names (gps: fixes;
+heading: headings and attitude yaw; yaw_rate: rates and IMU samples; velocity: DVL; laser:
+scans and clouds; autopilot: fixes and attitude/heading; a gps with ``use_heading`` also its
+true heading). Anything else it sends is counted as ``ignored_<kind>`` under its role: a
+gyrocompass's 1 Hz NMEA ROT must not replace the FOG's rate. Magnetic headings (HDG, HDM)
+are ignored: the declination is not known here. ``use_for_s`` withholds a sensor after
+that long (counted as ``withheld``), ``use = false`` always.
+
+Absolute updates (GPS, heading) are decimated to ``min_interval_s`` and their variance is
+inflated for the time-correlated part of their error
+(:meth:`VehicleEstimator.absolute_variance_factor` says why and how much).
+
+Anchoring: with a GPS configured the first sub-map is the local tangent plane itself (origin
+(0, 0, 0) with zero covariance) and the filter starts at the first usable fix (lever arm
+removed) and the first heading (or the configured initial yaw), with their covariance. GPS
+and heading updates in that sub-map are then exact: no origin uncertainty is added to them
+(adding the anchoring fix's covariance to every later fix would count that one error again
+at each update as if it were independent). Without GPS it opens at the first message, at
+the origin (the origin's yaw from a heading or the configured initial yaw).
 
 Sub-map policy: the sub-map closes when it is older than, has travelled farther than, or
 holds more features than the configured limits; the closed sub-map (origin, local state and
@@ -43,6 +60,7 @@ from cslam_hil.messages import (
     FixQuality,
     GpsFix,
     Heading,
+    HeadingReference,
     ImuSample,
     LaserScan,
     Message,
@@ -57,6 +75,10 @@ FloatArray = npt.NDArray[np.float64]
 
 _DEFAULT_GPS_STD_M = 5.0
 _DEFAULT_HEADING_STD_DEG = 0.5
+EARTH_RATE_RADPS = 7.2921150e-5  # IERS nominal mean angular velocity of the Earth
+# Decimation slack: an update counts as min_interval_s after the last used one when it is at
+# most this fraction early (the arrival-time stamps of a 1 Hz receiver jitter by a few ms).
+_INTERVAL_SLACK = 0.05
 # Quality ranking for ``min_fix_quality`` (GGA codes are not ordered by goodness).
 _QUALITY_RANK = {
     FixQuality.GPS: 1,
@@ -67,6 +89,26 @@ _QUALITY_RANK = {
     FixQuality.RTK_FIXED: 4,
 }
 _MIN_RANK = {1: 1, 2: 2, 3: 2, 4: 4, 5: 3}
+
+# The estimator's kind of each message type, and the kinds each role may feed the filter.
+_KIND_OF: dict[type[Message], str] = {
+    GpsFix: "gps",
+    Heading: "heading",
+    Attitude: "heading",
+    YawRate: "yaw_rate",
+    ImuSample: "yaw_rate",
+    DvlVelocity: "velocity",
+    LaserScan: "laser",
+    PointCloud: "laser",
+}
+_ROLE_KINDS: dict[str, frozenset[str]] = {
+    "gps": frozenset({"gps"}),
+    "heading": frozenset({"heading"}),
+    "yaw_rate": frozenset({"yaw_rate"}),
+    "velocity": frozenset({"velocity"}),
+    "laser": frozenset({"laser"}),
+    "autopilot": frozenset({"gps", "heading"}),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,8 +198,17 @@ class VehicleEstimator:
         self.submap_opened_ns = 0
         self._distance_m = 0.0
         self._last_xy: FloatArray | None = None
-        self._pending_fix: tuple[FloatArray, FloatArray, int] | None = None  # enu, cov, t
+        self._pending_fix: tuple[FloatArray, FloatArray, int, str] | None = None  # enu, cov, t
         self._pending_yaw: tuple[float, float] | None = None  # yaw, variance
+        self._pending_yaw_from: tuple[str, int] | None = None  # sensor, t (None: configured)
+        # Kinds of message each sensor may feed the filter (its role's).
+        self._kinds: dict[str, frozenset[str]] = {
+            name: _ROLE_KINDS[s.role] | ({"heading"} if s.use_heading else set())
+            for name, s in cfg.sensors.items()
+        }
+        self._first_ns: int | None = None  # the first message's time (use_for_s counts from it)
+        # (sensor, "gps" | "heading") -> time of the last update the filter used.
+        self._last_used_ns: dict[tuple[str, str], int] = {}
         if cfg.frame.initial_yaw_deg is not None:
             self._pending_yaw = (
                 math.radians(cfg.frame.initial_yaw_deg),
@@ -222,20 +273,40 @@ class VehicleEstimator:
 
     def _apply(self, sensor: str, t_ns: int, msg: Message) -> Applied:
         scfg = self.sensors[sensor]
+        if self._first_ns is None:
+            self._first_ns = t_ns
         if not scfg.use:
             return Applied(sensor, "ignored", False, reason="recorded only (use = false)")
+        kind = _KIND_OF.get(type(msg))
+        if kind is None:
+            return self._ignored(sensor, type(msg).__name__, "not used by the estimator")
+        if kind not in self._kinds[sensor]:
+            # Counted under the sensor's role: "heading: ignored_yaw_rate" is a gyrocompass's
+            # ROT, which must not replace (or add to) the FOG's rate.
+            self.counters.add(scfg.role, f"ignored_{kind}")
+            return Applied(
+                sensor,
+                "ignored",
+                False,
+                reason=f"{type(msg).__name__} is not used from a {scfg.role} sensor",
+            )
+        if scfg.use_for_s > 0 and t_ns - self._first_ns >= scfg.use_for_s * 1e9:
+            self.counters.add(kind, "withheld")
+            return Applied(sensor, "ignored", False, reason="withheld (past use_for_s)")
         if isinstance(msg, GpsFix):
             return self._gps(sensor, scfg, t_ns, msg)
         if isinstance(msg, Heading):
             if msg.heading_rad is None or not msg.valid or msg.yaw_enu_rad is None:
                 return self._ignored(sensor, "heading", "invalid heading")
+            if msg.reference is HeadingReference.MAGNETIC:
+                return self._ignored(sensor, "heading", "magnetic heading (declination unknown)")
             std = (
                 msg.std_rad
                 if msg.std_rad is not None
                 else math.radians(scfg.std or _DEFAULT_HEADING_STD_DEG)
             )
             yaw = msg.yaw_enu_rad - math.radians(scfg.mount.yaw_deg)
-            return self._heading(sensor, t_ns, yaw, std * std)
+            return self._heading(sensor, scfg, t_ns, yaw, std * std)
         if isinstance(msg, Attitude):
             if msg.yaw_rad is None:
                 return self._ignored(sensor, "heading", "no yaw")
@@ -244,11 +315,11 @@ class VehicleEstimator:
                 if msg.yaw_std_rad is not None
                 else math.radians(scfg.std or _DEFAULT_HEADING_STD_DEG)
             )
-            return self._heading(sensor, t_ns, math.pi / 2 - msg.yaw_rad, std * std)
+            return self._heading(sensor, scfg, t_ns, math.pi / 2 - msg.yaw_rad, std * std)
         if isinstance(msg, YawRate):
             if msg.yaw_rate_radps is None:
                 return self._ignored(sensor, "yaw_rate", "empty")
-            return self._yaw_rate(sensor, t_ns, msg.yaw_rate_radps, msg.valid)
+            return self._yaw_rate(sensor, scfg, t_ns, msg.yaw_rate_radps, msg.valid)
         if isinstance(msg, ImuSample):
             return self._imu(sensor, scfg, t_ns, msg)
         if isinstance(msg, DvlVelocity):
@@ -266,6 +337,54 @@ class VehicleEstimator:
         self.counters.add(kind, "ignored")
         return Applied(sensor, "ignored", False, reason=reason)
 
+    # --- absolute updates: decimation and correlated errors --------------------------------
+
+    def _decimated(self, sensor: str, scfg: SensorConfig, kind: str, t_ns: int) -> bool:
+        """True (and counted) when ``min_interval_s`` has not passed since the last update of
+        this kind from this sensor that the filter used."""
+        if scfg.min_interval_s <= 0:
+            return False
+        last = self._last_used_ns.get((sensor, kind))
+        if last is None or t_ns - last >= scfg.min_interval_s * (1.0 - _INTERVAL_SLACK) * 1e9:
+            return False
+        self.counters.add(kind, "decimated")
+        return True
+
+    def absolute_variance_factor(self, sensor: str, kind: str, t_ns: int) -> float:
+        """``max(1, correlation_time_s / dt_used)``: by how much ``correlated_std^2`` is
+        multiplied in the variance of an update of ``kind`` ("gps" or "heading") from
+        ``sensor`` at ``t_ns``.
+
+        The sensor's error is white (``std``, or what the message says) plus a slow bias of
+        std ``correlated_std`` with a first-order Gauss-Markov time constant
+        ``correlation_time_s`` (tau). Successive updates share the bias, and a filter that
+        treats them as independent averages it away: N updates within tau would shrink its
+        variance N-fold while the bias stays as it was. Within tau, N updates carry about the
+        information of one measurement of the bias, not N times it. Giving each the variance
+        ``std^2 + correlated_std^2 * tau / dt_used`` (dt_used the spacing of used updates)
+        makes the tau / dt_used updates of one correlation time together worth about one
+        ``correlated_std^2``, and the white part still averages down. ``dt_used =
+        max(min_interval_s, time since the last used update)`` (the first update: the
+        configured ``rate_hz`` or ``min_interval_s``; without either its factor is 1, exact
+        for a lone measurement). After a gap longer than tau the factor is 1: the bias has
+        decorrelated. This is a bound, not a model: over spans much longer than tau the
+        averaged bias's variance tends to ``correlated_std^2 * 2 tau / span``, so a long
+        stretch of updates is up to 2x overconfident in that part; over spans up to ~2 tau
+        it is conservative. Estimating the bias as a state would be exact but the local
+        filter's state is the sub-map's (CLSF) and a bias state would not carry across
+        sub-maps.
+        """
+        scfg = self.sensors[sensor]
+        last = self._last_used_ns.get((sensor, kind))
+        if last is not None:
+            spacing_s = (t_ns - last) * 1e-9
+        else:
+            spacing_s = 1.0 / scfg.rate_hz if scfg.rate_hz > 0 else 0.0
+        dt_used = max(scfg.min_interval_s, spacing_s)
+        if dt_used <= 0.0:
+            return 1.0
+        return max(1.0, scfg.correlation_time_s / dt_used)
+
     # --- anchoring -------------------------------------------------------------------------
 
     def _try_anchor(self, t_ns: int) -> bool:
@@ -275,23 +394,35 @@ class VehicleEstimator:
         if self._uses_gps:
             if self._pending_fix is None or yaw is None:
                 return False
-            enu, cov, _ = self._pending_fix
-            # The fix is the antenna; the vehicle reference point is the lever arm behind it.
-            arm = _rot(yaw[0]) @ np.array(
-                [self._options.gps_antenna_x_m, self._options.gps_antenna_y_m]
-            )
-            self.origin = np.array([enu[0] - arm[0], enu[1] - arm[1], yaw[0]])
+            enu, cov, fix_ns, fix_sensor = self._pending_fix
+            psi, var_psi = yaw
+            # The first sub-map is the tangent plane itself, known exactly; the filter starts
+            # at the vehicle reference point, the lever arm a behind the antenna:
+            # p = z - R(psi) a, so dp/dpsi = -R'(psi) a and the heading's variance reaches the
+            # position through it (first order).
+            ax, ay = self._options.gps_antenna_x_m, self._options.gps_antenna_y_m
+            c, s = math.cos(psi), math.sin(psi)
+            J = np.array([s * ax + c * ay, -c * ax + s * ay])
+            pose = np.array([enu[0] - (c * ax - s * ay), enu[1] - (s * ax + c * ay), psi])
+            P = np.zeros((3, 3))
+            P[:2, :2] = cov + var_psi * np.outer(J, J)
+            P[:2, 2] = P[2, :2] = var_psi * J
+            P[2, 2] = var_psi
+            self.origin = np.zeros(3)
             self.origin_cov = np.zeros((3, 3))
-            self.origin_cov[:2, :2] = cov
-            self.origin_cov[2, 2] = yaw[1]
+            self.ekf = core.EkfSlam(self._options, pose, 0.5 * (P + P.T), time_ns=t_ns)
+            self._last_used_ns[(fix_sensor, "gps")] = fix_ns
         else:
             if self._uses_heading and yaw is None:
                 return False
             self.origin = np.array([0.0, 0.0, yaw[0] if yaw else 0.0])
             self.origin_cov = np.zeros((3, 3))
-        self.ekf = core.EkfSlam(self._options, time_ns=t_ns)
+            self.ekf = core.EkfSlam(self._options, time_ns=t_ns)
+        if self._pending_yaw_from is not None:
+            yaw_sensor, yaw_ns = self._pending_yaw_from
+            self._last_used_ns[(yaw_sensor, "heading")] = yaw_ns
         self.submap_opened_ns = t_ns
-        self._last_xy = np.zeros(2)
+        self._last_xy = self.ekf.pose[:2].copy()
         # Inputs seen before the anchor hold from now on.
         if self._last_velocity is not None:
             _, u, v, valid = self._last_velocity
@@ -331,9 +462,14 @@ class VehicleEstimator:
             cov = np.eye(2) * (fix.hdop * scfg.uere_m) ** 2
         else:
             cov = np.eye(2) * (scfg.std or _DEFAULT_GPS_STD_M) ** 2
+        if self.ekf is not None and self._decimated(sensor, scfg, "gps", t_ns):
+            return Applied(sensor, "ignored", False, reason="decimated (min_interval_s)")
+        if scfg.correlated_std > 0:
+            factor = self.absolute_variance_factor(sensor, "gps", t_ns)
+            cov = cov + np.eye(2) * (scfg.correlated_std**2 * factor)
         z = np.array([e, n])
         if self.ekf is None:
-            self._pending_fix = (z, cov, t_ns)
+            self._pending_fix = (z, cov, t_ns, sensor)
             if self._try_anchor(t_ns):
                 return Applied(sensor, "anchor", True, reason="first sub-map opened at fix")
             return Applied(sensor, "anchor", False, reason="waiting for heading")
@@ -349,6 +485,8 @@ class VehicleEstimator:
         cov_local = R.T @ cov @ R + J_o @ self.origin_cov @ J_o.T
         r = self.ekf.update_gps(z_local, 0.5 * (cov_local + cov_local.T))
         self.counters.add("gps", r.reason)
+        if r.accepted:
+            self._last_used_ns[(sensor, "gps")] = t_ns
         return Applied(
             sensor,
             "gps",
@@ -359,9 +497,19 @@ class VehicleEstimator:
             reason=r.reason,
         )
 
-    def _heading(self, sensor: str, t_ns: int, yaw_enu: float, var: float) -> Applied:
+    def _heading(
+        self, sensor: str, scfg: SensorConfig, t_ns: int, yaw_enu: float, var: float
+    ) -> Applied:
+        if self.ekf is not None and self._decimated(sensor, scfg, "heading", t_ns):
+            return Applied(sensor, "ignored", False, reason="decimated (min_interval_s)")
+        # correlated_std is in the role's unit: degrees for a heading sensor (a GPS's
+        # use_heading is not inflated: its correlated_std is metres of position).
+        if scfg.correlated_std > 0 and scfg.role != "gps":
+            factor = self.absolute_variance_factor(sensor, "heading", t_ns)
+            var += math.radians(scfg.correlated_std) ** 2 * factor
         if self.ekf is None:
             self._pending_yaw = (yaw_enu, var)
+            self._pending_yaw_from = (sensor, t_ns)
             if self._try_anchor(t_ns):
                 return Applied(sensor, "anchor", True, reason="first sub-map opened at heading")
             return Applied(sensor, "anchor", False, reason="waiting for a GPS fix")
@@ -369,6 +517,8 @@ class VehicleEstimator:
         local = math.remainder(yaw_enu - self.origin[2], 2.0 * math.pi)
         r = self.ekf.update_heading(local, var + self.origin_cov[2, 2])
         self.counters.add("heading", r.reason)
+        if r.accepted:
+            self._last_used_ns[(sensor, "heading")] = t_ns
         return Applied(
             sensor,
             "heading",
@@ -379,7 +529,16 @@ class VehicleEstimator:
             reason=r.reason,
         )
 
-    def _yaw_rate(self, sensor: str, t_ns: int, rate: float, valid: bool) -> Applied:
+    def _yaw_rate(
+        self, sensor: str, scfg: SensorConfig, t_ns: int, rate: float, valid: bool
+    ) -> Applied:
+        if scfg.remove_earth_rate:
+            # An upright gyro senses the local vertical component of Earth's rotation,
+            # counter-clockwise seen from above in the northern hemisphere.
+            if self.ltp is None:
+                self.counters.add("yaw_rate", "earth_rate_unknown")
+            else:
+                rate -= EARTH_RATE_RADPS * math.sin(math.radians(self.ltp.lat_deg))
         self._last_yaw_rate = (t_ns, rate, valid)
         if valid:
             self.yaw_rate_radps = rate
@@ -392,12 +551,12 @@ class VehicleEstimator:
     def _imu(self, sensor: str, scfg: SensorConfig, t_ns: int, msg: ImuSample) -> Applied:
         valid = bool(msg.gyro_valid[2])
         if msg.angular_rate_radps is not None:
-            return self._yaw_rate(sensor, t_ns, msg.angular_rate_radps[2], valid)
+            return self._yaw_rate(sensor, scfg, t_ns, msg.angular_rate_radps[2], valid)
         if msg.delta_angle_rad is not None:
             if not scfg.rate_hz > 0:
                 return self._ignored(sensor, "yaw_rate", "delta angles need rate_hz")
             dt = (1 + msg.missed_before) / scfg.rate_hz
-            return self._yaw_rate(sensor, t_ns, msg.delta_angle_rad[2] / dt, valid)
+            return self._yaw_rate(sensor, scfg, t_ns, msg.delta_angle_rad[2] / dt, valid)
         return self._ignored(sensor, "yaw_rate", "no gyro data")
 
     def _dvl(self, sensor: str, scfg: SensorConfig, t_ns: int, msg: DvlVelocity) -> Applied:
