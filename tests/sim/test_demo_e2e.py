@@ -108,9 +108,7 @@ def test_boats_are_daemons_from_config_files(demo: DemoResult) -> None:
         assert cfg.sensors["laser"].host == "127.0.0.1"
 
 
-def test_boat_log_replays_bit_identically_with_the_link(
-    demo: DemoResult, tmp_path: Path
-) -> None:
+def test_boat_log_replays_bit_identically_with_the_link(demo: DemoResult, tmp_path: Path) -> None:
     # The fusion node's sub-map closings and origin updates are link events in the log: a
     # replay with them reproduces the live CLSF estimates exactly, without them the
     # single-boat baseline (which the demo wrote).
