@@ -28,7 +28,7 @@ from cslam_hil.sim.demo import DemoOptions, DemoResult, run_demo
 
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "demo_e2e.json"
 OPTIONS = DemoOptions(vehicles=2, duration_s=60.0, seed=3, gps_withheld_after_s=30.0)
-TOLERANCE = {"ate_rmse_m": {"abs": 0.02, "rel": 0.05}, "mean_cov_norm_m2": {"rel": 0.05}}
+TOLERANCE = {"ate_rmse_m": {"abs": 0.003, "rel": 0.05}, "mean_cov_norm_m2": {"rel": 0.05}}
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +82,16 @@ def test_end_to_end_matches_golden(demo: DemoResult) -> None:
             assert g["mean_cov_norm_m2"] == pytest.approx(
                 w["mean_cov_norm_m2"], **TOLERANCE["mean_cov_norm_m2"]
             ), (v, label)
+
+
+def test_clsf_beats_single_boat_for_every_boat(demo: DemoResult) -> None:
+    # Item 6's relation on the short scenario (the demo's defaults are checked by hand and in
+    # the closing note): lower ATE against the withheld GNSS and lower covariance norm.
+    for v, d in demo.metrics["vehicles"].items():
+        assert d["clsf"]["ate_rmse_m"] < d["single"]["ate_rmse_m"], v
+        assert d["clsf"]["mean_cov_norm_m2"] < d["single"]["mean_cov_norm_m2"], v
+        assert d["ate_ratio_clsf_over_single"] < 1.0
+        assert d["cov_norm_ratio_clsf_over_single"] < 1.0
 
 
 def test_every_sensor_went_through_its_driver(demo: DemoResult) -> None:

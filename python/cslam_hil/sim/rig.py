@@ -140,10 +140,10 @@ async def run_lockstep(
         raise ValueError("step_ns must be positive")
     counted: dict[tuple[str, str], CountedStream] = {}
     for vehicle, d in daemons.items():
-        for name, t in d.transports.items():
-            if not isinstance(t, CountedStream):
+        for name, transport in d.transports.items():
+            if not isinstance(transport, CountedStream):
                 raise ValueError(f"{vehicle}/{name}: the rig needs CountedStream transports")
-            counted[(vehicle, name)] = t
+            counted[(vehicle, name)] = transport
     run = FleetRun(closed={v: [] for v in daemons}, node=node)
     try:
         for d in daemons.values():
