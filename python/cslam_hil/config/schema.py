@@ -96,8 +96,9 @@ class SensorConfig:
     then kept to score the estimate against)."""
     min_interval_s: float = 0.0
     """GPS, heading, autopilot: use at most one position or heading update per this
-    interval, s (0 = every one); the others are counted as decimated. Fixes closer together
-    than the correlation time of their errors add little (see correlated_std)."""
+    interval, s (0 = every one; up to 5 % early still counts, for stamp jitter); the others
+    are counted as decimated. Fixes closer together than the correlation time of their
+    errors add little (see correlated_std)."""
     correlated_std: float = 0.0
     """GPS, heading: standard deviation of the slow error successive measurements share
     (multipath and atmosphere for GNSS, a gyrocompass's settling and speed error), in the
