@@ -129,8 +129,6 @@ def boat_config(
         "[laser_features]",
         "max_range_m = 19.5",
         "range_sigma_m = 0.02",
-        "# Round objects up to the moored boat's hull (2.4 m across) are point features.",
-        "max_point_extent_m = 2.6",
         "",
         "[submap]  # the fusion node closes sub-maps (at every fusion)",
         "max_duration_s = 0.0",
