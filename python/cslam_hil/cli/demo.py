@@ -75,10 +75,10 @@ def run(args: argparse.Namespace) -> int:
         st = m.get("vehicles_vs_simulation_truth", {}).get(v, {})
         sim = ""
         if "clsf" in st and "single" in st:
-            sim = f"   {st['clsf']['ate_rmse_m']:.2f} / {st['single']['ate_rmse_m']:.2f} m"
+            sim = f"   {st['clsf']['ate_rmse_m']:.3f} / {st['single']['ate_rmse_m']:.3f} m"
         print(
-            f"{v:<8}{c.get('ate_rmse_m') or float('nan'):>10.2f}"
-            f"{s.get('ate_rmse_m') or float('nan'):>12.2f}"
+            f"{v:<8}{c.get('ate_rmse_m') or float('nan'):>10.3f}"
+            f"{s.get('ate_rmse_m') or float('nan'):>12.3f}"
             f"{d.get('ate_ratio_clsf_over_single', float('nan')):>7.2f}"
             f"{c.get('mean_cov_norm_m2') or float('nan'):>11.3f}"
             f"{s.get('mean_cov_norm_m2') or float('nan'):>12.3f}"
@@ -86,8 +86,10 @@ def run(args: argparse.Namespace) -> int:
         )
     feats = m["features"]
     print(
-        f"fusions: {result.fusions}; global features: {feats.get('estimated')} "
-        f"(true features in the scene: {len(m.get('truth_features', [])) or 'see truth.json'})"
+        f"fusions: {result.fusions}; global map: {feats.get('estimated')} features, "
+        f"{feats.get('true_features_found')} of the {feats.get('true')} true ones found "
+        f"(RMSE {feats.get('rmse_m', float('nan')):.2f} m), "
+        f"{feats.get('extra_estimates')} extra (duplicates, hull points, clutter)"
     )
     t = result.timings_s
     print(
