@@ -36,6 +36,7 @@ import numpy as np
 from cslam_drivers.fog.protocol import KvhConfig, KvhDecoder, KvhFrames, KvhOutput, kvh_columns
 from cslam_drivers.formats import decoder_for
 from cslam_drivers.framing import StreamDecoder
+from cslam_drivers.laser.velodyne import VelodyneDecoder
 from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
 from cslam_hil.recording import McapRecorder
@@ -206,6 +207,10 @@ def _decoder(s: SensorConfig) -> StreamDecoder:
     if s.format == "kvh":
         output = KvhOutput.RATE if s.kvh_output == "rate" else KvhOutput.DELTA_ANGLE
         return KvhDecoder(KvhConfig(output=output))
+    if s.format == "velodyne":
+        # One cloud per turn (the estimator's horizontal slice of it is one scan): a cloud
+        # per packet is a 5 degree wedge, 754 laser updates and estimates a second.
+        return VelodyneDecoder(per_revolution=True)
     return decoder_for(s.format)
 
 
