@@ -24,13 +24,13 @@ import math
 import random
 import socket
 import sys
-import tomllib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
+import tomllib
 from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_drivers.captures import CaptureOptions, load_capture
@@ -43,10 +43,11 @@ from cslam_drivers.transport.emulator import (
 )
 from cslam_hil.cli.main import main
 from cslam_hil.config import dump_toml, load_config, parse_config
+from cslam_hil.messages import Stamp
 from cslam_hil.recording import read_messages
 from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime import emulated_boat as eb
-from cslam_hil.runtime.geodesy import LocalTangentPlane
+from cslam_hil.runtime.fusion import FusionCore
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "examples" / "fleet"
@@ -126,7 +127,9 @@ async def _rig(example: Path, data: Path, logs: Path, mavlink_port: int) -> _Rig
         elif fmt == "cola-b":
             capture = load_capture("cola-b", data / "sick_cola" / "20210301_lms511.pcapng.json")
         elif fmt == "velodyne":
-            capture = load_capture("velodyne", data / "velodyne_pcap" / "velodyne_vlp16_example.pcap")
+            capture = load_capture(
+                "velodyne", data / "velodyne_pcap" / "velodyne_vlp16_example.pcap"
+            )
         else:
             raise AssertionError(f"no emulation for format {fmt!r}")
         if capture.duration_ns < STREAM_S * 1e9:
@@ -253,17 +256,34 @@ def test_example_config_runs_logs_and_replays(
         assert data, f"no raw data from {name}"
         assert chunks[0][0] == "open", name
 
+    # Decoded data of every sensor: batches of decoded messages, the scanner's Foxglove
+    # LaserScan (a lidar's cloud has no recorded view: its use shows in the counters).
+    for name, sc in sensors.items():
+        if sc["role"] != "laser":
+            assert topics[f"/sensors/{name}"] > 0, name
+    if case.laser_format == "cola-b":
+        scans = [json.loads(m.data) for m in live if m.topic == f"/laser/{case.laser}"]
+        assert len(scans) > 10
+        # LMS511: 190 degrees at 1/6 degree.
+        assert {len(s["ranges"]) for s in scans} == {1141}
+
     # Health: every sensor decoded messages without errors and is OK at the end.
     health = [json.loads(m.data) for m in live if m.topic == "/health"]
     assert len(health) >= 2
     last = health[-1]
     print(f"{example}: health {json.dumps(last['sensors'])}")
     print(f"{example}: estimator {json.dumps(last['estimator'])}")
+    print(f"{example}: log {[json.loads(m.data)['message'] for m in live if m.topic == '/log']}")
     for s in last["sensors"]:
         assert s["messages"] > 0, s
         assert s["parse_errors"] == 0, s
         assert s["state"] == "ok", s
     assert not last["degraded"], last["reason"]
+    by_name = {s["name"]: s for s in last["sensors"]}
+    if case.laser_format == "velodyne":
+        # One cloud per turn: the looped capture sweeps a turn and a third in 110 ms, so
+        # two clouds per pass (18 Hz), not one per packet (754 Hz).
+        assert 10.0 < by_name[case.laser]["rate_hz"] < 25.0, by_name[case.laser]
 
     # The estimator used every sensor.
     counters = last["estimator"]
@@ -273,40 +293,79 @@ def test_example_config_runs_logs_and_replays(
     assert counters["velocity"].get("input", 0) > 10, counters["velocity"]
     assert counters["yaw_rate"].get("input", 0) > 100, counters["yaw_rate"]
     laser = counters["laser"]
-    updates = laser.get("accepted", 0) + laser.get("initialized", 0)
-    assert updates > 0, laser
+    # Features were found, put in the map and observed again (a static scene).
+    assert laser.get("initialized", 0) > 0, laser
+    assert laser.get("accepted", 0) > 5 * laser["initialized"], laser
 
-    # The scanner's Foxglove view (a 2D scanner: LaserScan).
-    if case.laser_format == "cola-b":
-        scans = [json.loads(m.data) for m in live if m.topic == f"/laser/{case.laser}"]
-        assert len(scans) > 10
-        assert all(len(s["ranges"]) == len(scans[0]["ranges"]) for s in scans)
-
-    # Estimates: anchored, published, near the moored boat.
+    # Estimates: anchored, published after every absolute update and at the pose rate,
+    # near the moored boat (GNSS noise 0.5 m), with a map.
     est = [json.loads(m.data) for m in live if m.topic == "/estimate"]
+    triggers = Counter(e["trigger"] for e in est)
     print(
-        f"{example}: {len(est)} estimates, features {est[-1]['num_features']}, "
-        f"last pose {est[-1]['pose_global']}"
+        f"{example}: {len(est)} estimates {dict(triggers)}, features "
+        f"{est[-1]['num_features']}, last pose {est[-1]['pose_global']}"
     )
     assert len(est) > 20
+    assert triggers[case.laser] > 10
+    assert triggers["gnss"] > 10
+    assert triggers[""] > 10  # the pose-rate timer
     track = _track(run.cfg)
-    assert abs(est[-1]["pose_global"][0]) < 2.0 and abs(est[-1]["pose_global"][1]) < 2.0
-    assert abs(math.remainder(est[-1]["pose_global"][2] - track.yaw0_rad, 2 * math.pi)) < 0.05
-    assert max(e["num_features"] for e in est) > 0
+    for e in est:
+        x, y, yaw = e["pose_global"]
+        assert math.hypot(x, y) < 2.5, e
+        assert abs(math.remainder(yaw - track.yaw0_rad, 2 * math.pi)) < math.radians(3.0), e
+    assert est[-1]["num_features"] > 0
 
     # MAVLink: heartbeats and one pose message per estimate, the last one equal to it.
     kinds = Counter(m.get_type() for m in run.mavlink)
     print(f"{example}: MAVLink {dict(kinds)}")
-    assert kinds["HEARTBEAT"] >= DURATION_S - 1
+    beats = [m for m in run.mavlink if m.get_type() == "HEARTBEAT"]
+    assert len(beats) >= DURATION_S - 1
+    assert {(m.get_srcSystem(), m.type) for m in beats} == {(run.cfg["vehicle_id"], 18)}
     poses = [m for m in run.mavlink if m.get_type() == case.pose_message]
     assert len(poses) == len(est)
-    e, n, psi = est[-1]["pose_global"]
-    assert poses[-1].x == pytest.approx(n, abs=1e-4)
-    assert poses[-1].y == pytest.approx(e, abs=1e-4)
+    east, north, psi = est[-1]["pose_global"]
+    assert poses[-1].x == pytest.approx(north, abs=1e-4)
+    assert poses[-1].y == pytest.approx(east, abs=1e-4)
+    if case.pose_message == "ODOMETRY":
+        w, _, _, z = poses[-1].q
+        yaw_ned = 2.0 * math.atan2(z, w)
+    else:
+        yaw_ned = poses[-1].yaw
+    assert math.remainder(yaw_ned - (math.pi / 2 - psi), 2 * math.pi) == pytest.approx(
+        0.0, abs=1e-5
+    )
 
     # Replay: the same estimates, byte for byte.
     out = tmp_path / "replayed.mcap"
     assert main(["replay", str(run.mcap), "--out", str(out)]) == 0
     replayed, _ = read_messages(out, topics=["/estimate"])
     assert [m.data for m in replayed] == [m.data for m in live if m.topic == "/estimate"]
-    _ = LocalTangentPlane
+
+
+def test_daemon_joins_velodyne_packets_into_turns(shared_data: Path) -> None:
+    """Regression: the daemon's Velodyne decoder gave one cloud per packet (a 5 degree
+    wedge), so the estimator sliced and updated 754 times a second on slivers."""
+    capture = load_capture(
+        "velodyne", shared_data / "velodyne_pcap" / "velodyne_vlp16_example.pcap"
+    )
+    cfg = parse_config(
+        {
+            "vehicle_id": 1,
+            "sensors": {
+                "lidar": {
+                    "role": "laser",
+                    "format": "velodyne",
+                    "transport": "udp",
+                    "net_port": 2368,
+                }
+            },
+        }
+    )
+    core = FusionCore(cfg)
+    for k, chunk in enumerate(capture):
+        core.on_data("lidar", chunk.data, Stamp(chunk.offset_ns, 1_700_000_000_000_000_000 + k))
+    # The 84 packets sweep 234 -> 360 -> 271 degrees: one turn ends inside the capture.
+    assert len(capture) == 84
+    assert core.stats.messages == 1
+    assert core.health.sensors["lidar"].parse_errors == 0
