@@ -101,7 +101,6 @@ class _Rig:
     emulators: dict[str, PtyEmulator | TcpServerEmulator | UdpEmulator] = field(
         default_factory=dict
     )
-    forever: set[str] = field(default_factory=set)  # played until the daemon stops
 
 
 async def _rig(example: Path, data: Path, logs: Path, mavlink_port: int) -> _Rig:
@@ -110,7 +109,6 @@ async def _rig(example: Path, data: Path, logs: Path, mavlink_port: int) -> _Rig
     rig = _Rig(cfg)
     for name, s in cfg["sensors"].items():
         fmt = s["format"]
-        once = EmulatorOptions(rate=1.0)
         if fmt == "nmea":
             mount = s.get("mount", {})
             capture = _gnss(track, (mount.get("x_m", 0.0), mount.get("y_m", 0.0)))
@@ -132,23 +130,21 @@ async def _rig(example: Path, data: Path, logs: Path, mavlink_port: int) -> _Rig
             )
         else:
             raise AssertionError(f"no emulation for format {fmt!r}")
-        if capture.duration_ns < STREAM_S * 1e9:
-            once = EmulatorOptions(rate=1.0, repeat=0)  # a short capture loops
-            rig.forever.add(name)
+        # Recorded timing; a capture shorter than the streams loops.
+        play = EmulatorOptions(rate=1.0, repeat=0 if capture.duration_ns < STREAM_S * 1e9 else 1)
         emu: PtyEmulator | TcpServerEmulator | UdpEmulator
         if s["transport"] == "serial":
-            emu = PtyEmulator(capture, once)
+            emu = PtyEmulator(capture, play)
             await emu.start()
             s["port"] = emu.path
         elif s["transport"] == "tcp":
-            emu = TcpServerEmulator(capture, once, client_timeout_s=60.0)
+            emu = TcpServerEmulator(capture, play, client_timeout_s=60.0)
             await emu.start()
             s["host"], s["net_port"] = "127.0.0.1", emu.port
         else:
             assert s["transport"] == "udp"
             port = _free_udp_port()
-            emu = UdpEmulator(capture, port, once)
-            rig.forever.add(name)  # datagrams flow whether anyone listens or not
+            emu = UdpEmulator(capture, port, play)
             await emu.start()
             s["host"], s["net_port"] = "127.0.0.1", port
         rig.emulators[name] = emu
@@ -201,10 +197,12 @@ def _run_example(example: Path, data: Path, tmp_path: Path) -> _Run:
         players = {n: asyncio.create_task(e.run()) for n, e in rig.emulators.items()}
         _, err = await asyncio.wait_for(proc.communicate(), timeout=60.0)
         assert proc.returncode == 0, err.decode()
-        for n, task in players.items():
-            if n in rig.forever:
-                task.cancel()
-        await asyncio.gather(*players.values(), return_exceptions=True)
+        # Every stream outlasts the run: the players stop with the daemon, none failed.
+        for task in players.values():
+            task.cancel()
+        results = await asyncio.gather(*players.values(), return_exceptions=True)
+        for name, r in zip(players, results, strict=True):
+            assert not isinstance(r, Exception), (name, r)
         for e in rig.emulators.values():
             await e.close()
         transport.close()
