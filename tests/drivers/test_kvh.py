@@ -9,9 +9,12 @@ import random
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cslam_drivers.fog.protocol import (
     FRAME_BYTES,
+    HEADER,
     AngleUnit,
     KvhConfig,
     KvhDecoder,
@@ -187,3 +190,68 @@ def test_feed_frames_matches_feed_and_per_frame_merge(config: KvhConfig) -> None
     assert a.stats == b.stats
     assert a.missed_frames == b.missed_frames == 2 + 1 + 1
     assert a.stats.errors == b.stats.errors
+
+
+# --- the bulk path against the plain per-frame loop ----------------------------------------
+
+
+def _decode_both(data: bytes, cuts: list[int], config: KvhConfig | None = None) -> None:
+    """``data`` cut at ``cuts`` through a bulk and a per-frame decoder: the same samples in
+    every chunk, the same stats, error kinds, resyncs and gap counts."""
+    config = config or KvhConfig()
+    plain, bulk = KvhDecoder(config, bulk=False), KvhDecoder(config)
+    assert bulk.bulk
+    assert not plain.bulk
+    edges = [0, *sorted(c for c in cuts if 0 < c < len(data)), len(data)]
+    for k, (a, b) in enumerate(itertools.pairwise(edges)):
+        stamp = Stamp(host_mono_ns=10 + k, host_utc_ns=20 + k)
+        want = plain.feed_frames(data[a:b], stamp)
+        got = bulk.feed_frames(data[a:b], stamp)
+        assert got.values == want.values
+        assert got.missed == want.missed
+    assert bulk.flush(STAMP) == plain.flush(STAMP) == []
+    assert bulk.stats == plain.stats
+    assert bulk.missed_frames == plain.missed_frames
+
+
+def test_bulk_matches_per_frame_on_the_1750_recording(shared_data: Path) -> None:
+    data, _ = _recording_as_frames(shared_data / "kvh_fog_1750" / "kvh_direct_imu_delta.log")
+    rng = random.Random(1760)
+    cuts = list(itertools.accumulate(rng.randint(1, 5000) for _ in range(len(data) // 2500)))
+    _decode_both(data, cuts, KvhConfig(angle_unit=AngleUnit.DEG))
+
+
+_FRAME_SPEC = st.tuples(
+    st.tuples(*[st.floats(width=32, allow_nan=True, allow_infinity=True)] * 3),
+    st.sampled_from([0x77, 0x77, 0x77, 0x75, 0x08, 0x80, 0x07]),
+    st.sampled_from([None, None, None, 5, 127, 128, 200]),  # None: the running counter
+    st.sampled_from(["keep", "keep", "keep", "keep", "flip", "cut", "junk", "header"]),
+    st.integers(0, 35 * 8 - 1),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    specs=st.lists(_FRAME_SPEC, max_size=120),
+    cuts=st.lists(st.integers(0, 120 * 40), max_size=30),
+)
+def test_bulk_matches_per_frame_on_corrupted_streams(
+    specs: list[tuple[tuple[float, float, float], int, int | None, str, int]], cuts: list[int]
+) -> None:
+    # Frames with bad status bytes, out-of-range counters, non-finite values, flipped bits,
+    # cut short, followed by junk or by a stray header, cut into chunks anywhere.
+    stream = bytearray()
+    for i, (rot, status, seq, damage, bit) in enumerate(specs):
+        frame = bytearray(
+            encode_kvh(rot, (0.0, 0.0, 1.0), status, i % 128 if seq is None else seq, 25)
+        )
+        if damage == "flip":
+            frame[bit // 8] ^= 1 << (bit % 8)
+        elif damage == "cut":
+            frame = frame[: bit % 36]
+        elif damage == "junk":
+            frame += bytes([bit % 256, 0xFE, 0x81, bit % 7])
+        elif damage == "header":
+            frame += HEADER
+        stream += frame
+    _decode_both(bytes(stream), cuts)

@@ -47,6 +47,12 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 
 _BODY = struct.Struct(">6fBBh")
 _CRC = struct.Struct(">I")
+# Bulk decoding (KvhDecoder._bulk): a whole frame, and the CRC field as it reads once the
+# frame's bytes are bit-reversed (then it is the reflected CRC, little-endian).
+_FRAME = struct.Struct(">I6fBBhI")
+_REFLECTED_CRC = struct.Struct("<32xI")
+_HEADER_U32 = int.from_bytes(HEADER, "big")
+_BULK_FRAMES = 64
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 
@@ -272,9 +278,13 @@ class KvhDecoder:
     gaps the sequence counter shows.
     """
 
-    def __init__(self, config: KvhConfig = KvhConfig()) -> None:
+    def __init__(self, config: KvhConfig = KvhConfig(), *, bulk: bool = True) -> None:
+        """``bulk``: accept runs of whole, good frames in one pass (the same decisions as
+        the per-frame loop, which ``bulk=False`` runs alone: the reference it is tested
+        against)."""
         self.stats = DecoderStats()
         self.config = config
+        self.bulk = bulk
         self.missed_frames = 0
         self._last_seq: int | None = None
         self._buf = bytearray()
@@ -307,7 +317,10 @@ class KvhDecoder:
         values: list[_Values] = []
         missed_out: list[int] = []
         pos, n = 0, len(buf)
+        bulk = self.bulk
         while True:
+            if bulk and n - pos >= FRAME_BYTES and buf.startswith(HEADER, pos):
+                pos = self._bulk(buf, pos, n, values, missed_out)
             start = buf.find(HEADER, pos)
             if start < 0:
                 keep = max(pos, n - 3)  # a header may be split across chunks
@@ -347,6 +360,59 @@ class KvhDecoder:
             pos += FRAME_BYTES
         del buf[:pos]
         return values, missed_out
+
+    def _bulk(
+        self, buf: bytearray, pos: int, n: int, values: list[_Values], missed_out: list[int]
+    ) -> int:
+        """The run of good frames at ``pos`` (header, CRC and fields all pass), taken the way
+        the per-frame loop takes them one by one (a good frame right where the previous
+        one ended skips nothing); returns where the run ends. The loop then deals with what
+        stopped it (a bad CRC, a bad field, a partial frame) exactly as before.
+
+        One pass per chunk instead of one per frame: the chunk is bit-reversed once so
+        that zlib's reflected CRC-32 checks each frame (see crc32_mpeg2), and the frames
+        and their CRCs are unpacked by two ``iter_unpack``.
+        """
+        crc32 = zlib.crc32
+        isfinite = math.isfinite
+        last = self._last_seq
+        good = missed_sum = 0
+        while n - pos >= FRAME_BYTES:
+            # Blocks of at most _BULK_FRAMES: a candidate header that fails costs one
+            # block's copy, not the rest of a long buffer's.
+            end = pos + min((n - pos) // FRAME_BYTES, _BULK_FRAMES) * FRAME_BYTES
+            raw = bytes(buf[pos:end])
+            rev = raw.translate(_REV8)
+            off = 0
+            for f, (crc_rev,) in zip(
+                _FRAME.iter_unpack(raw), _REFLECTED_CRC.iter_unpack(rev), strict=True
+            ):
+                if (
+                    f[0] != _HEADER_U32
+                    or crc32(rev[off : off + 32]) ^ 0xFFFFFFFF != crc_rev
+                    or f[7] & 0x88
+                    or f[8] > 127
+                    or not isfinite(f[1] + f[2] + f[3] + f[4] + f[5] + f[6])
+                ):
+                    break
+                seq = f[8]
+                missed = 0 if last is None else (seq - last - 1) % 128
+                last = seq
+                missed_sum += missed
+                values.append(f[1:10])
+                missed_out.append(missed)
+                good += 1
+                off += FRAME_BYTES
+            pos += off
+            if pos < end:
+                break
+        if good:
+            self._last_seq = last
+            self.missed_frames += missed_sum
+            self._garbage = False
+            self._aligned = True
+            self.stats.frames += good
+        return pos
 
     def flush(self, stamp: Stamp) -> list[Message]:
         if self._buf:
