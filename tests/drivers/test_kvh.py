@@ -4,6 +4,7 @@ the real 1750 recording (decoded text, re-encoded to the documented binary layou
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import random
 from pathlib import Path
@@ -255,3 +256,52 @@ def test_bulk_matches_per_frame_on_corrupted_streams(
             frame += HEADER
         stream += frame
     _decode_both(bytes(stream), cuts)
+
+
+_CONFIGS = st.builds(
+    KvhConfig,
+    output=st.sampled_from(list(KvhOutput)),
+    angle_unit=st.sampled_from(list(AngleUnit)),
+    accelerometers=st.booleans(),
+    temperature_hundredths=st.booleans(),
+    fahrenheit=st.booleans(),
+)
+_FINITE32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    config=_CONFIGS,
+    reads=st.lists(
+        st.lists(
+            st.tuples(
+                st.tuples(_FINITE32, _FINITE32, _FINITE32),
+                st.tuples(_FINITE32, _FINITE32, _FINITE32),
+                st.integers(0, 255).filter(lambda s: not s & 0x88),
+                st.integers(-32768, 32767),
+            ),
+            max_size=12,
+        ),
+        max_size=12,
+    ),
+)
+def test_columns_json_is_the_encoders_text(
+    config: KvhConfig,
+    reads: list[list[tuple[tuple[float, float, float], tuple[float, float, float], int, int]]],
+) -> None:
+    # Reads of 0..12 frames (any finite float32, -0.0 and extremes included) through the
+    # decoder; the direct JSON text equals the encoder's text of the column lists.
+    from cslam_drivers.fog.protocol import kvh_columns, kvh_columns_json
+
+    dec = KvhDecoder(config)
+    frames = []
+    seq = 0
+    for k, read in enumerate(reads):
+        data = b""
+        for rot, acc, status, temp in read:
+            data += encode_kvh(rot, acc, status, seq, temp)
+            seq = (seq + 1 + k % 3) % 128
+        frames.append(dec.feed_frames(data, Stamp(host_mono_ns=k * 10**7, host_utc_ns=10**18 + k)))
+    assert sum(len(f) for f in frames) == sum(len(r) for r in reads)
+    want = json.dumps(kvh_columns(frames), separators=(",", ":"), allow_nan=False)
+    assert kvh_columns_json(frames) == want

@@ -16,6 +16,7 @@ whose gaps (mod 128) say how many frames were lost.
 from __future__ import annotations
 
 import enum
+import json
 import math
 import struct
 import zlib
@@ -38,6 +39,7 @@ __all__ = [
     "crc32_mpeg2",
     "encode_kvh",
     "kvh_columns",
+    "kvh_columns_json",
     "parse_kvh",
 ]
 
@@ -255,6 +257,73 @@ def kvh_columns(reads: Sequence[KvhFrames]) -> dict[str, list[object]]:
         "temperature_c": temp.tolist(),
         "source": ["KVH"] * n,
     }
+
+
+_ENCODE_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_TRIPLE = "[%r,%r,%r]"
+# "[true,false,true]" for the three bits of each value 0..7 (gyro and accelerometer valid).
+_BITS_JSON = tuple(
+    "[" + ",".join("true" if s >> k & 1 else "false" for k in range(3)) + "]" for s in range(8)
+)
+
+
+def kvh_columns_json(reads: Sequence[KvhFrames]) -> str:
+    """``kvh_columns(reads)`` as compact JSON text, the same characters as
+    ``json.dumps(kvh_columns(reads), separators=(",", ":"), allow_nan=False)``.
+
+    Written column by column with %-formatting and join instead of building the lists of
+    lists first and walking them with the encoder: for a 1 kHz unit's 100-frame records
+    that halves the cost (what remains is mostly Python's float repr, the same digits the
+    encoder writes). Values the encoder would refuse (non-finite; the decoder never
+    returns any) take the encoder, which raises as before.
+    """
+    values = [v for r in reads for v in r.values]
+    n = len(values)
+    cfg = reads[0].config if reads else KvhConfig()
+    cols = list(zip(*values, strict=True)) if n else [()] * 9
+    if n == 0 or not math.isfinite(
+        sum(cols[0]) + sum(cols[1]) + sum(cols[2]) + sum(cols[3]) + sum(cols[4]) + sum(cols[5])
+    ):
+        return _ENCODE_JSON(kvh_columns(reads))
+    scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
+    if scale == 1.0:
+        rot = ",".join([_TRIPLE % v[0:3] for v in values])
+    else:
+        rot = ",".join([_TRIPLE % (v[0] * scale, v[1] * scale, v[2] * scale) for v in values])
+    nulls = ",".join(["null"] * n)
+    status = cols[6]
+    if cfg.accelerometers:
+        g = STANDARD_GRAVITY_MPS2
+        accel = ",".join([_TRIPLE % (v[3] * g, v[4] * g, v[5] * g) for v in values])
+        accel_valid = ",".join([_BITS_JSON[s >> 4 & 7] for s in status])
+    else:
+        accel = accel_valid = nulls
+    if cfg.temperature_hundredths:
+        temp = [t / 100.0 for t in cols[8]]
+    else:
+        temp = [float(t) for t in cols[8]]
+    if cfg.fahrenheit:
+        temp = [(t - 32.0) * 5.0 / 9.0 for t in temp]
+    stamps = [r for r in reads if r.values]
+    mono = ",".join([",".join([str(r.stamp.host_mono_ns)] * len(r.values)) for r in stamps])
+    utc = ",".join([",".join([str(r.stamp.host_utc_ns)] * len(r.values)) for r in stamps])
+    rate = cfg.output is KvhOutput.RATE
+    parts = (
+        ("host_mono_ns", mono),
+        ("host_utc_ns", utc),
+        ("device_ns", nulls),
+        ("angular_rate_radps", rot if rate else nulls),
+        ("delta_angle_rad", nulls if rate else rot),
+        ("acceleration_mps2", accel),
+        ("gyro_valid", ",".join([_BITS_JSON[s & 7] for s in status])),
+        ("accel_valid", accel_valid),
+        ("status", ",".join(map(str, status))),
+        ("sequence", ",".join(map(str, cols[7]))),
+        ("missed_before", ",".join([str(m) for r in reads for m in r.missed])),
+        ("temperature_c", ",".join(map(repr, temp))),
+        ("source", ",".join(['"KVH"'] * n)),
+    )
+    return "{" + ",".join([f'"{name}":[{text}]' for name, text in parts]) + "}"
 
 
 def encode_kvh(

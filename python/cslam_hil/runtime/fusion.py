@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cslam_drivers.fog.protocol import KvhDecoder, KvhFrames, KvhOutput, kvh_columns
+from cslam_drivers.fog.protocol import KvhDecoder, KvhFrames, KvhOutput, kvh_columns_json
 from cslam_drivers.formats import decoder_for
 from cslam_hil.config import BoatConfig
 from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
@@ -625,12 +625,16 @@ class FusionCore:
         if batch is None or self.recorder is None:
             return
         _, log_ns, reads, count = batch
-        columns = kvh_columns(reads)
-        obj = {"type": "ImuSample", "sensor": sensor, "count": count, "fields": columns}
+        # The text _ENCODE_JSON gives for {"type", "sensor", "count", "fields": columns},
+        # with the columns written directly as JSON (kvh_columns_json: same characters).
+        text = (
+            f'{{"type":"ImuSample","sensor":{_ENCODE_JSON(sensor)},"count":{count},'
+            f'"fields":{kvh_columns_json(reads)}}}'
+        )
         self.recorder.write(
             f"/sensors/{sensor}",
             "cslam.MessageBatch",
-            _ENCODE_JSON(obj).encode(),
+            text.encode(),
             log_time_ns=log_ns,
             publish_time_ns=log_ns,
         )
