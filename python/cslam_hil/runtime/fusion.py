@@ -130,6 +130,42 @@ def ranges_json_text(ranges: Any) -> str:
     if n == 0 or np.signbit(a[finite]).any() or q.max() >= _MAX_TENTHS_MM:
         return json.dumps(_ranges_json(a), separators=(",", ":"), allow_nan=False)
     qi = q.astype(np.int64)
+    whole, tenths_mm = np.divmod(qi, 10_000)
+    top = int(whole.max())
+    if top >= 10_000:
+        return _ranges_text_digits(qi, finite)
+    # Ranges below 10 km: "  12." and "3456," looked up as text for the integer part and
+    # the four places, one copy per beam and field (a structured array of two strings).
+    digits = len(str(top))
+    width = digits + 5
+    rows = np.empty(n, dtype=[("whole", f"S{digits + 1}"), ("places", "S5")])
+    rows["whole"] = _whole_table(digits)[whole]
+    rows["places"] = _PLACES[tenths_mm]
+    if not finite.all():
+        text = rows.view(np.uint8).reshape(n, width + 1)
+        text[~finite, :width] = np.frombuffer(b"null".rjust(width), dtype=np.uint8)
+    return "[" + rows.tobytes()[:-1].decode("ascii") + "]"
+
+
+_PLACES = np.array([f"{i:04d},".encode() for i in range(10_000)], dtype="S5")
+_WHOLE: dict[int, Any] = {}
+
+
+def _whole_table(digits: int) -> Any:
+    """``"  0."`` .. ``"999."`` for ``digits`` 3: integer parts right-aligned, with the dot."""
+    table = _WHOLE.get(digits)
+    if table is None:
+        table = _WHOLE[digits] = np.array(
+            [f"{i:{digits}d}.".encode() for i in range(10**digits)], dtype=f"S{digits + 1}"
+        )
+    return table
+
+
+def _ranges_text_digits(qi: Any, finite: Any) -> str:
+    """``ranges_json_text`` for ranges in tenths of a millimetre ``qi`` (>= 0), digit by
+    digit: the general path, for ranges of 10 km and more (and the reference of the
+    table lookups in tests)."""
+    n = qi.shape[0]
     digits = len(str(int(qi.max()) // 10_000))
     width = max(digits + 5, 4)  # "null" fits
     # Every digit at once: qi // 10^p % 10 for the integer digits then the four places.
