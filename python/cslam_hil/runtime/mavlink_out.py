@@ -43,18 +43,20 @@ _MAV_STATE_CRITICAL = 5
 def enu_to_ned_covariance6(cov3: tuple[float, ...]) -> list[float]:
     """Upper triangle (21) of the NED (x, y, z, roll, pitch, yaw) covariance from the ENU
     (x, y, psi) 3x3 one: x/y swap, yaw changes sign."""
-    c = [[cov3[3 * i + j] for j in range(3)] for i in range(3)]
-    # index map ENU (e=0, n=1, psi=2) -> NED 6-vector (x=n, y=e, yaw=-psi)
-    m = {0: (1, 1.0), 1: (0, 1.0), 5: (2, -1.0)}
-    full = [[0.0] * 6 for _ in range(6)]
-    for i in range(6):
-        for j in range(6):
-            if i in m and j in m:
-                (a, sa), (b, sb) = m[i], m[j]
-                full[i][j] = sa * sb * c[a][b]
-    full[2][2] = Z_VARIANCE_M2
-    full[3][3] = full[4][4] = TILT_VARIANCE_RAD2
-    return [full[i][j] for i in range(6) for j in range(i, 6)]
+    # ENU (e=0, n=1, psi=2) -> NED 6-vector (x=n, y=e, yaw=-psi): the entries pairing yaw
+    # with a position change sign (as -1.0 * c), yaw-yaw keeps it; z, roll and pitch are
+    # uncorrelated with fixed variances. Row by row: x (6), y (5), z (4), roll (3),
+    # pitch (2), yaw (1).
+    c = cov3
+    z, t = Z_VARIANCE_M2, TILT_VARIANCE_RAD2
+    return [
+        c[4], c[3], 0.0, 0.0, 0.0, -1.0 * c[5],
+        c[0], 0.0, 0.0, 0.0, -1.0 * c[2],
+        z, 0.0, 0.0, 0.0,
+        t, 0.0, 0.0,
+        t, 0.0,
+        c[8],
+    ]  # fmt: skip
 
 
 class MavlinkOutput:
