@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,6 +48,21 @@ class SerialOptions:
         if self.max_read <= 0:
             raise ValueError(f"max_read must be > 0, got {self.max_read}")
         self.reconnect.validate()
+
+
+def _read_now(fd: int, max_read: int) -> bytes:
+    """One read of a port opened by pyserial: what it holds now, b"" if nothing.
+
+    ``Serial.read`` with ``timeout=0`` is a select() and this read plus timeout
+    bookkeeping, a visible cost at a hundred reads a second per port. Without the select
+    an empty result is ambiguous (pyserial sets VMIN = VTIME = 0: a read of an idle port
+    returns nothing, as does one of a hung-up port), so the caller asks again after the
+    event loop said the port is readable, and only then is nothing a lost device.
+    """
+    try:
+        return os.read(fd, max_read)
+    except BlockingIOError:
+        return b""
 
 
 class SerialStream(ByteStream):
@@ -98,12 +114,15 @@ class SerialStream(ByteStream):
             port = self._serial
             try:
                 # Take what is there first; wait on the event loop only when nothing is.
-                # pyserial raises SerialException when a readable port returns nothing
-                # (device gone or pty hung up).
-                data: bytes = port.read(self.options.max_read)
+                fd = port.fileno()
+                data = _read_now(fd, self.options.max_read)
                 if not data:
-                    await self._wait_readable(port.fileno())
-                    data = port.read(self.options.max_read)
+                    await self._wait_readable(fd)
+                    data = _read_now(fd, self.options.max_read)
+                    if not data:  # readable yet empty: device gone or pty hung up
+                        raise serial.SerialException(
+                            "device reports readiness to read but returned no data"
+                        )
             except (serial.SerialException, OSError) as exc:
                 if self._closed:
                     raise TransportClosedError(self.name) from exc
