@@ -1,12 +1,19 @@
-"""The ENU (x, y, psi) covariance as MAVLink's NED 6x6 upper triangle."""
+"""MAVLink out: the ENU covariance as NED, and the lean ODOMETRY framing."""
 
 from __future__ import annotations
 
-import numpy as np
+import random
+import socket
 
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from cslam_hil.config import MavlinkOutputConfig
+from cslam_hil.runtime.fusion import EstimateOut
 from cslam_hil.runtime.mavlink_out import (
     TILT_VARIANCE_RAD2,
     Z_VARIANCE_M2,
+    MavlinkOutput,
     enu_to_ned_covariance6,
 )
 
@@ -27,3 +34,47 @@ def test_enu_to_ned_covariance6_against_the_rotated_matrix() -> None:
     assert got == want
     assert got[0] == 9.0  # north variance first
     assert got[5] == -0.2  # north-yaw: sign of yaw flips
+
+
+def test_lean_odometry_frames_are_pymavlinks_bytes() -> None:
+    # Random estimates (degraded ones end the payload in a zero byte that MAVLink 2 drops)
+    # through the lean framing and through pymavlink's message objects: same datagrams.
+    rng = random.Random(5)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(2.0)
+    cfg = MavlinkOutputConfig(enabled=True, url=f"udpout:127.0.0.1:{sink.getsockname()[1]}")
+    lean, plain = MavlinkOutput(cfg, 7), MavlinkOutput(cfg, 7)
+    plain.lean = False
+    assert lean.lean
+    for i in range(300):
+        cov = [rng.uniform(-1.0, 1.0) for _ in range(9)]
+        cov[0] = cov[4] = cov[8] = rng.choice([0.0, rng.uniform(0.0, 100.0)])
+        est = EstimateOut(
+            time_ns=rng.randint(0, 10**15),
+            host_utc_ns=0,
+            pose=(
+                rng.uniform(-5e3, 5e3),
+                rng.choice([0.0, rng.uniform(-5e3, 5e3)]),
+                rng.uniform(-4, 4),
+            ),
+            covariance=tuple(cov),
+            velocity_body_mps=(rng.uniform(-5, 5), rng.choice([0.0, -0.0, rng.uniform(-1, 1)])),
+            yaw_rate_radps=rng.choice([0.0, rng.uniform(-1, 1)]),
+            degraded=i % 3 == 0,
+            submap=0,
+            trigger_sensor="gps",
+            trigger_mono_ns=None,
+        )
+        lean.publish(est)
+        plain.publish(est)
+        got, want = sink.recv(4096), sink.recv(4096)
+        assert got == want
+        msg = mavlink2.MAVLink(None).parse_char(got)
+        assert msg is not None
+        assert msg.get_type() == "ODOMETRY"
+        assert msg.quality == (0 if est.degraded else 100)
+    assert lean.sent == plain.sent == 300
+    lean.close()
+    plain.close()
+    sink.close()

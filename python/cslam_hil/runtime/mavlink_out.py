@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
@@ -38,6 +39,11 @@ _MAV_TYPE_ONBOARD_CONTROLLER = 18
 _MAV_AUTOPILOT_INVALID = 8
 _MAV_STATE_ACTIVE = 4
 _MAV_STATE_CRITICAL = 5
+
+
+_ODOMETRY = mavlink2.MAVLink_odometry_message
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC16 = struct.Struct("<H")
 
 
 def enu_to_ned_covariance6(cov3: tuple[float, ...]) -> list[float]:
@@ -85,9 +91,38 @@ class MavlinkOutput:
         self._reset_counter = 0
         self.sent = 0
         self.send_errors = 0
+        # Frames built here rather than by pymavlink's message objects (same bytes) where
+        # pymavlink would build them plainly: MAVLink 2 and (checked per frame) no signing.
+        self.lean = mavlink2.WIRE_PROTOCOL_VERSION == "2.0"
+
+    def _frame_v2(self, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+        """A MAVLink 2 frame as pymavlink's ``pack`` builds it (unsigned): trailing zero
+        bytes of the payload dropped (one kept), header, payload, CRC-16/MCRF4XX over
+        header (less the magic byte) and payload, then the message's CRC extra."""
+        mav = self.mav
+        body = payload.rstrip(b"\x00") or payload[:1]
+        frame = (
+            _V2_HEADER.pack(
+                253,
+                len(body),
+                0,
+                0,
+                mav.seq,
+                mav.srcSystem,
+                mav.srcComponent,
+                msg_id & 0xFFFF,
+                msg_id >> 16,
+            )
+            + body
+        )
+        crc = mavlink2.x25crc(frame[1:])
+        crc.accumulate(bytes((crc_extra,)))
+        return frame + _CRC16.pack(crc.crc)
 
     def _send(self, msg: Any) -> None:
-        buf = msg.pack(self.mav)
+        self._write(msg.pack(self.mav))
+
+    def _write(self, buf: bytes) -> None:
         try:
             if self._sock is not None and self._addr is not None:
                 self._sock.sendto(buf, self._addr)
@@ -106,6 +141,32 @@ class MavlinkOutput:
         if self.cfg.mode == "odometry":
             q = [math.cos(yaw_ned / 2), 0.0, 0.0, math.sin(yaw_ned / 2)]
             vel_cov = [math.nan] + [0.0] * 20
+            if self.lean and not self.mav.signing.sign_outgoing:
+                # The payload in ODOMETRY's own field order (pymavlink's struct), framed
+                # by _frame_v2: the bytes odometry_encode(...).pack() gives, without the
+                # message object (a tenth of the publication's cost).
+                payload = _ODOMETRY.unpacker.pack(
+                    t_us,
+                    n,
+                    e,
+                    0.0,
+                    *q,
+                    u,
+                    -v,
+                    0.0,
+                    0.0,
+                    0.0,
+                    -est.yaw_rate_radps,
+                    *cov,
+                    *vel_cov,
+                    _MAV_FRAME_LOCAL_FRD,
+                    _MAV_FRAME_BODY_FRD,
+                    self._reset_counter,
+                    _MAV_ESTIMATOR_TYPE_LIDAR,
+                    0 if est.degraded else 100,
+                )
+                self._write(self._frame_v2(_ODOMETRY.id, _ODOMETRY.crc_extra, payload))
+                return
             self._send(
                 self.mav.odometry_encode(
                     t_us,
