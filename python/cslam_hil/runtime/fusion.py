@@ -261,6 +261,33 @@ def message_to_json(msg: Message, sensor: str = "") -> dict[str, Any]:
     return out
 
 
+def _enum_value(value: object) -> object:
+    if isinstance(value, enum.Enum):
+        return value.value
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
+# Enums (a DVL's frame, a heading's reference) as their values within the encoder's one
+# pass; before, every batch holding one failed and was converted value by value.
+_ENCODE_BATCH_JSON = json.JSONEncoder(
+    separators=(",", ":"), allow_nan=False, default=_enum_value
+).encode
+
+
+def batch_json(obj: dict[str, Any], columns: dict[str, list[Any]]) -> str:
+    """A decoded batch record ``{**obj, "fields": columns}`` as JSON text: what the careful
+    conversion (``_jsonable`` of every value: NaN -> null, arrays -> lists, enums -> their
+    values) gives, taking the encoder's one pass when it can (no NaN, no arrays)."""
+    try:
+        return _ENCODE_BATCH_JSON({**obj, "fields": columns})
+    except (TypeError, ValueError):  # arrays, NaN: the careful conversion
+        return json.dumps(
+            {**obj, "fields": {n: [_jsonable(v) for v in c] for n, c in columns.items()}},
+            separators=(",", ":"),
+            allow_nan=False,
+        )
+
+
 @dataclass(slots=True)
 class CoreStats:
     events: int = 0
@@ -686,14 +713,7 @@ class FusionCore:
         first = batch[0]
         log_ns = first.host_utc_ns
         pub_ns = first.device_ns if first.device_ns is not None else log_ns
-        try:
-            data = _ENCODE_JSON({**obj, "fields": columns})
-        except (TypeError, ValueError):  # enums, arrays, NaN: the careful conversion
-            data = json.dumps(
-                {**obj, "fields": {n: [_jsonable(v) for v in c] for n, c in columns.items()}},
-                separators=(",", ":"),
-                allow_nan=False,
-            )
+        data = batch_json(obj, columns)
         self.recorder.write(
             f"/sensors/{sensor}",
             "cslam.MessageBatch",
