@@ -191,10 +191,10 @@ class KvhFrames:
         n = len(self.values)
         if n == 0:
             raise ValueError("no frames to merge")
-        last = _sample(self.values[-1], self.stamp, self.config, self.missed[-1])
         if n == 1:
-            return last
-        scale = math.pi / 180.0 if self.config.angle_unit is AngleUnit.DEG else 1.0
+            return _sample(self.values[0], self.stamp, self.config, self.missed[0])
+        cfg = self.config
+        scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
         dx = dy = dz = 0.0
         status_and = 0x07
         for v in self.values:
@@ -202,20 +202,30 @@ class KvhFrames:
             dy += v[1] * scale
             dz += v[2] * scale
             status_and &= v[6]
-        rot = (dx, dy, dz)
-        rate = self.config.output is KvhOutput.RATE
+        # The last frame's other fields, as _sample gives them (without building it).
+        gx, gy, gz, ax, ay, az, status, seq, temp = self.values[-1]
+        rate = cfg.output is KvhOutput.RATE
+        t = temp / 100.0 if cfg.temperature_hundredths else float(temp)
+        if cfg.fahrenheit:
+            t = (t - 32.0) * 5.0 / 9.0
+        accel = None
+        accel_valid = None
+        if cfg.accelerometers:
+            g = STANDARD_GRAVITY_MPS2
+            accel = (ax * g, ay * g, az * g)
+            accel_valid = (bool(status & 0x10), bool(status & 0x20), bool(status & 0x40))
         return ImuSample(
-            host_mono_ns=last.host_mono_ns,
-            host_utc_ns=last.host_utc_ns,
-            angular_rate_radps=last.angular_rate_radps if rate else None,
-            delta_angle_rad=None if rate else rot,
-            acceleration_mps2=last.acceleration_mps2,
+            host_mono_ns=self.stamp.host_mono_ns,
+            host_utc_ns=self.stamp.host_utc_ns,
+            angular_rate_radps=(gx * scale, gy * scale, gz * scale) if rate else None,
+            delta_angle_rad=None if rate else (dx, dy, dz),
+            acceleration_mps2=accel,
             gyro_valid=(bool(status_and & 1), bool(status_and & 2), bool(status_and & 4)),
-            accel_valid=last.accel_valid,
-            status=last.status,
-            sequence=last.sequence,
+            accel_valid=accel_valid,
+            status=status,
+            sequence=seq,
             missed_before=sum(self.missed) + n - 1,
-            temperature_c=last.temperature_c,
+            temperature_c=t,
             source="KVH",
         )
 
