@@ -140,6 +140,9 @@ class LaserFeatures:
         return z.reshape(-1, 2), cov.reshape(-1, 2, 2)
 
 
+_CORE_OPTIONS: dict[LaserFeatureOptions, _core.LaserFeatureOptions] = {}
+
+
 def extract_laser_features(
     ranges_m: npt.ArrayLike,
     angles_rad: npt.ArrayLike,
@@ -153,7 +156,14 @@ def extract_laser_features(
     r = np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1)
     a = np.ascontiguousarray(angles_rad, dtype=np.float64).reshape(-1)
     opts = options if options is not None else LaserFeatureOptions()
-    summary = _core.extract_laser_features(r, a, opts.to_core())
+    core_opts = _CORE_OPTIONS.get(opts)
+    if core_opts is None:
+        # The options are frozen: one conversion each (at 25 scans a second the field by
+        # field copy showed), kept for the few distinct ones a process uses.
+        if len(_CORE_OPTIONS) >= 64:
+            _CORE_OPTIONS.clear()
+        core_opts = _CORE_OPTIONS[opts] = opts.to_core()
+    summary = _core.extract_laser_features(r, a, core_opts)
     points: list[LaserPoint] = []
     corners: list[LaserCorner] = []
     for f in summary.features:

@@ -41,7 +41,7 @@ from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
-from cslam_hil.runtime.health import HealthChange, HealthMonitor
+from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
 
 __all__ = ["EstimateOut", "FusionCore", "Output", "message_to_json"]
@@ -449,7 +449,7 @@ class FusionCore:
             self._health_change(change, stamp)
         for name, s in self.health.sensors.items():
             # Sensors that stopped delivering must not hold the others in the buffer.
-            live = s.connected and s.state.value != "silent"
+            live = s.connected and s.state is not SensorState.SILENT
             self.reorder.set_live(name, live)
         for r in self.reorder.pop_ready(now):
             did = True
