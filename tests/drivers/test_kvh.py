@@ -4,14 +4,18 @@ the real 1750 recording (decoded text, re-encoded to the documented binary layou
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import random
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cslam_drivers.fog.protocol import (
     FRAME_BYTES,
+    HEADER,
     AngleUnit,
     KvhConfig,
     KvhDecoder,
@@ -187,3 +191,117 @@ def test_feed_frames_matches_feed_and_per_frame_merge(config: KvhConfig) -> None
     assert a.stats == b.stats
     assert a.missed_frames == b.missed_frames == 2 + 1 + 1
     assert a.stats.errors == b.stats.errors
+
+
+# --- the bulk path against the plain per-frame loop ----------------------------------------
+
+
+def _decode_both(data: bytes, cuts: list[int], config: KvhConfig | None = None) -> None:
+    """``data`` cut at ``cuts`` through a bulk and a per-frame decoder: the same samples in
+    every chunk, the same stats, error kinds, resyncs and gap counts."""
+    config = config or KvhConfig()
+    plain, bulk = KvhDecoder(config, bulk=False), KvhDecoder(config)
+    assert bulk.bulk
+    assert not plain.bulk
+    edges = [0, *sorted(c for c in cuts if 0 < c < len(data)), len(data)]
+    for k, (a, b) in enumerate(itertools.pairwise(edges)):
+        stamp = Stamp(host_mono_ns=10 + k, host_utc_ns=20 + k)
+        want = plain.feed_frames(data[a:b], stamp)
+        got = bulk.feed_frames(data[a:b], stamp)
+        assert got.values == want.values
+        assert got.missed == want.missed
+    assert bulk.flush(STAMP) == plain.flush(STAMP) == []
+    assert bulk.stats == plain.stats
+    assert bulk.missed_frames == plain.missed_frames
+
+
+def test_bulk_matches_per_frame_on_the_1750_recording(shared_data: Path) -> None:
+    data, _ = _recording_as_frames(shared_data / "kvh_fog_1750" / "kvh_direct_imu_delta.log")
+    rng = random.Random(1760)
+    cuts = list(itertools.accumulate(rng.randint(1, 5000) for _ in range(len(data) // 2500)))
+    _decode_both(data, cuts, KvhConfig(angle_unit=AngleUnit.DEG))
+
+
+_FRAME_SPEC = st.tuples(
+    st.tuples(*[st.floats(width=32, allow_nan=True, allow_infinity=True)] * 3),
+    st.sampled_from([0x77, 0x77, 0x77, 0x75, 0x08, 0x80, 0x07]),
+    st.sampled_from([None, None, None, 5, 127, 128, 200]),  # None: the running counter
+    st.sampled_from(["keep", "keep", "keep", "keep", "flip", "cut", "junk", "header"]),
+    st.integers(0, 35 * 8 - 1),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    specs=st.lists(_FRAME_SPEC, max_size=120),
+    cuts=st.lists(st.integers(0, 120 * 40), max_size=30),
+)
+def test_bulk_matches_per_frame_on_corrupted_streams(
+    specs: list[tuple[tuple[float, float, float], int, int | None, str, int]], cuts: list[int]
+) -> None:
+    # Frames with bad status bytes, out-of-range counters, non-finite values, flipped bits,
+    # cut short, followed by junk or by a stray header, cut into chunks anywhere.
+    stream = bytearray()
+    for i, (rot, status, seq, damage, bit) in enumerate(specs):
+        frame = bytearray(
+            encode_kvh(rot, (0.0, 0.0, 1.0), status, i % 128 if seq is None else seq, 25)
+        )
+        if damage == "flip":
+            frame[bit // 8] ^= 1 << (bit % 8)
+        elif damage == "cut":
+            frame = frame[: bit % 36]
+        elif damage == "junk":
+            frame += bytes([bit % 256, 0xFE, 0x81, bit % 7])
+        elif damage == "header":
+            frame += HEADER
+        stream += frame
+    _decode_both(bytes(stream), cuts)
+
+
+_CONFIGS = st.builds(
+    KvhConfig,
+    output=st.sampled_from(list(KvhOutput)),
+    angle_unit=st.sampled_from(list(AngleUnit)),
+    accelerometers=st.booleans(),
+    temperature_hundredths=st.booleans(),
+    fahrenheit=st.booleans(),
+)
+_FINITE32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    config=_CONFIGS,
+    reads=st.lists(
+        st.lists(
+            st.tuples(
+                st.tuples(_FINITE32, _FINITE32, _FINITE32),
+                st.tuples(_FINITE32, _FINITE32, _FINITE32),
+                st.integers(0, 255).filter(lambda s: not s & 0x88),
+                st.integers(-32768, 32767),
+            ),
+            max_size=12,
+        ),
+        max_size=12,
+    ),
+)
+def test_columns_json_is_the_encoders_text(
+    config: KvhConfig,
+    reads: list[list[tuple[tuple[float, float, float], tuple[float, float, float], int, int]]],
+) -> None:
+    # Reads of 0..12 frames (any finite float32, -0.0 and extremes included) through the
+    # decoder; the direct JSON text equals the encoder's text of the column lists.
+    from cslam_drivers.fog.protocol import kvh_columns, kvh_columns_json
+
+    dec = KvhDecoder(config)
+    frames = []
+    seq = 0
+    for k, read in enumerate(reads):
+        data = b""
+        for rot, acc, status, temp in read:
+            data += encode_kvh(rot, acc, status, seq, temp)
+            seq = (seq + 1 + k % 3) % 128
+        frames.append(dec.feed_frames(data, Stamp(host_mono_ns=k * 10**7, host_utc_ns=10**18 + k)))
+    assert sum(len(f) for f in frames) == sum(len(r) for r in reads)
+    want = json.dumps(kvh_columns(frames), separators=(",", ":"), allow_nan=False)
+    assert kvh_columns_json(frames) == want

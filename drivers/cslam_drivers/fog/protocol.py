@@ -16,6 +16,7 @@ whose gaps (mod 128) say how many frames were lost.
 from __future__ import annotations
 
 import enum
+import json
 import math
 import struct
 import zlib
@@ -38,6 +39,7 @@ __all__ = [
     "crc32_mpeg2",
     "encode_kvh",
     "kvh_columns",
+    "kvh_columns_json",
     "parse_kvh",
 ]
 
@@ -47,6 +49,12 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 
 _BODY = struct.Struct(">6fBBh")
 _CRC = struct.Struct(">I")
+# Bulk decoding (KvhDecoder._bulk): a whole frame, and the CRC field as it reads once the
+# frame's bytes are bit-reversed (then it is the reflected CRC, little-endian).
+_FRAME = struct.Struct(">I6fBBhI")
+_REFLECTED_CRC = struct.Struct("<32xI")
+_HEADER_U32 = int.from_bytes(HEADER, "big")
+_BULK_FRAMES = 64
 _REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 
 
@@ -183,10 +191,10 @@ class KvhFrames:
         n = len(self.values)
         if n == 0:
             raise ValueError("no frames to merge")
-        last = _sample(self.values[-1], self.stamp, self.config, self.missed[-1])
         if n == 1:
-            return last
-        scale = math.pi / 180.0 if self.config.angle_unit is AngleUnit.DEG else 1.0
+            return _sample(self.values[0], self.stamp, self.config, self.missed[0])
+        cfg = self.config
+        scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
         dx = dy = dz = 0.0
         status_and = 0x07
         for v in self.values:
@@ -194,20 +202,30 @@ class KvhFrames:
             dy += v[1] * scale
             dz += v[2] * scale
             status_and &= v[6]
-        rot = (dx, dy, dz)
-        rate = self.config.output is KvhOutput.RATE
+        # The last frame's other fields, as _sample gives them (without building it).
+        gx, gy, gz, ax, ay, az, status, seq, temp = self.values[-1]
+        rate = cfg.output is KvhOutput.RATE
+        t = temp / 100.0 if cfg.temperature_hundredths else float(temp)
+        if cfg.fahrenheit:
+            t = (t - 32.0) * 5.0 / 9.0
+        accel = None
+        accel_valid = None
+        if cfg.accelerometers:
+            g = STANDARD_GRAVITY_MPS2
+            accel = (ax * g, ay * g, az * g)
+            accel_valid = (bool(status & 0x10), bool(status & 0x20), bool(status & 0x40))
         return ImuSample(
-            host_mono_ns=last.host_mono_ns,
-            host_utc_ns=last.host_utc_ns,
-            angular_rate_radps=last.angular_rate_radps if rate else None,
-            delta_angle_rad=None if rate else rot,
-            acceleration_mps2=last.acceleration_mps2,
+            host_mono_ns=self.stamp.host_mono_ns,
+            host_utc_ns=self.stamp.host_utc_ns,
+            angular_rate_radps=(gx * scale, gy * scale, gz * scale) if rate else None,
+            delta_angle_rad=None if rate else (dx, dy, dz),
+            acceleration_mps2=accel,
             gyro_valid=(bool(status_and & 1), bool(status_and & 2), bool(status_and & 4)),
-            accel_valid=last.accel_valid,
-            status=last.status,
-            sequence=last.sequence,
+            accel_valid=accel_valid,
+            status=status,
+            sequence=seq,
             missed_before=sum(self.missed) + n - 1,
-            temperature_c=last.temperature_c,
+            temperature_c=t,
             source="KVH",
         )
 
@@ -251,6 +269,73 @@ def kvh_columns(reads: Sequence[KvhFrames]) -> dict[str, list[object]]:
     }
 
 
+_ENCODE_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+_TRIPLE = "[%r,%r,%r]"
+# "[true,false,true]" for the three bits of each value 0..7 (gyro and accelerometer valid).
+_BITS_JSON = tuple(
+    "[" + ",".join("true" if s >> k & 1 else "false" for k in range(3)) + "]" for s in range(8)
+)
+
+
+def kvh_columns_json(reads: Sequence[KvhFrames]) -> str:
+    """``kvh_columns(reads)`` as compact JSON text, the same characters as
+    ``json.dumps(kvh_columns(reads), separators=(",", ":"), allow_nan=False)``.
+
+    Written column by column with %-formatting and join instead of building the lists of
+    lists first and walking them with the encoder: for a 1 kHz unit's 100-frame records
+    that halves the cost (what remains is mostly Python's float repr, the same digits the
+    encoder writes). Values the encoder would refuse (non-finite; the decoder never
+    returns any) take the encoder, which raises as before.
+    """
+    values = [v for r in reads for v in r.values]
+    n = len(values)
+    cfg = reads[0].config if reads else KvhConfig()
+    cols = list(zip(*values, strict=True)) if n else [()] * 9
+    if n == 0 or not math.isfinite(
+        sum(cols[0]) + sum(cols[1]) + sum(cols[2]) + sum(cols[3]) + sum(cols[4]) + sum(cols[5])
+    ):
+        return _ENCODE_JSON(kvh_columns(reads))
+    scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
+    if scale == 1.0:
+        rot = ",".join([_TRIPLE % v[0:3] for v in values])
+    else:
+        rot = ",".join([_TRIPLE % (v[0] * scale, v[1] * scale, v[2] * scale) for v in values])
+    nulls = ",".join(["null"] * n)
+    status = cols[6]
+    if cfg.accelerometers:
+        g = STANDARD_GRAVITY_MPS2
+        accel = ",".join([_TRIPLE % (v[3] * g, v[4] * g, v[5] * g) for v in values])
+        accel_valid = ",".join([_BITS_JSON[s >> 4 & 7] for s in status])
+    else:
+        accel = accel_valid = nulls
+    if cfg.temperature_hundredths:
+        temp = [t / 100.0 for t in cols[8]]
+    else:
+        temp = [float(t) for t in cols[8]]
+    if cfg.fahrenheit:
+        temp = [(t - 32.0) * 5.0 / 9.0 for t in temp]
+    stamps = [r for r in reads if r.values]
+    mono = ",".join([",".join([str(r.stamp.host_mono_ns)] * len(r.values)) for r in stamps])
+    utc = ",".join([",".join([str(r.stamp.host_utc_ns)] * len(r.values)) for r in stamps])
+    rate = cfg.output is KvhOutput.RATE
+    parts = (
+        ("host_mono_ns", mono),
+        ("host_utc_ns", utc),
+        ("device_ns", nulls),
+        ("angular_rate_radps", rot if rate else nulls),
+        ("delta_angle_rad", nulls if rate else rot),
+        ("acceleration_mps2", accel),
+        ("gyro_valid", ",".join([_BITS_JSON[s & 7] for s in status])),
+        ("accel_valid", accel_valid),
+        ("status", ",".join(map(str, status))),
+        ("sequence", ",".join(map(str, cols[7]))),
+        ("missed_before", ",".join([str(m) for r in reads for m in r.missed])),
+        ("temperature_c", ",".join(map(repr, temp))),
+        ("source", ",".join(['"KVH"'] * n)),
+    )
+    return "{" + ",".join([f'"{name}":[{text}]' for name, text in parts]) + "}"
+
+
 def encode_kvh(
     rotation: tuple[float, float, float],
     acceleration_g: tuple[float, float, float],
@@ -272,9 +357,13 @@ class KvhDecoder:
     gaps the sequence counter shows.
     """
 
-    def __init__(self, config: KvhConfig = KvhConfig()) -> None:
+    def __init__(self, config: KvhConfig = KvhConfig(), *, bulk: bool = True) -> None:
+        """``bulk``: accept runs of whole, good frames in one pass (the same decisions as
+        the per-frame loop, which ``bulk=False`` runs alone: the reference it is tested
+        against)."""
         self.stats = DecoderStats()
         self.config = config
+        self.bulk = bulk
         self.missed_frames = 0
         self._last_seq: int | None = None
         self._buf = bytearray()
@@ -307,7 +396,10 @@ class KvhDecoder:
         values: list[_Values] = []
         missed_out: list[int] = []
         pos, n = 0, len(buf)
+        bulk = self.bulk
         while True:
+            if bulk and n - pos >= FRAME_BYTES and buf.startswith(HEADER, pos):
+                pos = self._bulk(buf, pos, n, values, missed_out)
             start = buf.find(HEADER, pos)
             if start < 0:
                 keep = max(pos, n - 3)  # a header may be split across chunks
@@ -347,6 +439,59 @@ class KvhDecoder:
             pos += FRAME_BYTES
         del buf[:pos]
         return values, missed_out
+
+    def _bulk(
+        self, buf: bytearray, pos: int, n: int, values: list[_Values], missed_out: list[int]
+    ) -> int:
+        """The run of good frames at ``pos`` (header, CRC and fields all pass), taken the way
+        the per-frame loop takes them one by one (a good frame right where the previous
+        one ended skips nothing); returns where the run ends. The loop then deals with what
+        stopped it (a bad CRC, a bad field, a partial frame) exactly as before.
+
+        One pass per chunk instead of one per frame: the chunk is bit-reversed once so
+        that zlib's reflected CRC-32 checks each frame (see crc32_mpeg2), and the frames
+        and their CRCs are unpacked by two ``iter_unpack``.
+        """
+        crc32 = zlib.crc32
+        isfinite = math.isfinite
+        last = self._last_seq
+        good = missed_sum = 0
+        while n - pos >= FRAME_BYTES:
+            # Blocks of at most _BULK_FRAMES: a candidate header that fails costs one
+            # block's copy, not the rest of a long buffer's.
+            end = pos + min((n - pos) // FRAME_BYTES, _BULK_FRAMES) * FRAME_BYTES
+            raw = bytes(buf[pos:end])
+            rev = raw.translate(_REV8)
+            off = 0
+            for f, (crc_rev,) in zip(
+                _FRAME.iter_unpack(raw), _REFLECTED_CRC.iter_unpack(rev), strict=True
+            ):
+                if (
+                    f[0] != _HEADER_U32
+                    or crc32(rev[off : off + 32]) ^ 0xFFFFFFFF != crc_rev
+                    or f[7] & 0x88
+                    or f[8] > 127
+                    or not isfinite(f[1] + f[2] + f[3] + f[4] + f[5] + f[6])
+                ):
+                    break
+                seq = f[8]
+                missed = 0 if last is None else (seq - last - 1) % 128
+                last = seq
+                missed_sum += missed
+                values.append(f[1:10])
+                missed_out.append(missed)
+                good += 1
+                off += FRAME_BYTES
+            pos += off
+            if pos < end:
+                break
+        if good:
+            self._last_seq = last
+            self.missed_frames += missed_sum
+            self._garbage = False
+            self._aligned = True
+            self.stats.frames += good
+        return pos
 
     def flush(self, stamp: Stamp) -> list[Message]:
         if self._buf:

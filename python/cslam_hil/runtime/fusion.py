@@ -33,7 +33,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from cslam_drivers.fog.protocol import KvhConfig, KvhDecoder, KvhFrames, KvhOutput, kvh_columns
+from cslam_drivers.fog.protocol import (
+    KvhConfig,
+    KvhDecoder,
+    KvhFrames,
+    KvhOutput,
+    kvh_columns_json,
+)
 from cslam_drivers.formats import decoder_for
 from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.laser.velodyne import VelodyneDecoder
@@ -43,7 +49,7 @@ from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
-from cslam_hil.runtime.health import HealthChange, HealthMonitor
+from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
 
 __all__ = ["LINK_TOPIC", "EstimateOut", "FusionCore", "Output", "message_to_json"]
@@ -133,6 +139,42 @@ def ranges_json_text(ranges: Any) -> str:
     if n == 0 or np.signbit(a[finite]).any() or q.max() >= _MAX_TENTHS_MM:
         return json.dumps(_ranges_json(a), separators=(",", ":"), allow_nan=False)
     qi = q.astype(np.int64)
+    whole, tenths_mm = np.divmod(qi, 10_000)
+    top = int(whole.max())
+    if top >= 10_000:
+        return _ranges_text_digits(qi, finite)
+    # Ranges below 10 km: "  12." and "3456," looked up as text for the integer part and
+    # the four places, one copy per beam and field (a structured array of two strings).
+    digits = len(str(top))
+    width = digits + 5
+    rows = np.empty(n, dtype=[("whole", f"S{digits + 1}"), ("places", "S5")])
+    rows["whole"] = _whole_table(digits)[whole]
+    rows["places"] = _PLACES[tenths_mm]
+    if not finite.all():
+        text = rows.view(np.uint8).reshape(n, width + 1)
+        text[~finite, :width] = np.frombuffer(b"null".rjust(width), dtype=np.uint8)
+    return "[" + rows.tobytes()[:-1].decode("ascii") + "]"
+
+
+_PLACES = np.array([f"{i:04d},".encode() for i in range(10_000)], dtype="S5")
+_WHOLE: dict[int, Any] = {}
+
+
+def _whole_table(digits: int) -> Any:
+    """``"  0."`` .. ``"999."`` for ``digits`` 3: integer parts right-aligned, with the dot."""
+    table = _WHOLE.get(digits)
+    if table is None:
+        table = _WHOLE[digits] = np.array(
+            [f"{i:{digits}d}.".encode() for i in range(10**digits)], dtype=f"S{digits + 1}"
+        )
+    return table
+
+
+def _ranges_text_digits(qi: Any, finite: Any) -> str:
+    """``ranges_json_text`` for ranges in tenths of a millimetre ``qi`` (>= 0), digit by
+    digit: the general path, for ranges of 10 km and more (and the reference of the
+    table lookups in tests)."""
+    n = qi.shape[0]
     digits = len(str(int(qi.max()) // 10_000))
     width = max(digits + 5, 4)  # "null" fits
     # Every digit at once: qi // 10^p % 10 for the integer digits then the four places.
@@ -238,6 +280,33 @@ def message_to_json(msg: Message, sensor: str = "") -> dict[str, Any]:
     if sensor:
         out["sensor"] = sensor
     return out
+
+
+def _enum_value(value: object) -> object:
+    if isinstance(value, enum.Enum):
+        return value.value
+    raise TypeError(f"Object of type {type(value).__name__} is not JSON serializable")
+
+
+# Enums (a DVL's frame, a heading's reference) as their values within the encoder's one
+# pass; before, every batch holding one failed and was converted value by value.
+_ENCODE_BATCH_JSON = json.JSONEncoder(
+    separators=(",", ":"), allow_nan=False, default=_enum_value
+).encode
+
+
+def batch_json(obj: dict[str, Any], columns: dict[str, list[Any]]) -> str:
+    """A decoded batch record ``{**obj, "fields": columns}`` as JSON text: what the careful
+    conversion (``_jsonable`` of every value: NaN -> null, arrays -> lists, enums -> their
+    values) gives, taking the encoder's one pass when it can (no NaN, no arrays)."""
+    try:
+        return _ENCODE_BATCH_JSON({**obj, "fields": columns})
+    except (TypeError, ValueError):  # arrays, NaN: the careful conversion
+        return json.dumps(
+            {**obj, "fields": {n: [_jsonable(v) for v in c] for n, c in columns.items()}},
+            separators=(",", ":"),
+            allow_nan=False,
+        )
 
 
 @dataclass(slots=True)
@@ -401,7 +470,7 @@ class FusionCore:
             self._health_change(change, stamp)
         for name, s in self.health.sensors.items():
             # Sensors that stopped delivering must not hold the others in the buffer.
-            live = s.connected and s.state.value != "silent"
+            live = s.connected and s.state is not SensorState.SILENT
             self.reorder.set_live(name, live)
         for r in self.reorder.pop_ready(now):
             did = True
@@ -684,12 +753,16 @@ class FusionCore:
         if batch is None or self.recorder is None:
             return
         _, log_ns, reads, count = batch
-        columns = kvh_columns(reads)
-        obj = {"type": "ImuSample", "sensor": sensor, "count": count, "fields": columns}
+        # The text _ENCODE_JSON gives for {"type", "sensor", "count", "fields": columns},
+        # with the columns written directly as JSON (kvh_columns_json: same characters).
+        text = (
+            f'{{"type":"ImuSample","sensor":{_ENCODE_JSON(sensor)},"count":{count},'
+            f'"fields":{kvh_columns_json(reads)}}}'
+        )
         self.recorder.write(
             f"/sensors/{sensor}",
             "cslam.MessageBatch",
-            _ENCODE_JSON(obj).encode(),
+            text.encode(),
             log_time_ns=log_ns,
             publish_time_ns=log_ns,
         )
@@ -705,14 +778,7 @@ class FusionCore:
         first = batch[0]
         log_ns = first.host_utc_ns
         pub_ns = first.device_ns if first.device_ns is not None else log_ns
-        try:
-            data = _ENCODE_JSON({**obj, "fields": columns})
-        except (TypeError, ValueError):  # enums, arrays, NaN: the careful conversion
-            data = json.dumps(
-                {**obj, "fields": {n: [_jsonable(v) for v in c] for n, c in columns.items()}},
-                separators=(",", ":"),
-                allow_nan=False,
-            )
+        data = batch_json(obj, columns)
         self.recorder.write(
             f"/sensors/{sensor}",
             "cslam.MessageBatch",
