@@ -18,13 +18,10 @@ from __future__ import annotations
 import json
 import os
 import queue
-import struct
 import threading
 from pathlib import Path
 from typing import Any
 
-from mcap.opcode import Opcode
-from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from cslam_hil import __version__
@@ -35,98 +32,6 @@ __all__ = ["McapRecorder"]
 # One encoder for every record: json.dumps with non-default arguments builds a new
 # JSONEncoder (and its C scanner) per call; the output is the same.
 _ENCODE_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
-
-
-# A Message record's opcode, length and fixed fields (channel, sequence, log and publish
-# time), as mcap's Message.write puts them down one by one.
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
-_MESSAGE_FIXED = 2 + 4 + 8 + 8
-
-
-class _Writer(Writer):
-    """mcap's Writer with a leaner ``add_message`` for the chunked case.
-
-    The stock one builds a Message record object and writes it field by field through
-    five method calls and a seek back for the length: about ten microseconds a message,
-    at the daemon's few hundred records a second a visible share of its CPU. This one
-    does the same bookkeeping (file statistics, the chunk's time range and message index)
-    and writes the same bytes in one pack. It uses the Writer's and ChunkBuilder's
-    private state; where that is not as expected (another mcap version) it is not used
-    (``fast`` False) and the stock method runs. tests/recording checks both give
-    identical files.
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        stats = getattr(self, "_Writer__statistics", None)
-        chunk = getattr(self, "_Writer__chunk_builder", None)
-        self.fast = (
-            chunk is not None
-            and stats is not None
-            and all(
-                hasattr(stats, a)
-                for a in (
-                    "message_count",
-                    "message_start_time",
-                    "message_end_time",
-                    "channel_message_counts",
-                )
-            )
-            and all(
-                hasattr(chunk, a)
-                for a in ("num_messages", "message_start_time", "message_end_time")
-            )
-            and isinstance(getattr(chunk, "message_indices", None), dict)
-            and hasattr(getattr(getattr(chunk, "record_writer", None), "_buffer", None), "write")
-            and callable(getattr(self, "_Writer__maybe_finalize_chunk", None))
-        )
-        self._stats: Any = stats
-        self._chunk: Any = chunk
-
-    def add_message(
-        self,
-        channel_id: int,
-        log_time: int,
-        data: bytes,
-        publish_time: int,
-        sequence: int = 0,
-    ) -> None:
-        if not self.fast:
-            super().add_message(channel_id, log_time, data, publish_time, sequence)
-            return
-        stats, chunk = self._stats, self._chunk
-        if stats.message_count == 0:
-            stats.message_start_time = log_time
-        else:
-            stats.message_start_time = min(log_time, stats.message_start_time)
-        stats.message_end_time = max(log_time, stats.message_end_time)
-        stats.channel_message_counts[channel_id] += 1
-        stats.message_count += 1
-        if chunk.num_messages == 0:
-            chunk.message_start_time = log_time
-        else:
-            chunk.message_start_time = min(chunk.message_start_time, log_time)
-        chunk.message_end_time = max(chunk.message_end_time, log_time)
-        index = chunk.message_indices.get(channel_id)
-        if index is None:
-            index = chunk.message_indices[channel_id] = MessageIndex(
-                channel_id=channel_id, records=[]
-            )
-        buf = chunk.record_writer._buffer
-        index.records.append((log_time, buf.tell()))
-        chunk.num_messages += 1
-        buf.write(
-            _MESSAGE_HEAD.pack(
-                Opcode.MESSAGE,
-                _MESSAGE_FIXED + len(data),
-                channel_id,
-                sequence,
-                log_time,
-                publish_time,
-            )
-        )
-        buf.write(data)
-        self._Writer__maybe_finalize_chunk()  # type: ignore[attr-defined]
 
 
 class McapRecorder:
@@ -149,7 +54,7 @@ class McapRecorder:
             raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
         self._file = self.path.open("wb")
-        self._writer = _Writer(
+        self._writer = Writer(
             self._file,
             chunk_size=chunk_size,
             compression={
