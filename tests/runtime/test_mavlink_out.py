@@ -78,3 +78,36 @@ def test_lean_odometry_frames_are_pymavlinks_bytes() -> None:
     lean.close()
     plain.close()
     sink.close()
+
+
+def test_sequence_numbers_count_up_and_wrap() -> None:
+    # Each frame takes the next sequence number, as pymavlink's MAVLink.send gives them:
+    # an autopilot reads gaps as lost packets.
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.settimeout(2.0)
+    cfg = MavlinkOutputConfig(enabled=True, url=f"udpout:127.0.0.1:{sink.getsockname()[1]}")
+    out = MavlinkOutput(cfg, 3)
+    est = EstimateOut(
+        time_ns=10**9,
+        host_utc_ns=0,
+        pose=(1.0, 2.0, 0.5),
+        covariance=tuple(np.eye(3).reshape(-1).tolist()),
+        velocity_body_mps=(1.0, 0.0),
+        yaw_rate_radps=0.0,
+        degraded=False,
+        submap=0,
+        trigger_sensor="",
+        trigger_mono_ns=None,
+    )
+    parser = mavlink2.MAVLink(None)
+    seqs = []
+    for _ in range(300):
+        out.publish(est)
+        msg = parser.parse_char(sink.recv(4096))
+        assert msg is not None and msg.get_type() == "ODOMETRY"
+        seqs.append(msg.get_seq())
+    sink.close()
+    out.close()
+    assert seqs[:3] == [0, 1, 2]
+    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:], strict=False))

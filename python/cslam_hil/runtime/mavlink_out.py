@@ -123,6 +123,9 @@ class MavlinkOutput:
         self._write(msg.pack(self.mav))
 
     def _write(self, buf: bytes) -> None:
+        # Every frame takes the next sequence number (as MAVLink.send does), lost or not:
+        # the autopilot counts gaps in it as link loss.
+        self.mav.seq = (self.mav.seq + 1) % 256
         try:
             if self._sock is not None and self._addr is not None:
                 self._sock.sendto(buf, self._addr)
