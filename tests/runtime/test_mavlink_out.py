@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 import socket
 
@@ -105,9 +106,10 @@ def test_sequence_numbers_count_up_and_wrap() -> None:
     for _ in range(300):
         out.publish(est)
         msg = parser.parse_char(sink.recv(4096))
-        assert msg is not None and msg.get_type() == "ODOMETRY"
+        assert msg is not None
+        assert msg.get_type() == "ODOMETRY"
         seqs.append(msg.get_seq())
     sink.close()
     out.close()
     assert seqs[:3] == [0, 1, 2]
-    assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:], strict=False))
+    assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(seqs))
