@@ -45,6 +45,7 @@ current global pose with the composed covariance.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,7 +53,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil import core
-from cslam_hil.config import BoatConfig, SensorConfig
+from cslam_hil.config import BoatConfig, MountConfig, SensorConfig
 from cslam_hil.messages import (
     Attitude,
     DvlFrame,
@@ -164,6 +165,39 @@ class ClosedSubmap:
             "feature_confirmed": list(self.feature_confirmed),
             "vehicle_state_dim": self.vehicle_state_dim,
         }
+
+
+def _to_body_range_bearing(
+    found: Sequence[core.LaserPoint | core.LaserCorner],
+    mount: MountConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """Features in the sensor frame -> (range, bearing) from the body origin ``(N, 2)`` and
+    their symmetric covariances ``(N, 2, 2)``, all at once; features at the origin dropped.
+
+    ``p = t + R p_s``, ``C = R C_s R^T``, then the polar Jacobian
+    ``J = [[x/r, y/r], [-y/r^2, x/r^2]]`` and ``J C J^T``.
+    """
+    if not found:
+        return np.zeros((0, 2)), np.zeros((0, 2, 2))
+    R = _rot(math.radians(mount.yaw_deg))
+    P = np.array([f.position_m for f in found], dtype=np.float64) @ R.T
+    P[:, 0] += mount.x_m
+    P[:, 1] += mount.y_m
+    C = R @ np.array([f.covariance_xy for f in found], dtype=np.float64) @ R.T
+    x, y = P[:, 0], P[:, 1]
+    r2 = x * x + y * y
+    keep = r2 > 0.0
+    if not keep.all():
+        x, y, r2, C = x[keep], y[keep], r2[keep], C[keep]
+    r = np.sqrt(r2)
+    J = np.empty((r.shape[0], 2, 2))
+    J[:, 0, 0] = x / r
+    J[:, 0, 1] = y / r
+    J[:, 1, 0] = -y / r2
+    J[:, 1, 1] = x / r2
+    cov = J @ C @ J.transpose(0, 2, 1)
+    cov = 0.5 * (cov + cov.transpose(0, 2, 1))
+    return np.column_stack([r, np.arctan2(y, x)]), cov
 
 
 def _floored(cov: FloatArray, floor: tuple[float, float]) -> FloatArray:
@@ -620,19 +654,9 @@ class VehicleEstimator:
         angles: FloatArray,
     ) -> Applied:
         feats = core.extract_laser_features(ranges, angles, self.cfg.laser_features)
-        mount = scfg.mount
-        R = _rot(math.radians(mount.yaw_deg))
-        t = np.array([mount.x_m, mount.y_m])
-        body: list[tuple[float, float, FloatArray]] = []
         found: list[core.LaserPoint | core.LaserCorner] = [*feats.points, *feats.corners]
-        for f in found:
-            p = t + R @ f.position_m
-            c = R @ f.covariance_xy @ R.T
-            rho = float(math.hypot(p[0], p[1]))
-            if rho <= 0.0:
-                continue
-            J = np.array([[p[0] / rho, p[1] / rho], [-p[1] / rho**2, p[0] / rho**2]])
-            body.append((rho, math.atan2(p[1], p[0]), J @ c @ J.T))
+        z_all, cov_all = _to_body_range_bearing(found, scfg.mount)
+        body = [(float(r), float(b), c) for (r, b), c in zip(z_all, cov_all, strict=True)]
         self.last_features_body = body
         if self.ekf is None or not body:
             self.counters.add("laser", "no_features" if not body else "not_anchored")
@@ -647,13 +671,15 @@ class VehicleEstimator:
         if self._options.association == "jcbb":
             # JCBB associates the scan jointly; the filter takes one covariance per scan, so
             # the largest (conservative) is used.
-            z = np.array([[b[0], b[1]] for b in body])
-            cov = _floored(np.max(np.array([b[2] for b in body]), axis=0), floor)
-            results = self.ekf.update_range_bearing(z, covariance=cov)
+            cov = _floored(np.max(cov_all, axis=0), floor)
+            results = self.ekf.update_range_bearing(z_all, covariance=cov)
         else:
-            for rho, beta, cov in body:
+            floored = cov_all.copy()
+            floored[:, 0, 0] = np.maximum(floored[:, 0, 0], floor[0])
+            floored[:, 1, 1] = np.maximum(floored[:, 1, 1], floor[1])
+            for k in range(z_all.shape[0]):
                 results.extend(
-                    self.ekf.update_range_bearing([[rho, beta]], covariance=_floored(cov, floor))
+                    self.ekf.update_range_bearing(z_all[k : k + 1], covariance=floored[k])
                 )
         acc = sum(1 for r in results if r.accepted and r.reason == "accepted")
         ini = sum(1 for r in results if r.reason == "initialized")
