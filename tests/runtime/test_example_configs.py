@@ -255,15 +255,20 @@ def test_example_config_runs_logs_and_replays(
         assert chunks[0][0] == "open", name
 
     # Decoded data of every sensor: batches of decoded messages, the scanner's Foxglove
-    # LaserScan (a lidar's cloud has no recorded view: its use shows in the counters).
+    # LaserScan (a lidar's: the horizontal slice of each turn's cloud).
     for name, sc in sensors.items():
         if sc["role"] != "laser":
             assert topics[f"/sensors/{name}"] > 0, name
+    scans = [json.loads(m.data) for m in live if m.topic == f"/laser/{case.laser}"]
+    assert len(scans) > 10
     if case.laser_format == "cola-b":
-        scans = [json.loads(m.data) for m in live if m.topic == f"/laser/{case.laser}"]
-        assert len(scans) > 10
         # LMS511: 190 degrees at 1/6 degree.
         assert {len(s["ranges"]) for s in scans} == {1141}
+    else:
+        # The slice: 900 bins of 0.4 degrees around the sensor, some with returns.
+        assert {len(s["ranges"]) for s in scans} == {900}
+        assert all(any(r is not None for r in s["ranges"]) for s in scans)
+        assert scans[0]["start_angle"] == pytest.approx(-math.pi)
 
     # Health: every sensor decoded messages without errors and is OK at the end.
     health = [json.loads(m.data) for m in live if m.topic == "/health"]

@@ -43,6 +43,7 @@ from cslam_drivers.fog.protocol import (
 from cslam_drivers.formats import decoder_for
 from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.laser.velodyne import VelodyneDecoder
+from cslam_hil import core
 from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
 from cslam_hil.recording import McapRecorder
@@ -689,24 +690,44 @@ class FusionCore:
             )
         elif isinstance(msg, LaserScan):
             n = int(msg.ranges_m.shape[0])
-            head = _ENCODE_JSON(
-                {
-                    "timestamp": fx.time_json(log_ns),
-                    "frame_id": sensor,
-                    "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
-                    "start_angle": msg.angle_start_rad,
-                    "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
-                }
-            )
-            # The ranges are spliced in as text (see ranges_json_text): same JSON object.
-            text = f'{head[:-1]},"ranges":{ranges_json_text(msg.ranges_m)},"intensities":[]}}'
-            rec.write(
-                f"/laser/{sensor}",
-                "foxglove.LaserScan",
-                text.encode(),
-                log_time_ns=log_ns,
-                publish_time_ns=pub_ns,
-            )
+            end = msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0)
+            self._write_scan(sensor, log_ns, pub_ns, msg.ranges_m, msg.angle_start_rad, end)
+        elif isinstance(msg, PointCloud) and self._record_decoded:
+            # A 3D cloud is shown as its horizontal slice (what the estimator extracts
+            # features from): tens of thousands of points per turn as JSON would cost more
+            # than the rest of the daemon; the raw packets keep the whole cloud.
+            pts = np.column_stack([msg.x_m, msg.y_m, msg.z_m]).astype(np.float64)
+            ranges, angles = core.horizontal_slice(pts)
+            self._write_scan(sensor, log_ns, pub_ns, ranges, float(angles[0]), float(angles[-1]))
+
+    def _write_scan(
+        self,
+        sensor: str,
+        log_ns: int,
+        pub_ns: int,
+        ranges: Any,
+        start_rad: float,
+        end_rad: float,
+    ) -> None:
+        assert self.recorder is not None
+        head = _ENCODE_JSON(
+            {
+                "timestamp": fx.time_json(log_ns),
+                "frame_id": sensor,
+                "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
+                "start_angle": start_rad,
+                "end_angle": end_rad,
+            }
+        )
+        # The ranges are spliced in as text (see ranges_json_text): same JSON object.
+        text = f'{head[:-1]},"ranges":{ranges_json_text(ranges)},"intensities":[]}}'
+        self.recorder.write(
+            f"/laser/{sensor}",
+            "foxglove.LaserScan",
+            text.encode(),
+            log_time_ns=log_ns,
+            publish_time_ns=pub_ns,
+        )
 
     def _batch(self, sensor: str, msg: Message) -> None:
         # Decoded messages go out in batches of one type per sensor, column-wise (field ->
