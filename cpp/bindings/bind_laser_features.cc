@@ -22,6 +22,7 @@ void BindLaserFeatures(py::module_& m) {
       .def_readwrite("max_missing_beams", &LaserFeatureOptions::max_missing_beams)
       .def_readwrite("min_cluster_points", &LaserFeatureOptions::min_cluster_points)
       .def_readwrite("max_point_extent_m", &LaserFeatureOptions::max_point_extent_m)
+      .def_readwrite("flat_point_tolerance_m", &LaserFeatureOptions::flat_point_tolerance_m)
       .def_readwrite("circle_correction", &LaserFeatureOptions::circle_correction)
       .def_readwrite("point_shape_sigma_fraction", &LaserFeatureOptions::point_shape_sigma_fraction)
       .def_readwrite("line_split_distance_m", &LaserFeatureOptions::line_split_distance_m)

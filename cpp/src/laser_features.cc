@@ -143,6 +143,18 @@ Point2 ProjectOntoLine(const LaserLine& line, const Point2& p) {
   return p - (n.dot(p) - line.d_m) * n;
 }
 
+// True when every return of ``cluster`` is within ``tolerance_m`` of the chord between its
+// end returns and the chord is longer than four times that (see flat_point_tolerance_m).
+bool IsFlatPiece(const std::vector<ScanPoint>& cluster, double extent_m, double tolerance_m) {
+  if (tolerance_m <= 0.0 || cluster.size() < 3 || extent_m <= 4.0 * tolerance_m) return false;
+  const Point2& a = cluster.front().p;
+  const Point2& b = cluster.back().p;
+  for (const ScanPoint& sp : cluster) {
+    if (DistanceToChord(a, b, sp.p) > tolerance_m) return false;
+  }
+  return true;
+}
+
 LaserFeature MakePointFeature(const std::vector<ScanPoint>& cluster, double beam_step_rad,
                               const LaserFeatureOptions& options) {
   const int n = static_cast<int>(cluster.size());
@@ -201,6 +213,8 @@ void LaserFeatureOptions::Validate() const {
   Require(min_cluster_points >= 1, "min_cluster_points must be >= 1");
   Require(std::isfinite(max_point_extent_m) && max_point_extent_m >= 0.0,
           "max_point_extent_m must be >= 0");
+  Require(std::isfinite(flat_point_tolerance_m) && flat_point_tolerance_m >= 0.0,
+          "flat_point_tolerance_m must be >= 0");
   Require(std::isfinite(point_shape_sigma_fraction) && point_shape_sigma_fraction >= 0.0,
           "point_shape_sigma_fraction must be >= 0");
   Require(std::isfinite(line_split_distance_m) && line_split_distance_m > 0.0,
@@ -370,7 +384,11 @@ LaserFeatureSummary ExtractLaserFeatures(const Eigen::VectorXd& ranges_m,
     const double extent = (cluster.back().p - cluster.front().p).norm();
     // 2. Small clusters: point features.
     if (extent <= options.max_point_extent_m) {
-      summary.features.push_back(MakePointFeature(cluster, beam_step_rad, options));
+      if (IsFlatPiece(cluster, extent, options.flat_point_tolerance_m)) {
+        ++summary.num_discarded_clusters;
+      } else {
+        summary.features.push_back(MakePointFeature(cluster, beam_step_rad, options));
+      }
       continue;
     }
     // 3. Lines by split-and-merge.

@@ -147,6 +147,29 @@ TEST(LaserFeatures, SeparatesBargeBuoysAndPilesByRangeJumps) {
   }
 }
 
+TEST(LaserFeatures, FlatPieceIsNotAPointFeatureButARoundObjectIs) {
+  // A 1.2 m piece of wall (as an occluded barge side shows) and a 0.5 m buoy, both small
+  // clusters. Without the flatness test the wall piece becomes a point pushed inside the
+  // wall by the circle model; with it only the buoy is a point.
+  World world;
+  world.segments.emplace_back(Point2(10.0, 3.0), Point2(10.4, 4.13));
+  world.circles.emplace_back(Point2(12.0, -5.0), 0.5);
+  std::mt19937 rng(7);
+  const Scan scan = Simulate(world, 0.02, &rng, 270.0, 0.25);
+  EXPECT_EQ(OfKind(ExtractLaserFeatures(scan.ranges, scan.angles), LaserFeatureKind::kPoint).size(),
+            2u);
+  LaserFeatureOptions opts;
+  opts.flat_point_tolerance_m = 0.08;
+  const LaserFeatureSummary s = ExtractLaserFeatures(scan.ranges, scan.angles, opts);
+  const std::vector<LaserFeature> points = OfKind(s, LaserFeatureKind::kPoint);
+  ASSERT_EQ(points.size(), 1u);
+  EXPECT_LT((points[0].position_m - Point2(12.0, -5.0)).norm(), 0.1);
+  EXPECT_EQ(s.num_discarded_clusters, 1);
+  LaserFeatureOptions bad;
+  bad.flat_point_tolerance_m = -1.0;
+  EXPECT_THROW(bad.Validate(), std::invalid_argument);
+}
+
 // The covariance the extractor reports must be the spread one sees over noisy scans:
 // average NEES of the corner over Monte Carlo runs inside the 99 % chi-square(2) bounds.
 TEST(LaserFeatures, CornerCovarianceIsConsistentOverMonteCarlo) {

@@ -49,6 +49,12 @@ struct LaserFeatureOptions {
   // Clusters whose extent (distance between first and last return) is at most this become
   // point features; larger ones are searched for lines, metres.
   double max_point_extent_m = 1.5;
+  // A small cluster whose returns all lie within this distance of the chord between its
+  // end returns, while the chord is longer than four times it, is a piece of a flat
+  // surface (a wall or hull side cut short by occlusion or grazing incidence), not a round
+  // object: it gives no point feature (the circle model would put one inside the wall).
+  // Metres; 0 keeps every small cluster.
+  double flat_point_tolerance_m = 0.0;
   // Correct point features for the visible surface with the circle model (see step 2).
   bool circle_correction = true;
   // Standard deviation of the circle model's error (real objects are not circles), as a
@@ -117,7 +123,7 @@ struct LaserFeatureSummary {
   std::vector<LaserLine> lines;
   std::vector<LaserCluster> clusters;  // every cluster kept (>= min_cluster_points)
   int num_valid_returns = 0;
-  int num_discarded_clusters = 0;  // clusters below min_cluster_points
+  int num_discarded_clusters = 0;  // below min_cluster_points, or flat pieces (see options)
 };
 
 // Extracts features from one scan. ranges_m and angles_rad have the same length; angles

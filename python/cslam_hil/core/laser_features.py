@@ -53,6 +53,10 @@ class LaserFeatureOptions:
     """Clusters with fewer returns are discarded as clutter (spray, wave tops)."""
     max_point_extent_m: float = 1.5
     """Clusters at most this long (first to last return) become point features, m."""
+    flat_point_tolerance_m: float = 0.0
+    """A small cluster within this distance of its end-to-end chord (and longer than four
+    times it) is a piece of a flat surface, not a round object: no point feature, m
+    (0 = keep every small cluster)."""
     circle_correction: bool = True
     """Push point features back by the visible-surface offset of a circle (pi R / 4)."""
     point_shape_sigma_fraction: float = 0.25

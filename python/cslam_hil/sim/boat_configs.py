@@ -129,6 +129,8 @@ def boat_config(
         "[laser_features]",
         "max_range_m = 19.5",
         "range_sigma_m = 0.02",
+        "# Short straight pieces (barge sides cut by occlusion) are not round objects.",
+        "flat_point_tolerance_m = 0.06",
         "",
         "[submap]  # the fusion node closes sub-maps (at every fusion)",
         "max_duration_s = 0.0",
