@@ -201,10 +201,11 @@ def _to_body_range_bearing(
 
 
 def _floored(cov: FloatArray, floor: tuple[float, float]) -> FloatArray:
-    """``cov`` symmetrized with its diagonal raised to at least ``floor``."""
-    out = 0.5 * (cov + cov.T)
-    out[0, 0] = max(out[0, 0], floor[0])
-    out[1, 1] = max(out[1, 1], floor[1])
+    """Range-bearing covariances ``(..., 2, 2)`` with their diagonal raised to at least
+    ``floor`` (a copy; the inputs are symmetric)."""
+    out = cov.copy()
+    out[..., 0, 0] = np.maximum(out[..., 0, 0], floor[0])
+    out[..., 1, 1] = np.maximum(out[..., 1, 1], floor[1])
     return out
 
 
@@ -275,7 +276,6 @@ class VehicleEstimator:
         self.velocity_body_mps = (0.0, 0.0)
         self.yaw_rate_radps = 0.0
         self.counters = _Counters()
-        self.last_features_body: list[tuple[float, float, FloatArray]] = []
 
     # --- state out -------------------------------------------------------------------------
 
@@ -656,11 +656,10 @@ class VehicleEstimator:
         feats = core.extract_laser_features(ranges, angles, self.cfg.laser_features)
         found: list[core.LaserPoint | core.LaserCorner] = [*feats.points, *feats.corners]
         z_all, cov_all = _to_body_range_bearing(found, scfg.mount)
-        body = [(float(r), float(b), c) for (r, b), c in zip(z_all, cov_all, strict=True)]
-        self.last_features_body = body
-        if self.ekf is None or not body:
-            self.counters.add("laser", "no_features" if not body else "not_anchored")
-            return Applied(sensor, "laser", False, reason=f"{len(body)} features")
+        n = z_all.shape[0]
+        if self.ekf is None or n == 0:
+            self.counters.add("laser", "no_features" if n == 0 else "not_anchored")
+            return Applied(sensor, "laser", False, reason=f"{n} features")
         self.ekf.advance_to(t_ns)
         results: list[core.UpdateResult] = []
         # The extractor's covariance is the range noise propagated through the fit; the
@@ -674,10 +673,8 @@ class VehicleEstimator:
             cov = _floored(np.max(cov_all, axis=0), floor)
             results = self.ekf.update_range_bearing(z_all, covariance=cov)
         else:
-            floored = cov_all.copy()
-            floored[:, 0, 0] = np.maximum(floored[:, 0, 0], floor[0])
-            floored[:, 1, 1] = np.maximum(floored[:, 1, 1], floor[1])
-            for k in range(z_all.shape[0]):
+            floored = _floored(cov_all, floor)
+            for k in range(n):
                 results.extend(
                     self.ekf.update_range_bearing(z_all[k : k + 1], covariance=floored[k])
                 )

@@ -245,6 +245,25 @@ def _merge_delta_imu(frames: list[Message]) -> Message:
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
+def _slice_scan(cloud: PointCloud) -> LaserScan:
+    """The cloud's horizontal slice (``core.horizontal_slice``) as a planar scan: uniform
+    bins from -pi, float32 ranges with NaN where a bin has no return."""
+    pts = np.column_stack([cloud.x_m, cloud.y_m, cloud.z_m]).astype(np.float64)
+    ranges, angles = core.horizontal_slice(pts)
+    r32 = ranges.astype(np.float32)
+    r32[~np.isfinite(ranges)] = np.nan
+    return LaserScan(
+        host_mono_ns=cloud.host_mono_ns,
+        host_utc_ns=cloud.host_utc_ns,
+        device_ns=cloud.device_ns,
+        sensor=cloud.sensor,
+        ranges_m=r32,
+        angle_start_rad=float(angles[0]),
+        angle_increment_rad=2.0 * math.pi / angles.shape[0],  # the slice's own bin width
+        source=cloud.source,
+    )
+
+
 def _decoder(s: SensorConfig) -> StreamDecoder:
     """The sensor's decoder, set up as the configuration says the device is."""
     if s.format == "kvh":
@@ -394,6 +413,10 @@ class FusionCore:
             self._on_kvh(sensor, decoder, decoder.feed_frames(data, stamp), spacing, stamp)
             return
         messages = decoder.feed(data, stamp)
+        if any(isinstance(m, PointCloud) for m in messages):
+            # A lidar turn becomes its horizontal slice once, here: the estimator extracts
+            # features from it and the recording shows it (the raw packets keep the cloud).
+            messages = [_slice_scan(m) if isinstance(m, PointCloud) else m for m in messages]
         self.health.on_decoder_stats(sensor, decoder.stats)
         # The estimate first, the records after: what an autopilot waits for leaves before
         # the (slower) JSON views of the same data are written. Messages keep the decoder's
@@ -407,7 +430,7 @@ class FusionCore:
         self._feed_inputs(sensor, inputs, spacing, stamp)
         if self.recorder is not None:
             for msg in messages:
-                if isinstance(msg, (GpsFix, LaserScan, PointCloud)) or not self._record_decoded:
+                if isinstance(msg, (GpsFix, LaserScan)) or not self._record_decoded:
                     self._record_message(sensor, msg)
                 else:  # a FOG read: ten frames, nothing but the decoded batch to record
                     self._batch(sensor, msg)
@@ -667,9 +690,9 @@ class FusionCore:
             return
         log_ns = msg.host_utc_ns
         pub_ns = msg.device_ns if msg.device_ns is not None else log_ns
-        # Scans and clouds are recorded as their Foxglove views (which hold the decoded
-        # ranges); a second JSON copy of 500-30 000 numbers per scan would double the cost.
-        if self._record_decoded and not isinstance(msg, (LaserScan, PointCloud)):
+        # Scans are recorded as their Foxglove views (which hold the decoded ranges); a
+        # second JSON copy of 500-1 000 numbers per scan would double the cost.
+        if self._record_decoded and not isinstance(msg, LaserScan):
             self._batch(sensor, msg)
         if isinstance(msg, GpsFix) and msg.lat_deg is not None and msg.lon_deg is not None:
             rec.write_json(
@@ -690,44 +713,24 @@ class FusionCore:
             )
         elif isinstance(msg, LaserScan):
             n = int(msg.ranges_m.shape[0])
-            end = msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0)
-            self._write_scan(sensor, log_ns, pub_ns, msg.ranges_m, msg.angle_start_rad, end)
-        elif isinstance(msg, PointCloud) and self._record_decoded:
-            # A 3D cloud is shown as its horizontal slice (what the estimator extracts
-            # features from): tens of thousands of points per turn as JSON would cost more
-            # than the rest of the daemon; the raw packets keep the whole cloud.
-            pts = np.column_stack([msg.x_m, msg.y_m, msg.z_m]).astype(np.float64)
-            ranges, angles = core.horizontal_slice(pts)
-            self._write_scan(sensor, log_ns, pub_ns, ranges, float(angles[0]), float(angles[-1]))
-
-    def _write_scan(
-        self,
-        sensor: str,
-        log_ns: int,
-        pub_ns: int,
-        ranges: Any,
-        start_rad: float,
-        end_rad: float,
-    ) -> None:
-        assert self.recorder is not None
-        head = _ENCODE_JSON(
-            {
-                "timestamp": fx.time_json(log_ns),
-                "frame_id": sensor,
-                "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
-                "start_angle": start_rad,
-                "end_angle": end_rad,
-            }
-        )
-        # The ranges are spliced in as text (see ranges_json_text): same JSON object.
-        text = f'{head[:-1]},"ranges":{ranges_json_text(ranges)},"intensities":[]}}'
-        self.recorder.write(
-            f"/laser/{sensor}",
-            "foxglove.LaserScan",
-            text.encode(),
-            log_time_ns=log_ns,
-            publish_time_ns=pub_ns,
-        )
+            head = _ENCODE_JSON(
+                {
+                    "timestamp": fx.time_json(log_ns),
+                    "frame_id": sensor,
+                    "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
+                    "start_angle": msg.angle_start_rad,
+                    "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
+                }
+            )
+            # The ranges are spliced in as text (see ranges_json_text): same JSON object.
+            text = f'{head[:-1]},"ranges":{ranges_json_text(msg.ranges_m)},"intensities":[]}}'
+            rec.write(
+                f"/laser/{sensor}",
+                "foxglove.LaserScan",
+                text.encode(),
+                log_time_ns=log_ns,
+                publish_time_ns=pub_ns,
+            )
 
     def _batch(self, sensor: str, msg: Message) -> None:
         # Decoded messages go out in batches of one type per sensor, column-wise (field ->

@@ -91,17 +91,16 @@ def replay(
     finished = False
     try:
         for m in events:
-            if m.topic == LINK_TOPIC:
+            if m.topic in (LINK_TOPIC, TICK_TOPIC):
+                # JSON events carry their stamps beside their content.
                 obj = json.loads(m.data)
-                stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])
+                stamp = Stamp(
+                    host_mono_ns=obj.pop("host_mono_ns"), host_utc_ns=obj.pop("host_utc_ns")
+                )
                 clock.set(stamp)
-                event = {k: v for k, v in obj.items() if k not in ("host_mono_ns", "host_utc_ns")}
-                core.on_link(event, stamp)
-                continue
-            if m.topic == TICK_TOPIC:
-                obj = json.loads(m.data)
-                stamp = Stamp(host_mono_ns=obj["host_mono_ns"], host_utc_ns=obj["host_utc_ns"])
-                clock.set(stamp)
+                if m.topic == LINK_TOPIC:
+                    core.on_link(obj, stamp)
+                    continue
                 if obj.get("final"):
                     core.finish(stamp)
                     finished = True
