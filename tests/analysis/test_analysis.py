@@ -57,7 +57,7 @@ def _write_log(path: Path, n: int = 600, cut: bool = False) -> None:
                 utc,
             )
         if k % 2 == 0:
-            from cslam_hil.sim.geodesy import LocalTangentPlane
+            from cslam_hil.runtime.geodesy import LocalTangentPlane
 
             lat, lon, _ = LocalTangentPlane(39.56, 2.63).to_geodetic(xy[k, 0], xy[k, 1])
             rec.write_json(

@@ -122,7 +122,7 @@ class _Collector:
         )
 
     def finish(self) -> LogData:
-        from cslam_hil.sim.geodesy import LocalTangentPlane
+        from cslam_hil.runtime.geodesy import LocalTangentPlane
 
         d = self.data
         for key, b in self.tracks.items():

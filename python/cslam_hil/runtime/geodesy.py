@@ -1,4 +1,8 @@
-"""Geodetic (WGS84) to a local tangent plane (ENU, metres), exactly through ECEF."""
+"""Geodetic (WGS84) to a local tangent plane (ENU, metres) and back, exactly through ECEF.
+
+The one conversion of the project: the estimator's fixes, the simulator's receivers and the
+post-analysis all use it, so a round trip between them is exact to micrometres.
+"""
 
 from __future__ import annotations
 
@@ -26,6 +30,8 @@ class LocalTangentPlane:
     MSL as long as the same is used throughout; they barely matter for E, N at sea)."""
 
     def __init__(self, lat_deg: float, lon_deg: float, h_m: float = 0.0) -> None:
+        if not (-90.0 < lat_deg < 90.0) or not (-180.0 <= lon_deg <= 180.0):
+            raise ValueError(f"origin out of range: lat {lat_deg}, lon {lon_deg}")
         self.lat_deg, self.lon_deg, self.h_m = lat_deg, lon_deg, h_m
         self._origin = _ecef(lat_deg, lon_deg, h_m)
         lat, lon = math.radians(lat_deg), math.radians(lon_deg)

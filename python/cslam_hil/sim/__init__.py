@@ -6,7 +6,7 @@
 so everything downstream reads them with the real drivers.
 """
 
-from cslam_hil.sim.geodesy import LocalTangentPlane
+from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.sim.scenario import (
     Scenario,
     ScenarioOptions,

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from cslam_hil.sim.geodesy import LocalTangentPlane
+from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.sim.rig import Endpoint
 
 __all__ = ["ESTIMATOR", "boat_config", "write_boat_config"]
@@ -103,8 +103,8 @@ def boat_config(
         "",
         "[frame]",
         'origin = "configured"',
-        f"origin_lat_deg = {ltp.lat0_deg!r}",
-        f"origin_lon_deg = {ltp.lon0_deg!r}",
+        f"origin_lat_deg = {ltp.lat_deg!r}",
+        f"origin_lon_deg = {ltp.lon_deg!r}",
     ]
     for sensor, ep in endpoints.items():
         spec = dict(_SENSORS[sensor])

@@ -119,8 +119,8 @@ def run_demo(out: Path, options: DemoOptions, progress: ProgressFn | None = None
             metadata={
                 **meta,
                 "vehicle": "fusion-node",
-                "origin_lat_deg": repr(scenario.ltp.lat0_deg),
-                "origin_lon_deg": repr(scenario.ltp.lon0_deg),
+                "origin_lat_deg": repr(scenario.ltp.lat_deg),
+                "origin_lon_deg": repr(scenario.ltp.lon_deg),
             },
         )
         try:

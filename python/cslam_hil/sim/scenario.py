@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from cslam_hil.sim.geodesy import LocalTangentPlane
+from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.sim.sensors import (
     DvlModel,
     DvlReading,
@@ -205,7 +205,7 @@ def truth_document(scenario: Scenario, decimate: int = 10) -> dict[str, Any]:
     return {
         "format": "cslam-hil-truth/1",
         "frame": "ENU",
-        "origin": {"lat_deg": scenario.ltp.lat0_deg, "lon_deg": scenario.ltp.lon0_deg},
+        "origin": {"lat_deg": scenario.ltp.lat_deg, "lon_deg": scenario.ltp.lon_deg},
         "seed": scenario.options.seed,
         "vehicles": vehicles,
         "features": [

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from cslam_hil.sim.geodesy import LocalTangentPlane
+from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.sim.trajectories import Truth
 from cslam_hil.sim.world import HarbourWorld
 
