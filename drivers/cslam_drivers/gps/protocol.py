@@ -601,22 +601,31 @@ def _zda(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     ]
 
 
-def _hdt(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
-    f = s.fields
-    if not f:
-        raise ParseError("HDT: too few fields")
-    h = _heading_rad(_f(f[0]))
-    return [
-        _Heading(
-            host_mono_ns=st.host_mono_ns,
-            host_utc_ns=st.host_utc_ns,
-            heading_rad=h,
-            reference=HeadingReference.TRUE,
-            valid=h is not None,
-            sentence="HDT",
-            talker=s.talker,
-        )
-    ]
+def _single_heading(name: str, reference: HeadingReference) -> _Decoder:
+    """HDT (true) and HDM (magnetic): the heading in degrees and nothing else."""
+
+    def parse(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
+        f = s.fields
+        if not f:
+            raise ParseError(f"{name}: too few fields")
+        h = _heading_rad(_f(f[0]))
+        return [
+            _Heading(
+                host_mono_ns=st.host_mono_ns,
+                host_utc_ns=st.host_utc_ns,
+                heading_rad=h,
+                reference=reference,
+                valid=h is not None,
+                sentence=name,
+                talker=s.talker,
+            )
+        ]
+
+    return parse
+
+
+_hdt = _single_heading("HDT", HeadingReference.TRUE)
+_hdm = _single_heading("HDM", HeadingReference.MAGNETIC)
 
 
 def _ths(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
@@ -635,24 +644,6 @@ def _ths(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
             reference=HeadingReference.TRUE,
             valid=h is not None and mode in ("A", "E", "M"),
             sentence="THS",
-            talker=s.talker,
-        )
-    ]
-
-
-def _hdm(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
-    f = s.fields
-    if not f:
-        raise ParseError("HDM: too few fields")
-    h = _heading_rad(_f(f[0]))
-    return [
-        _Heading(
-            host_mono_ns=st.host_mono_ns,
-            host_utc_ns=st.host_utc_ns,
-            heading_rad=h,
-            reference=HeadingReference.MAGNETIC,
-            valid=h is not None,
-            sentence="HDM",
             talker=s.talker,
         )
     ]

@@ -161,13 +161,21 @@ def _global_position(m: Any, s: Stamp, name: str) -> Message:
     )
 
 
-def _attitude(m: Any, s: Stamp, name: str) -> Message:
+def _attitude(
+    m: Any,
+    s: Stamp,
+    name: str,
+    roll: float | None = None,
+    pitch: float | None = None,
+    yaw: float | None = None,
+) -> Message:
+    """ATTITUDE (angles in the message) or, with the angles given, ATTITUDE_QUATERNION."""
     return Attitude(
         host_mono_ns=s.host_mono_ns,
         host_utc_ns=s.host_utc_ns,
-        roll_rad=float(m.roll),
-        pitch_rad=float(m.pitch),
-        yaw_rad=float(m.yaw),
+        roll_rad=float(m.roll) if roll is None else roll,
+        pitch_rad=float(m.pitch) if pitch is None else pitch,
+        yaw_rad=float(m.yaw) if yaw is None else yaw,
         roll_rate_radps=float(m.rollspeed),
         pitch_rate_radps=float(m.pitchspeed),
         yaw_rate_radps=float(m.yawspeed),
@@ -179,20 +187,13 @@ def _attitude(m: Any, s: Stamp, name: str) -> Message:
 def _attitude_quaternion(m: Any, s: Stamp, name: str) -> Message:
     # Z-Y-X intrinsic Euler angles of the unit quaternion (w, x, y, z) rotating FRD into NED.
     w, x, y, z = float(m.q1), float(m.q2), float(m.q3), float(m.q4)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return Attitude(
-        host_mono_ns=s.host_mono_ns,
-        host_utc_ns=s.host_utc_ns,
-        roll_rad=roll,
-        pitch_rad=pitch,
-        yaw_rad=yaw,
-        roll_rate_radps=float(m.rollspeed),
-        pitch_rate_radps=float(m.pitchspeed),
-        yaw_rate_radps=float(m.yawspeed),
-        time_boot_ns=m.time_boot_ms * 1_000_000,
-        source=name,
+    return _attitude(
+        m,
+        s,
+        name,
+        roll=math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+        pitch=math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x)))),
+        yaw=math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
     )
 
 
