@@ -1,6 +1,13 @@
 """Boat configuration: TOML files loaded into typed dataclasses, checked, dumped."""
 
-from cslam_hil.config.loader import ConfigError, ConfigIssue, dump_toml, load_config, parse_config
+from cslam_hil.config.loader import (
+    ConfigError,
+    ConfigIssue,
+    dump_toml,
+    load_config,
+    parse_config,
+    toml_value,
+)
 from cslam_hil.config.schema import (
     BoatConfig,
     FrameConfig,
@@ -30,4 +37,5 @@ __all__ = [
     "dump_toml",
     "load_config",
     "parse_config",
+    "toml_value",
 ]

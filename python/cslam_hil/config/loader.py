@@ -27,7 +27,14 @@ import tomllib
 
 from cslam_hil.config.schema import BoatConfig, SensorConfig
 
-__all__ = ["ConfigError", "ConfigIssue", "dump_toml", "load_config", "parse_config"]
+__all__ = [
+    "ConfigError",
+    "ConfigIssue",
+    "dump_toml",
+    "load_config",
+    "parse_config",
+    "toml_value",
+]
 
 T = TypeVar("T")
 
@@ -329,7 +336,8 @@ def _field_docs(cls: Any) -> dict[str, str]:
     return docs
 
 
-def _toml_value(value: Any) -> str:
+def toml_value(value: Any) -> str:
+    """A scalar as TOML text (booleans, integers, floats incl. inf/nan, basic strings)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):
@@ -374,7 +382,7 @@ def _dump_table(obj: Any, path: str, out: list[str], doc: str = "") -> None:
         if value is None:
             out.append(f"# {f.name} = (unset)")
         else:
-            out.append(f"{f.name} = {_toml_value(value)}")
+            out.append(f"{f.name} = {toml_value(value)}")
     for sub, value, doc in tables:
         _dump_table(value, sub, out, doc)
 

@@ -374,7 +374,6 @@ class FusionCore:
         )
         self.estimator = VehicleEstimator(cfg)
         self.stats = CoreStats()
-        self.closed_submaps: list[ClosedSubmap] = []
         self._seq = 0
         self._publish_period_ns = int(1e9 / cfg.outputs.pose_rate_hz)
         self._next_publish_ns: int | None = None
@@ -836,7 +835,6 @@ class FusionCore:
 
     def _submap_closed(self, closed: ClosedSubmap, stamp: Stamp) -> None:
         self.stats.submaps_closed += 1
-        self.closed_submaps.append(closed)
         if self.recorder is not None:
             self.recorder.write_json(
                 "/submap/closed", "cslam.Message", closed.as_dict(), log_time_ns=stamp.host_utc_ns

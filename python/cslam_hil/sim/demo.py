@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cslam_drivers.transport.base import ByteStream
 from cslam_hil.analysis import analyze
 from cslam_hil.analysis.mcap_load import load_logs
 from cslam_hil.analysis.report import load_truth_file
@@ -130,14 +131,14 @@ def run_demo(out: Path, options: DemoOptions, progress: ProgressFn | None = None
                     i + 1, name, scenario.ltp, eps, options.gps_withheld_after_s, out
                 )
                 cfg = load_config(write_boat_config(configs[i], text))
-                transports = {
+                transports: dict[str, ByteStream] = {
                     s: CountedStream(build_transport(s, sc)) for s, sc in cfg.sensors.items()
                 }
                 daemons[name] = Daemon(
                     cfg,
                     clock=clock,
                     mcap_path=mcaps[i],
-                    transports=dict(transports),
+                    transports=transports,
                     metadata={**meta, "label": "clsf"},
                 )
             node = FusionNode(

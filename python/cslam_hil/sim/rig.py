@@ -120,7 +120,6 @@ class FleetRun:
     """What happened in :func:`run_lockstep`."""
 
     fusions: int = 0
-    closed: dict[str, list[ClosedSubmap]] = field(default_factory=dict)
     node: FusionNode | None = None
     counts: dict[str, dict[str, Any]] = field(default_factory=dict)  # filled by the caller
 
@@ -144,7 +143,7 @@ async def run_lockstep(
             if not isinstance(transport, CountedStream):
                 raise ValueError(f"{vehicle}/{name}: the rig needs CountedStream transports")
             counted[(vehicle, name)] = transport
-    run = FleetRun(closed={v: [] for v in daemons}, node=node)
+    run = FleetRun(node=node)
     try:
         for d in daemons.values():
             d.start(ticker=False)
@@ -206,7 +205,6 @@ def _fuse(daemons: dict[str, Daemon], node: FusionNode, stamp: Stamp, run: Fleet
         c = d.core.on_link({"kind": "close_submap"}, stamp)
         if c is not None:
             closed[vehicle] = c
-            run.closed[vehicle].append(c)
     if not closed:
         return
     replies = node.fuse(closed, stamp.host_utc_ns)
