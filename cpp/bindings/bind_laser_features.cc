@@ -4,6 +4,9 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <tuple>
+#include <utility>
+
 #include "bindings.h"
 #include "cslam/laser_features.h"
 
@@ -77,6 +80,32 @@ void BindLaserFeatures(py::module_& m) {
       },
       py::arg("ranges_m"), py::arg("angles_rad"), py::arg("options"),
       "Point and corner features of one 2D scan (see cpp/include/cslam/laser_features.h).");
+  m.def(
+      "extract_laser_observations",
+      [](const Eigen::Ref<const Eigen::VectorXd>& ranges_m,
+         const Eigen::Ref<const Eigen::VectorXd>& angles_rad, const LaserFeatureOptions& options,
+         const Pose2& sensor_in_body) {
+        RangeBearingObservations obs;
+        {
+          py::gil_scoped_release release;
+          obs = FeaturesAsRangeBearing(ExtractLaserFeatures(ranges_m, angles_rad, options).features,
+                                       sensor_in_body);
+        }
+        const auto n = static_cast<py::ssize_t>(obs.covariance.size());
+        py::array_t<double> cov({n, py::ssize_t{2}, py::ssize_t{2}});
+        auto c = cov.mutable_unchecked<3>();
+        for (py::ssize_t k = 0; k < n; ++k) {
+          const Matrix2& C = obs.covariance[static_cast<size_t>(k)];
+          c(k, 0, 0) = C(0, 0);
+          c(k, 0, 1) = C(0, 1);
+          c(k, 1, 0) = C(1, 0);
+          c(k, 1, 1) = C(1, 1);
+        }
+        return std::make_tuple(std::move(obs.z), std::move(cov));
+      },
+      py::arg("ranges_m"), py::arg("angles_rad"), py::arg("options"), py::arg("sensor_in_body"),
+      "The features of one scan as range-bearing observations from the body origin: (z (N, 2) "
+      "rows range_m, bearing_rad; covariance (N, 2, 2)). See FeaturesAsRangeBearing.");
 }
 
 }  // namespace cslam::bindings

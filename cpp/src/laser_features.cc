@@ -312,6 +312,30 @@ Matrix2 RangeBearingCovarianceFromXy(const Point2& point_m, const Matrix2& covar
   return J * covariance_xy * J.transpose();
 }
 
+RangeBearingObservations FeaturesAsRangeBearing(const std::vector<LaserFeature>& features,
+                                                const Pose2& sensor_in_body) {
+  RangeBearingObservations out;
+  out.z.resize(static_cast<Eigen::Index>(features.size()), 2);
+  out.covariance.reserve(features.size());
+  out.feature_index.reserve(features.size());
+  const Matrix2 R = Rotation(sensor_in_body.z());
+  Eigen::Index row = 0;
+  for (size_t k = 0; k < features.size(); ++k) {
+    const LaserFeature& f = features[k];
+    const Point2 p = sensor_in_body.head<2>() + R * f.position_m;
+    const double r2 = p.squaredNorm();
+    if (!(r2 > 0.0)) continue;  // at the body origin: no bearing
+    const Matrix2 C = RangeBearingCovarianceFromXy(p, R * f.covariance_xy * R.transpose());
+    out.z(row, 0) = std::sqrt(r2);
+    out.z(row, 1) = std::atan2(p.y(), p.x());
+    out.covariance.push_back(0.5 * (C + C.transpose()));
+    out.feature_index.push_back(static_cast<int>(k));
+    ++row;
+  }
+  out.z.conservativeResize(row, 2);
+  return out;
+}
+
 LaserFeatureSummary ExtractLaserFeatures(const Eigen::VectorXd& ranges_m,
                                          const Eigen::VectorXd& angles_rad,
                                          const LaserFeatureOptions& options) {

@@ -8,6 +8,8 @@
 #include <random>
 #include <vector>
 
+#include "testing/jacobian_check.h"
+
 namespace cslam {
 namespace {
 
@@ -296,6 +298,42 @@ TEST(LaserFeatures, DescendingAnglesGiveTheSameCorner) {
   ASSERT_EQ(fwd.size(), 1u);
   ASSERT_EQ(rev.size(), 1u);
   EXPECT_NEAR((fwd[0].position_m - rev[0].position_m).norm(), 0.0, 1e-9);
+}
+
+}  // namespace
+}  // namespace cslam
+
+namespace cslam {
+namespace {
+
+TEST(LaserFeatures, RangeBearingFromTheBodyOriginWithItsCovariance) {
+  // A feature 3 m ahead and 4 m to the left of a scanner mounted 1 m forward of the body
+  // origin and turned 90 deg to port: in the body frame it is at (1 - 4, 3) = (-3, 3).
+  LaserFeature f;
+  f.position_m = Point2(3.0, 4.0);
+  f.covariance_xy << 0.04, 0.01, 0.01, 0.09;
+  LaserFeature at_origin;  // ends up on the body origin: left out
+  at_origin.position_m = Point2(0.0, 1.0);
+  at_origin.covariance_xy = Matrix2::Identity();
+  const Pose2 mount(1.0, 0.0, kPi / 2);
+  const RangeBearingObservations obs = FeaturesAsRangeBearing({f, at_origin, f}, mount);
+  ASSERT_EQ(obs.z.rows(), 2);
+  EXPECT_EQ(obs.feature_index, (std::vector<int>{0, 2}));
+  EXPECT_NEAR(obs.z(0, 0), std::sqrt(18.0), 1e-12);
+  EXPECT_NEAR(obs.z(0, 1), 3 * kPi / 4, 1e-12);
+  // The covariance is J C J^T with J the Jacobian of sensor xy -> body (range, bearing),
+  // checked against central differences.
+  const auto polar = [&](const Eigen::VectorXd& p_s) {
+    const Point2 p = mount.head<2>() + Rotation(mount.z()) * p_s;
+    Eigen::VectorXd out(2);
+    out << p.norm(), std::atan2(p.y(), p.x());
+    return out;
+  };
+  const Eigen::MatrixXd J = testing::NumericJacobian(polar, f.position_m, {1});
+  const Matrix2 expected = J * f.covariance_xy * J.transpose();
+  EXPECT_LT((obs.covariance[0] - expected).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_EQ(obs.covariance[0], obs.covariance[0].transpose());
+  EXPECT_EQ(obs.covariance[1], obs.covariance[0]);
 }
 
 }  // namespace

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'OutlierOptions', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'extract_laser_features', 'format_toro', 'parse_graph', 'read_graph_file', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'write_text_file']
+__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'OutlierOptions', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'extract_laser_features', 'extract_laser_observations', 'format_toro', 'parse_graph', 'read_graph_file', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'write_text_file']
 class BuildInfo:
     @property
     def ceres_has_eigen_sparse(self) -> bool:
@@ -1030,6 +1030,10 @@ def clsf_transform_local_state(origin: typing.Annotated[numpy.typing.ArrayLike, 
 def extract_laser_features(ranges_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], angles_rad: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], options: LaserFeatureOptions) -> LaserFeatureSummary:
     """
     Point and corner features of one 2D scan (see cpp/include/cslam/laser_features.h).
+    """
+def extract_laser_observations(ranges_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], angles_rad: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], options: LaserFeatureOptions, sensor_in_body: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]"], numpy.typing.NDArray[numpy.float64]]:
+    """
+    The features of one scan as range-bearing observations from the body origin: (z (N, 2) rows range_m, bearing_rad; covariance (N, 2, 2)). See FeaturesAsRangeBearing.
     """
 def format_toro(graph: PoseGraph2, include_inactive: bool = False) -> str:
     ...

@@ -142,3 +142,51 @@ def test_sick_captures_give_plausible_features(
     # captures hold several walls and objects).
     assert counts_arr.mean() >= 1.0
     assert np.median(np.abs(np.diff(counts_arr))) <= 2
+
+
+def _body_range_bearing_reference(
+    feats: core.LaserFeatures, mount: tuple[float, float, float]
+) -> tuple[FloatArray, FloatArray]:
+    """Each feature moved to the body frame one by one with se2 and its Jacobians: the
+    reference of ``laser_observations``' single call into the core."""
+    z, cov = [], []
+    for f in [*feats.points, *feats.corners]:
+        p, _, J_p = core.transform_point_jacobians(np.array(mount), f.position_m)
+        x, y = float(p[0]), float(p[1])
+        r2 = x * x + y * y
+        if r2 == 0.0:
+            continue
+        r = math.sqrt(r2)
+        J_polar = np.array([[x / r, y / r], [-y / r2, x / r2]])
+        J = J_polar @ J_p
+        z.append([r, math.atan2(y, x)])
+        cov.append(J @ f.covariance_xy @ J.T)
+    return np.array(z).reshape(-1, 2), np.array(cov).reshape(-1, 2, 2)
+
+
+def test_laser_observations_match_the_features_moved_to_the_body(shared_data: Path) -> None:
+    scans = _lmd_scans(shared_data / "sick_cola" / "20210302_lms111.pcapng.json")[:40]
+    options = core.LaserFeatureOptions(max_range_m=60.0)
+    mount = (0.8, -0.3, math.radians(-30.0))
+    total = 0
+    for ranges, angles in scans:
+        z, cov = core.laser_observations(ranges, angles, mount, options)
+        z_ref, cov_ref = _body_range_bearing_reference(
+            core.extract_laser_features(ranges, angles, options), mount
+        )
+        assert z.shape == z_ref.shape
+        assert cov.shape == cov_ref.shape
+        np.testing.assert_allclose(z, z_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(cov, cov_ref, rtol=1e-10, atol=1e-15)
+        assert np.array_equal(cov, cov.transpose(0, 2, 1))
+        total += z.shape[0]
+    assert total > 40  # the capture's scans hold features
+
+
+def test_laser_observations_of_an_empty_scan() -> None:
+    angles = np.linspace(-1.0, 1.0, 50)
+    z, cov = core.laser_observations(np.full(50, np.inf), angles, (0.0, 0.0, 0.0))
+    assert z.shape == (0, 2)
+    assert cov.shape == (0, 2, 2)
+    with pytest.raises(ValueError, match="length"):
+        core.laser_observations([1.0, 2.0], [0.0], (0.0, 0.0, 0.0))

@@ -147,4 +147,16 @@ bool IntersectLines(const LaserLine& a, const LaserLine& b, Point2* point_m,
 // Covariance of (range, bearing) of a point of the sensor frame from its Cartesian one.
 Matrix2 RangeBearingCovarianceFromXy(const Point2& point_m, const Matrix2& covariance_xy);
 
+// Features as range-bearing observations from the origin of the frame the sensor is mounted
+// in (the vehicle body), what an EKF update consumes: p = sensor_in_body (+) position_m,
+// C = R C_xy R^T, then the polar Jacobian. Rows in the order of `features`; a feature at
+// the body origin (undefined bearing) is left out and its index is not in feature_index.
+struct RangeBearingObservations {
+  Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor> z;  // rows: range_m, bearing_rad
+  std::vector<Matrix2> covariance;                              // one per row, symmetric
+  std::vector<int> feature_index;                               // row -> index in features
+};
+RangeBearingObservations FeaturesAsRangeBearing(const std::vector<LaserFeature>& features,
+                                                const Pose2& sensor_in_body);
+
 }  // namespace cslam

@@ -33,6 +33,7 @@ from cslam_hil.core.laser_features import (
     LaserPoint,
     extract_laser_features,
     horizontal_slice,
+    laser_observations,
 )
 from cslam_hil.core.pose_graph import (
     EdgeArrays,
@@ -123,6 +124,7 @@ __all__ = [
     "inverse",
     "inverse_jacobians",
     "inverse_transform_point",
+    "laser_observations",
     "log",
     "log_jacobians",
     "parse_pose_graph",

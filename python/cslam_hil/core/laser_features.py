@@ -27,6 +27,7 @@ __all__ = [
     "LaserPoint",
     "extract_laser_features",
     "horizontal_slice",
+    "laser_observations",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -147,6 +148,40 @@ class LaserFeatures:
 _CORE_OPTIONS: dict[LaserFeatureOptions, _core.LaserFeatureOptions] = {}
 
 
+def _core_options(options: LaserFeatureOptions | None) -> _core.LaserFeatureOptions:
+    opts = options if options is not None else LaserFeatureOptions()
+    core_opts = _CORE_OPTIONS.get(opts)
+    if core_opts is None:
+        # The options are frozen: one conversion each (at 25 scans a second the field by
+        # field copy showed), kept for the few distinct ones a process uses.
+        if len(_CORE_OPTIONS) >= 64:
+            _CORE_OPTIONS.clear()
+        core_opts = _CORE_OPTIONS[opts] = opts.to_core()
+    return core_opts
+
+
+def laser_observations(
+    ranges_m: npt.ArrayLike,
+    angles_rad: npt.ArrayLike,
+    sensor_in_body: npt.ArrayLike,
+    options: LaserFeatureOptions | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """The features of one scan as range-bearing observations from the body origin.
+
+    ``sensor_in_body`` is the scanner's mount ``(x_m, y_m, yaw_rad)``. Returns ``z``
+    ``(N, 2)`` rows ``[range_m, bearing_rad]`` and their covariances ``(N, 2, 2)``: points
+    then corners, as :func:`extract_laser_features` orders them, each moved to the body
+    frame (``p = mount (+) p_s``, ``C = R C_xy R^T``, then the polar Jacobian); a feature on
+    the body origin is left out. One call into the core, no per-feature objects: what the
+    estimator uses at the scanner's rate.
+    """
+    r = np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1)
+    a = np.ascontiguousarray(angles_rad, dtype=np.float64).reshape(-1)
+    mount = np.asarray(sensor_in_body, dtype=np.float64).reshape(3)
+    z, cov = _core.extract_laser_observations(r, a, _core_options(options), mount)
+    return np.asarray(z, dtype=np.float64).reshape(-1, 2), cov
+
+
 def extract_laser_features(
     ranges_m: npt.ArrayLike,
     angles_rad: npt.ArrayLike,
@@ -159,15 +194,7 @@ def extract_laser_features(
     """
     r = np.ascontiguousarray(ranges_m, dtype=np.float64).reshape(-1)
     a = np.ascontiguousarray(angles_rad, dtype=np.float64).reshape(-1)
-    opts = options if options is not None else LaserFeatureOptions()
-    core_opts = _CORE_OPTIONS.get(opts)
-    if core_opts is None:
-        # The options are frozen: one conversion each (at 25 scans a second the field by
-        # field copy showed), kept for the few distinct ones a process uses.
-        if len(_CORE_OPTIONS) >= 64:
-            _CORE_OPTIONS.clear()
-        core_opts = _CORE_OPTIONS[opts] = opts.to_core()
-    summary = _core.extract_laser_features(r, a, core_opts)
+    summary = _core.extract_laser_features(r, a, _core_options(options))
     points: list[LaserPoint] = []
     corners: list[LaserCorner] = []
     for f in summary.features:

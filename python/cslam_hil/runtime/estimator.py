@@ -45,7 +45,6 @@ current global pose with the composed covariance.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,7 +52,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil import core
-from cslam_hil.config import BoatConfig, MountConfig, SensorConfig
+from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import (
     Attitude,
     DvlFrame,
@@ -167,39 +166,6 @@ class ClosedSubmap:
         }
 
 
-def _to_body_range_bearing(
-    found: Sequence[core.LaserPoint | core.LaserCorner],
-    mount: MountConfig,
-) -> tuple[FloatArray, FloatArray]:
-    """Features in the sensor frame -> (range, bearing) from the body origin ``(N, 2)`` and
-    their symmetric covariances ``(N, 2, 2)``, all at once; features at the origin dropped.
-
-    ``p = t + R p_s``, ``C = R C_s R^T``, then the polar Jacobian
-    ``J = [[x/r, y/r], [-y/r^2, x/r^2]]`` and ``J C J^T``.
-    """
-    if not found:
-        return np.zeros((0, 2)), np.zeros((0, 2, 2))
-    R = _rot(math.radians(mount.yaw_deg))
-    P = np.array([f.position_m for f in found], dtype=np.float64) @ R.T
-    P[:, 0] += mount.x_m
-    P[:, 1] += mount.y_m
-    C = R @ np.array([f.covariance_xy for f in found], dtype=np.float64) @ R.T
-    x, y = P[:, 0], P[:, 1]
-    r2 = x * x + y * y
-    keep = r2 > 0.0
-    if not keep.all():
-        x, y, r2, C = x[keep], y[keep], r2[keep], C[keep]
-    r = np.sqrt(r2)
-    J = np.empty((r.shape[0], 2, 2))
-    J[:, 0, 0] = x / r
-    J[:, 0, 1] = y / r
-    J[:, 1, 0] = -y / r2
-    J[:, 1, 1] = x / r2
-    cov = J @ C @ J.transpose(0, 2, 1)
-    cov = 0.5 * (cov + cov.transpose(0, 2, 1))
-    return np.column_stack([r, np.arctan2(y, x)]), cov
-
-
 def _floored(cov: FloatArray, floor: tuple[float, float]) -> FloatArray:
     """Range-bearing covariances ``(..., 2, 2)`` with their diagonal raised to at least
     ``floor`` (a copy; the inputs are symmetric)."""
@@ -276,6 +242,11 @@ class VehicleEstimator:
         self.velocity_body_mps = (0.0, 0.0)
         self.yaw_rate_radps = 0.0
         self.counters = _Counters()
+        # Each sensor's mount as (x_m, y_m, yaw_rad): the laser features' body transform.
+        self._mounts: dict[str, FloatArray] = {
+            name: np.array([s.mount.x_m, s.mount.y_m, math.radians(s.mount.yaw_deg)])
+            for name, s in cfg.sensors.items()
+        }
 
     # --- state out -------------------------------------------------------------------------
 
@@ -653,9 +624,9 @@ class VehicleEstimator:
         ranges: FloatArray,
         angles: FloatArray,
     ) -> Applied:
-        feats = core.extract_laser_features(ranges, angles, self.cfg.laser_features)
-        found: list[core.LaserPoint | core.LaserCorner] = [*feats.points, *feats.corners]
-        z_all, cov_all = _to_body_range_bearing(found, scfg.mount)
+        z_all, cov_all = core.laser_observations(
+            ranges, angles, self._mounts[sensor], self.cfg.laser_features
+        )
         n = z_all.shape[0]
         if self.ekf is None or n == 0:
             self.counters.add("laser", "no_features" if n == 0 else "not_anchored")
