@@ -49,6 +49,15 @@ void BindSe2(py::module_& m) {
       },
       py::arg("a"), py::arg("b"), "(a (+) b, J_out_a, J_out_b)");
   m.def(
+      "se2_compose_covariance",
+      [](const Pose2& a, const Matrix3& P_a, const Pose2& b, const Matrix3& P_b) {
+        Matrix3 P;
+        const Pose2 out = ComposeWithCovariance(a, P_a, b, P_b, &P);
+        return std::make_tuple(out, P);
+      },
+      py::arg("a"), py::arg("P_a"), py::arg("b"), py::arg("P_b"),
+      "(a (+) b, its covariance J_a P_a J_a^T + J_b P_b J_b^T) for independent a, b");
+  m.def(
       "se2_inverse",
       [](const Pose2& a) {
         Matrix3 J;

@@ -71,6 +71,17 @@ Pose2 Compose(const Pose2& a, const Pose2& b, Matrix3* J_out_a, Matrix3* J_out_b
   return out;
 }
 
+Pose2 ComposeWithCovariance(const Pose2& a, const Matrix3& P_a, const Pose2& b, const Matrix3& P_b,
+                            Matrix3* P_out) {
+  Matrix3 J_a, J_b;
+  const Pose2 out = Compose(a, b, &J_a, &J_b);
+  if (P_out != nullptr) {
+    const Matrix3 P = J_a * P_a * J_a.transpose() + J_b * P_b * J_b.transpose();
+    *P_out = 0.5 * (P + P.transpose());
+  }
+  return out;
+}
+
 Pose2 Inverse(const Pose2& a, Matrix3* J_out_a) {
   const double c = std::cos(a.z());
   const double s = std::sin(a.z());

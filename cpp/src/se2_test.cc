@@ -74,6 +74,26 @@ TEST(Compose, JacobiansMatchFiniteDifferences) {
   }
 }
 
+TEST(Compose, CovarianceOfIndependentPosesIsFirstOrderPropagation) {
+  // Hand-derived: a = (1, 2, pi/2) with P_a = diag(0.01, 0.04, 0.0025); b = (3, 0, 0) with
+  // P_b = diag(0.09, 0.01, 0). Then J_a = [1 0 -s*3-c*0; 0 1 c*3-s*0; 0 0 1] = [1 0 -3;
+  // 0 1 0; 0 0 1] and J_b = R(pi/2) (+) 1: x-variance 0.01 + 9 * 0.0025 + 0.01 (b's y
+  // turned into x), y-variance 0.04 + 0.09, xy 0, x-psi -3 * 0.0025.
+  const Pose2 a(1.0, 2.0, kPi / 2);
+  const Pose2 b(3.0, 0.0, 0.0);
+  const Matrix3 P_a = Eigen::Vector3d(0.01, 0.04, 0.0025).asDiagonal();
+  const Matrix3 P_b = Eigen::Vector3d(0.09, 0.01, 0.0).asDiagonal();
+  Matrix3 P;
+  const Pose2 out = ComposeWithCovariance(a, P_a, b, P_b, &P);
+  EXPECT_NEAR((out - Pose2(1.0, 5.0, kPi / 2)).norm(), 0.0, 1e-12);
+  Matrix3 expected;
+  expected << 0.01 + 9 * 0.0025 + 0.01, 0.0, -3 * 0.0025,  //
+      0.0, 0.04 + 0.09, 0.0,                               //
+      -3 * 0.0025, 0.0, 0.0025;
+  EXPECT_LT((P - expected).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_EQ(P, P.transpose());
+}
+
 TEST(Inverse, JacobianMatchesFiniteDifferences) {
   for (const Pose2& a : SamplePoses()) {
     Matrix3 J;

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'OutlierOptions', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'extract_laser_features', 'extract_laser_observations', 'format_toro', 'parse_graph', 'read_graph_file', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'write_text_file']
+__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'OutlierOptions', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'extract_laser_features', 'extract_laser_observations', 'format_toro', 'parse_graph', 'read_graph_file', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'write_text_file']
 class BuildInfo:
     @property
     def ceres_has_eigen_sparse(self) -> bool:
@@ -1053,6 +1053,10 @@ def se2_compose(a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 
     """
 def se2_compose_batch(a: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], b: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
     ...
+def se2_compose_covariance(a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], P_a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], b: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], P_b: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]]:
+    """
+    (a (+) b, its covariance J_a P_a J_a^T + J_b P_b J_b^T) for independent a, b
+    """
 def se2_exp(tau: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]]:
     """
     (Exp(tau), J_out_tau)

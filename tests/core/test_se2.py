@@ -96,3 +96,27 @@ def test_wrong_shapes_raise_value_error() -> None:
         core.compose([1.0, 2.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="row counts differ"):
         core.compose(np.zeros((3, 3)), np.zeros((4, 3)))
+
+
+def test_compose_covariance_matches_monte_carlo() -> None:
+    # Small uncertainties (where first order holds): the sample covariance of composed
+    # samples agrees with the propagated one within the sampling error (< 1 % at 40 000).
+    rng = np.random.default_rng(7)
+    a, b = np.array([10.0, -4.0, 0.7]), np.array([25.0, 6.0, -0.3])
+    P_a = np.array([[0.04, 0.01, 5e-4], [0.01, 0.09, -5e-4], [5e-4, -5e-4, 1e-4]])
+    P_b = np.array([[0.25, -0.05, 0.0], [-0.05, 0.16, 0.003], [0.0, 0.003, 4e-4]])
+    pose, P = core.compose_covariance(a, P_a, b, P_b)
+    np.testing.assert_allclose(pose, core.compose(a, b), atol=1e-12)
+    assert np.array_equal(P, P.T)
+    n = 40_000
+    sa = rng.multivariate_normal(a, P_a, n)
+    sb = rng.multivariate_normal(b, P_b, n)
+    out = core.compose(sa, sb)
+    d = out - pose
+    d[:, 2] = core.wrap_angle(d[:, 2])
+    sample = d.T @ d / n
+    # Errors on the scale of correlation coefficients, so the heading entries count too.
+    scale = np.sqrt(np.outer(np.diag(P), np.diag(P)))
+    assert (np.abs(sample - P) / scale).max() < 0.03
+    with pytest.raises(ValueError, match="P_b"):
+        core.compose_covariance(a, P_a, b, np.eye(2))

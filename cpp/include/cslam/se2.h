@@ -31,6 +31,12 @@ Matrix2 Rotation(double psi_rad);
 Pose2 Compose(const Pose2& a, const Pose2& b, Matrix3* J_out_a = nullptr,
               Matrix3* J_out_b = nullptr);
 
+// a (+) b for independent uncertain poses, with the first-order covariance of the result
+// J_a P_a J_a^T + J_b P_b J_b^T (symmetrized) in *P_out: a sub-map's origin composed with the
+// vehicle's pose in it.
+Pose2 ComposeWithCovariance(const Pose2& a, const Matrix3& P_a, const Pose2& b, const Matrix3& P_b,
+                            Matrix3* P_out);
+
 // out = (-) a = (-R(psi_a)^T t_a, -psi_a).
 Pose2 Inverse(const Pose2& a, Matrix3* J_out_a = nullptr);
 

@@ -17,6 +17,7 @@ __all__ = [
     "between",
     "between_jacobians",
     "compose",
+    "compose_covariance",
     "compose_jacobians",
     "exp",
     "exp_jacobians",
@@ -46,6 +47,13 @@ def _poses(value: ArrayLike, name: str) -> FloatArray:
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"{name} must have shape (N, 3), got {arr.shape}")
     return np.ascontiguousarray(arr)
+
+
+def _matrix3(value: ArrayLike, name: str) -> FloatArray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3, 3):
+        raise ValueError(f"{name} must have shape (3, 3), got {arr.shape}")
+    return arr
 
 
 def _point(value: ArrayLike, name: str) -> FloatArray:
@@ -78,6 +86,17 @@ def compose_jacobians(a: ArrayLike, b: ArrayLike) -> tuple[FloatArray, FloatArra
     """``(a (+) b, J_out_a, J_out_b)`` for single poses."""
     out, J_out_a, J_out_b = _core.se2_compose(_pose(a, "a"), _pose(b, "b"))
     return np.asarray(out), np.asarray(J_out_a), np.asarray(J_out_b)
+
+
+def compose_covariance(
+    a: ArrayLike, P_a: ArrayLike, b: ArrayLike, P_b: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """``(a (+) b, J_a P_a J_a^T + J_b P_b J_b^T)`` for independent single poses: the
+    composition with its first-order covariance (symmetric), in one call into the core."""
+    out, P = _core.se2_compose_covariance(
+        _pose(a, "a"), _matrix3(P_a, "P_a"), _pose(b, "b"), _matrix3(P_b, "P_b")
+    )
+    return np.asarray(out), np.asarray(P)
 
 
 def inverse(a: ArrayLike) -> FloatArray:

@@ -262,10 +262,9 @@ class VehicleEstimator:
         """Vehicle pose in ENU ``o (+) x`` and its covariance."""
         if self.ekf is None:
             raise ValueError("estimator is not anchored yet")
-        x = self.ekf.pose
-        pose, J_o, J_x = core.compose_jacobians(self.origin, x)
-        cov = J_o @ self.origin_cov @ J_o.T + J_x @ self.ekf.pose_covariance @ J_x.T
-        return pose, 0.5 * (cov + cov.T)
+        return core.compose_covariance(
+            self.origin, self.origin_cov, self.ekf.pose, self.ekf.pose_covariance
+        )
 
     def global_features(self) -> list[tuple[int, FloatArray, FloatArray]]:
         """(id, ENU position, 2x2 covariance) of every feature of the current sub-map."""
