@@ -312,13 +312,10 @@ TEST(LaserFeatures, RangeBearingFromTheBodyOriginWithItsCovariance) {
   LaserFeature f;
   f.position_m = Point2(3.0, 4.0);
   f.covariance_xy << 0.04, 0.01, 0.01, 0.09;
-  LaserFeature at_origin;  // ends up on the body origin: left out
-  at_origin.position_m = Point2(0.0, 1.0);
-  at_origin.covariance_xy = Matrix2::Identity();
   const Pose2 mount(1.0, 0.0, kPi / 2);
-  const RangeBearingObservations obs = FeaturesAsRangeBearing({f, at_origin, f}, mount);
+  const RangeBearingObservations obs = FeaturesAsRangeBearing({f, f}, mount);
   ASSERT_EQ(obs.z.rows(), 2);
-  EXPECT_EQ(obs.feature_index, (std::vector<int>{0, 2}));
+  EXPECT_EQ(obs.feature_index, (std::vector<int>{0, 1}));
   EXPECT_NEAR(obs.z(0, 0), std::sqrt(18.0), 1e-12);
   EXPECT_NEAR(obs.z(0, 1), 3 * kPi / 4, 1e-12);
   // The covariance is J C J^T with J the Jacobian of sensor xy -> body (range, bearing),
@@ -334,6 +331,15 @@ TEST(LaserFeatures, RangeBearingFromTheBodyOriginWithItsCovariance) {
   EXPECT_LT((obs.covariance[0] - expected).cwiseAbs().maxCoeff(), 1e-9);
   EXPECT_EQ(obs.covariance[0], obs.covariance[0].transpose());
   EXPECT_EQ(obs.covariance[1], obs.covariance[0]);
+  // A feature on the body origin has no bearing: left out, the others keep their index.
+  LaserFeature at_origin;
+  at_origin.position_m = Point2(-1.0, 0.0);
+  at_origin.covariance_xy = Matrix2::Identity();
+  const RangeBearingObservations some =
+      FeaturesAsRangeBearing({at_origin, f}, Pose2(1.0, 0.0, 0.0));
+  ASSERT_EQ(some.z.rows(), 1);
+  EXPECT_EQ(some.feature_index, (std::vector<int>{1}));
+  EXPECT_NEAR(some.z(0, 0), std::sqrt(32.0), 1e-12);
 }
 
 }  // namespace
