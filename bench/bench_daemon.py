@@ -13,7 +13,7 @@ the outputs' send, MAVLink to a UDP socket), per sensor that triggers an immedia
 publication (GPS, heading, laser). Targets: <= 10 % of one core; latency <= 2 ms median,
 <= 10 ms p99.
 
-    .venv/bin/python bench/bench_daemon.py [--seconds 20]
+    .venv/bin/python bench/bench_daemon.py [--seconds 12] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -190,64 +190,98 @@ async def _daemon(
     return cpu, daemon
 
 
+def _one_run(
+    streams: dict[str, list[tuple[int, bytes]]], names: list[str], seconds: float, base: Path
+) -> tuple[float, float, Daemon, int]:
+    """One reference run then one daemon run on fresh emulators: (ref CPU, daemon CPU,
+    the daemon, bytes the reference read)."""
+    ref_dir, run_dir = base / "ref", base / "run"
+    for d in (ref_dir, run_dir):
+        shutil.rmtree(d, ignore_errors=True)
+        d.mkdir()
+    emu = _start_emulators(streams, ref_dir)
+    ref_cpu, ref_bytes = asyncio.run(_bare_reader(ref_dir, names, seconds))
+    _stop(emu)
+    emu = _start_emulators(streams, run_dir)
+    cpu, daemon = asyncio.run(_daemon(run_dir, names, seconds, base))
+    _stop(emu)
+    return ref_cpu, cpu, daemon, ref_bytes
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--seconds", type=float, default=12.0)
     parser.add_argument(
-        "--keep-mcap", type=Path, default=None, help="copy the daemon's recording here"
+        "--repeat",
+        type=int,
+        default=3,
+        help="reference/daemon run pairs; the CPU verdict is on their median (a shared "
+        "machine's load swings single runs by a point or more)",
+    )
+    parser.add_argument(
+        "--keep-mcap", type=Path, default=None, help="copy the last daemon run's recording here"
     )
     args = parser.parse_args()
     seconds = args.seconds
     streams = _streams(seconds + 1.0)
     names = list(streams)
+    print(
+        f"sensors: {', '.join(names)}  ({seconds:.0f} s at real time x {args.repeat}, ptys, "
+        f"MCAP + MAVLink on, FOG read every {READ_INTERVAL_MS:.0f} ms by both); "
+        f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
+    )
+    print(f"{'run':>4s}{'bare pty reader %':>20s}{'cslam-hil daemon %':>20s}{'ratio':>8s}")
+    ref_cpus: list[float] = []
+    cpus: list[float] = []
+    lat: dict[str, list[int]] = {}
+    worst_p99 = 0.0
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp)
-        ref_dir, run_dir = base / "ref", base / "run"
-        ref_dir.mkdir()
-        run_dir.mkdir()
-        emu = _start_emulators(streams, ref_dir)
-        print("reference run ...", file=sys.stderr)
-        ref_cpu, ref_bytes = asyncio.run(_bare_reader(ref_dir, names, seconds))
-        _stop(emu)
-        emu = _start_emulators(streams, run_dir)
-        print("daemon run ...", file=sys.stderr)
-        cpu, daemon = asyncio.run(_daemon(run_dir, names, seconds, base))
-        _stop(emu)
+        for k in range(args.repeat):
+            print(f"run {k + 1}/{args.repeat} ...", file=sys.stderr)
+            ref_cpu, cpu, daemon, ref_bytes = _one_run(streams, names, seconds, base)
+            ref_cpus.append(ref_cpu)
+            cpus.append(cpu)
+            print(
+                f"{k + 1:4d}{100 * ref_cpu:20.1f}{100 * cpu:20.1f}{cpu / max(ref_cpu, 1e-9):7.1f}x"
+            )
+            run_lat: list[int] = []
+            for sensor, values in daemon.core.latencies_ns.items():
+                lat.setdefault(sensor, []).extend(values)
+                run_lat.extend(values)
+            if run_lat:
+                worst_p99 = max(worst_p99, float(np.percentile(np.array(run_lat) / 1e6, 99)))
         size = (base / "bench.mcap").stat().st_size
         if args.keep_mcap is not None:
             shutil.copyfile(base / "bench.mcap", args.keep_mcap)
+    med, med_ref = float(np.median(cpus)), float(np.median(ref_cpus))
+    print(
+        f"{'med':>4s}{100 * med_ref:20.1f}{100 * med:20.1f}{med / max(med_ref, 1e-9):7.1f}x"
+        f"   daemon min {100 * min(cpus):.1f}, max {100 * max(cpus):.1f}"
+    )
+    print(
+        f"target daemon <= 10 % of one core (median of runs): {'PASS' if med <= 0.10 else 'FAIL'}"
+    )
     s = daemon.core.stats
     print(
-        f"sensors: {', '.join(names)}  ({seconds:.0f} s at real time, ptys, MCAP + MAVLink on, "
-        f"FOG read every {READ_INTERVAL_MS:.0f} ms by both)"
-    )
-    print(f"{'':28s}{'CPU % of one core':>20s}")
-    print(f"{'bare pty reader (ref)':28s}{100 * ref_cpu:>20.1f}")
-    print(f"{'cslam-hil daemon':28s}{100 * cpu:>20.1f}")
-    print(
-        f"ratio daemon / bare reader: {cpu / max(ref_cpu, 1e-9):.1f}x   target daemon <= 10 %: "
-        f"{'PASS' if cpu <= 0.10 else 'FAIL'}"
-    )
-    print(
-        f"messages {s.messages}, estimates {s.publishes}, MCAP {size / 1e6:.1f} MB, "
+        f"last run: messages {s.messages}, estimates {s.publishes}, MCAP {size / 1e6:.1f} MB, "
         f"late dropped {s.late_dropped}, ref bytes read {ref_bytes}"
     )
-    print(f"{'latency (ms)':16s}{'n':>7s}{'median':>9s}{'p99':>9s}{'max':>9s}")
-    ok = True
+    print(f"{'latency (ms)':16s}{'n':>7s}{'median':>9s}{'p99':>9s}{'max':>9s}   (all runs)")
     all_lat: list[int] = []
-    for sensor, lat in sorted(daemon.core.latencies_ns.items()):
-        a = np.array(lat) / 1e6
-        all_lat.extend(lat)
+    for sensor, values in sorted(lat.items()):
+        a = np.array(values) / 1e6
+        all_lat.extend(values)
         print(
             f"{sensor:16s}{a.size:7d}{np.median(a):9.3f}{np.percentile(a, 99):9.3f}{a.max():9.3f}"
         )
     if all_lat:
         a = np.array(all_lat) / 1e6
-        med, p99 = float(np.median(a)), float(np.percentile(a, 99))
-        ok = med <= 2.0 and p99 <= 10.0
+        med_lat, p99 = float(np.median(a)), float(np.percentile(a, 99))
+        ok = med_lat <= 2.0 and p99 <= 10.0
         print(
-            f"{'all':16s}{a.size:7d}{med:9.3f}{p99:9.3f}{a.max():9.3f}   target median <= 2, "
-            f"p99 <= 10: {'PASS' if ok else 'FAIL'}"
+            f"{'all':16s}{a.size:7d}{med_lat:9.3f}{p99:9.3f}{a.max():9.3f}   target median <= 2, "
+            f"p99 <= 10: {'PASS' if ok else 'FAIL'} (worst run's p99 {worst_p99:.3f})"
         )
     print(
         "(DVL and FOG are inputs: their effect leaves with the next publication, "
