@@ -248,6 +248,8 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
         )
     if o.mcap.chunk_size_kib <= 0:
         issues.append(ConfigIssue("outputs.mcap.chunk_size_kib", "must be > 0"))
+    if not o.mcap.point_cloud_hz >= 0:
+        issues.append(ConfigIssue("outputs.mcap.point_cloud_hz", "must be >= 0 (0: none)"))
     if cfg.link.enabled:
         issues.append(
             ConfigIssue(

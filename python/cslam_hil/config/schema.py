@@ -178,6 +178,10 @@ class McapOutputConfig:
     """Chunk compression."""
     record_decoded: bool = True
     """Record decoded sensor messages besides the raw bytes."""
+    point_cloud_hz: float = 1.0
+    """Rate of the foxglove.PointCloud view of a lidar's turns (float32 x, y, z, intensity
+    in the sensor frame), Hz; 0: none. The raw packets keep every turn; this is what a
+    person looks at in Foxglove's 3D panel (a VLP-16 turn is about 0.5 MB here)."""
 
 
 @dataclass(frozen=True, slots=True)

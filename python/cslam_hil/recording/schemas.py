@@ -10,8 +10,12 @@ bytes are base64 strings, enums integers.
 
 from __future__ import annotations
 
+import base64
 import math
 from typing import Any
+
+import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     "SCHEMAS",
@@ -19,6 +23,7 @@ __all__ = [
     "frame_transform",
     "location_fix",
     "log_message",
+    "point_cloud",
     "pose_in_frame",
     "quaternion_z",
     "scene_update_features",
@@ -96,6 +101,27 @@ SCHEMAS: dict[str, JsonObject] = {
             "end_angle": {"type": "number"},
             "ranges": {"type": "array", "items": {"type": ["number", "null"]}},
             "intensities": {"type": "array", "items": {"type": "number"}},
+        },
+    ),
+    "foxglove.PointCloud": _obj(
+        "foxglove.PointCloud",
+        {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "pose": _POSE,
+            "point_stride": {"type": "integer", "minimum": 0},
+            "fields": {
+                "type": "array",
+                "items": _obj(
+                    "foxglove.PackedElementField",
+                    {
+                        "name": {"type": "string"},
+                        "offset": {"type": "integer", "minimum": 0},
+                        "type": {"type": "integer"},
+                    },
+                ),
+            },
+            "data": {"type": "string", "contentEncoding": "base64"},
         },
     ),
     "foxglove.SceneUpdate": _obj(
@@ -226,6 +252,26 @@ def _pose_json(x: float, y: float, yaw: float) -> JsonObject:
 
 def pose_in_frame(time_ns: int, frame_id: str, x: float, y: float, yaw: float) -> JsonObject:
     return {"timestamp": time_json(time_ns), "frame_id": frame_id, "pose": _pose_json(x, y, yaw)}
+
+
+_FLOAT32 = 7  # foxglove.NumericType
+
+
+def point_cloud(time_ns: int, frame_id: str, xyzi: npt.ArrayLike) -> JsonObject:
+    """``foxglove.PointCloud`` of points ``(N, 4)`` rows x, y, z, intensity (float32,
+    little-endian, 16 bytes a point), in ``frame_id`` at its origin."""
+    a = np.ascontiguousarray(xyzi, dtype="<f4").reshape(-1, 4)
+    return {
+        "timestamp": time_json(time_ns),
+        "frame_id": frame_id,
+        "pose": _pose_json(0.0, 0.0, 0.0),
+        "point_stride": 16,
+        "fields": [
+            {"name": name, "offset": 4 * k, "type": _FLOAT32}
+            for k, name in enumerate(("x", "y", "z", "intensity"))
+        ],
+        "data": base64.b64encode(a.tobytes()).decode("ascii"),
+    }
 
 
 def frame_transform(

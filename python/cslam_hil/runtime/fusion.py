@@ -385,6 +385,7 @@ class FusionCore:
         # KVH reads batched as columns (see _batch_frames): first frame's stamps, the
         # reads' column dicts, the frame count.
         self._frame_batches: dict[str, tuple[int, int, list[KvhFrames], int]] = {}
+        self._next_cloud_ns: dict[str, int] = {}  # per lidar: earliest next cloud view
 
     # --- events ----------------------------------------------------------------------------
 
@@ -414,7 +415,11 @@ class FusionCore:
         messages = decoder.feed(data, stamp)
         if any(isinstance(m, PointCloud) for m in messages):
             # A lidar turn becomes its horizontal slice once, here: the estimator extracts
-            # features from it and the recording shows it (the raw packets keep the cloud).
+            # features from it and the recording shows it (the raw packets keep the cloud,
+            # and a turn now and then is recorded as a cloud view).
+            for m in messages:
+                if isinstance(m, PointCloud):
+                    self._record_cloud(sensor, m)
             messages = [_slice_scan(m) if isinstance(m, PointCloud) else m for m in messages]
         self.health.on_decoder_stats(sensor, decoder.stats)
         # The estimate first, the records after: what an autopilot waits for leaves before
@@ -730,6 +735,26 @@ class FusionCore:
                 log_time_ns=log_ns,
                 publish_time_ns=pub_ns,
             )
+
+    def _record_cloud(self, sensor: str, cloud: PointCloud) -> None:
+        """A lidar turn as ``foxglove.PointCloud`` on ``/cloud/<sensor>``, at most at
+        ``outputs.mcap.point_cloud_hz`` (the first turn, then one per period)."""
+        rate = self.cfg.outputs.mcap.point_cloud_hz
+        if self.recorder is None or rate <= 0:
+            return
+        due = self._next_cloud_ns.get(sensor)
+        if due is not None and cloud.host_mono_ns < due:
+            return
+        self._next_cloud_ns[sensor] = cloud.host_mono_ns + int(1e9 / rate)
+        xyzi = np.column_stack([cloud.x_m, cloud.y_m, cloud.z_m, cloud.intensity])
+        pub_ns = cloud.device_ns if cloud.device_ns is not None else cloud.host_utc_ns
+        self.recorder.write_json(
+            f"/cloud/{sensor}",
+            "foxglove.PointCloud",
+            fx.point_cloud(cloud.host_utc_ns, sensor, xyzi),
+            log_time_ns=cloud.host_utc_ns,
+            publish_time_ns=pub_ns,
+        )
 
     def _batch(self, sensor: str, msg: Message) -> None:
         # Decoded messages go out in batches of one type per sensor, column-wise (field ->
