@@ -306,6 +306,9 @@ def _check_sensor(
         issues.append(ConfigIssue(f"{p}.remove_earth_rate", "only for role yaw_rate"))
     if s.use_heading and s.role != "gps":
         issues.append(ConfigIssue(f"{p}.use_heading", "only for role gps"))
+    for key in ("clock_window_s", "clock_jump_ms"):
+        if not (getattr(s, key) > 0 and math.isfinite(getattr(s, key))):
+            issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number > 0"))
     if s.max_delay_ms < s.latency_ms:
         issues.append(ConfigIssue(f"{p}.max_delay_ms", "must be >= latency_ms"))
     if not s.timeout_s > 0:

@@ -69,6 +69,19 @@ class SensorConfig:
     max_delay_ms: float = 0.0
     """Longest such delay (latency plus jitter): the reorder buffer holds other sensors'
     data this long for this one."""
+    time_source: Literal["arrival", "device"] = "arrival"
+    """Where a measurement's time comes from: its arrival stamp minus latency_ms
+    ("arrival"), or the device's own stamp ("device": a GNSS fix time, a DVL's time of
+    validity) put on the host clock by the smallest (arrival - device stamp) of the last
+    clock_window_s, minus latency_ms (then the smallest delay, not the typical one). This
+    removes the delay's jitter. Messages without a device stamp, or farther than
+    clock_jump_ms from that mapping, are timed by arrival (counted in /health)."""
+    clock_window_s: float = 30.0
+    """time_source = "device": the window of the smallest-delay search, s (longer: less
+    jitter; shorter: follows the device clock's drift more closely)."""
+    clock_jump_ms: float = 500.0
+    """time_source = "device": a message whose delay differs from the mapping's by more is
+    timed by arrival; three in a row are a jump of the device clock (the mapping restarts), ms."""
     timeout_s: float = 2.0
     """Silent longer than this: the sensor is lost and the estimate is degraded."""
     std: float = 0.0

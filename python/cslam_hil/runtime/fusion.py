@@ -17,7 +17,8 @@ never feeds back into the state.
 
 Per data event: bytes -> the sensor's decoder (the drivers' format registry) -> messages
 stamped with the chunk's arrival -> health -> decoded-message and Foxglove records -> the
-reorder buffer (by measurement time = arrival - the sensor's latency) -> released messages
+reorder buffer (by measurement time = arrival - the sensor's latency, or the device's own
+stamp mapped onto the host clock, runtime/device_clock.py) -> released messages
 -> the estimator -> publication right after absolute updates (configurable) -> outputs.
 """
 
@@ -45,10 +46,19 @@ from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.laser.velodyne import VelodyneDecoder
 from cslam_hil import core
 from cslam_hil.config import BoatConfig, SensorConfig
-from cslam_hil.messages import GpsFix, ImuSample, LaserScan, Message, PointCloud, Stamp
+from cslam_hil.messages import (
+    GpsErrorEstimate,
+    GpsFix,
+    ImuSample,
+    LaserScan,
+    Message,
+    PointCloud,
+    Stamp,
+)
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
+from cslam_hil.runtime.device_clock import DeviceClock
 from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
 from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
@@ -193,6 +203,16 @@ def _ranges_text_digits(qi: Any, finite: Any) -> str:
     if not finite.all():
         buf[~finite, :width] = np.frombuffer(b"null".rjust(width), dtype=np.uint8)
     return "[" + buf.reshape(-1)[:-1].tobytes().decode("ascii") + "]"
+
+
+def _device_stamp(m: Message) -> int | None:
+    """The stamp a device put on a message, on one scale per sensor: a GNSS sentence's
+    UTC time of day (fixes and error estimates of an epoch share it; the date comes only
+    with some sentences, and the wrap at midnight is a clock jump to the mapping),
+    otherwise ``device_ns``."""
+    if isinstance(m, (GpsFix, GpsErrorEstimate)) and m.time_of_day_ns is not None:
+        return m.time_of_day_ns
+    return m.device_ns
 
 
 def _is_delta_imu(m: Message) -> bool:
@@ -359,6 +379,12 @@ class FusionCore:
         self.latencies_ns: dict[str, list[int]] = {}
         self.decoders = {name: _decoder(s) for name, s in cfg.sensors.items()}
         self._latency_ns = {n: int(s.latency_ms * 1e6) for n, s in cfg.sensors.items()}
+        # Sensors timed by their own clock (time_source = "device").
+        self.clocks: dict[str, DeviceClock] = {
+            n: DeviceClock(int(s.clock_window_s * 1e9), int(s.clock_jump_ms * 1e6))
+            for n, s in cfg.sensors.items()
+            if s.time_source == "device"
+        }
         self._spacing_ns = {
             n: int(1e9 / s.rate_hz) if s.rate_hz > 0 else 0 for n, s in cfg.sensors.items()
         }
@@ -461,6 +487,14 @@ class FusionCore:
             # last one just before the read returned (the nominal rate de-jitters a sensor
             # without its own clock, like the KVH).
             t = msg.host_mono_ns - self._latency_ns[sensor] - (n - 1 - i) * spacing
+            clock = self.clocks.get(sensor)
+            device_ns = _device_stamp(msg) if clock is not None else None
+            if clock is not None and device_ns is not None:
+                # The device's stamp on the host clock (see device_clock.py), when it
+                # agrees with the mapping; the arrival otherwise.
+                mapped = clock.to_host(msg.host_mono_ns, device_ns)
+                if mapped is not None:
+                    t = mapped - self._latency_ns[sensor]
             for late in self.reorder.push(sensor, t, msg.host_mono_ns, msg):
                 self.stats.late_clamped += 1
                 self._apply(late.sensor, late.time_ns, late.item, stamp)
@@ -887,6 +921,17 @@ class FusionCore:
         snap = self.health.snapshot(stamp.host_mono_ns)
         snap["reorder"] = dataclasses.asdict(self.reorder.stats)
         snap["estimator"] = self.estimator.counters.by_kind
+        if self.clocks:
+            snap["device_clocks"] = {
+                name: {
+                    "offset_ns": c.offset_ns,
+                    "last_delay_ms": c.stats.last_delay_ns / 1e6,
+                    "mapped": c.stats.mapped,
+                    "outliers": c.stats.outliers,
+                    "resets": c.stats.resets,
+                }
+                for name, c in self.clocks.items()
+            }
         self.recorder.write_json(
             "/health", "cslam.Health", _jsonable(snap), log_time_ns=stamp.host_utc_ns
         )
