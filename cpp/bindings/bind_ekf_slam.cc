@@ -1,5 +1,5 @@
 // EKF-SLAM for Python (wrapped by python/cslam_hil/core/ekf.py). Thin: conversion only.
-// Observations are (N, 2) float64 row-major arrays; Run takes the event columns as arrays
+// Observations are (N, 2) float64 row-major arrays, per-row covariances (N, 2, 2); Run takes the event columns as arrays
 // and releases the GIL while the whole list is processed in C++.
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
@@ -52,6 +52,19 @@ std::vector<ResultTupleT> ResultList(const std::vector<UpdateResult>& rs) {
   std::vector<ResultTupleT> out;
   out.reserve(rs.size());
   for (const UpdateResult& r : rs) out.push_back(ResultTuple(r));
+  return out;
+}
+
+// (N, 2, 2) float64 -> one Matrix2 per observation. The count is checked by the core, whose
+// message names the expected number.
+std::vector<Matrix2> Covariances(
+    const py::array_t<double, py::array::c_style | py::array::forcecast>& c) {
+  if (c.ndim() != 3 || c.shape(1) != 2 || c.shape(2) != 2)
+    throw std::invalid_argument("covariances must have shape (N, 2, 2)");
+  auto r = c.unchecked<3>();
+  std::vector<Matrix2> out(static_cast<size_t>(c.shape(0)));
+  for (py::ssize_t k = 0; k < c.shape(0); ++k)
+    out[k] << r(k, 0, 0), r(k, 0, 1), r(k, 1, 0), r(k, 1, 1);
   return out;
 }
 
@@ -127,10 +140,27 @@ void BindEkfSlam(py::module_& m) {
           },
           py::arg("observations"), py::arg("ids"), py::arg("covariance"))
       .def(
+          "update_range_bearing_per_row",
+          [](EkfSlam& self, const Eigen::Ref<const Rows2>& z,
+             const std::optional<std::vector<int64_t>>& ids,
+             const py::array_t<double, py::array::c_style | py::array::forcecast>& covariances) {
+            return ResultList(
+                self.UpdateRangeBearing(z, ids ? &*ids : nullptr, Covariances(covariances)));
+          },
+          py::arg("observations"), py::arg("ids"), py::arg("covariances"))
+      .def(
           "associate",
           [](const EkfSlam& self, const Eigen::Ref<const Rows2>& z, const Matrix2& covariance,
              int mode) { return self.Associate(z, covariance, static_cast<Association>(mode)); },
           py::arg("observations"), py::arg("covariance"), py::arg("mode"))
+      .def(
+          "associate_per_row",
+          [](const EkfSlam& self, const Eigen::Ref<const Rows2>& z,
+             const py::array_t<double, py::array::c_style | py::array::forcecast>& covariances,
+             int mode) {
+            return self.Associate(z, Covariances(covariances), static_cast<Association>(mode));
+          },
+          py::arg("observations"), py::arg("covariances"), py::arg("mode"))
       .def(
           "run",
           [](EkfSlam& self, py::array_t<int64_t, py::array::c_style | py::array::forcecast> t_ns,

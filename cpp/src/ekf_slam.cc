@@ -40,6 +40,29 @@ void RequireCovariance(const Eigen::MatrixXd& C, const char* what, bool allow_se
                                                       : ": must be positive definite"));
 }
 
+// A 2x2 symmetric positive definite check by hand: it runs per observation at sensor rate,
+// and the general LDLT check allocates.
+bool SymmetricPositiveDefinite2(const Matrix2& C) {
+  return std::abs(C(0, 1) - C(1, 0)) <= 1e-12 * (std::abs(C(0, 0)) + std::abs(C(1, 1))) &&
+         C(0, 0) > 0.0 && C.determinant() > 0.0;
+}
+
+// One covariance per observation row, each finite and symmetric positive definite; the
+// message names the first bad row so that a caller can find the feature that produced it.
+void RequireObservationCovariances(const std::vector<Matrix2>& R, Eigen::Index nobs,
+                                   const char* where) {
+  Require(static_cast<Eigen::Index>(R.size()) == nobs,
+          std::string(where) + ": covariances must have one entry per observation (" +
+              std::to_string(nobs) + "), got " + std::to_string(R.size()));
+  for (size_t i = 0; i < R.size(); ++i) {
+    Require(R[i].allFinite(),
+            std::string(where) + ": covariances[" + std::to_string(i) + "] must be finite");
+    Require(SymmetricPositiveDefinite2(R[i]), std::string(where) + ": covariances[" +
+                                                  std::to_string(i) +
+                                                  "] must be symmetric positive definite");
+  }
+}
+
 // P(i, j) -= w0[i] w0[j] + w1[i] w1[j] for i >= j, over the lower triangle of a column-major
 // matrix with leading dimension ld: the one pass over the triangle that a rank-2 EKF
 // covariance update needs. Four columns per sweep, so each w0[i], w1[i] loaded serves four
@@ -646,7 +669,7 @@ UpdateResult EkfSlam::AddFeature(const Eigen::Vector2d& z, const Matrix2& R, int
 }
 
 std::vector<EkfSlam::Candidate> EkfSlam::Candidates(const Eigen::Ref<const ObservationRows>& z,
-                                                    const Matrix2& R, double gate,
+                                                    const std::vector<Matrix2>& R, double gate,
                                                     std::vector<double>* min_d2) const {
   std::vector<Candidate> out;
   const int nobs = static_cast<int>(z.rows());
@@ -668,10 +691,10 @@ std::vector<EkfSlam::Candidate> EkfSlam::Candidates(const Eigen::Ref<const Obser
     Pff << P(f, f), P(f + 1, f), P(f + 1, f), P(f + 1, f + 1);
     const Matrix2 HPH = H_v * Pvv * H_v.transpose() + H_v * Pvf * H_m.transpose() +
                         H_m * Pvf.transpose() * H_v.transpose() + H_m * Pff * H_m.transpose();
-    const Matrix2 S = HPH + R;
-    Eigen::LLT<Matrix2> llt(S);
-    if (llt.info() != Eigen::Success) continue;
     for (int i = 0; i < nobs; ++i) {
+      // S_i = H P H^T + R_i: the prediction part is shared, the noise is the row's own.
+      Eigen::LLT<Matrix2> llt(Matrix2(HPH + R[i]));
+      if (llt.info() != Eigen::Success) continue;
       Eigen::Vector2d nu = z.row(i).transpose() - zhat;
       nu(1) = WrapAngle(nu(1));
       const double d2 = nu.dot(llt.solve(nu));
@@ -713,8 +736,8 @@ std::vector<int> EkfSlam::NearestNeighbour(int num_obs, std::vector<Candidate> c
 // number of pairings, then minimizes the joint NIS. The joint innovation covariance is
 // factored incrementally (one 2-row block of its Cholesky factor per pairing), so a node
 // costs O(p^2) for p pairings so far.
-std::vector<int> EkfSlam::Jcbb(int num_obs, const std::vector<Candidate>& cands, const Matrix2& R,
-                               bool* budget_hit) const {
+std::vector<int> EkfSlam::Jcbb(int num_obs, const std::vector<Candidate>& cands,
+                               const std::vector<Matrix2>& R, bool* budget_hit) const {
   std::vector<std::vector<int>> by_obs(num_obs);
   for (int c = 0; c < static_cast<int>(cands.size()); ++c) by_obs[cands[c].obs].push_back(c);
   for (auto& list : by_obs)
@@ -782,7 +805,8 @@ std::vector<int> EkfSlam::Jcbb(int num_obs, const std::vector<Candidate>& cands,
       for (int q = 0; q < p; ++q) B.block<2, 2>(2 * q, 0) = cross(cands[chosen[q]], c);
       Eigen::MatrixXd X(d, 2);
       if (d > 0) X = L.topLeftCorner(d, d).triangularView<Eigen::Lower>().solve(B);
-      Matrix2 C_cc = cross(c, c) + R;
+      // Observation noise is independent across rows: only the diagonal block gets R_i.
+      Matrix2 C_cc = cross(c, c) + R[c.obs];
       if (d > 0) C_cc -= X.transpose() * X;
       Eigen::LLT<Matrix2> llt(C_cc);
       if (llt.info() != Eigen::Success) continue;
@@ -813,12 +837,19 @@ std::vector<int> EkfSlam::Jcbb(int num_obs, const std::vector<Candidate>& cands,
 }
 
 std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
-                                    const Matrix2& covariance, Association mode) const {
+                                    const std::vector<Matrix2>& covariances,
+                                    Association mode) const {
   Require(mode != Association::kKnown, "EkfSlam::Associate: mode must be nearest or jcbb");
+  RequireObservationCovariances(covariances, z.rows(), "EkfSlam::Associate");
   const int nobs = static_cast<int>(z.rows());
-  const std::vector<Candidate> cands = Candidates(z, covariance, gate_individual_, nullptr);
+  const std::vector<Candidate> cands = Candidates(z, covariances, gate_individual_, nullptr);
   if (mode == Association::kNearestNeighbour) return NearestNeighbour(nobs, cands);
-  return Jcbb(nobs, cands, covariance, nullptr);
+  return Jcbb(nobs, cands, covariances, nullptr);
+}
+
+std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
+                                    const Matrix2& covariance, Association mode) const {
+  return Associate(z, std::vector<Matrix2>(z.rows(), covariance), mode);
 }
 
 void EkfSlam::RemoveFeatures(const std::vector<bool>& remove) {
@@ -870,13 +901,17 @@ void EkfSlam::CountMissesAndPrune(const std::vector<bool>& seen) {
 std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const ObservationRows>& z,
                                                       const std::vector<int64_t>* ids,
                                                       const Matrix2& covariance) {
-  const int nobs = static_cast<int>(z.rows());
   Require(covariance.allFinite(), "EkfSlam::UpdateRangeBearing: covariance must be finite");
-  // A 2x2 check by hand: this runs once per scan, and the general LDLT check allocates.
-  Require(std::abs(covariance(0, 1) - covariance(1, 0)) <=
-                  1e-12 * (std::abs(covariance(0, 0)) + std::abs(covariance(1, 1))) &&
-              covariance(0, 0) > 0.0 && covariance.determinant() > 0.0,
+  Require(SymmetricPositiveDefinite2(covariance),
           "EkfSlam::UpdateRangeBearing: covariance must be symmetric positive definite");
+  return UpdateRangeBearing(z, ids, std::vector<Matrix2>(z.rows(), covariance));
+}
+
+std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const ObservationRows>& z,
+                                                      const std::vector<int64_t>* ids,
+                                                      const std::vector<Matrix2>& covariances) {
+  const int nobs = static_cast<int>(z.rows());
+  RequireObservationCovariances(covariances, z.rows(), "EkfSlam::UpdateRangeBearing");
   std::vector<UpdateResult> results(nobs);
   std::vector<bool> finite(nobs);
   for (int i = 0; i < nobs; ++i) {
@@ -903,8 +938,8 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
         }
       }
       // Known labels are trusted: a labelled feature is confirmed when first seen.
-      results[i] = k < 0 ? AddFeature(z.row(i).transpose(), covariance, id, true)
-                         : UpdateFeature(k, z.row(i).transpose(), covariance);
+      results[i] = k < 0 ? AddFeature(z.row(i).transpose(), covariances[i], id, true)
+                         : UpdateFeature(k, z.row(i).transpose(), covariances[i]);
       if (k >= 0 && results[i].accepted) ++features_[k].hits;
     }
     for (const UpdateResult& r : results) counts_.Add(r.reason);
@@ -918,13 +953,17 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
   for (int i = 0; i < nobs; ++i)
     if (finite[i]) obs_rows.push_back(i);
   ObservationRows zf(obs_rows.size(), 2);
-  for (size_t q = 0; q < obs_rows.size(); ++q) zf.row(q) = z.row(obs_rows[q]);
+  std::vector<Matrix2> Rf(obs_rows.size());
+  for (size_t q = 0; q < obs_rows.size(); ++q) {
+    zf.row(q) = z.row(obs_rows[q]);
+    Rf[q] = covariances[obs_rows[q]];
+  }
   std::vector<double> min_d2;
-  const std::vector<Candidate> cands = Candidates(zf, covariance, gate_individual_, &min_d2);
+  const std::vector<Candidate> cands = Candidates(zf, Rf, gate_individual_, &min_d2);
   std::vector<int> assign;
   if (options_.association == Association::kJcbb) {
     bool budget_hit = false;
-    assign = Jcbb(static_cast<int>(zf.rows()), cands, covariance, &budget_hit);
+    assign = Jcbb(static_cast<int>(zf.rows()), cands, Rf, &budget_hit);
     if (budget_hit) ++health_.jcbb_budget_hits;
   } else {
     assign = NearestNeighbour(static_cast<int>(zf.rows()), cands);
@@ -936,7 +975,7 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
     if (assign[q] < 0) continue;
     const int i = obs_rows[q];
     const int k = assign[q];  // indices stay valid: no feature is removed until the end
-    results[i] = UpdateFeature(k, zf.row(q).transpose(), covariance);
+    results[i] = UpdateFeature(k, zf.row(q).transpose(), Rf[q]);
     if (results[i].accepted) {
       Feature& f = features_[k];
       ++f.hits;
@@ -952,7 +991,7 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
     if (assign[q] >= 0) continue;
     const int i = obs_rows[q];
     if (min_d2[q] > gate_new_feature_) {
-      results[i] = AddFeature(zf.row(q).transpose(), covariance, next_feature_id_,
+      results[i] = AddFeature(zf.row(q).transpose(), Rf[q], next_feature_id_,
                               options_.promote_after_observations == 0);
     } else {
       results[i].nis = min_d2[q];
@@ -1072,26 +1111,26 @@ BatchOutput EkfSlam::Run(const BatchEvents& ev) {
         store(e, UpdateHeading(v[0], v[1]));
         break;
       case EventKind::kRangeBearing: {
-        // One scan: consecutive range-bearing events at the same time with the same
-        // covariance and the same kind of association (known / unknown).
+        // One scan: consecutive range-bearing events at the same time with the same kind of
+        // association (known / unknown), each with its own variances. Splitting a scan where
+        // the variances change would associate its parts separately and count every feature
+        // seen in the other part as missed.
         const bool known = ev.feature_id != nullptr && ev.feature_id[e] >= 0;
         int64_t end = e + 1;
         auto same = [&](int64_t q) {
-          const double* w = ev.values + q * kEventValueColumns;
           const bool q_known = ev.feature_id != nullptr && ev.feature_id[q] >= 0;
-          return ev.kind[q] == ev.kind[e] && ev.t_ns[q] == ev.t_ns[e] && q_known == known &&
-                 w[2] == v[2] && w[3] == v[3];
+          return ev.kind[q] == ev.kind[e] && ev.t_ns[q] == ev.t_ns[e] && q_known == known;
         };
         while (end < ev.n && same(end)) ++end;
-        Matrix2 R = R_default;
-        if (v[2] > 0.0) R(0, 0) = v[2];
-        if (v[3] > 0.0) R(1, 1) = v[3];
         ObservationRows z(end - e, 2);
+        std::vector<Matrix2> R(end - e, R_default);
         std::vector<int64_t> ids;
         for (int64_t q = e; q < end; ++q) {
           const double* w = ev.values + q * kEventValueColumns;
           z(q - e, 0) = w[0];
           z(q - e, 1) = w[1];
+          if (w[2] > 0.0) R[q - e](0, 0) = w[2];
+          if (w[3] > 0.0) R[q - e](1, 1) = w[3];
           if (known) ids.push_back(ev.feature_id[q]);
         }
         const std::vector<UpdateResult> res = UpdateRangeBearing(z, known ? &ids : nullptr, R);

@@ -8,6 +8,8 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Dense>
 #include <cmath>
+#include <cstdio>
+#include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -416,6 +418,371 @@ TEST(EkfSlamUpdate, OutliersAreGatedAndReported) {
   EXPECT_EQ(f.UpdateGps(Point2(NAN, 0.0), Matrix2::Identity()).reason, UpdateReason::kNonFinite);
 }
 
+// --- one covariance per observation ---------------------------------------------------------
+
+// Pose known exactly and two uncorrelated features with covariance p I: each row's update
+// touches only its own feature, and the closed forms below follow from H_m alone.
+// Feature 1 at (5, 0), zhat = (5, 0): H_m = [[1, 0], [0, 1/5]], S = diag(p + r_r, p/25 + r_b),
+// K = p H_m^T S^-1 = diag(p/S_0, p/(5 S_1)), P+ = diag(p - p^2/S_0, p - p^2/(25 S_1)).
+// Feature 2 at (0, 4), zhat = (4, pi/2): H_m = [[0, 1], [-1/4, 0]], S = diag(p + r_r, p/16 + r_b),
+// K = [[0, -p/(4 S_1)], [p/S_0, 0]], P+ = diag(p - p^2/(16 S_1), p - p^2/S_0).
+TEST(EkfSlamPerRowCovariance, KnownUpdateMatchesHandDerivedValues) {
+  EkfSlamOptions o;
+  o.association = Association::kKnown;
+  const double p = 0.04;
+  EkfSlam f(o, Pose2::Zero(), Matrix3::Zero());
+  Eigen::VectorXd x(7);
+  x << 0, 0, 0, 5, 0, 0, 4;
+  Eigen::MatrixXd P = Eigen::MatrixXd::Zero(7, 7);
+  P.bottomRightCorner<4, 4>() = p * Eigen::MatrixXd::Identity(4, 4);
+  f.SetState(x, P, {1, 2}, {true, true});
+  EkfSlam::ObservationRows z(2, 2);
+  z << 5.1, 0.02, 3.9, M_PI / 2 - 0.03;
+  // A 2 cm / 0.01 rad corner and a 30 cm / 0.05 rad point.
+  const std::vector<Matrix2> R = {Eigen::Vector2d(0.0004, 1e-4).asDiagonal(),
+                                  Eigen::Vector2d(0.09, 0.0025).asDiagonal()};
+  const std::vector<int64_t> ids = {1, 2};
+  const std::vector<UpdateResult> res = f.UpdateRangeBearing(z, &ids, R);
+  ASSERT_EQ(res.size(), 2u);
+
+  const double s10 = p + 0.0004, s11 = p / 25 + 1e-4;
+  const double s20 = p + 0.09, s21 = p / 16 + 0.0025;
+  EXPECT_NEAR(res[0].nis, 0.1 * 0.1 / s10 + 0.02 * 0.02 / s11, 1e-12);
+  EXPECT_NEAR(res[1].nis, 0.1 * 0.1 / s20 + 0.03 * 0.03 / s21, 1e-12);
+  const Eigen::VectorXd xs = f.state();
+  EXPECT_EQ(xs.head<3>(), Eigen::Vector3d::Zero());  // zero pose covariance: pose untouched
+  EXPECT_NEAR(xs(3), 5.0 + p / s10 * 0.1, 1e-12);
+  EXPECT_NEAR(xs(4), p / (5 * s11) * 0.02, 1e-12);
+  EXPECT_NEAR(xs(5), -p / (4 * s21) * -0.03, 1e-12);
+  EXPECT_NEAR(xs(6), 4.0 + p / s20 * -0.1, 1e-12);
+  const Eigen::MatrixXd C = f.covariance();
+  EXPECT_NEAR(C(3, 3), p - p * p / s10, 1e-14);
+  EXPECT_NEAR(C(4, 4), p - p * p / (25 * s11), 1e-14);
+  EXPECT_NEAR(C(5, 5), p - p * p / (16 * s21), 1e-14);
+  EXPECT_NEAR(C(6, 6), p - p * p / s20, 1e-14);
+  EXPECT_LT(MaxAbs(C.topLeftCorner<3, 7>()), 1e-15);
+  EXPECT_LT(std::abs(C(3, 5)) + std::abs(C(3, 6)) + std::abs(C(4, 5)) + std::abs(C(4, 6)), 1e-15);
+}
+
+TEST(EkfSlamPerRowCovariance, SequentialKnownUpdatesEqualDenseEkfWithEachRowsR) {
+  EkfSlamOptions o;
+  o.estimate_odometry_scale = true;
+  o.individual_gate_probability = 1.0 - 1e-12;
+  o.new_feature_gate_probability = 1.0 - 1e-12;
+  EkfSlam f = FilterWithFeatures(o, 6, 12);
+  Eigen::VectorXd x = f.state();
+  Eigen::MatrixXd P = f.covariance();
+  const int vd = f.vehicle_state_dim();
+  const std::vector<int> ks = {1, 3, 4};
+  std::vector<Matrix2> R(3);
+  R[0] << 0.0004, 0.00002, 0.00002, 0.00001;
+  R[1] << 0.09, -0.003, -0.003, 0.0025;
+  R[2] << 0.01, 0.0, 0.0, 0.0004;
+  EkfSlam::ObservationRows z(3, 2);
+  std::vector<int64_t> ids;
+  for (int q = 0; q < 3; ++q) {
+    const int fi = vd + 2 * ks[q];
+    z.row(q) = (RangeBearing(x.head<3>(), x.segment<2>(fi)) + Eigen::Vector2d(0.04, -0.01 * q))
+                   .transpose();
+    ids.push_back(100 + ks[q]);
+  }
+  std::vector<double> nis;
+  for (int q = 0; q < 3; ++q) {  // the core re-linearizes after each row: so does this
+    const int fi = vd + 2 * ks[q];
+    auto h = [&](const Eigen::VectorXd& s) -> Eigen::VectorXd {
+      return RangeBearing(s.head<3>(), s.segment<2>(fi));
+    };
+    const Eigen::MatrixXd H = NumericJacobian(h, x, {1});
+    Eigen::VectorXd nu = z.row(q).transpose() - h(x);
+    nu(1) = WrapAngle(nu(1));
+    nis.push_back(nu.dot((H * P * H.transpose() + R[q]).inverse() * nu));
+    DenseUpdate(&x, &P, H, nu, R[q]);
+  }
+  const std::vector<UpdateResult> res = f.UpdateRangeBearing(z, &ids, R);
+  for (int q = 0; q < 3; ++q) {
+    EXPECT_TRUE(res[q].accepted);
+    EXPECT_NEAR(res[q].nis, nis[q], 1e-6 * (1.0 + nis[q])) << q;
+  }
+  EXPECT_LT((f.state() - x).norm(), 1e-8);
+  EXPECT_LT(MaxAbs(f.covariance() - P), 1e-8);
+}
+
+// Unknown association on a scan with a non-finite row first: the finite rows are renumbered
+// for association, and each must still be paired with its own covariance.
+TEST(EkfSlamPerRowCovariance, UnknownAssociationKeepsEachRowsRAfterNonFiniteRows) {
+  for (Association mode : {Association::kNearestNeighbour, Association::kJcbb}) {
+    EkfSlamOptions o;
+    o.association = mode;
+    EkfSlam unknown = FilterWithFeatures(o, 6, 13, 0.01);
+    EkfSlam known = FilterWithFeatures(o, 6, 13, 0.01);
+    const Eigen::VectorXd x = unknown.state();
+    EkfSlam::ObservationRows z(3, 2);
+    z.row(0) << NAN, 0.3;
+    z.row(1) = (RangeBearing(x.head<3>(), x.segment<2>(3 + 2 * 2)) + Eigen::Vector2d(0.05, 0.01))
+                   .transpose();
+    z.row(2) = (RangeBearing(x.head<3>(), x.segment<2>(3 + 2 * 5)) + Eigen::Vector2d(-0.2, 0.02))
+                   .transpose();
+    const std::vector<Matrix2> R = {Matrix2::Identity(), Eigen::Vector2d(0.0004, 1e-5).asDiagonal(),
+                                    Eigen::Vector2d(0.09, 0.003).asDiagonal()};
+    const std::vector<UpdateResult> ru = unknown.UpdateRangeBearing(z, nullptr, R);
+    EXPECT_EQ(ru[0].reason, UpdateReason::kNonFinite);
+    EXPECT_EQ(ru[1].feature_id, 102);
+    EXPECT_EQ(ru[2].feature_id, 105);
+    const EkfSlam::ObservationRows zk = z.bottomRows(2);
+    const std::vector<int64_t> ids = {102, 105};
+    const std::vector<UpdateResult> rk = known.UpdateRangeBearing(zk, &ids, std::vector<Matrix2>{R[1], R[2]});
+    for (int q = 0; q < 2; ++q) EXPECT_EQ(ru[q + 1].nis, rk[q].nis);
+    EXPECT_EQ(unknown.state(), known.state());
+    EXPECT_EQ(unknown.covariance(), known.covariance());
+  }
+}
+
+// The shared-covariance overloads are the per-row ones with the covariance repeated, to the
+// last bit, in every association mode.
+TEST(EkfSlamPerRowCovariance, SharedCovarianceEqualsRepeatedPerRowCovariance) {
+  for (Association mode :
+       {Association::kKnown, Association::kNearestNeighbour, Association::kJcbb}) {
+    EkfSlamOptions o;
+    o.association = mode;
+    EkfSlam a = FilterWithFeatures(o, 8, 14, 0.01);
+    EkfSlam b = FilterWithFeatures(o, 8, 14, 0.01);
+    const Eigen::VectorXd x = a.state();
+    Gaussian g(15);
+    EkfSlam::ObservationRows z(5, 2);
+    std::vector<int64_t> ids;
+    for (int q = 0; q < 4; ++q) {
+      z.row(q) = (RangeBearing(x.head<3>(), x.segment<2>(3 + 2 * (2 * q))) +
+                  Eigen::Vector2d(0.1 * g(), 0.01 * g()))
+                     .transpose();
+      ids.push_back(100 + 2 * q);
+    }
+    z.row(4) << 3.0, 2.5;  // a new feature
+    ids.push_back(500);
+    Matrix2 R;
+    R << 0.02, 0.001, 0.001, 0.0004;
+    const std::vector<int64_t>* id_ptr = mode == Association::kKnown ? &ids : nullptr;
+    if (mode != Association::kKnown) {
+      EXPECT_EQ(a.Associate(z, R, mode), b.Associate(z, std::vector<Matrix2>(5, R), mode));
+    }
+    const std::vector<UpdateResult> ra = a.UpdateRangeBearing(z, id_ptr, R);
+    const std::vector<UpdateResult> rb = b.UpdateRangeBearing(z, id_ptr, std::vector<Matrix2>(5, R));
+    for (int q = 0; q < 5; ++q) {
+      EXPECT_EQ(ra[q].reason, rb[q].reason);
+      EXPECT_EQ(ra[q].feature_id, rb[q].feature_id);
+      if (!std::isnan(ra[q].nis)) {
+        EXPECT_EQ(ra[q].nis, rb[q].nis);
+      }
+    }
+    EXPECT_EQ(ra[4].reason, UpdateReason::kInitialized);
+    EXPECT_EQ(a.state(), b.state());
+    EXPECT_EQ(a.covariance(), b.covariance());
+  }
+}
+
+TEST(EkfSlamPerRowCovariance, RejectsBadCovariancesNamingTheRow) {
+  EkfSlamOptions o;
+  EkfSlam f = FilterWithFeatures(o, 3, 16);
+  EkfSlam::ObservationRows z(2, 2);
+  z << 5.0, 0.1, 6.0, -0.2;
+  const Matrix2 good = Matrix2::Identity() * 0.01;
+  auto message = [&](const std::vector<Matrix2>& R, bool associate) {
+    try {
+      if (associate) {
+        f.Associate(z, R, Association::kJcbb);
+      } else {
+        f.UpdateRangeBearing(z, nullptr, R);
+      }
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no exception");
+  };
+  Matrix2 asym = good;
+  asym(0, 1) = 0.001;
+  Matrix2 indefinite;
+  indefinite << 0.01, 0.02, 0.02, 0.01;
+  Matrix2 nan = good;
+  nan(1, 1) = NAN;
+  const Eigen::VectorXd x0 = f.state();
+  for (bool associate : {false, true}) {
+    EXPECT_NE(message({good}, associate).find("one entry per observation (2), got 1"),
+              std::string::npos);
+    EXPECT_NE(message({good, asym}, associate).find("covariances[1] must be symmetric"),
+              std::string::npos);
+    EXPECT_NE(message({indefinite, good}, associate).find("covariances[0] must be symmetric"),
+              std::string::npos);
+    EXPECT_NE(message({good, nan}, associate).find("covariances[1] must be finite"),
+              std::string::npos);
+    EXPECT_NE(message({good, -good}, associate).find("covariances[1]"), std::string::npos);
+  }
+  EXPECT_EQ(f.state(), x0);  // misuse is caught before anything changes
+  EXPECT_EQ(f.counts().accepted + f.counts().initialized, 0);
+}
+
+// Two well-known features 0.5 m apart across the line of sight at 5 m. A corner (2 cm, 0.004
+// rad) is seen on feature A; a point (30 cm, 0.06 rad) from feature B lands 0.1 m on A's far
+// side (a 2-sigma draw). With the scan's largest covariance for both rows, the swapped pairing
+// {corner -> B, point -> A} has the smaller joint NIS (about 2.9 against 4.0) and JCBB takes
+// it; with each row's own covariance the corner is 25 sigma from B and only the true pairing
+// is jointly compatible.
+TEST(EkfSlamPerRowCovariance, JcbbWithSharedLargestCovarianceSwapsPairingsPerRowDoesNot) {
+  EkfSlamOptions o;
+  o.association = Association::kJcbb;
+  EkfSlam f(o, Pose2::Zero(), Matrix3::Identity() * 1e-8);
+  Eigen::VectorXd x(7);
+  x << 0, 0, 0, 5.0, 0.0, 5.0, 0.5;
+  Eigen::MatrixXd P = Eigen::MatrixXd::Identity(7, 7) * 1e-4;
+  P.topLeftCorner<3, 3>() = Matrix3::Identity() * 1e-8;
+  f.SetState(x, P, {10, 11}, {true, true});
+  EkfSlam::ObservationRows z(2, 2);
+  z.row(0) = RangeBearing(Pose2::Zero(), Point2(5.0, 0.005)).transpose();
+  z.row(1) = RangeBearing(Pose2::Zero(), Point2(5.0, -0.1)).transpose();
+  const Matrix2 corner = Eigen::Vector2d(0.02 * 0.02, 0.004 * 0.004).asDiagonal();
+  const Matrix2 point = Eigen::Vector2d(0.3 * 0.3, 0.06 * 0.06).asDiagonal();
+  const Matrix2 largest = corner.cwiseMax(point);  // what the estimator used to pass
+
+  EXPECT_EQ(f.Associate(z, largest, Association::kJcbb), std::vector<int>({1, 0}));
+  const std::vector<Matrix2> own = {corner, point};
+  EXPECT_EQ(f.Associate(z, own, Association::kJcbb), std::vector<int>({0, 1}));
+  // Nearest neighbour is right in both cases here (it takes the corner's 0-distance first).
+  EXPECT_EQ(f.Associate(z, own, Association::kNearestNeighbour), std::vector<int>({0, 1}));
+
+  EkfSlam shared = f;
+  const std::vector<UpdateResult> rs = shared.UpdateRangeBearing(z, nullptr, largest);
+  EXPECT_EQ(rs[0].feature_id, 11);
+  EXPECT_EQ(rs[1].feature_id, 10);
+  const std::vector<UpdateResult> rp = f.UpdateRangeBearing(z, nullptr, own);
+  ASSERT_TRUE(rp[0].accepted && rp[1].accepted);
+  EXPECT_EQ(rp[0].feature_id, 10);
+  EXPECT_EQ(rp[1].feature_id, 11);
+  // Feature A moves across the line of sight by the gain of the corner's own lateral variance
+  // (5 m x 0.004 rad)^2: 1e-4 / (1e-4 + 4e-4) of the 5 mm offset.
+  EXPECT_NEAR(f.feature_positions()(0, 1), 0.005 * 0.2, 1e-5);
+}
+
+// A boat circling among landmarks, each observation a corner (2 cm, 0.003 rad) or a point
+// (30 cm, 0.03 rad) at random, its noise drawn from its own covariance. The filter given each
+// row's covariance must be consistent (run-averaged pose NEES inside its chi-square bounds);
+// the shared-largest workaround is conservative (NEES below 3) and less accurate. Measured
+// (40 runs): per-row NEES 3.35, RMSE 0.107 m, sigma 0.095 m; shared-largest NEES 2.59, RMSE
+// 0.168 m, sigma 0.176 m.
+struct HeteroscedasticResult {
+  double nees_mean = 0.0;
+  double nees_fraction_inside = 0.0;
+  double position_rmse_m = 0.0;
+  double position_sigma_m = 0.0;  // sqrt of the mean of trace(P_xy)
+  int wrong_associations = 0;
+};
+
+HeteroscedasticResult RunHeteroscedastic(bool per_row, int runs) {
+  const double dt = 0.1;
+  const int steps = 300;
+  const int scan_every = 10;
+  EkfSlamOptions o;
+  o.velocity_u_noise_density = 0.05;
+  o.velocity_v_noise_density = 0.03;
+  o.yaw_rate_noise_density = 0.005;
+  o.association = Association::kJcbb;
+  o.max_range_m = 10.0;
+  o.delete_after_misses = 1000;
+  std::vector<Point2> landmarks;
+  for (const Point2& q : testing::RingLandmarks(8, 12.0, 0.5, 1)) landmarks.push_back(q + Point2(0, 8));
+  for (const Point2& q : testing::RingLandmarks(6, 4.0, 0.3, 2)) landmarks.push_back(q + Point2(0, 8));
+  const Matrix2 corner = Eigen::Vector2d(0.02 * 0.02, 0.003 * 0.003).asDiagonal();
+  const Matrix2 point = Eigen::Vector2d(0.3 * 0.3, 0.03 * 0.03).asDiagonal();
+  const int scans = steps / scan_every;
+  std::vector<double> nees_sum(scans, 0.0);
+  double se = 0.0, var = 0.0;
+  HeteroscedasticResult out;
+  for (int run = 0; run < runs; ++run) {
+    Gaussian g(7000 + run);
+    EkfSlam f(o, Pose2::Zero(), Matrix3::Zero());
+    Pose2 truth = Pose2::Zero();
+    std::map<int64_t, int> feature_to_landmark;
+    for (int k = 1; k <= steps; ++k) {
+      const Eigen::Vector2d vel(1.0 + o.velocity_u_noise_density / std::sqrt(dt) * g(),
+                                o.velocity_v_noise_density / std::sqrt(dt) * g());
+      const double r = 1.0 / 8.0 + o.yaw_rate_noise_density / std::sqrt(dt) * g();
+      truth = PredictPose(truth, {1.0, 0.0, 1.0 / 8.0, 1.0, 1.0}, dt);
+      f.Predict(dt, vel, r);
+      if (k % scan_every != 0) continue;
+      EkfSlam::ObservationRows z(0, 2);
+      std::vector<Matrix2> R;
+      std::vector<int> which;
+      for (int l = 0; l < static_cast<int>(landmarks.size()); ++l) {
+        const Vector2 zt = RangeBearing(truth, landmarks[l]);
+        if (zt(0) > o.max_range_m) continue;
+        const Matrix2& Rl = g.Uniform() < 0.5 ? corner : point;
+        z.conservativeResize(z.rows() + 1, 2);
+        z.row(z.rows() - 1) << zt(0) + std::sqrt(Rl(0, 0)) * g(),
+            WrapAngle(zt(1) + std::sqrt(Rl(1, 1)) * g());
+        R.push_back(Rl);
+        which.push_back(l);
+      }
+      std::vector<UpdateResult> res;
+      if (per_row) {
+        res = f.UpdateRangeBearing(z, nullptr, R);
+      } else {
+        Matrix2 largest = Matrix2::Zero();
+        for (const Matrix2& Ri : R) largest = largest.cwiseMax(Ri);
+        res = f.UpdateRangeBearing(z, nullptr, largest);
+      }
+      for (size_t q = 0; q < res.size(); ++q) {
+        if (res[q].reason == UpdateReason::kInitialized) {
+          feature_to_landmark[res[q].feature_id] = which[q];
+        } else if (res[q].reason == UpdateReason::kAccepted &&
+                   feature_to_landmark.at(res[q].feature_id) != which[q]) {
+          ++out.wrong_associations;
+        }
+      }
+      Eigen::Vector3d e = truth - f.pose();
+      e(2) = WrapAngle(e(2));
+      nees_sum[k / scan_every - 1] += testing::Nees(e, f.pose_covariance());
+      se += e.head<2>().squaredNorm();
+      var += f.pose_covariance().topLeftCorner<2, 2>().trace();
+    }
+  }
+  const double lo = ChiSquareQuantile(0.025, 3 * runs) / runs;
+  const double hi = ChiSquareQuantile(0.975, 3 * runs) / runs;
+  int inside = 0;
+  for (double s : nees_sum) {
+    out.nees_mean += s / runs / scans;
+    if (s / runs >= lo && s / runs <= hi) ++inside;
+  }
+  out.nees_fraction_inside = static_cast<double>(inside) / scans;
+  out.position_rmse_m = std::sqrt(se / (runs * scans));
+  out.position_sigma_m = std::sqrt(var / (runs * scans));
+  std::printf(
+      "%s: pose NEES mean %.3f (bounds per scan [%.3f, %.3f], %.0f%% inside), position RMSE "
+      "%.4f m, filter sigma %.4f m, %d wrong associations\n",
+      per_row ? "per-row R" : "shared largest R", out.nees_mean, lo, hi,
+      100 * out.nees_fraction_inside, out.position_rmse_m, out.position_sigma_m,
+      out.wrong_associations);
+  return out;
+}
+
+TEST(EkfSlamPerRowCovariance, HeteroscedasticNeesConsistentAndTighterThanSharedLargest) {
+  constexpr int kRuns = 40;
+  const HeteroscedasticResult per_row = RunHeteroscedastic(true, kRuns);
+  const HeteroscedasticResult shared = RunHeteroscedastic(false, kRuns);
+  EXPECT_EQ(per_row.wrong_associations, 0);
+  // 95 % of the scans are expected inside their interval; 85 % allows for the spread of 30
+  // correlated checks (as in ekf_consistency_test.cc).
+  EXPECT_GE(per_row.nees_fraction_inside, 0.85);
+  // Time-averaged NEES against its interval over all runs and scans taken as independent,
+  // with the 10 % allowance of ekf_consistency_test.cc for their correlation.
+  const double n = kRuns * 30.0;
+  const double lo = ChiSquareQuantile(0.025, 3 * n) / n;
+  const double hi = ChiSquareQuantile(0.975, 3 * n) / n;
+  EXPECT_GT(per_row.nees_mean, 0.9 * lo);
+  EXPECT_LT(per_row.nees_mean, 1.1 * hi);
+  // The workaround overstates its uncertainty (below the interval: conservative) ...
+  EXPECT_LT(shared.nees_mean, lo);
+  // ... and is less accurate, by a margin well outside Monte Carlo noise.
+  EXPECT_LT(per_row.position_rmse_m, 0.8 * shared.position_rmse_m);
+  EXPECT_LT(per_row.position_sigma_m, 0.8 * shared.position_sigma_m);
+}
+
 // --- feature management ---------------------------------------------------------------------
 
 TEST(EkfSlamFeatures, TentativeFeaturesArePromotedAndSpuriousOnesDeleted) {
@@ -557,6 +924,52 @@ TEST(EkfSlamRun, BatchEqualsCallByCall) {
        batch.pose())
           .norm(),
       1e-15);
+}
+
+// Range-bearing events at one time with different variances are one scan, each with its own
+// covariance. Split at the variance change (as before), the second part would count the
+// first part's new feature as missed, and with delete_after_misses = 1 delete it.
+TEST(EkfSlamRun, ScanWithPerEventVariancesIsOneScanWithEachEventsCovariance) {
+  EkfSlamOptions o;
+  o.association = Association::kNearestNeighbour;
+  o.delete_after_misses = 1;
+  o.range_sigma_m = 0.2;
+  o.bearing_sigma_rad = 0.02;
+  const std::vector<int64_t> t = {0, 0, 0, 100000000, 100000000, 100000000};
+  const std::vector<int32_t> kind(6, static_cast<int32_t>(EventKind::kRangeBearing));
+  const std::vector<double> values = {
+      5.0,  0.0,  0.0004, 1e-5, 0, 6.0,  1.5, 0.09,  0.0025, 0, 4.0,  -2.0, 0.0, 0.0,   0,
+      5.02, 0.01, 0.01,   1e-4, 0, 5.95, 1.5, 0.0004, -1.0,  0, 4.05, -2.0, 0.0, 0.004, 0};
+  BatchEvents ev;
+  ev.t_ns = t.data();
+  ev.kind = kind.data();
+  ev.values = values.data();
+  ev.n = 6;
+  EkfSlam batch(o, Pose2::Zero(), Matrix3::Identity() * 1e-4);
+  const BatchOutput out = batch.Run(ev);
+
+  EkfSlam step(o, Pose2::Zero(), Matrix3::Identity() * 1e-4);
+  for (int s = 0; s < 2; ++s) {
+    step.AdvanceTo(t[3 * s]);
+    EkfSlam::ObservationRows z(3, 2);
+    std::vector<Matrix2> R(3);
+    for (int q = 0; q < 3; ++q) {
+      const double* v = &values[5 * (3 * s + q)];
+      z.row(q) << v[0], v[1];
+      R[q] = Eigen::Vector2d(v[2] > 0 ? v[2] : o.range_sigma_m * o.range_sigma_m,
+                             v[3] > 0 ? v[3] : o.bearing_sigma_rad * o.bearing_sigma_rad)
+                 .asDiagonal();
+    }
+    step.UpdateRangeBearing(z, nullptr, R);
+  }
+  EXPECT_EQ(batch.num_features(), 3);
+  EXPECT_EQ(batch.feature_ids(), std::vector<int64_t>({0, 1, 2}));
+  EXPECT_EQ(batch.state(), step.state());
+  EXPECT_EQ(batch.covariance(), step.covariance());
+  const UpdateCounts& rb = out.counts[static_cast<int>(EventKind::kRangeBearing)];
+  EXPECT_EQ(rb.initialized, 3);
+  EXPECT_EQ(rb.accepted, 3);
+  EXPECT_EQ(batch.health().deleted_features, 0);
 }
 
 TEST(EkfSlamRun, RejectsUnorderedTimesAndBadKinds) {

@@ -204,15 +204,27 @@ class EkfSlam {
   UpdateResult UpdateGps(const Point2& position_enu_m, const Matrix2& covariance_m2);
   // Absolute heading psi (rad, counter-clockwise from east) with its variance, rad^2.
   UpdateResult UpdateHeading(double psi_rad, double variance_rad2);
-  // One scan of range-bearing observations (rows: range_m, bearing_rad) with a common 2x2
-  // covariance. `ids` (one per row, >= 0) selects known association; nullptr uses
-  // options().association (which must then not be kKnown). Returns one result per row.
+  // One scan of range-bearing observations (rows: range_m, bearing_rad), each with its own
+  // 2x2 covariance (covariances[i] for row i; symmetric positive definite, else
+  // std::invalid_argument naming the row). Individual gating, nearest neighbour, JCBB's joint
+  // innovation covariance (R_i on its block diagonal), the updates and new features all use
+  // the row's own covariance. `ids` (one per row, >= 0) selects known association; nullptr
+  // uses options().association (which must then not be kKnown). Returns one result per row.
+  std::vector<UpdateResult> UpdateRangeBearing(const Eigen::Ref<const ObservationRows>& z,
+                                               const std::vector<int64_t>* ids,
+                                               const std::vector<Matrix2>& covariances);
+  // The same with one covariance shared by every row (identical results to passing it once
+  // per row).
   std::vector<UpdateResult> UpdateRangeBearing(const Eigen::Ref<const ObservationRows>& z,
                                                const std::vector<int64_t>* ids,
                                                const Matrix2& covariance);
 
   // Data association alone (the state is not changed): for each observation the index of
   // the matched feature (position in feature_ids()), or -1. `mode` must not be kKnown.
+  // One covariance per observation, validated as in UpdateRangeBearing.
+  std::vector<int> Associate(const Eigen::Ref<const ObservationRows>& z,
+                             const std::vector<Matrix2>& covariances, Association mode) const;
+  // The same with one covariance shared by every observation.
   std::vector<int> Associate(const Eigen::Ref<const ObservationRows>& z, const Matrix2& covariance,
                              Association mode) const;
 
@@ -227,7 +239,8 @@ class EkfSlam {
   //   kHeading:       psi_rad, var_rad2
   //   kRangeBearing:  range_m, bearing_rad, var_range_m2, var_bearing_rad2 (<= 0: options)
   //   kSample:        nothing (only records a row)
-  // Consecutive kRangeBearing events with equal t_ns form one scan (associated jointly).
+  // Consecutive kRangeBearing events with equal t_ns and the same kind of association
+  // (known / unknown) form one scan (associated jointly), each event with its own variances.
   // feature_id[i] >= 0 gives known association for a range-bearing event, -1 unknown.
   BatchOutput Run(const BatchEvents& events);
 
@@ -298,11 +311,13 @@ class EkfSlam {
                             const Eigen::Matrix<double, M, M>& R, double gate, int angle_row);
   UpdateResult UpdateFeature(int k, const Eigen::Vector2d& z, const Matrix2& R);
   UpdateResult AddFeature(const Eigen::Vector2d& z, const Matrix2& R, int64_t id, bool confirmed);
-  std::vector<Candidate> Candidates(const Eigen::Ref<const ObservationRows>& z, const Matrix2& R,
-                                    double gate, std::vector<double>* min_d2) const;
+  // R[i] is the covariance of observation row i (in these functions' row numbering).
+  std::vector<Candidate> Candidates(const Eigen::Ref<const ObservationRows>& z,
+                                    const std::vector<Matrix2>& R, double gate,
+                                    std::vector<double>* min_d2) const;
   std::vector<int> NearestNeighbour(int num_obs, std::vector<Candidate> cands) const;
-  std::vector<int> Jcbb(int num_obs, const std::vector<Candidate>& cands, const Matrix2& R,
-                        bool* budget_hit) const;
+  std::vector<int> Jcbb(int num_obs, const std::vector<Candidate>& cands,
+                        const std::vector<Matrix2>& R, bool* budget_hit) const;
   void CountMissesAndPrune(const std::vector<bool>& seen);
   void RemoveFeatures(const std::vector<bool>& remove);
 

@@ -283,7 +283,8 @@ class EkfSlam:
         """Absolute heading (rad, counter-clockwise from east) with its variance (rad^2)."""
         return _update_result(self._filter.update_heading(float(psi_rad), float(variance_rad2)))
 
-    def _rb_covariance(self, covariance: ArrayLike | None) -> FloatArray:
+    def _rb_covariance(self, covariance: ArrayLike | None, n: int) -> FloatArray:
+        """The scan's covariance as (2, 2) (shared by every row) or (n, 2, 2) (one per row)."""
         if covariance is None:
             return self._default_rb_covariance
         if (
@@ -292,7 +293,13 @@ class EkfSlam:
             and covariance.shape == (2, 2)
         ):
             return covariance
-        return _matrix(covariance, (2, 2), "covariance")
+        c = np.asarray(covariance, dtype=np.float64)
+        if c.shape != (2, 2) and c.shape != (n, 2, 2):
+            raise ValueError(
+                f"covariance must have shape (2, 2) (shared by the scan) or ({n}, 2, 2) (one per "
+                f"observation), got {c.shape}"
+            )
+        return c
 
     @staticmethod
     def _observations(observations: ArrayLike) -> FloatArray:
@@ -323,8 +330,11 @@ class EkfSlam:
         """One scan: ``observations`` (N, 2) rows ``[range_m, bearing_rad]``.
 
         ``ids`` (N,) non-negative ints selects known association; None uses
-        ``options.association`` ("nearest" or "jcbb"). ``covariance`` (2, 2) is shared by the
-        scan (None: ``diag(range_sigma_m^2, bearing_sigma_rad^2)``). One result per row.
+        ``options.association`` ("nearest" or "jcbb"). ``covariance`` is (2, 2), shared by the
+        scan, or (N, 2, 2), one per observation: gating, association (JCBB's joint innovation
+        covariance gets each row's own on its diagonal), the update and new features use each
+        row's own (None: ``diag(range_sigma_m^2, bearing_sigma_rad^2)``). Each must be
+        symmetric positive definite (ValueError naming the row). One result per row.
         """
         z = self._observations(observations)
         id_list: list[int] | None = None
@@ -338,8 +348,12 @@ class EkfSlam:
                 id_list = id_arr.reshape(-1).tolist() if id_arr.ndim == 1 else None
             if id_list is None or len(id_list) != z.shape[0]:
                 raise ValueError(f"ids must have shape ({z.shape[0]},), got {np.shape(ids)}")
+        cov = self._rb_covariance(covariance, z.shape[0])
         try:
-            results = self._filter.update_range_bearing(z, id_list, self._rb_covariance(covariance))
+            if cov.ndim == 2:
+                results = self._filter.update_range_bearing(z, id_list, cov)
+            else:
+                results = self._filter.update_range_bearing_per_row(z, id_list, cov)
         except TypeError as exc:
             raise ValueError(f"ids must be integers: {exc}") from exc
         return [UpdateResult(*r) for r in results]
@@ -351,14 +365,15 @@ class EkfSlam:
         mode: Literal["nearest", "jcbb"] = "jcbb",
     ) -> IntArray:
         """Association alone (state unchanged): per observation the matched feature's index
-        into :attr:`feature_ids`, or -1."""
+        into :attr:`feature_ids`, or -1. ``covariance`` as in :meth:`update_range_bearing`."""
         if mode not in ("nearest", "jcbb"):
             raise ValueError(f"mode must be 'nearest' or 'jcbb', got {mode!r}")
-        out = self._filter.associate(
-            self._observations(observations),
-            self._rb_covariance(covariance),
-            _ASSOCIATION_CODES[mode],
-        )
+        z = self._observations(observations)
+        cov = self._rb_covariance(covariance, z.shape[0])
+        if cov.ndim == 2:
+            out = self._filter.associate(z, cov, _ASSOCIATION_CODES[mode])
+        else:
+            out = self._filter.associate_per_row(z, cov, _ASSOCIATION_CODES[mode])
         return np.asarray(out, dtype=np.int64)
 
     # --- batch ---------------------------------------------------------------------------
@@ -385,10 +400,10 @@ class EkfSlam:
         - SAMPLE: unused (records a pose row only)
 
         ``feature_id`` (N,) int64: >= 0 gives known association to a range-bearing event, -1
-        unknown (None: all unknown). Consecutive range-bearing events with equal ``t_ns`` (and
-        equal variances and kind of association) form one scan. Before each event the filter
-        advances to its time. ``record``: the kinds after which a pose row is recorded
-        (None: every event). See :class:`RunResult` for the layout of the output.
+        unknown (None: all unknown). Consecutive range-bearing events with equal ``t_ns`` and the
+        same kind of association form one scan, each event with its own variances. Before each
+        event the filter advances to its time. ``record``: the kinds after which a pose row is
+        recorded (None: every event). See :class:`RunResult` for the layout of the output.
         """
         t = np.ascontiguousarray(np.asarray(t_ns), dtype=np.int64)
         k = np.ascontiguousarray(np.asarray(kind), dtype=np.int32)

@@ -661,23 +661,15 @@ class VehicleEstimator:
             self.counters.add("laser", "no_features" if n == 0 else "not_anchored")
             return Applied(sensor, "laser", False, reason=f"{n} features")
         self.ekf.advance_to(t_ns)
-        results: list[core.UpdateResult] = []
         # The extractor's covariance is the range noise propagated through the fit; the
         # filter's range_sigma_m / bearing_sigma_rad are the floor of its diagonal (model
         # errors the propagation lacks: the circle model, corners of rounded edges, the
         # scan's motion). Raising diagonal entries keeps the matrix positive definite.
         floor = (self._options.range_sigma_m**2, self._options.bearing_sigma_rad**2)
-        if self._options.association == "jcbb":
-            # JCBB associates the scan jointly; the filter takes one covariance per scan, so
-            # the largest (conservative) is used.
-            cov = _floored(np.max(cov_all, axis=0), floor)
-            results = self.ekf.update_range_bearing(z_all, covariance=cov)
-        else:
-            floored = _floored(cov_all, floor)
-            for k in range(n):
-                results.extend(
-                    self.ekf.update_range_bearing(z_all[k : k + 1], covariance=floored[k])
-                )
+        # One call per scan, each feature with its own covariance, in every association mode:
+        # the scan is associated as a whole (JCBB jointly, nearest neighbour one feature per
+        # observation) and its misses are counted once.
+        results = self.ekf.update_range_bearing(z_all, covariance=_floored(cov_all, floor))
         acc = sum(1 for r in results if r.accepted and r.reason == "accepted")
         ini = sum(1 for r in results if r.reason == "initialized")
         rej = len(results) - acc - ini
