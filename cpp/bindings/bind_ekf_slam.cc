@@ -1,6 +1,6 @@
 // EKF-SLAM for Python (wrapped by python/cslam_hil/core/ekf.py). Thin: conversion only.
-// Observations are (N, 2) float64 row-major arrays, per-row covariances (N, 2, 2); Run takes the event columns as arrays
-// and releases the GIL while the whole list is processed in C++.
+// Observations are (N, 2) float64 row-major arrays, per-row covariances (N, 2, 2); Run takes the
+// event columns as arrays and releases the GIL while the whole list is processed in C++.
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>

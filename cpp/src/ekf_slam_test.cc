@@ -530,7 +530,8 @@ TEST(EkfSlamPerRowCovariance, UnknownAssociationKeepsEachRowsRAfterNonFiniteRows
     EXPECT_EQ(ru[2].feature_id, 105);
     const EkfSlam::ObservationRows zk = z.bottomRows(2);
     const std::vector<int64_t> ids = {102, 105};
-    const std::vector<UpdateResult> rk = known.UpdateRangeBearing(zk, &ids, std::vector<Matrix2>{R[1], R[2]});
+    const std::vector<UpdateResult> rk =
+        known.UpdateRangeBearing(zk, &ids, std::vector<Matrix2>{R[1], R[2]});
     for (int q = 0; q < 2; ++q) EXPECT_EQ(ru[q + 1].nis, rk[q].nis);
     EXPECT_EQ(unknown.state(), known.state());
     EXPECT_EQ(unknown.covariance(), known.covariance());
@@ -565,7 +566,8 @@ TEST(EkfSlamPerRowCovariance, SharedCovarianceEqualsRepeatedPerRowCovariance) {
       EXPECT_EQ(a.Associate(z, R, mode), b.Associate(z, std::vector<Matrix2>(5, R), mode));
     }
     const std::vector<UpdateResult> ra = a.UpdateRangeBearing(z, id_ptr, R);
-    const std::vector<UpdateResult> rb = b.UpdateRangeBearing(z, id_ptr, std::vector<Matrix2>(5, R));
+    const std::vector<UpdateResult> rb =
+        b.UpdateRangeBearing(z, id_ptr, std::vector<Matrix2>(5, R));
     for (int q = 0; q < 5; ++q) {
       EXPECT_EQ(ra[q].reason, rb[q].reason);
       EXPECT_EQ(ra[q].feature_id, rb[q].feature_id);
@@ -686,8 +688,10 @@ HeteroscedasticResult RunHeteroscedastic(bool per_row, int runs) {
   o.max_range_m = 10.0;
   o.delete_after_misses = 1000;
   std::vector<Point2> landmarks;
-  for (const Point2& q : testing::RingLandmarks(8, 12.0, 0.5, 1)) landmarks.push_back(q + Point2(0, 8));
-  for (const Point2& q : testing::RingLandmarks(6, 4.0, 0.3, 2)) landmarks.push_back(q + Point2(0, 8));
+  for (const Point2& q : testing::RingLandmarks(8, 12.0, 0.5, 1))
+    landmarks.push_back(q + Point2(0, 8));
+  for (const Point2& q : testing::RingLandmarks(6, 4.0, 0.3, 2))
+    landmarks.push_back(q + Point2(0, 8));
   const Matrix2 corner = Eigen::Vector2d(0.02 * 0.02, 0.003 * 0.003).asDiagonal();
   const Matrix2 point = Eigen::Vector2d(0.3 * 0.3, 0.03 * 0.03).asDiagonal();
   const int scans = steps / scan_every;
@@ -937,9 +941,9 @@ TEST(EkfSlamRun, ScanWithPerEventVariancesIsOneScanWithEachEventsCovariance) {
   o.bearing_sigma_rad = 0.02;
   const std::vector<int64_t> t = {0, 0, 0, 100000000, 100000000, 100000000};
   const std::vector<int32_t> kind(6, static_cast<int32_t>(EventKind::kRangeBearing));
-  const std::vector<double> values = {
-      5.0,  0.0,  0.0004, 1e-5, 0, 6.0,  1.5, 0.09,  0.0025, 0, 4.0,  -2.0, 0.0, 0.0,   0,
-      5.02, 0.01, 0.01,   1e-4, 0, 5.95, 1.5, 0.0004, -1.0,  0, 4.05, -2.0, 0.0, 0.004, 0};
+  const std::vector<double> values = {5.0,  0.0,  0.0004, 1e-5, 0, 6.0,  1.5,  0.09, 0.0025, 0,
+                                      4.0,  -2.0, 0.0,    0.0,  0, 5.02, 0.01, 0.01, 1e-4,   0,
+                                      5.95, 1.5,  0.0004, -1.0, 0, 4.05, -2.0, 0.0,  0.004,  0};
   BatchEvents ev;
   ev.t_ns = t.data();
   ev.kind = kind.data();
