@@ -849,6 +849,9 @@ std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
 
 std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
                                     const Matrix2& covariance, Association mode) const {
+  Require(covariance.allFinite(), "EkfSlam::Associate: covariance must be finite");
+  Require(SymmetricPositiveDefinite2(covariance),
+          "EkfSlam::Associate: covariance must be symmetric positive definite");
   return Associate(z, std::vector<Matrix2>(z.rows(), covariance), mode);
 }
 

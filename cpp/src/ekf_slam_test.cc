@@ -617,6 +617,15 @@ TEST(EkfSlamPerRowCovariance, RejectsBadCovariancesNamingTheRow) {
               std::string::npos);
     EXPECT_NE(message({good, -good}, associate).find("covariances[1]"), std::string::npos);
   }
+  // The shared-covariance overloads name the covariance, not a row.
+  try {
+    f.Associate(z, indefinite, Association::kNearestNeighbour);
+    ADD_FAILURE() << "expected invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_EQ(std::string(e.what()),
+              "EkfSlam::Associate: covariance must be symmetric positive definite");
+  }
+  EXPECT_THROW(f.UpdateRangeBearing(z, nullptr, nan), std::invalid_argument);
   EXPECT_EQ(f.state(), x0);  // misuse is caught before anything changes
   EXPECT_EQ(f.counts().accepted + f.counts().initialized, 0);
 }
