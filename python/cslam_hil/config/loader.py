@@ -25,14 +25,17 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 
 import tomllib
 
-from cslam_hil.config.schema import BoatConfig, SensorConfig
+from cslam_hil.config.schema import BoatConfig, LinkProtocolConfig, NodeConfig, SensorConfig
 
 __all__ = [
     "ConfigError",
     "ConfigIssue",
     "dump_toml",
+    "link_key",
     "load_config",
+    "load_node_config",
     "parse_config",
+    "parse_node_config",
     "toml_value",
 ]
 
@@ -249,17 +252,122 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
     if o.mcap.chunk_size_kib <= 0:
         issues.append(ConfigIssue("outputs.mcap.chunk_size_kib", "must be > 0"))
     if cfg.link.enabled:
+        _check_link(cfg.link, "link", issues)
+    if cfg.link.fusion_node:
         issues.append(
             ConfigIssue(
-                "link.enabled",
-                "the inter-vehicle link is not part of this daemon yet; set false (closed "
-                "sub-maps are recorded on /submap/closed for the fusion node)",
+                "link.fusion_node",
+                "a daemon does not take the fusion node role; set false and run "
+                "`cslam-hil fusion-node --config node.toml` beside it (on a boat or ashore)",
             )
+        )
+    if cfg.link.enabled and not 1 <= cfg.link.node_system_id <= 255:
+        issues.append(ConfigIssue("link.node_system_id", "must be in 1..255"))
+    elif cfg.link.enabled and cfg.link.node_system_id == cfg.vehicle_id:
+        issues.append(
+            ConfigIssue("link.node_system_id", "must differ from vehicle_id (our own system id)")
         )
     if not 0 <= o.mavlink.component_id <= 255:
         issues.append(ConfigIssue("outputs.mavlink.component_id", "must be in 0..255"))
     if not o.mavlink.heartbeat_hz > 0:
         issues.append(ConfigIssue("outputs.mavlink.heartbeat_hz", "must be > 0"))
+
+
+def _check_link(link: LinkProtocolConfig, p: str, issues: list[ConfigIssue]) -> None:
+    """The link keys of a boat or the node (the key file's content is checked when the
+    link starts, :func:`link_key`: a replay elsewhere needs no key)."""
+    from cslam_hil.link.udp import parse_udp_url
+
+    try:
+        parse_udp_url(link.url)
+    except ValueError as exc:
+        issues.append(ConfigIssue(f"{p}.url", str(exc)))
+    if not 0 <= link.component_id <= 255:
+        issues.append(ConfigIssue(f"{p}.component_id", "must be in 0..255"))
+    if not 32768 <= link.payload_type <= 65535:
+        issues.append(ConfigIssue(f"{p}.payload_type", "must be a private type in 32768..65535"))
+    if link.require_signing and not link.key_file:
+        issues.append(
+            ConfigIssue(
+                f"{p}.key_file",
+                "required: the link is signed (or set require_signing = false on a bench link)",
+            )
+        )
+    for key in ("rate_bytes_per_s", "ack_timeout_s", "reassembly_timeout_s", "heartbeat_hz"):
+        value = getattr(link, key)
+        if not (value > 0 and math.isfinite(value)):
+            issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number > 0"))
+    if link.burst_bytes < 158:
+        issues.append(ConfigIssue(f"{p}.burst_bytes", "must hold one frame: >= 158"))
+    if link.max_retries < 0:
+        issues.append(ConfigIssue(f"{p}.max_retries", "must be >= 0"))
+
+
+def link_key(link: LinkProtocolConfig, p: str = "link") -> bytes | None:
+    """The signing key named by ``link.key_file`` (None without one); :class:`ConfigError`
+    with the key path when the file is missing or not a key."""
+    if not link.key_file:
+        return None
+    from cslam_hil.link.framing import read_key_file
+
+    try:
+        return read_key_file(link.key_file)
+    except ValueError as exc:
+        raise ConfigError([ConfigIssue(f"{p}.key_file", str(exc))]) from None
+
+
+def load_node_config(path: str | Path) -> NodeConfig:
+    """A fusion node's configuration file (every error with its key path)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([ConfigIssue("", f"not valid TOML: {exc}")], str(p)) from None
+    except OSError as exc:
+        raise ConfigError([ConfigIssue("", f"cannot read: {exc}")], str(p)) from None
+    return parse_node_config(data, source=str(p))
+
+
+def parse_node_config(data: dict[str, Any], source: str = "") -> NodeConfig:
+    issues: list[ConfigIssue] = []
+    cfg = _build(NodeConfig, data, "", issues)
+    if cfg is not None:
+        if not 1 <= cfg.system_id <= 255:
+            issues.append(ConfigIssue("system_id", f"must be in 1..255, got {cfg.system_id}"))
+        if not cfg.vehicles:
+            issues.append(ConfigIssue("vehicles", "required: at least one boat to fuse"))
+        ids: dict[int, str] = {}
+        for name, v in cfg.vehicles.items():
+            if not 1 <= v.vehicle_id <= 255:
+                issues.append(ConfigIssue(f"vehicles.{name}.vehicle_id", "must be in 1..255"))
+            elif v.vehicle_id == cfg.system_id:
+                issues.append(
+                    ConfigIssue(f"vehicles.{name}.vehicle_id", "must differ from system_id")
+                )
+            elif v.vehicle_id in ids:
+                issues.append(
+                    ConfigIssue(
+                        f"vehicles.{name}.vehicle_id",
+                        f"{v.vehicle_id} is also vehicles.{ids[v.vehicle_id]}",
+                    )
+                )
+            ids.setdefault(v.vehicle_id, name)
+        f = cfg.fusion
+        for key in ("period_s", "collect_timeout_s"):
+            if not (getattr(f, key) > 0 and math.isfinite(getattr(f, key))):
+                issues.append(ConfigIssue(f"fusion.{key}", "must be a finite number > 0"))
+        if not (f.first_s >= 0 and math.isfinite(f.first_s)):
+            issues.append(ConfigIssue("fusion.first_s", "must be a finite number >= 0"))
+        if f.collect_timeout_s >= f.period_s:
+            issues.append(ConfigIssue("fusion.collect_timeout_s", "must be < fusion.period_s"))
+        _check_link(cfg.link, "link", issues)
+        if not 0 < cfg.mcap.flush_interval_s <= 1.0:
+            issues.append(ConfigIssue("mcap.flush_interval_s", "must be in (0, 1]"))
+        if cfg.mcap.chunk_size_kib <= 0:
+            issues.append(ConfigIssue("mcap.chunk_size_kib", "must be > 0"))
+    if issues or cfg is None:
+        raise ConfigError(issues, source)
+    return cfg
 
 
 def _check_sensor(
@@ -318,11 +426,14 @@ def _check_sensor(
 @functools.cache
 def _field_docs(cls: Any) -> dict[str, str]:
     """Attribute docstrings (a string right after ``name: type = default``) of a class."""
+    docs: dict[str, str] = {}
+    for base in cls.__mro__[1:]:  # a config class's fields include its bases' (link keys)
+        if dataclasses.is_dataclass(base):
+            docs.update(_field_docs(base))
     try:
         tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     except (OSError, TypeError):
-        return {}
-    docs: dict[str, str] = {}
+        return docs
     body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
     for node, nxt in zip(body, [*body[1:], None], strict=True):
         if (

@@ -18,6 +18,10 @@ __all__ = [
     "BoatConfig",
     "FrameConfig",
     "LinkConfig",
+    "LinkProtocolConfig",
+    "NodeConfig",
+    "NodeFusionConfig",
+    "NodeVehicleConfig",
     "MavlinkOutputConfig",
     "McapOutputConfig",
     "MountConfig",
@@ -213,15 +217,90 @@ class OutputsConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkConfig:
+class LinkProtocolConfig:
+    """The fleet link's transport and protocol keys, the same for a boat and the node."""
+
+    url: str = "udpout:127.0.0.1:14600"
+    """pymavlink connection string of the fleet network: udpout:HOST:PORT (send to a
+    fusion node or a MAVLink router), udpin:HOST:PORT (listen; answer each system where
+    it was heard from)."""
+    component_id: int = 191
+    """Our MAVLink component id on the link (191 = ONBOARD_COMPUTER)."""
+    key_file: str = ""
+    """File holding the 32-byte MAVLink 2 signing secret (32 raw bytes or 64 hex digits),
+    shared by the fleet; frames not signed with it are rejected."""
+    require_signing: bool = True
+    """Refuse to start without key_file (set false only for a bench link)."""
+    payload_type: int = 50458
+    """TUNNEL payload_type of our frames (private range 32768..65535; 0xC51A)."""
+    rate_bytes_per_s: float = 4000.0
+    """Byte budget on the wire, bytes per second (SiK radios carry 57-64 kbit/s in all)."""
+    burst_bytes: int = 640
+    """Bytes that may leave at once within the budget (at least one frame, 158 B)."""
+    ack_timeout_s: float = 1.0
+    """Resend when no acknowledgement came this long after a send pass, seconds."""
+    max_retries: int = 20
+    """Resend passes before a transfer is given up (a sub-map is then queued again)."""
+    reassembly_timeout_s: float = 30.0
+    """An incomplete incoming message with no new chunk this long is dropped, seconds."""
+    heartbeat_hz: float = 1.0
+    """HEARTBEAT rate on the link (routers and the fusion node learn where we are), Hz."""
+
+
+@dataclass(frozen=True, slots=True)
+class LinkConfig(LinkProtocolConfig):
     """Inter-vehicle link (sub-maps out, origin updates in)."""
 
     enabled: bool = False
-    """Send closed sub-maps and accept origin updates."""
-    url: str = "udpout:127.0.0.1:14600"
-    """pymavlink connection string of the fleet network."""
+    """Send closed sub-maps to the fusion node and accept its close requests and origins."""
+    node_system_id: int = 250
+    """MAVLink system id of the fusion node (sub-maps go there; only its requests count)."""
     fusion_node: bool = False
-    """This daemon also runs the fusion node role."""
+    """This daemon also runs the fusion node role (not supported: run cslam-hil fusion-node)."""
+
+
+@dataclass(frozen=True, slots=True)
+class NodeVehicleConfig:
+    """One boat the fusion node fuses."""
+
+    vehicle_id: int
+    """The boat's vehicle_id (its MAVLink system id on the link)."""
+
+
+@dataclass(frozen=True, slots=True)
+class NodeFusionConfig:
+    """When and how the node fuses (cslam_hil.runtime.fusion_node.FusionNodeOptions)."""
+
+    period_s: float = 5.0
+    """Fuse every this often, seconds."""
+    first_s: float = 60.0
+    """First fusion this long after the start, seconds (the boats' first sub-maps, taken
+    with GNSS, are in the global frame)."""
+    collect_timeout_s: float = 5.0
+    """After asking the boats to close their sub-maps, fuse those that came within this
+    long, seconds (a sub-map coming later joins the next fusion)."""
+    association: Literal["gated", "jcbb", "known_ids"] = "gated"
+    """Feature association between a sub-map and the global map."""
+
+
+@dataclass(frozen=True, slots=True)
+class NodeConfig:
+    """The fusion node: ``cslam-hil fusion-node --config node.toml``."""
+
+    system_id: int = 250
+    """Our MAVLink system id on the link (the boats' link.node_system_id)."""
+    name: str = "fusion-node"
+    """Name in logs and the recording's file name."""
+    vehicles: dict[str, NodeVehicleConfig] = field(default_factory=dict)
+    """The boats, by name."""
+    fusion: NodeFusionConfig = field(default_factory=NodeFusionConfig)
+    """Fusion schedule and association."""
+    link: LinkProtocolConfig = field(
+        default_factory=lambda: LinkProtocolConfig(url="udpin:0.0.0.0:14600")
+    )
+    """Fleet link."""
+    mcap: McapOutputConfig = field(default_factory=McapOutputConfig)
+    """Recording (fusion summaries, the global map, received sub-maps, link health)."""
 
 
 @dataclass(frozen=True, slots=True)
