@@ -20,6 +20,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.doctor",
     "cslam_hil.cli.config_cmd",
     "cslam_hil.cli.run",
+    "cslam_hil.cli.fusion_node",
     "cslam_hil.cli.replay",
     "cslam_hil.cli.decode",
     "cslam_hil.cli.emulate",

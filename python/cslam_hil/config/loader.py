@@ -279,7 +279,8 @@ def _check_link(link: LinkProtocolConfig, p: str, issues: list[ConfigIssue]) -> 
     from cslam_hil.link.udp import parse_udp_url
 
     try:
-        parse_udp_url(link.url)
+        if parse_udp_url(link.url)[2] == 0:
+            issues.append(ConfigIssue(f"{p}.url", "port must be in 1..65535"))
     except ValueError as exc:
         issues.append(ConfigIssue(f"{p}.url", str(exc)))
     if not 0 <= link.component_id <= 255:
@@ -428,7 +429,7 @@ def _field_docs(cls: Any) -> dict[str, str]:
     """Attribute docstrings (a string right after ``name: type = default``) of a class."""
     docs: dict[str, str] = {}
     for base in cls.__mro__[1:]:  # a config class's fields include its bases' (link keys)
-        if dataclasses.is_dataclass(base):
+        if isinstance(base, type) and dataclasses.is_dataclass(base):
             docs.update(_field_docs(base))
     try:
         tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))

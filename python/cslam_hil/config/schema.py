@@ -19,12 +19,12 @@ __all__ = [
     "FrameConfig",
     "LinkConfig",
     "LinkProtocolConfig",
-    "NodeConfig",
-    "NodeFusionConfig",
-    "NodeVehicleConfig",
     "MavlinkOutputConfig",
     "McapOutputConfig",
     "MountConfig",
+    "NodeConfig",
+    "NodeFusionConfig",
+    "NodeVehicleConfig",
     "OutputsConfig",
     "ReorderConfig",
     "SensorConfig",
@@ -279,7 +279,7 @@ class NodeFusionConfig:
     collect_timeout_s: float = 5.0
     """After asking the boats to close their sub-maps, fuse those that came within this
     long, seconds (a sub-map coming later joins the next fusion)."""
-    association: Literal["gated", "jcbb", "known_ids"] = "gated"
+    association: Literal["gated", "known_ids"] = "gated"
     """Feature association between a sub-map and the global map."""
 
 

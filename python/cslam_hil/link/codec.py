@@ -187,13 +187,13 @@ def _encode_submap(message: SubmapMessage) -> bytes:
         *_finite64(c.origin, 3, "origin"), *_finite64(c.origin_covariance, 9, "origin_covariance")
     )
     ids = np.asarray(c.feature_ids, dtype="<i4").tobytes()
-    bits = np.packbits(np.asarray(c.feature_confirmed or [False] * nf, dtype=bool), bitorder="little")
+    bits = np.packbits(
+        np.asarray(c.feature_confirmed or [False] * nf, dtype=bool), bitorder="little"
+    )
     state = _f32(np.asarray(c.state, dtype=np.float64), "state")
     P = np.asarray(c.covariance, dtype=np.float64).reshape(n, n)
     upper = _f32(P[np.triu_indices(n)], "covariance")
-    return b"".join(
-        (head, reason, origin, ids, bits.tobytes(), state.tobytes(), upper.tobytes())
-    )
+    return b"".join((head, reason, origin, ids, bits.tobytes(), state.tobytes(), upper.tobytes()))
 
 
 def decode(kind: int, data: bytes) -> LinkMessage:
@@ -221,7 +221,9 @@ def decode(kind: int, data: bytes) -> LinkMessage:
 
 def _decode_submap(data: bytes) -> SubmapMessage:
     if len(data) < _SUBMAP_HEAD.size:
-        raise ValueError(f"sub-map is {len(data)} bytes, shorter than its {_SUBMAP_HEAD.size}-byte head")
+        raise ValueError(
+            f"sub-map is {len(data)} bytes, shorter than its {_SUBMAP_HEAD.size}-byte head"
+        )
     (_, vid, seq, rnd, opened, closed, vdim, n, nf, flags, rlen) = _SUBMAP_HEAD.unpack_from(data)
     if n != vdim + _FEATURE_DIM * nf:
         raise ValueError(f"sub-map state size {n} != {vdim} + {_FEATURE_DIM} x {nf} features")
@@ -249,7 +251,7 @@ def _decode_submap(data: bytes) -> SubmapMessage:
     off += 4 * nf
     bits = np.frombuffer(data, dtype=np.uint8, count=nbits, offset=off)
     off += nbits
-    confirmed = np.unpackbits(bits, count=nf, bitorder="little").astype(bool) if nf else []
+    confirmed = np.unpackbits(bits, count=nf, bitorder="little").astype(bool).tolist()
     state = np.frombuffer(data, dtype="<f4", count=n, offset=off)
     off += 4 * n
     upper = np.frombuffer(data, dtype="<f4", count=n * (n + 1) // 2, offset=off)

@@ -130,7 +130,9 @@ class TunnelFraming:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError("system_id must be in 1..255 and component_id in 0..255")
         if not 32768 <= payload_type <= 65535:
-            raise ValueError(f"payload_type must be a private type in 32768..65535, got {payload_type}")
+            raise ValueError(
+                f"payload_type must be a private type in 32768..65535, got {payload_type}"
+            )
         if key is not None and len(key) != 32:
             raise ValueError(f"the signing key must be 32 bytes, got {len(key)}")
         if not 0 <= link_id <= 255:
@@ -152,7 +154,7 @@ class TunnelFraming:
         mav = self._mav
         if self.key is not None:
             mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp(utc_ns))
-        frame = msg.pack(mav)
+        frame = bytes(msg.pack(mav))
         mav.seq = (mav.seq + 1) % 256
         self.counters.frames_sent += 1
         return frame
@@ -186,7 +188,9 @@ class TunnelFraming:
         """The accepted messages completed by ``data`` on a byte stream (serial)."""
         return self._accept(self._stream_parser.parse_buffer(data) or [], utc_ns)
 
-    def _accept(self, messages: list[mavlink2.MAVLink_message], utc_ns: int) -> list[Tunnel | Heartbeat]:
+    def _accept(
+        self, messages: list[mavlink2.MAVLink_message], utc_ns: int
+    ) -> list[Tunnel | Heartbeat]:
         c = self.counters
         out: list[Tunnel | Heartbeat] = []
         for m in messages:
@@ -209,7 +213,9 @@ class TunnelFraming:
                     c.corrupt += 1
                     continue
                 payload = bytes(m.payload[: m.payload_length])
-                out.append(Tunnel(m.get_srcSystem(), m.get_srcComponent(), m.target_system, payload))
+                out.append(
+                    Tunnel(m.get_srcSystem(), m.get_srcComponent(), m.target_system, payload)
+                )
                 c.tunnels_received += 1
             else:
                 c.other_messages += 1

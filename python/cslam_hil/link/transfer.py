@@ -296,7 +296,9 @@ class TransferEndpoint:
     def _payload(self, t: _Outbound, i: int, last: bool) -> bytes:
         chunk = t.chunks[i]
         flags = FLAG_ACK_REQUEST if last else 0
-        return bytes((chunk[0], t.kind | flags)) + chunk[2:12] + bytes((t.passes & 0xFF,)) + chunk[13:]
+        return (
+            bytes((chunk[0], t.kind | flags)) + chunk[2:12] + bytes((t.passes & 0xFF,)) + chunk[13:]
+        )
 
     def _new_pass(self, t: _Outbound, probe: bool) -> bool:
         """Start a resend pass of ``t`` (all missing chunks, or one as a probe); False when
@@ -428,7 +430,9 @@ class TransferEndpoint:
         ack = Outgoing(source, head + _ACK_HEAD.pack(next_missing) + bitmap)
         # One pending acknowledgement per transfer: the newest state replaces an older one.
         self._acks = deque(
-            a for a in self._acks if not (a.target_system == source and a.payload[2:12] == head[2:12])
+            a
+            for a in self._acks
+            if not (a.target_system == source and a.payload[2:12] == head[2:12])
         )
         self._acks.append(ack)
 

@@ -36,9 +36,11 @@ def parse_udp_url(url: str) -> tuple[bool, str, int]:
             f"link url {url!r}: expected udpin:HOST:PORT, udp:HOST:PORT or udpout:HOST:PORT"
         )
     port = int(port_text)
-    if not 0 < port < 65536:
+    listen = scheme != "udpout"
+    # Port 0 to listen on: any free port (tests, the desk rig; see UdpLink.local_port).
+    if not (0 if listen else 1) <= port < 65536:
         raise ValueError(f"link url {url!r}: port must be in 1..65535")
-    return scheme != "udpout", host, port
+    return listen, host, port
 
 
 @dataclass
@@ -83,6 +85,8 @@ class UdpLink:
         self._transport: asyncio.DatagramTransport | None = None
         self._task: asyncio.Task[None] | None = None
         self._wake = asyncio.Event()
+        self.after_io: Callable[[], None] | None = None
+        """Called after every send round and received datagram (transfer outcomes)."""
 
     @property
     def local_port(self) -> int:
@@ -90,6 +94,9 @@ class UdpLink:
         return int(self._transport.get_extra_info("sockname")[1])
 
     async def start(self) -> None:
+        """Open the socket and start sending (no effect when already started)."""
+        if self._transport is not None:
+            return
         loop = asyncio.get_running_loop()
         if self.listen:
             transport, _ = await loop.create_datagram_endpoint(
@@ -150,11 +157,15 @@ class UdpLink:
             self.routes[system] = addr
         for r in received:
             self.on_message(r)
+        if self.after_io is not None:
+            self.after_io()
         self._wake.set()  # acknowledgements to send
 
     async def _poller(self) -> None:
         while True:
             self.flush()
+            if self.after_io is not None:
+                self.after_io()
             self._wake.clear()
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._wake.wait(), timeout=self.poll_interval_s)

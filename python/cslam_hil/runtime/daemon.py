@@ -16,6 +16,7 @@ import gc
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cslam_drivers.transport.base import ByteStream, TransportClosedError
 from cslam_drivers.transport.file import FileStream
@@ -26,6 +27,9 @@ from cslam_hil.config import BoatConfig, SensorConfig, dump_toml
 from cslam_hil.recording import McapRecorder
 from cslam_hil.runtime.clock import Clock, WallClock
 from cslam_hil.runtime.fusion import FusionCore, Output
+
+if TYPE_CHECKING:
+    from cslam_hil.runtime.boat_link import BoatLink
 
 __all__ = ["Daemon", "build_transport", "recording_path"]
 
@@ -75,6 +79,7 @@ class Daemon:
         transports: dict[str, ByteStream] | None = None,
         measure_latency: bool = False,
         metadata: dict[str, str] | None = None,
+        link_clock: Clock | None = None,
     ) -> None:
         self.cfg = cfg
         self.clock: Clock = clock if clock is not None else WallClock()
@@ -117,6 +122,13 @@ class Daemon:
             name: build_transport(name, s) for name, s in cfg.sensors.items()
         }
         self._connected = dict.fromkeys(self.transports, False)
+        # The fleet link (cfg.link.enabled); its timers run on link_clock (default: ours).
+        self.link: BoatLink | None = None
+        self._link_start: asyncio.Task[None] | None = None
+        if cfg.link.enabled:
+            from cslam_hil.runtime.boat_link import BoatLink
+
+            self.link = BoatLink(cfg, self.core, self.clock, link_clock or self.clock)
         self.stop_event = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
 
@@ -169,6 +181,8 @@ class Daemon:
         ]
         if ticker:
             self._tasks.append(asyncio.create_task(self._ticker(), name="tick"))
+        if self.link is not None:
+            self._link_start = asyncio.create_task(self.link.start(), name="link-start")
 
     async def shutdown(self) -> DaemonResult:
         """Stop reading, close the ports, let the core finish, close the recording."""
@@ -179,6 +193,10 @@ class Daemon:
         self._tasks = []
         for t in self.transports.values():
             await t.close()
+        if self.link is not None:
+            if self._link_start is not None:
+                await asyncio.gather(self._link_start, return_exceptions=True)
+            await self.link.close()
         self.core.finish(self.clock.now())
         if self.recorder is not None:
             self.recorder.close()
@@ -193,6 +211,8 @@ class Daemon:
     async def run(self, duration_s: float | None = None) -> DaemonResult:
         self.start()
         try:
+            if self._link_start is not None:
+                await self._link_start  # a link that cannot open (port in use) stops us
             if duration_s is None:
                 await self.stop_event.wait()
             else:

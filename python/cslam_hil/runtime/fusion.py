@@ -385,6 +385,10 @@ class FusionCore:
         # KVH reads batched as columns (see _batch_frames): first frame's stamps, the
         # reads' column dicts, the frame count.
         self._frame_batches: dict[str, tuple[int, int, list[KvhFrames], int]] = {}
+        # Who else hears of a closed sub-map (the fleet link sends it) and what else goes
+        # into /health (the link's counters): neither feeds back into the state.
+        self.submap_listeners: list[Callable[[ClosedSubmap], None]] = []
+        self.health_extras: dict[str, Callable[[], Any]] = {}
 
     # --- events ----------------------------------------------------------------------------
 
@@ -840,6 +844,8 @@ class FusionCore:
                 "/submap/closed", "cslam.Message", closed.as_dict(), log_time_ns=stamp.host_utc_ns
             )
         self._log(stamp, 2, f"sub-map {closed.sequence} closed ({closed.reason})")
+        for listener in self.submap_listeners:
+            listener(closed)
 
     def _health_change(self, change: HealthChange, stamp: Stamp) -> None:
         level = {2: 4, 4: 3, 6: 2}.get(change.severity, 2)  # MAV severity -> foxglove level
@@ -862,6 +868,8 @@ class FusionCore:
         snap = self.health.snapshot(stamp.host_mono_ns)
         snap["reorder"] = dataclasses.asdict(self.reorder.stats)
         snap["estimator"] = self.estimator.counters.by_kind
+        for key, extra in self.health_extras.items():
+            snap[key] = extra()
         self.recorder.write_json(
             "/health", "cslam.Health", _jsonable(snap), log_time_ns=stamp.host_utc_ns
         )

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,8 +133,12 @@ async def run_lockstep(
     step_ns: int = 20_000_000,
     progress: Callable[[int, int], None] | None = None,
     read_timeout_s: float = 10.0,
+    fuse: Callable[[Stamp, FleetRun], Awaitable[None]] | None = None,
 ) -> FleetRun:
-    """Drive the daemons through ``end_ns`` of sim time; shuts them down at the end."""
+    """Drive the daemons through ``end_ns`` of sim time; shuts them down at the end.
+
+    ``fuse`` replaces the in-memory link at each fusion due (the network link: it returns
+    once the origins are applied, the sim clock standing still meanwhile)."""
     if step_ns <= 0:
         raise ValueError("step_ns must be positive")
     counted: dict[tuple[str, str], CountedStream] = {}
@@ -182,7 +186,10 @@ async def run_lockstep(
             for d in daemons.values():
                 d.core.on_tick(stamp)
             if node is not None and node.due(t):
-                _fuse(daemons, node, stamp, run)
+                if fuse is not None:
+                    await fuse(stamp, run)
+                else:
+                    _fuse(daemons, node, stamp, run)
             if node is not None and node.recorder is not None:
                 node.recorder.maybe_flush(t)
             if progress is not None:

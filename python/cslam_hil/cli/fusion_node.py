@@ -1,0 +1,115 @@
+"""``cslam-hil fusion-node --config node.toml``: the fleet's fusion node.
+
+Listens on the fleet link (MAVLink 2 TUNNEL frames, signed), and at every fusion time asks
+each configured boat to close its sub-map, fuses the sub-maps that come (CLSF, into the
+global map), and sends each boat its fused origin. Records the fusion summaries, the global
+map, every received sub-map and the link's health to MCAP. Stops cleanly on SIGINT or
+SIGTERM. Check the file with ``cslam-hil fusion-node --config node.toml --check``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "fusion-node",
+        help="run the fusion node (sub-maps in over the link -> CLSF -> origins out)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--config", required=True, help="fusion node configuration (TOML)")
+    parser.add_argument("--mcap", help="recording path (default: mcap.directory)")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument(
+        "--check", action="store_true", help="check the configuration (and key file), then exit"
+    )
+    parser.add_argument("--dump", action="store_true", help="print the configuration, then exit")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cslam_hil.config import ConfigError, dump_toml, link_key, load_node_config
+
+    try:
+        cfg = load_node_config(args.config)
+        link_key(cfg.link)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 1
+    if args.dump:
+        sys.stdout.write(dump_toml(cfg))
+        return 0
+    if args.check:
+        boats = ", ".join(f"{n} ({v.vehicle_id})" for n, v in cfg.vehicles.items())
+        print(f"{args.config}: OK: fusion node {cfg.system_id} on {cfg.link.url}; boats: {boats}")
+        return 0
+
+    from cslam_hil.core.clsf import FusionOptions
+    from cslam_hil.recording import McapRecorder
+    from cslam_hil.runtime.clock import WallClock
+    from cslam_hil.runtime.fusion_node import FusionNode, FusionNodeOptions
+    from cslam_hil.runtime.fusion_node_service import FusionNodeService
+
+    clock = WallClock()
+    path = Path(args.mcap) if args.mcap else _recording_path(cfg.mcap.directory, cfg.name)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    m = cfg.mcap
+    recorder = McapRecorder(
+        path,
+        chunk_size=m.chunk_size_kib * 1024,
+        flush_interval_ns=int(m.flush_interval_s * 1e9),
+        compression=m.compression,
+        fsync=m.fsync,
+        metadata={"config": dump_toml(cfg), "vehicle": cfg.name, "role": "fusion-node"},
+        threaded=False,
+    )
+    f = cfg.fusion
+    node = FusionNode(
+        {n: v.vehicle_id for n, v in cfg.vehicles.items()},
+        FusionNodeOptions(
+            period_s=f.period_s,
+            first_s=f.first_s,
+            fusion=FusionOptions(association=f.association),
+        ),
+        recorder,
+    )
+
+    async def main() -> int:
+        service = FusionNodeService(
+            node, cfg.system_id, cfg.link, clock, collect_timeout_s=f.collect_timeout_s
+        )
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await service.start()
+        try:
+            await service.run(stop, args.duration)
+        finally:
+            service.record_health(force=True)
+            await service.close()
+        s = service.stats
+        print(
+            f"{cfg.name}: {s.rounds} rounds, {s.submaps_fused} sub-maps fused, "
+            f"{s.origins_sent} origins sent, recorded to {path}",
+            file=sys.stderr,
+        )
+        return 0
+
+    try:
+        return asyncio.run(main())
+    finally:
+        recorder.close()
+
+
+def _recording_path(directory: str, name: str) -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return Path(directory) / f"{name}_{stamp}.mcap"
