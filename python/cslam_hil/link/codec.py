@@ -126,7 +126,8 @@ def _finite64(values: tuple[float, ...] | list[float], n: int, name: str) -> tup
 
 
 def _f32(values: npt.NDArray[np.float64], name: str) -> npt.NDArray[np.float32]:
-    out = values.astype("<f4")
+    with np.errstate(over="ignore"):  # too large for float32: inf, refused just below
+        out = values.astype("<f4")
     if not np.isfinite(out).all():
         raise ValueError(f"{name} has values that are not finite as float32")
     return out
