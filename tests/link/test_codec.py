@@ -67,11 +67,13 @@ def test_submap_round_trip_is_the_quantized_submap_bit_for_bit() -> None:
     assert isinstance(message, SubmapMessage)
     q = quantize(c)
     assert message == SubmapMessage(q, 2)
-    assert q.origin == c.origin and q.origin_covariance == c.origin_covariance
-    assert q.feature_ids == c.feature_ids and q.feature_confirmed == c.feature_confirmed
+    assert q.origin == c.origin
+    assert q.origin_covariance == c.origin_covariance
+    assert q.feature_ids == c.feature_ids
+    assert q.feature_confirmed == c.feature_confirmed
     state, state32 = np.asarray(c.state), np.asarray(q.state)
     assert np.all(np.abs(state32 - state) <= np.abs(state) * 2.0**-24)  # float32 rounding
-    assert 0 < np.abs(state32 - state).max()
+    assert np.abs(state32 - state).max() > 0
     P32 = q.covariance_array
     assert np.array_equal(P32, P32.T)
     # The quantized covariance rounds each entry of the (symmetric) original once.
@@ -89,7 +91,8 @@ def test_real_submaps_round_trip(real_submaps: list[tuple[int, ClosedSubmap]]) -
             len(c.feature_ids) + 7
         ) // 8 + 4 * n + 2 * n * (n + 1)
         got = decode(kind, data)
-        assert isinstance(got, SubmapMessage) and got.submap == quantize(c)
+        assert isinstance(got, SubmapMessage)
+        assert got.submap == quantize(c)
 
 
 def test_empty_feature_confirmed_and_no_features_round_trip() -> None:
@@ -98,9 +101,8 @@ def test_empty_feature_confirmed_and_no_features_round_trip() -> None:
     )
     got = decode(*encode(SubmapMessage(c)))
     assert isinstance(got, SubmapMessage)
-    assert got.submap.feature_confirmed == () and got.submap.state == tuple(
-        float(np.float32(v)) for v in c.state
-    )
+    assert got.submap.feature_confirmed == ()
+    assert got.submap.state == tuple(float(np.float32(v)) for v in c.state)
 
 
 def test_small_messages_round_trip_exactly() -> None:
@@ -108,7 +110,8 @@ def test_small_messages_round_trip_exactly() -> None:
     assert decode(*encode(req)) == req
     origin = OriginUpdate(3, 12, 5, (1e6 + 1e-9, -2.5, math.pi), tuple(float(i) for i in range(9)))
     kind, data = encode(origin)
-    assert kind is Kind.ORIGIN and len(data) == 1 + 1 + 4 + 4 + 96
+    assert kind is Kind.ORIGIN
+    assert len(data) == 1 + 1 + 4 + 4 + 96
     assert decode(kind, data) == origin
     assert origin.as_link_event() == {
         "kind": "origin",
@@ -157,7 +160,7 @@ def test_values_the_layout_cannot_carry_are_refused_on_encode() -> None:
         encode(SubmapMessage(dataclasses.replace(c, state=(1e39, *c.state[1:]))))
     with pytest.raises(ValueError, match="covariance has 24 values, expected 25"):
         encode(SubmapMessage(dataclasses.replace(c, covariance=c.covariance[:-1])))
-    with pytest.raises(ValueError, match="vehicle_id must be in 0..255"):
+    with pytest.raises(ValueError, match=r"vehicle_id must be in 0\.\.255"):
         encode(SubmapMessage(dataclasses.replace(c, vehicle_id=300)))
     with pytest.raises(ValueError, match="state has 5 values"):
         encode(SubmapMessage(dataclasses.replace(c, feature_ids=(1, 2))))

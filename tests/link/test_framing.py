@@ -29,13 +29,16 @@ def test_signing_timestamp_epoch() -> None:
 def test_frames_are_signed_mavlink2_tunnels_that_pymavlink_accepts() -> None:
     framing = TunnelFraming(3, 191, key=KEY)
     frame = framing.pack(250, b"\x01\x02\x00", UTC)
-    assert frame[0] == 0xFD and frame[2] & 0x01  # MAVLink 2, SIGNED
-    assert frame[5:7] == bytes((3, 191)) and int.from_bytes(frame[7:10], "little") == 385
+    assert frame[0] == 0xFD
+    assert frame[2] & 0x01
+    assert frame[5:7] == bytes((3, 191))
+    assert int.from_bytes(frame[7:10], "little") == 385
     # An independent check: pymavlink with the same key verifies the signature.
     ref = mavlink2.MAVLink(None)
     ref.signing.secret_key = KEY
     (m,) = ref.parse_buffer(frame) or []
-    assert isinstance(m, mavlink2.MAVLink_tunnel_message) and m._signed
+    assert isinstance(m, mavlink2.MAVLink_tunnel_message)
+    assert m._signed
     assert (m.target_system, m.payload_type, m.payload_length) == (250, DEFAULT_PAYLOAD_TYPE, 3)
     assert bytes(m.payload[:3]) == b"\x01\x02\x00"
     ts = int.from_bytes(frame[-12:-6], "little")
@@ -63,21 +66,28 @@ def test_unsigned_bad_signature_replayed_corrupt_and_foreign_frames_are_counted(
     assert rx.unpack(frame, UTC) == []  # the same frame again: a replay
     assert rx.counters.replayed == 1
     unsigned = TunnelFraming(1, 192).pack(9, b"x", UTC)
-    assert rx.unpack(unsigned, UTC) == [] and rx.counters.unsigned_rejected == 1
+    assert rx.unpack(unsigned, UTC) == []
+    assert rx.counters.unsigned_rejected == 1
     forged = TunnelFraming(1, 193, key=bytes(32)).pack(9, b"x", UTC)
-    assert rx.unpack(forged, UTC) == [] and rx.counters.bad_signature == 1
+    assert rx.unpack(forged, UTC) == []
+    assert rx.counters.bad_signature == 1
     # A forged frame does not lock the real stream out (its timestamp is not recorded).
     assert len(rx.unpack(good.pack(9, b"again", UTC), UTC)) == 1
     # A new stream more than a minute behind our time is a replay of an old capture.
     old = TunnelFraming(2, 191, key=KEY).pack(9, b"x", UTC - 61 * 10**9)
-    assert rx.unpack(old, UTC) == [] and rx.counters.replayed == 2
+    assert rx.unpack(old, UTC) == []
+    assert rx.counters.replayed == 2
     flipped = bytearray(good.pack(9, b"abc", UTC))
     flipped[12] ^= 0x40  # a payload byte: the CRC fails
-    assert rx.unpack(bytes(flipped), UTC) == [] and rx.counters.corrupt == 1
-    assert rx.unpack(good.pack(8, b"abc", UTC), UTC) == [] and rx.counters.not_for_us == 1
-    assert rx.unpack(frame[:20], UTC) == [] and rx.counters.corrupt == 2  # truncated
+    assert rx.unpack(bytes(flipped), UTC) == []
+    assert rx.counters.corrupt == 1
+    assert rx.unpack(good.pack(8, b"abc", UTC), UTC) == []
+    assert rx.counters.not_for_us == 1
+    assert rx.unpack(frame[:20], UTC) == []
+    assert rx.counters.corrupt == 2
     other = TunnelFraming(1, 194, payload_type=40000, key=KEY).pack(9, b"x", UTC)
-    assert rx.unpack(other, UTC) == [] and rx.counters.not_for_us == 2
+    assert rx.unpack(other, UTC) == []
+    assert rx.counters.not_for_us == 2
     assert rx.counters.tunnels_received == 2
 
 

@@ -46,7 +46,9 @@ class Channel:
         for f in frames:
             if self.rng.random() < self.drop:
                 continue
-            delay = 5 * MS + (self.rng.randrange(50 * MS) if self.rng.random() < self.reorder else 0)
+            delay = 5 * MS + (
+                self.rng.randrange(50 * MS) if self.rng.random() < self.reorder else 0
+            )
             self.in_transit.append((now + delay, to, f))
             if self.rng.random() < self.dup:
                 self.in_transit.append((now + delay + 3 * MS, to, f))
@@ -83,15 +85,17 @@ def test_messages_arrive_once_and_exact_through_loss_duplicates_and_reordering()
     got = _run(a, b, Channel(seed=1, drop=0.2, dup=0.1, reorder=0.3), 60_000)
     assert sorted(got) == sorted(messages)  # each once, bit-exact
     ca, cb = a.counters, b.counters
-    assert ca.transfers_acked == len(messages) and ca.transfers_expired == 0
-    assert ca.chunks_resent > 0 and cb.duplicates > 0
+    assert ca.transfers_acked == len(messages)
+    assert ca.transfers_expired == 0
+    assert ca.chunks_resent > 0
+    assert cb.duplicates > 0
     # Every chunk that reached b is new or a counted duplicate.
     total_chunks = sum(max(1, -(-len(m) // 115)) for m in messages)
     assert cb.chunks_received == total_chunks
     assert cb.messages_delivered == len(messages)
     # A 120 kB message is more chunks (1044) than one ACK's bitmap covers (904 bits): the
     # cumulative "next missing" slides the window.
-    assert -(-120_000 // 115) > 8 * (MAX_PAYLOAD - HEADER.size - 2)
+    assert 8 * (MAX_PAYLOAD - HEADER.size - 2) < -(-120_000 // 115)
 
 
 def test_rate_budget_paces_the_wire() -> None:
@@ -134,7 +138,9 @@ def test_dead_link_expires_after_bounded_retries() -> None:
         sent += a.poll(k * MS)
     # First pass 9 chunks; then, never acknowledged, 3 probes of the last chunk.
     assert len(sent) == 9 + 3
-    assert a.failed == [(9, t)] and a.counters.transfers_expired == 1 and a.in_flight == 0
+    assert a.failed == [(9, t)]
+    assert a.counters.transfers_expired == 1
+    assert a.in_flight == 0
     assert a.counters.chunks_resent == 3
 
 
@@ -145,15 +151,19 @@ def test_completed_transfer_is_acknowledged_again_not_delivered_again() -> None:
     delivered = [b.on_payload(1, c.payload, 1) for c in chunks]
     assert sum(len(d) for d in delivered) == 1
     ack = b.poll(2)
-    assert len(ack) == 1 and ack[0].payload[1] == ACK_KIND
+    assert len(ack) == 1
+    assert ack[0].payload[1] == ACK_KIND
     # The ACK is lost: the sender probes with the last chunk; the receiver re-acknowledges.
     probe = a.poll(200 * MS)
-    assert len(probe) == 1 and probe[0].payload[4] == 2 and probe[0].payload[12] == 1
+    assert len(probe) == 1
+    assert probe[0].payload[4] == 2
+    assert probe[0].payload[12] == 1
     assert b.on_payload(1, probe[0].payload, 201 * MS) == []
     assert b.counters.duplicates == 1
     for f in b.poll(202 * MS):
         a.on_payload(2, f.payload, 203 * MS)
-    assert a.in_flight == 0 and a.counters.transfers_acked == 1
+    assert a.in_flight == 0
+    assert a.counters.transfers_acked == 1
 
 
 def test_selective_ack_resends_only_the_missing_chunks() -> None:
