@@ -150,6 +150,12 @@ async def _rig(example: Path, data: Path, logs: Path, mavlink_port: int) -> _Rig
         rig.emulators[name] = emu
     cfg["outputs"]["mcap"]["directory"] = str(logs)
     cfg["outputs"]["mavlink"]["url"] = f"udpout:127.0.0.1:{mavlink_port}"
+    if cfg.get("link", {}).get("enabled"):
+        # The fleet link to a local port nobody answers (no fusion node in this test).
+        key = logs.parent / "fleet.key"
+        key.write_bytes(bytes(range(32)))
+        cfg["link"]["url"] = f"udpout:127.0.0.1:{_free_udp_port()}"
+        cfg["link"]["key_file"] = str(key)
     return rig
 
 

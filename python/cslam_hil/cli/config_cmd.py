@@ -30,10 +30,12 @@ def register(subparsers: Any) -> None:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from cslam_hil.config import ConfigError, load_config
+    from cslam_hil.config import ConfigError, link_key, load_config
 
     try:
         cfg = load_config(args.file)
+        if cfg.link.enabled:
+            link_key(cfg.link)
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 1
@@ -41,7 +43,13 @@ def run_check(args: argparse.Namespace) -> int:
         f"{n} ({s.role}: {s.format} over {s.transport})" for n, s in cfg.sensors.items()
     )
     who = f"vehicle {cfg.vehicle_id} {cfg.display_name}"
-    print(f"{args.file}: OK: {who}; sensors: {sensors or 'none'}")
+    link = (
+        f"; link to system {cfg.link.node_system_id} on {cfg.link.url}"
+        + (" (signed)" if cfg.link.key_file else " (unsigned)")
+        if cfg.link.enabled
+        else ""
+    )
+    print(f"{args.file}: OK: {who}; sensors: {sensors or 'none'}{link}")
     return 0
 
 

@@ -29,11 +29,13 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cslam_hil.config import ConfigError, load_config
+    from cslam_hil.config import ConfigError, link_key, load_config
     from cslam_hil.runtime.daemon import Daemon
 
     try:
         cfg = load_config(args.config)
+        if cfg.link.enabled:
+            link_key(cfg.link)  # the key file, before any port opens
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 1
