@@ -83,7 +83,10 @@ def test_config_check_reads_the_key_file(
 ) -> None:
     path = tmp_path / "boat.toml"
     path.write_text(f'vehicle_id = 3\n[link]\nenabled = true\nkey_file = "{tmp_path}/none.key"\n')
-    assert main(["config", "check", str(path)]) == 1
+    # Checked where the key may not be (a workstation): a warning; `run` refuses.
+    assert main(["config", "check", str(path)]) == 0
+    assert "warning: link.key_file: cannot read key file" in capsys.readouterr().err
+    assert main(["run", "--config", str(path), "--duration", "0.1"]) == 1
     assert "link.key_file: cannot read key file" in capsys.readouterr().err
     (tmp_path / "none.key").write_bytes(bytes(32))
     assert main(["config", "check", str(path)]) == 0
@@ -94,7 +97,7 @@ def test_example_fleet_configs_agree_on_the_link() -> None:
     from cslam_hil.config import load_config, load_node_config
 
     examples = Path(__file__).resolve().parents[2] / "examples" / "fleet"
-    node = load_node_config(examples / "node.toml")
+    node = load_node_config(examples.parent / "fusion-node" / "shore.toml")
     boats = [load_config(p) for p in sorted(examples.glob("boat*.toml"))]
     assert {v.vehicle_id for v in node.vehicles.values()} == {b.vehicle_id for b in boats}
     node_port = node.link.url.rsplit(":", 1)[1]

@@ -34,11 +34,17 @@ def run_check(args: argparse.Namespace) -> int:
 
     try:
         cfg = load_config(args.file)
-        if cfg.link.enabled:
-            link_key(cfg.link)
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 1
+    if cfg.link.enabled:
+        # The key lives on the boat, not necessarily where a file is checked: a warning
+        # here, an error when `cslam-hil run` starts.
+        try:
+            link_key(cfg.link)
+        except ConfigError as exc:
+            issues = "; ".join(str(i) for i in exc.issues)
+            print(f"{args.file}: warning: {issues} (cslam-hil run will refuse)", file=sys.stderr)
     sensors = ", ".join(
         f"{n} ({s.role}: {s.format} over {s.transport})" for n, s in cfg.sensors.items()
     )
