@@ -227,3 +227,31 @@ def test_options_are_validated() -> None:
         TransferOptions(rate_bytes_per_s=0).validate()
     with pytest.raises(ValueError, match="message kind"):
         TransferEndpoint().send(1, ACK_KIND, b"", 0)
+
+
+def test_a_60_feature_submap_through_a_sik_budget() -> None:
+    """31 379 B (layout: 33 + 6 + 96 + 4 x 60 + 8 + 4 x 123 + 4 x 123 x 124 / 2) in 273
+    chunks, 43 118 B on the wire; at 4 kB/s after a 640 B burst: 10.62 s, plus one-way
+    delays (20 ms each) of the last chunk and the ACK."""
+    o = TransferOptions(rate_bytes_per_s=4000.0)
+    a, b = TransferEndpoint(o), TransferEndpoint(o)
+    a.send(2, 1, bytes(31_379), 0)
+    in_transit: list[tuple[int, int, bytes]] = []
+    done = None
+    for k in range(0, 20_000, 10):
+        now = k * MS
+        in_transit += [(now + 20 * MS, 2, f.payload) for f in a.poll(now)]
+        in_transit += [(now + 20 * MS, 1, f.payload) for f in b.poll(now)]
+        for _, to, p in [x for x in in_transit if x[0] <= now]:
+            if to == 2:
+                b.on_payload(1, p, now)
+            else:
+                a.on_payload(2, p, now)
+        in_transit = [x for x in in_transit if x[0] > now]
+        if not a.in_flight:
+            done = now
+            break
+    assert a.counters.chunks_sent == 273
+    assert a.counters.bytes_sent == 31_379 + 273 * (13 + 30) == 43_118
+    assert done is not None
+    assert (43_118 - 640) / 4000.0 + 0.04 <= done / 1e9 <= (43_118 - 640) / 4000.0 + 0.07
