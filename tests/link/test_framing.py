@@ -119,3 +119,33 @@ def test_bad_arguments() -> None:
         TunnelFraming(1, 1, key=b"short")
     with pytest.raises(ValueError, match="at most 128"):
         TunnelFraming(1, 1).pack(2, bytes(129), UTC)
+
+
+def test_garbage_never_raises_and_is_counted() -> None:
+    """Random datagrams and valid frames with random bytes changed: no exception, nothing
+    delivered that was not sent."""
+    import random
+
+    from cslam_hil.link.codec import CloseRequest
+    from cslam_hil.link.endpoint import LinkEndpoint
+
+    rng = random.Random(7)
+    rx = LinkEndpoint(9, 191, key=KEY)
+    tx = LinkEndpoint(1, 191, key=KEY)
+    tx.send(9, CloseRequest(1, 2), 0)
+    (_, hb), (_, frame) = tx.poll(0, UTC)
+    delivered = []
+    for k in range(2000):
+        if k % 2:
+            data = rng.randbytes(rng.randrange(1, 300))
+        else:
+            b = bytearray(frame)
+            for _ in range(rng.randrange(1, 4)):
+                b[rng.randrange(len(b))] = rng.randrange(256)
+            data = bytes(b)
+        delivered += rx.receive(data, k, UTC)
+    # A change may leave the frame as it was (a byte set to its own value): the real
+    # message then arrives, once (its copies are replays).
+    assert [r.message for r in delivered] in ([], [CloseRequest(1, 2)])
+    c = rx.framing.counters
+    assert c.corrupt + c.bad_signature + c.unsigned_rejected + c.not_for_us > 1000
