@@ -133,7 +133,7 @@ def test_garbage_never_raises_and_is_counted() -> None:
     rx = LinkEndpoint(9, 191, key=KEY)
     tx = LinkEndpoint(1, 191, key=KEY)
     tx.send(9, CloseRequest(1, 2), 0)
-    (_, hb), (_, frame) = tx.poll(0, UTC)
+    _heartbeat, (_, frame) = tx.poll(0, UTC)
     delivered = []
     for k in range(2000):
         if k % 2:
