@@ -72,8 +72,10 @@ def run(args: argparse.Namespace) -> int:
         threaded=False,
     )
     f = cfg.fusion
+    # The boats join with their first sub-map (FusionNodeService), at its own origin.
+    vehicles = {n: v.vehicle_id for n, v in cfg.vehicles.items()}
     node = FusionNode(
-        {n: v.vehicle_id for n, v in cfg.vehicles.items()},
+        {},
         FusionNodeOptions(
             period_s=f.period_s,
             first_s=f.first_s,
@@ -84,7 +86,12 @@ def run(args: argparse.Namespace) -> int:
 
     async def main() -> int:
         service = FusionNodeService(
-            node, cfg.system_id, cfg.link, clock, collect_timeout_s=f.collect_timeout_s
+            node,
+            cfg.system_id,
+            cfg.link,
+            clock,
+            collect_timeout_s=f.collect_timeout_s,
+            vehicles=vehicles,
         )
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()

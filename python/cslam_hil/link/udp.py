@@ -125,6 +125,11 @@ class UdpLink:
         self._wake.set()
         return transfer
 
+    def reachable(self, target_system: int) -> bool:
+        """Whether a frame for ``target_system`` has somewhere to go (``udpout``: always;
+        listening: once the system was heard)."""
+        return not self.listen or target_system in self.routes
+
     def flush(self) -> None:
         """Send what the endpoint has to send now."""
         if self._transport is None:

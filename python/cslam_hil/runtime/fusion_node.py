@@ -72,6 +72,18 @@ class FusionNode:
         self.events: list[dict[str, Any]] = []
         self._next_ns: int | None = None
 
+    def add_vehicle(
+        self, name: str, vehicle_id: int, origin: FloatArray, covariance: FloatArray
+    ) -> None:
+        """Register a vehicle whose current sub-map starts at ``origin`` (ENU) with this
+        covariance: a node that hears of a boat only from its sub-maps takes the first
+        one's own origin estimate (exact, zero covariance, for a sub-map opened on GNSS)."""
+        if name in self.vehicles:
+            raise ValueError(f"vehicle {name!r} is already registered")
+        P = np.asarray(covariance, dtype=np.float64).reshape(3, 3)
+        self.clsf.add_vehicle(vehicle_id, np.asarray(origin, dtype=np.float64), 0.5 * (P + P.T))
+        self.vehicles[name] = vehicle_id
+
     def due(self, elapsed_ns: int) -> bool:
         """True when a fusion is due ``elapsed_ns`` after the start (then schedules the next)."""
         if self._next_ns is None:

@@ -22,6 +22,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from cslam_hil.config import LinkProtocolConfig, link_key
 from cslam_hil.link.codec import CloseRequest, OriginUpdate, SubmapMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
@@ -44,6 +46,12 @@ class NodeStats:
     submaps_fused: int = 0
     late_answers: int = 0
     """Boats that had not answered a round's close request by its timeout."""
+    unreachable: int = 0
+    """Boats not asked at a round: not heard from yet (no route to them)."""
+    joined: int = 0
+    """Boats registered from their first sub-map (its own origin)."""
+    joined_late: int = 0
+    """Of those, boats whose first sub-map heard was not their first (sequence > 0)."""
     origins_sent: int = 0
     foreign: int = 0
     """Valid messages from systems that are not our boats, or not sub-maps."""
@@ -51,7 +59,10 @@ class NodeStats:
 
 class FusionNodeService:
     """See the module docstring. ``clock`` stamps fusions and records (the rig's simulated
-    clock in the desk rig); ``link_clock`` runs the link's timers and the collection timeout."""
+    clock in the desk rig); ``link_clock`` runs the link's timers and the collection timeout.
+    ``vehicles`` (name -> vehicle id, default: the node's) are the boats asked for sub-maps;
+    those the node does not know yet join it with their first sub-map's own origin
+    (:meth:`FusionNode.add_vehicle`), so a node started after the boats fuses them right."""
 
     def __init__(
         self,
@@ -61,6 +72,7 @@ class FusionNodeService:
         clock: Clock,
         link_clock: Clock | None = None,
         collect_timeout_s: float = 5.0,
+        vehicles: dict[str, int] | None = None,
     ) -> None:
         if not collect_timeout_s > 0:
             raise ValueError("collect_timeout_s must be > 0")
@@ -69,7 +81,12 @@ class FusionNodeService:
         self.link_clock = link_clock or clock
         self.collect_timeout_s = collect_timeout_s
         self.stats = NodeStats()
-        self.names = {vid: name for name, vid in node.vehicles.items()}
+        fleet = dict(node.vehicles if vehicles is None else vehicles)
+        for name, vid in node.vehicles.items():
+            if fleet.get(name) != vid:
+                raise ValueError(f"node vehicle {name!r} ({vid}) is not in vehicles")
+        self.fleet = fleet
+        self.names = {vid: name for name, vid in fleet.items()}
         self.endpoint = LinkEndpoint(
             system_id,
             link.component_id,
@@ -84,9 +101,9 @@ class FusionNodeService:
             self.endpoint, link.url, self._on_message, lc.monotonic_ns, lambda: lc.now().host_utc_ns
         )
         self.round = 0
-        self._pending: dict[str, dict[int, ClosedSubmap]] = {n: {} for n in node.vehicles}
-        self._next_seq: dict[str, int | None] = dict.fromkeys(node.vehicles)
-        self._answered: dict[str, int] = dict.fromkeys(node.vehicles, 0)
+        self._pending: dict[str, dict[int, ClosedSubmap]] = {n: {} for n in fleet}
+        self._next_seq: dict[str, int | None] = dict.fromkeys(fleet)
+        self._answered: dict[str, int] = dict.fromkeys(fleet, 0)
         self._arrived = asyncio.Event()
         self._next_health_ns: int | None = None
 
@@ -137,18 +154,22 @@ class FusionNodeService:
         self.round += 1
         self.stats.rounds += 1
         utc = self.clock.now().host_utc_ns
-        for vid in self.names:
-            self.udp.send(vid, CloseRequest(self.round, utc))
+        # Only boats the link can reach (heard from, when we listen): a request queued for
+        # one that is not would arrive, late, rounds after it meant anything.
+        asked = [n for n, vid in self.fleet.items() if self.udp.reachable(vid)]
+        self.stats.unreachable += len(self.fleet) - len(asked)
+        for name in asked:
+            self.udp.send(self.fleet[name], CloseRequest(self.round, utc))
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.collect_timeout_s
-        while any(a < self.round for a in self._answered.values()):
+        while any(self._answered[n] < self.round for n in asked):
             left = deadline - loop.time()
             if left <= 0:
                 break
             self._arrived.clear()
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._arrived.wait(), timeout=left)
-        self.stats.late_answers += sum(a < self.round for a in self._answered.values())
+        self.stats.late_answers += sum(self._answered[n] < self.round for n in asked)
         return self.fuse_pending(self.clock.now().host_utc_ns)
 
     def fuse_pending(self, utc_ns: int) -> dict[str, OriginUpdate]:
@@ -165,6 +186,16 @@ class FusionNodeService:
             self._next_seq[name] = seq
             if run:
                 runs[name] = run
+                if name not in self.node.vehicles:
+                    c = run[0]
+                    self.node.add_vehicle(
+                        name,
+                        self.fleet[name],
+                        np.asarray(c.origin),
+                        np.asarray(c.origin_covariance).reshape(3, 3),
+                    )
+                    self.stats.joined += 1
+                    self.stats.joined_late += c.sequence > 0
         replies: dict[str, dict[str, Any]] = {}
         for i in range(max((len(r) for r in runs.values()), default=0)):
             batch = {n: r[i] for n, r in runs.items() if i < len(r)}
@@ -172,7 +203,7 @@ class FusionNodeService:
             self.stats.submaps_fused += len(batch)
         out: dict[str, OriginUpdate] = {}
         for name, event in replies.items():
-            vid = self.node.vehicles[name]
+            vid = self.fleet[name]
             o = event["origin"]
             update = OriginUpdate(
                 vid, event["submap"], self.round, (o[0], o[1], o[2]), tuple(event["covariance"])
