@@ -107,3 +107,25 @@ def test_example_fleet_configs_agree_on_the_link() -> None:
         assert b.link.payload_type == node.link.payload_type
         assert b.link.url.rsplit(":", 1)[1] == node_port
         assert b.link.key_file == node.link.key_file
+
+
+def test_node_dump_is_every_key_and_loads_back(
+    tmp_path: Path, key_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cslam_hil.config import load_node_config
+
+    path = tmp_path / "node.toml"
+    path.write_text(
+        f'[vehicles.a]\nvehicle_id = 1\n[link]\nkey_file = "{key_file}"\n[fusion]\nfirst_s = 5.0\n'
+    )
+    assert main(["fusion-node", "--config", str(path), "--dump"]) == 0
+    text = capsys.readouterr().out
+    dumped = tomllib.loads(text)
+    assert dumped["link"]["url"] == "udpin:0.0.0.0:14600"  # the node listens by default
+    assert dumped["fusion"] == {
+        "period_s": 5.0, "first_s": 5.0, "collect_timeout_s": 3.0, "association": "gated"
+    }  # fmt: skip
+    assert "# After asking the boats to close their sub-maps" in text
+    again = tmp_path / "again.toml"
+    again.write_text(text)
+    assert load_node_config(again) == load_node_config(path)

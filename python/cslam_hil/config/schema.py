@@ -24,6 +24,7 @@ __all__ = [
     "MountConfig",
     "NodeConfig",
     "NodeFusionConfig",
+    "NodeLinkConfig",
     "NodeVehicleConfig",
     "OutputsConfig",
     "ReorderConfig",
@@ -260,6 +261,15 @@ class LinkConfig(LinkProtocolConfig):
 
 
 @dataclass(frozen=True, slots=True)
+class NodeLinkConfig(LinkProtocolConfig):
+    """The fusion node's side of the fleet link."""
+
+    url: str = "udpin:0.0.0.0:14600"
+    """pymavlink connection string: udpin:HOST:PORT listens and answers each boat where its
+    signed frames came from; udpout:HOST:PORT sends to a MAVLink router."""
+
+
+@dataclass(frozen=True, slots=True)
 class NodeVehicleConfig:
     """One boat the fusion node fuses."""
 
@@ -276,11 +286,12 @@ class NodeFusionConfig:
     first_s: float = 60.0
     """First fusion this long after the start, seconds (the boats' first sub-maps, taken
     with GNSS, are in the global frame)."""
-    collect_timeout_s: float = 5.0
+    collect_timeout_s: float = 3.0
     """After asking the boats to close their sub-maps, fuse those that came within this
     long, seconds (a sub-map coming later joins the next fusion)."""
     association: Literal["gated", "known_ids"] = "gated"
-    """Feature association between a sub-map and the global map."""
+    """Feature association between a sub-map and the global map: gated (Mahalanobis gate,
+    JCBB among competing candidates) or known_ids (the boats' feature labels agree)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -295,9 +306,7 @@ class NodeConfig:
     """The boats, by name."""
     fusion: NodeFusionConfig = field(default_factory=NodeFusionConfig)
     """Fusion schedule and association."""
-    link: LinkProtocolConfig = field(
-        default_factory=lambda: LinkProtocolConfig(url="udpin:0.0.0.0:14600")
-    )
+    link: NodeLinkConfig = field(default_factory=NodeLinkConfig)
     """Fleet link."""
     mcap: McapOutputConfig = field(default_factory=McapOutputConfig)
     """Recording (fusion summaries, the global map, received sub-maps, link health)."""
