@@ -180,8 +180,9 @@ def test_submaps_cross_a_lossy_duplicating_reordering_corrupting_relay(
         assert origin == OriginUpdate(vid, 3, 7, (1.5, -2.25, 0.125), tuple(range(9)))
     node = counters["node"]
     relays = counters["relays"]
-    assert all(r["dropped"] and r["duplicated"] and r["delayed"] for r in relays.values())
-    assert sum(r["corrupted"] for r in relays.values()) > 0
+    # Boat 2's relay carries the big sub-map (~1000 datagrams): it saw every impairment.
+    for what in ("dropped", "duplicated", "delayed", "corrupted"):
+        assert relays[2][what] > 10, relays
     # What the relays broke is counted: corrupt frames (CRC), and the attacker's frames.
     framing = node["framing"]
     assert framing["unsigned_rejected"] >= 1
