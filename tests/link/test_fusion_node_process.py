@@ -112,6 +112,10 @@ def test_fusion_node_process_and_a_live_boat(tmp_path: Path, key_file: Path) -> 
             str(BOAT_S + 0.5),
             stderr=asyncio.subprocess.PIPE,
         )
+        # The node's schedule starts when it is up (a loaded machine imports slowly).
+        assert node.stderr is not None
+        started = await asyncio.wait_for(node.stderr.readline(), timeout=60.0)
+        assert b"fusing testboat every 1.0 s from 2.5 s" in started, started
         emus = {
             n: PtyEmulator(Capture.from_timed(c), EmulatorOptions(rate=1.0))
             for n, c in streams.items()

@@ -98,6 +98,13 @@ def run(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
         await service.start()
+        print(
+            f"{cfg.name}: system {cfg.system_id} on {cfg.link.url} (port "
+            f"{service.udp.local_port}); fusing {', '.join(vehicles)} every {f.period_s} s "
+            f"from {f.first_s} s",
+            file=sys.stderr,
+            flush=True,
+        )
         try:
             await service.run(stop, args.duration)
         finally:
