@@ -167,10 +167,14 @@ class UdpLink:
         self._wake.set()  # acknowledgements to send
 
     async def _poller(self) -> None:
+        # A timer handle per round rather than wait_for (a task and a timer each time, at
+        # 100 Hz a visible share of a daemon's CPU); received datagrams and sends wake it.
+        loop = asyncio.get_running_loop()
         while True:
             self.flush()
             if self.after_io is not None:
                 self.after_io()
             self._wake.clear()
-            with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._wake.wait(), timeout=self.poll_interval_s)
+            timer = loop.call_later(self.poll_interval_s, self._wake.set)
+            await self._wake.wait()
+            timer.cancel()
