@@ -374,6 +374,10 @@ class FusionCore:
         )
         self.estimator = VehicleEstimator(cfg)
         self.stats = CoreStats()
+        # Who else hears of a closed sub-map (the fleet link sends it) and what else goes
+        # into /health (the link's counters): neither feeds back into the state.
+        self.submap_listeners: list[Callable[[ClosedSubmap], None]] = []
+        self.health_extras: dict[str, Callable[[], Any]] = {}
         self._seq = 0
         self._publish_period_ns = int(1e9 / cfg.outputs.pose_rate_hz)
         self._next_publish_ns: int | None = None
@@ -385,10 +389,6 @@ class FusionCore:
         # KVH reads batched as columns (see _batch_frames): first frame's stamps, the
         # reads' column dicts, the frame count.
         self._frame_batches: dict[str, tuple[int, int, list[KvhFrames], int]] = {}
-        # Who else hears of a closed sub-map (the fleet link sends it) and what else goes
-        # into /health (the link's counters): neither feeds back into the state.
-        self.submap_listeners: list[Callable[[ClosedSubmap], None]] = []
-        self.health_extras: dict[str, Callable[[], Any]] = {}
 
     # --- events ----------------------------------------------------------------------------
 
@@ -866,10 +866,10 @@ class FusionCore:
         if self.recorder is None:
             return
         snap = self.health.snapshot(stamp.host_mono_ns)
-        snap["reorder"] = dataclasses.asdict(self.reorder.stats)
-        snap["estimator"] = self.estimator.counters.by_kind
         for key, extra in self.health_extras.items():
             snap[key] = extra()
+        snap["reorder"] = dataclasses.asdict(self.reorder.stats)
+        snap["estimator"] = self.estimator.counters.by_kind
         self.recorder.write_json(
             "/health", "cslam.Health", _jsonable(snap), log_time_ns=stamp.host_utc_ns
         )
