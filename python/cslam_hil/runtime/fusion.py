@@ -400,6 +400,10 @@ class FusionCore:
         )
         self.estimator = VehicleEstimator(cfg)
         self.stats = CoreStats()
+        # Who else hears of a closed sub-map (the fleet link sends it) and what else goes
+        # into /health (the link's counters): neither feeds back into the state.
+        self.submap_listeners: list[Callable[[ClosedSubmap], None]] = []
+        self.health_extras: dict[str, Callable[[], Any]] = {}
         self._seq = 0
         self._publish_period_ns = int(1e9 / cfg.outputs.pose_rate_hz)
         self._next_publish_ns: int | None = None
@@ -899,6 +903,8 @@ class FusionCore:
                 "/submap/closed", "cslam.Message", closed.as_dict(), log_time_ns=stamp.host_utc_ns
             )
         self._log(stamp, 2, f"sub-map {closed.sequence} closed ({closed.reason})")
+        for listener in self.submap_listeners:
+            listener(closed)
 
     def _health_change(self, change: HealthChange, stamp: Stamp) -> None:
         level = {2: 4, 4: 3, 6: 2}.get(change.severity, 2)  # MAV severity -> foxglove level
@@ -919,6 +925,8 @@ class FusionCore:
         if self.recorder is None:
             return
         snap = self.health.snapshot(stamp.host_mono_ns)
+        for key, extra in self.health_extras.items():
+            snap[key] = extra()
         snap["reorder"] = dataclasses.asdict(self.reorder.stats)
         snap["estimator"] = self.estimator.counters.by_kind
         if self.clocks:
