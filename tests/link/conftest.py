@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from link_helpers import FLEET, KEY, Fleets, closed_submaps
 
-from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.sim.network_rig import run_fleet
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.recording import read_messages
-from cslam_hil.runtime.estimator import ClosedSubmap
 from cslam_hil.sim.demo import DemoOptions
 from cslam_hil.sim.network_rig import FleetResult
 

@@ -19,7 +19,7 @@ from cslam_hil.link.codec import (
     encode,
     quantize,
 )
-from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap
 
 
 def _submap(nf: int = 1, seed: int = 0) -> ClosedSubmap:

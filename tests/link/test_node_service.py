@@ -11,8 +11,7 @@ import pytest
 from cslam_hil.config import LinkProtocolConfig
 from cslam_hil.link.codec import SubmapMessage, quantize
 from cslam_hil.link.endpoint import Received
-from cslam_hil.messages import Stamp
-from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap, Stamp
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.runtime.fusion_node_service import FusionNodeService
 

@@ -9,7 +9,7 @@ from collections import defaultdict
 import numpy as np
 
 from cslam_hil.link.codec import quantize
-from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.runtime.fusion_node import FusionNode
 
 # Bounds for the measured effect (printed by the test): a sub-map's state is metres to tens

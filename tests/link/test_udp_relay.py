@@ -21,7 +21,7 @@ from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.framing import TunnelFraming
 from cslam_hil.link.transfer import TransferOptions, chunk_message
 from cslam_hil.link.udp import UdpLink
-from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap
 
 KEY = bytes(range(100, 132))
 NODE = 250

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cslam_hil.runtime.estimator import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap
 
 __all__ = [
     "VERSION",

@@ -35,10 +35,12 @@ from cslam_hil.messages.gnss import (
 from cslam_hil.messages.heading import Attitude, GlobalPosition, Heading, HeadingReference, YawRate
 from cslam_hil.messages.imu import ImuSample
 from cslam_hil.messages.laser import LaserScan, PointCloud
+from cslam_hil.messages.submap import ClosedSubmap
 
 __all__ = [
     "Attitude",
     "AutopilotTime",
+    "ClosedSubmap",
     "DvlDeadReckoning",
     "DvlFrame",
     "DvlTracking",

@@ -26,8 +26,8 @@ from cslam_hil.link.codec import CloseRequest, OriginUpdate, SubmapMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.transfer import TransferOptions
 from cslam_hil.link.udp import UdpLink
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.runtime.clock import Clock
-from cslam_hil.runtime.estimator import ClosedSubmap
 from cslam_hil.runtime.fusion import FusionCore
 
 __all__ = ["BoatLink", "BoatLinkStats", "transfer_options"]

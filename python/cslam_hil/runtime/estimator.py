@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -55,6 +54,7 @@ from cslam_hil import core
 from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import (
     Attitude,
+    ClosedSubmap,
     DvlFrame,
     DvlVelocity,
     FixQuality,
@@ -69,7 +69,7 @@ from cslam_hil.messages import (
 )
 from cslam_hil.runtime.geodesy import LocalTangentPlane
 
-__all__ = ["Applied", "ClosedSubmap", "VehicleEstimator"]
+__all__ = ["Applied", "VehicleEstimator"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -123,47 +123,6 @@ class Applied:
     initialized: int = 0
     nis: float = float("nan")
     reason: str = ""
-
-
-@dataclass(frozen=True, slots=True)
-class ClosedSubmap:
-    vehicle_id: int
-    sequence: int
-    opened_ns: int
-    closed_ns: int
-    origin: tuple[float, float, float]
-    origin_covariance: tuple[float, ...]  # 3x3 row-major
-    state: tuple[float, ...]
-    covariance: tuple[float, ...]  # n x n row-major
-    feature_ids: tuple[int, ...]
-    reason: str
-    feature_confirmed: tuple[bool, ...] = ()  # per feature: promoted (not tentative)
-    vehicle_state_dim: int = 3  # state entries before the first feature
-
-    @property
-    def state_array(self) -> FloatArray:
-        return np.asarray(self.state, dtype=np.float64)
-
-    @property
-    def covariance_array(self) -> FloatArray:
-        n = len(self.state)
-        return np.asarray(self.covariance, dtype=np.float64).reshape(n, n)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "vehicle_id": self.vehicle_id,
-            "sequence": self.sequence,
-            "opened_ns": self.opened_ns,
-            "closed_ns": self.closed_ns,
-            "origin": list(self.origin),
-            "origin_covariance": list(self.origin_covariance),
-            "state": list(self.state),
-            "covariance": list(self.covariance),
-            "feature_ids": list(self.feature_ids),
-            "reason": self.reason,
-            "feature_confirmed": list(self.feature_confirmed),
-            "vehicle_state_dim": self.vehicle_state_dim,
-        }
 
 
 def _floored(cov: FloatArray, floor: tuple[float, float]) -> FloatArray:

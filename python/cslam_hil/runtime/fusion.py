@@ -47,6 +47,7 @@ from cslam_drivers.laser.velodyne import VelodyneDecoder
 from cslam_hil import core
 from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import (
+    ClosedSubmap,
     GpsErrorEstimate,
     GpsFix,
     ImuSample,
@@ -59,7 +60,7 @@ from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.runtime.device_clock import DeviceClock
-from cslam_hil.runtime.estimator import Applied, ClosedSubmap, VehicleEstimator
+from cslam_hil.runtime.estimator import Applied, VehicleEstimator
 from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
 

@@ -24,9 +24,9 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.core.clsf import Clsf, FusionOptions, LocalMap
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording.schemas import scene_update_features
-from cslam_hil.runtime.estimator import ClosedSubmap
 
 __all__ = ["FusionNode", "FusionNodeOptions"]
 

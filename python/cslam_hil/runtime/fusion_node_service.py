@@ -28,9 +28,9 @@ from cslam_hil.config import LinkProtocolConfig, link_key
 from cslam_hil.link.codec import CloseRequest, OriginUpdate, SubmapMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.udp import UdpLink
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.runtime.boat_link import transfer_options
 from cslam_hil.runtime.clock import Clock
-from cslam_hil.runtime.estimator import ClosedSubmap
 from cslam_hil.runtime.fusion_node import FusionNode
 
 __all__ = ["FusionNodeService", "NodeStats"]

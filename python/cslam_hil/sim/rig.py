@@ -28,9 +28,8 @@ from typing import Any
 
 from cslam_drivers.transport import Capture, PtyEmulator, TcpServerEmulator
 from cslam_drivers.transport.base import ByteStream
-from cslam_hil.messages import Stamp
+from cslam_hil.messages import ClosedSubmap, Stamp
 from cslam_hil.runtime.daemon import Daemon
-from cslam_hil.runtime.estimator import ClosedSubmap
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.sim.wire import SensorStream
 
