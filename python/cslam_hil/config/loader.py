@@ -61,15 +61,20 @@ class ConfigError(ValueError):
         super().__init__(head + f"{len(issues)} error(s)\n" + "\n".join(f"  {i}" for i in issues))
 
 
-def load_config(path: str | Path) -> BoatConfig:
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    """A configuration file's TOML tables; an unreadable or invalid file is a ConfigError
+    naming it."""
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text())
+        return tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError([ConfigIssue("", f"not valid TOML: {exc}")], str(p)) from None
     except OSError as exc:
         raise ConfigError([ConfigIssue("", f"cannot read: {exc}")], str(p)) from None
-    return parse_config(data, source=str(p))
+
+
+def load_config(path: str | Path) -> BoatConfig:
+    return parse_config(_read_toml(path), source=str(path))
 
 
 def parse_config(data: dict[str, Any], source: str = "") -> BoatConfig:
@@ -321,14 +326,7 @@ def link_key(link: LinkProtocolConfig, p: str = "link") -> bytes | None:
 
 def load_node_config(path: str | Path) -> NodeConfig:
     """A fusion node's configuration file (every error with its key path)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([ConfigIssue("", f"not valid TOML: {exc}")], str(p)) from None
-    except OSError as exc:
-        raise ConfigError([ConfigIssue("", f"cannot read: {exc}")], str(p)) from None
-    return parse_node_config(data, source=str(p))
+    return parse_node_config(_read_toml(path), source=str(path))
 
 
 def parse_node_config(data: dict[str, Any], source: str = "") -> NodeConfig:
