@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
+import math
 import os
 import random
 import shutil
@@ -190,6 +192,38 @@ async def _daemon(
     return cpu, daemon
 
 
+def _core_alone(log: Path, out: Path) -> tuple[float, float]:
+    """CPU share of the fusion core alone: the recorded events of ``log`` fed in-process
+    (cslam_hil.runtime.replay) to a fresh core recording to ``out`` and sending MAVLink
+    to a local socket; best of 3. Returns (share of one core, span of the events in s)."""
+    from cslam_hil.recording import McapRecorder
+    from cslam_hil.runtime.fusion import FusionCore
+    from cslam_hil.runtime.mavlink_out import MavlinkOutput
+    from cslam_hil.runtime.replay import feed_events, recorded_config, recorded_events
+
+    cfg = recorded_config(log)
+    events, _ = recorded_events(log)
+    stamps = [m.log_time_ns for m in events]
+    span_s = (max(stamps) - min(stamps)) / 1e9
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    mav_cfg = dataclasses.replace(
+        cfg.outputs.mavlink, url=f"udpout:127.0.0.1:{sink.getsockname()[1]}"
+    )
+    best = math.inf
+    for _ in range(3):
+        rec = McapRecorder(out, metadata={})
+        mav = MavlinkOutput(mav_cfg, cfg.vehicle_id)
+        core = FusionCore(cfg, rec, [mav])
+        c0 = time.process_time()
+        feed_events(core, events)
+        best = min(best, time.process_time() - c0)
+        rec.close()
+        mav.close()
+    sink.close()
+    return best / span_s, span_s
+
+
 def _one_run(
     streams: dict[str, list[tuple[int, bytes]]], names: list[str], seconds: float, base: Path
 ) -> tuple[float, float, Daemon, int]:
@@ -252,6 +286,7 @@ def main() -> int:
             if run_lat:
                 worst_p99 = max(worst_p99, float(np.percentile(np.array(run_lat) / 1e6, 99)))
         size = (base / "bench.mcap").stat().st_size
+        core_cpu, span_s = _core_alone(base / "bench.mcap", base / "core.mcap")
         if args.keep_mcap is not None:
             shutil.copyfile(base / "bench.mcap", args.keep_mcap)
     med, med_ref = float(np.median(cpus)), float(np.median(ref_cpus))
@@ -261,6 +296,11 @@ def main() -> int:
     )
     print(
         f"target daemon <= 10 % of one core (median of runs): {'PASS' if med <= 0.10 else 'FAIL'}"
+    )
+    print(
+        f"the core alone (the last run's {span_s:.0f} s of events replayed in-process through "
+        f"a fresh core, MCAP and MAVLink on, best of 3): {100 * core_cpu:.1f} %; the rest "
+        "is the event loop and the ports"
     )
     s = daemon.core.stats
     print(

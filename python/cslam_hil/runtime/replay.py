@@ -19,12 +19,18 @@ import tomllib
 
 from cslam_hil.config import BoatConfig, load_config, parse_config
 from cslam_hil.messages import Stamp
-from cslam_hil.recording import McapRecorder, ReadReport, read_messages, read_metadata
+from cslam_hil.recording import (
+    McapRecorder,
+    ReadReport,
+    RecordedMessage,
+    read_messages,
+    read_metadata,
+)
 from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime.clock import ReplayClock
 from cslam_hil.runtime.fusion import LINK_TOPIC, RAW_PREFIX, TICK_TOPIC, FusionCore
 
-__all__ = ["ReplayResult", "recorded_config", "replay"]
+__all__ = ["ReplayResult", "feed_events", "recorded_config", "recorded_events", "replay"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +45,60 @@ def recorded_config(path: str | Path) -> BoatConfig:
     if meta is None or "config" not in meta:
         raise ValueError(f"{path}: no recorded configuration; pass --config")
     return parse_config(tomllib.loads(meta["config"]), source=f"{path} (recorded)")
+
+
+def recorded_events(
+    log_path: str | Path, *, apply_link: bool = True
+) -> tuple[list[RecordedMessage], ReadReport]:
+    """The recording's core events (raw data and connections, ticks, and the link's unless
+    ``apply_link`` is False) in their recorded sequence order."""
+    messages, report = read_messages(log_path)
+    events = sorted(
+        (
+            m
+            for m in messages
+            if m.topic.startswith(RAW_PREFIX)
+            or m.topic == TICK_TOPIC
+            or (apply_link and m.topic == LINK_TOPIC)
+        ),
+        key=lambda m: m.sequence,
+    )
+    return events, report
+
+
+def feed_events(core: FusionCore, events: list[RecordedMessage]) -> None:
+    """``events`` (from :func:`recorded_events`) into ``core`` with their recorded stamps,
+    ending with the recorded final tick (or one at the last stamp: a recovered log of a
+    killed daemon has none). Raw data of sensors the core does not know is skipped."""
+    clock = ReplayClock()
+    finished = False
+    for m in events:
+        if m.topic in (LINK_TOPIC, TICK_TOPIC):
+            # JSON events carry their stamps beside their content.
+            obj = json.loads(m.data)
+            stamp = Stamp(host_mono_ns=obj.pop("host_mono_ns"), host_utc_ns=obj.pop("host_utc_ns"))
+            clock.set(stamp)
+            if m.topic == LINK_TOPIC:
+                core.on_link(obj, stamp)
+                continue
+            if obj.get("final"):
+                core.finish(stamp)
+                finished = True
+            else:
+                core.on_tick(stamp)
+            continue
+        kind, mono, utc, data = decode_raw(m.data)
+        stamp = Stamp(host_mono_ns=mono, host_utc_ns=utc)
+        clock.set(stamp)
+        sensor = m.topic[len(RAW_PREFIX) :]
+        if sensor not in core.cfg.sensors:
+            continue
+        if kind == "data":
+            core.on_data(sensor, data, stamp)
+        else:
+            core.on_connection(sensor, kind == "open", stamp)
+    if not finished:
+        core.finish(clock.now())
 
 
 def replay(
@@ -61,17 +121,7 @@ def replay(
         cfg = config
     else:
         cfg = load_config(config)
-    messages, report = read_messages(log_path)
-    events = sorted(
-        (
-            m
-            for m in messages
-            if m.topic.startswith(RAW_PREFIX)
-            or m.topic == TICK_TOPIC
-            or (apply_link and m.topic == LINK_TOPIC)
-        ),
-        key=lambda m: m.sequence,
-    )
+    events, report = recorded_events(log_path, apply_link=apply_link)
     recorder = None
     if out_path is not None:
         from cslam_hil.config import dump_toml
@@ -87,38 +137,8 @@ def replay(
             },
         )
     core = FusionCore(cfg, recorder)
-    clock = ReplayClock()
-    finished = False
     try:
-        for m in events:
-            if m.topic in (LINK_TOPIC, TICK_TOPIC):
-                # JSON events carry their stamps beside their content.
-                obj = json.loads(m.data)
-                stamp = Stamp(
-                    host_mono_ns=obj.pop("host_mono_ns"), host_utc_ns=obj.pop("host_utc_ns")
-                )
-                clock.set(stamp)
-                if m.topic == LINK_TOPIC:
-                    core.on_link(obj, stamp)
-                    continue
-                if obj.get("final"):
-                    core.finish(stamp)
-                    finished = True
-                else:
-                    core.on_tick(stamp)
-                continue
-            kind, mono, utc, data = decode_raw(m.data)
-            stamp = Stamp(host_mono_ns=mono, host_utc_ns=utc)
-            clock.set(stamp)
-            sensor = m.topic[len(RAW_PREFIX) :]
-            if sensor not in cfg.sensors:
-                continue
-            if kind == "data":
-                core.on_data(sensor, data, stamp)
-            else:
-                core.on_connection(sensor, kind == "open", stamp)
-        if not finished:
-            core.finish(clock.now())  # a recovered (killed) log has no final tick
+        feed_events(core, events)
     finally:
         if recorder is not None:
             recorder.close()
