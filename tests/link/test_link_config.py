@@ -123,7 +123,8 @@ def test_node_dump_is_every_key_and_loads_back(
     dumped = tomllib.loads(text)
     assert dumped["link"]["url"] == "udpin:0.0.0.0:14600"  # the node listens by default
     assert dumped["fusion"] == {
-        "period_s": 5.0, "first_s": 5.0, "collect_timeout_s": 3.0, "association": "gated"
+        "period_s": 5.0, "first_s": 5.0, "collect_timeout_s": 3.0, "association": "gated",
+        "send_global_map": True,
     }  # fmt: skip
     assert "# After asking the boats to close their sub-maps" in text
     again = tmp_path / "again.toml"

@@ -2,9 +2,13 @@
 
 Listens on the fleet link (MAVLink 2 TUNNEL frames, signed), and at every fusion time asks
 each configured boat to close its sub-map, fuses the sub-maps that come (CLSF, into the
-global map), and sends each boat its fused origin. Records the fusion summaries, the global
+global map), and sends each boat its fused origin and (``fusion.send_global_map``) the global map. Records the fusion summaries, the global
 map, every received sub-map and the link's health to MCAP. Stops cleanly on SIGINT or
 SIGTERM. Check the file with ``cslam-hil fusion-node --config node.toml --check``.
+
+``--resume OLD.mcap`` takes over from another node's recording (a killed node's too): the
+global map is rebuilt by re-fusing its logged sub-maps exactly as that node did, sub-maps
+already fused are not fused again when a boat resends them, and the rounds continue.
 """
 
 from __future__ import annotations
@@ -28,6 +32,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--config", required=True, help="fusion node configuration (TOML)")
     parser.add_argument("--mcap", help="recording path (default: mcap.directory)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
+    parser.add_argument(
+        "--resume",
+        metavar="OLD_MCAP",
+        help="take over from this fusion node recording (rebuild the global map from it)",
+    )
     parser.add_argument(
         "--check", action="store_true", help="check the configuration (and key file), then exit"
     )
@@ -92,7 +101,22 @@ def run(args: argparse.Namespace) -> int:
             clock,
             collect_timeout_s=f.collect_timeout_s,
             vehicles=vehicles,
+            send_global_map=f.send_global_map,
         )
+        if args.resume:
+            try:
+                r = service.resume(args.resume)
+            except ValueError as exc:
+                print(f"{cfg.name}: cannot resume: {exc}", file=sys.stderr)
+                return 1
+            cut = "" if r.complete else f" (cut short: {r.error or 'no footer'})"
+            print(
+                f"{cfg.name}: resumed from {r.path}{cut}: {r.fusions} fusions of "
+                f"{r.submaps_fused} sub-maps redone, {r.global_features} features, "
+                f"{r.submaps_pending} sub-maps pending, next round {r.round + 1}",
+                file=sys.stderr,
+                flush=True,
+            )
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -113,7 +137,8 @@ def run(args: argparse.Namespace) -> int:
         s = service.stats
         print(
             f"{cfg.name}: {s.rounds} rounds, {s.submaps_fused} sub-maps fused, "
-            f"{s.origins_sent} origins sent, recorded to {path}",
+            f"{s.origins_sent} origins and {s.global_maps_sent} global maps sent, "
+            f"recorded to {path}",
             file=sys.stderr,
         )
         return 0

@@ -309,6 +309,9 @@ class NodeFusionConfig:
     association: Literal["gated", "known_ids"] = "gated"
     """Feature association between a sub-map and the global map: gated (Mahalanobis gate,
     JCBB among competing candidates) or known_ids (the boats' feature labels agree)."""
+    send_global_map: bool = True
+    """After each fusion, send every boat the global map (float32 positions and 2x2
+    covariances, 20 bytes a feature) to record on /map/global; false saves the radio."""
 
 
 @dataclass(frozen=True, slots=True)

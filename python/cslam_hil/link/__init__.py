@@ -1,5 +1,5 @@
 """The inter-vehicle link: closed sub-maps to the fusion node, close requests and fused
-origins back, over MAVLink 2 TUNNEL frames, signed (see ARCHITECTURE.md, protocols.md 5.4).
+origins and the global map back, over MAVLink 2 TUNNEL frames, signed (see ARCHITECTURE.md, protocols.md 5.4).
 
 Layers, each sans-I/O but the last: :mod:`~cslam_hil.link.codec` (messages <-> bytes),
 :mod:`~cslam_hil.link.transfer` (chunks, selective ACKs, resends, rate budget),
@@ -9,6 +9,7 @@ Layers, each sans-I/O but the last: :mod:`~cslam_hil.link.codec` (messages <-> b
 
 from cslam_hil.link.codec import (
     CloseRequest,
+    GlobalMap,
     Kind,
     LinkMessage,
     OriginUpdate,
@@ -24,6 +25,7 @@ from cslam_hil.link.transfer import TransferCounters, TransferEndpoint, Transfer
 __all__ = [
     "DEFAULT_PAYLOAD_TYPE",
     "CloseRequest",
+    "GlobalMap",
     "Kind",
     "LinkEndpoint",
     "LinkMessage",

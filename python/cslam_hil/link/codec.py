@@ -1,4 +1,5 @@
-"""The link's messages as bytes: closed sub-maps out, close requests and origins in.
+"""The link's messages as bytes: closed sub-maps out; close requests, origins and the global
+map in.
 
 Every message starts with a version byte (:data:`VERSION`); all fields are little-endian.
 A closed sub-map is the big one, and bandwidth is the budget on a radio link, so its local
@@ -24,6 +25,15 @@ Close request (``CLOSE_REQUEST``): ``u8 version  u32 round  i64 fusion_utc_ns``.
 Origin (``ORIGIN``): ``u8 version  u8 vehicle_id  u32 submap  u32 round  f64 origin[3]
 f64 covariance[9]`` (the fused origin of sub-map ``submap``, ENU, 3x3 row-major).
 
+Global map (``GLOBAL_MAP``, the node's map after a fusion, for the boats to show)::
+
+    u8 version  u32 round  i64 fusion_utc_ns  u32 n_features
+    f32 position_enu_m[2 n_features] (x, y per feature)
+    f32 covariance_m2[3 n_features] (xx, xy, yy per feature)
+
+float32 is enough here (the map is displayed, not fused: at 10 km from the plane's origin a
+float32 position is within 1 mm); 20 bytes a feature plus a 17-byte head.
+
 Decoding checks every size and value and raises :class:`ValueError` saying what is wrong.
 """
 
@@ -42,6 +52,7 @@ from cslam_hil.messages import ClosedSubmap
 __all__ = [
     "VERSION",
     "CloseRequest",
+    "GlobalMap",
     "Kind",
     "LinkMessage",
     "OriginUpdate",
@@ -58,6 +69,8 @@ _SUBMAP_HEAD = struct.Struct("<BBIIqqBHHBB")
 _F64x12 = struct.Struct("<12d")
 _CLOSE = struct.Struct("<BIq")
 _ORIGIN = struct.Struct("<BBII12d")
+_GLOBAL_MAP_HEAD = struct.Struct("<BIqI")
+_MAX_MAP_FEATURES = 2**32 - 1
 _I32_MIN, _I32_MAX = -(2**31), 2**31 - 1
 
 
@@ -67,6 +80,7 @@ class Kind(enum.IntEnum):
     SUBMAP = 1
     CLOSE_REQUEST = 2
     ORIGIN = 3
+    GLOBAL_MAP = 4
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +121,51 @@ class OriginUpdate:
         }
 
 
-LinkMessage = SubmapMessage | CloseRequest | OriginUpdate
+@dataclass(frozen=True, slots=True)
+class GlobalMap:
+    """The fusion node's global map after fusion round ``round`` (ENU plane, metres): for the
+    boats to record and show, never to fuse (float32 on the link)."""
+
+    round: int
+    fusion_utc_ns: int
+    positions_enu_m: tuple[float, ...]
+    """x0, y0, x1, y1, ...: 2 values a feature."""
+    covariances_m2: tuple[float, ...]
+    """xx, xy, yy of each feature's 2x2 position covariance: 3 values a feature."""
+
+    @property
+    def num_features(self) -> int:
+        return len(self.positions_enu_m) // 2
+
+    def features(self) -> list[tuple[float, float, list[list[float]]]]:
+        """(x, y, 2x2 covariance) per feature, as ``scene_update_features`` takes them."""
+        p, c = self.positions_enu_m, self.covariances_m2
+        return [
+            (p[2 * k], p[2 * k + 1], [[c[3 * k], c[3 * k + 1]], [c[3 * k + 1], c[3 * k + 2]]])
+            for k in range(self.num_features)
+        ]
+
+    @classmethod
+    def from_features(
+        cls,
+        round: int,
+        fusion_utc_ns: int,
+        features: list[tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]],
+    ) -> GlobalMap:
+        """From (position (2,), covariance (2, 2)) pairs, rounded to float32 as the boats
+        receive them (so the sender records what they get)."""
+        n = len(features)
+        pos = np.array([p for p, _ in features], dtype=np.float64).reshape(n, 2)
+        cov = np.array([[P[0, 0], P[0, 1], P[1, 1]] for _, P in features], dtype=np.float64)
+        return cls(
+            round,
+            fusion_utc_ns,
+            tuple(_f32(pos.reshape(-1), "positions_enu_m").astype(np.float64).tolist()),
+            tuple(_f32(cov.reshape(-1), "covariances_m2").astype(np.float64).tolist()),
+        )
+
+
+LinkMessage = SubmapMessage | CloseRequest | OriginUpdate | GlobalMap
 
 
 def _u(value: int, bits: int, name: str) -> int:
@@ -152,7 +210,53 @@ def encode(message: LinkMessage) -> tuple[Kind, bytes]:
             *origin,
             *cov,
         )
+    if isinstance(message, GlobalMap):
+        return Kind.GLOBAL_MAP, _encode_global_map(message)
     raise TypeError(f"not a link message: {type(message).__name__}")
+
+
+def _encode_global_map(m: GlobalMap) -> bytes:
+    n = len(m.positions_enu_m) // 2
+    if len(m.positions_enu_m) != 2 * n:
+        raise ValueError(f"positions_enu_m has {len(m.positions_enu_m)} values, not 2 a feature")
+    if len(m.covariances_m2) != 3 * n:
+        raise ValueError(f"covariances_m2 has {len(m.covariances_m2)} values, expected {3 * n}")
+    if n > _MAX_MAP_FEATURES:
+        raise ValueError(f"a global map carries at most {_MAX_MAP_FEATURES} features")
+    pos = _f32(np.asarray(m.positions_enu_m, dtype=np.float64), "positions_enu_m")
+    cov = _f32(np.asarray(m.covariances_m2, dtype=np.float64), "covariances_m2")
+    _check_map_covariances(cov)
+    head = _GLOBAL_MAP_HEAD.pack(VERSION, _u(m.round, 32, "round"), m.fusion_utc_ns, n)
+    return head + pos.tobytes() + cov.tobytes()
+
+
+def _check_map_covariances(cov: npt.NDArray[np.float32]) -> None:
+    c = cov.reshape(-1, 3)
+    if (c[:, 0] < 0).any() or (c[:, 2] < 0).any():
+        raise ValueError("global map covariance has a negative variance")
+
+
+def _decode_global_map(data: bytes) -> GlobalMap:
+    if len(data) < _GLOBAL_MAP_HEAD.size:
+        raise ValueError(
+            f"global map is {len(data)} bytes, shorter than its {_GLOBAL_MAP_HEAD.size}-byte head"
+        )
+    _, rnd, utc, n = _GLOBAL_MAP_HEAD.unpack_from(data)
+    expected = _GLOBAL_MAP_HEAD.size + 20 * n
+    if len(data) != expected:
+        raise ValueError(f"global map of {n} features is {expected} bytes, got {len(data)}")
+    off = _GLOBAL_MAP_HEAD.size
+    pos = np.frombuffer(data, dtype="<f4", count=2 * n, offset=off)
+    cov = np.frombuffer(data, dtype="<f4", count=3 * n, offset=off + 8 * n)
+    if not (np.isfinite(pos).all() and np.isfinite(cov).all()):
+        raise ValueError("global map has non-finite values")
+    _check_map_covariances(cov)
+    return GlobalMap(
+        rnd,
+        utc,
+        tuple(pos.astype(np.float64).tolist()),
+        tuple(cov.astype(np.float64).tolist()),
+    )
 
 
 def _encode_submap(message: SubmapMessage) -> bytes:
@@ -217,6 +321,8 @@ def decode(kind: int, data: bytes) -> LinkMessage:
         origin = _finite64(values[:3], 3, "origin")
         cov = _finite64(values[3:], 9, "covariance")
         return OriginUpdate(vid, submap, rnd, (origin[0], origin[1], origin[2]), cov)
+    if kind == Kind.GLOBAL_MAP:
+        return _decode_global_map(data)
     raise ValueError(f"unknown message kind {kind}")
 
 

@@ -11,6 +11,12 @@ stream. The link's timers (resends, rate budget, heartbeats) run on ``link_clock
 is the daemon's own clock on a boat and the wall clock in the desk rig, whose stamps stand
 still while the boats and the node talk.
 
+The global map the node sends after each fusion (:class:`~cslam_hil.link.codec.GlobalMap`)
+is recorded on ``/map/global`` (``foxglove.SceneUpdate``, each feature with its 2-sigma
+ellipse) as a plain record, not a link event: it never enters the filter, so ``cslam-hil
+replay`` must not see it as an input (the ``/estimate`` of a replay stays bit-identical,
+and a replay has no node to hear it from; the recording keeps what the boat was shown).
+
 The link's counters go into ``/health`` under ``link``.
 """
 
@@ -22,15 +28,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from cslam_hil.config import BoatConfig, link_key
-from cslam_hil.link.codec import CloseRequest, OriginUpdate, SubmapMessage
+from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.transfer import TransferOptions
 from cslam_hil.link.udp import UdpLink
 from cslam_hil.messages import ClosedSubmap
+from cslam_hil.recording.schemas import scene_update_features
 from cslam_hil.runtime.clock import Clock
 from cslam_hil.runtime.fusion import FusionCore
 
-__all__ = ["BoatLink", "BoatLinkStats", "transfer_options"]
+__all__ = ["GLOBAL_MAP_TOPIC", "BoatLink", "BoatLinkStats", "transfer_options"]
+
+GLOBAL_MAP_TOPIC = "/map/global"
 
 
 def transfer_options(link: Any) -> TransferOptions:
@@ -54,6 +63,11 @@ class BoatLinkStats:
     submaps_delivered: int = 0
     submaps_requeued: int = 0
     """Sub-map transfers that expired and were queued again."""
+    global_maps_received: int = 0
+    global_map_round: int = 0
+    """Fusion round of the last global map received (0: none yet)."""
+    global_map_features: int = 0
+    """Features in the last global map received."""
     foreign: int = 0
     """Valid messages from a system other than the node, or for another vehicle."""
 
@@ -161,5 +175,22 @@ class BoatLink:
                 self.stats.origins_applied += 1
             else:
                 self.stats.origins_stale += 1
+        elif isinstance(m, GlobalMap):
+            self._on_global_map(m)
         else:
             self.stats.foreign += 1  # a sub-map sent to a boat
+
+    def _on_global_map(self, m: GlobalMap) -> None:
+        self.stats.global_maps_received += 1
+        self.stats.global_map_round = m.round
+        self.stats.global_map_features = m.num_features
+        rec = self.core.recorder
+        if rec is None:
+            return
+        stamp = self.clock.now()
+        scene = scene_update_features(m.fusion_utc_ns, "enu", "global_map", m.features())
+        scene["entities"][0]["metadata"] = [
+            {"key": "round", "value": str(m.round)},
+            {"key": "fusion_utc_ns", "value": str(m.fusion_utc_ns)},
+        ]
+        rec.write_json(GLOBAL_MAP_TOPIC, "foxglove.SceneUpdate", scene, stamp.host_utc_ns)

@@ -93,8 +93,17 @@ class FusionNode:
         self._next_ns += int(self.options.period_s * 1e9)
         return True
 
-    def fuse(self, closed: dict[str, ClosedSubmap], utc_ns: int) -> dict[str, dict[str, Any]]:
-        """Fuse the closed sub-maps (by vehicle name); the origin event for each boat."""
+    def skip_first_delay(self) -> None:
+        """Fuse next ``period_s`` after the start, not ``first_s``: a node resumed from a log
+        takes over a fleet whose sub-maps are already past the GNSS period."""
+        self._next_ns = int(self.options.period_s * 1e9)
+
+    def fuse(
+        self, closed: dict[str, ClosedSubmap], utc_ns: int, round: int | None = None
+    ) -> dict[str, dict[str, Any]]:
+        """Fuse the closed sub-maps (by vehicle name); the origin event for each boat.
+        ``round`` (the link's fusion round, when there is one) goes into the summary with
+        each fused sub-map's sequence, so that a log can be re-fused exactly."""
         if not closed:
             return {}
         parts = []
@@ -123,6 +132,7 @@ class FusionNode:
         event = {
             "t_ns": utc_ns,
             "vehicles": names,
+            "sequences": [closed[n].sequence for n in names],
             "duplicates_found": sum(p.duplicates_found for p in parts),
             "features_added": sum(p.features_added for p in parts),
             "global_features": parts[-1].global_features,
@@ -132,6 +142,8 @@ class FusionNode:
             "position_trace_after_m2": [p.position_trace_after_m2[0] for p in parts],
             "elapsed_s": sum(p.elapsed_s for p in parts),
         }
+        if round is not None:
+            event["round"] = round
         self.events.append(event)
         if self.recorder is not None:
             self._record(event, utc_ns)

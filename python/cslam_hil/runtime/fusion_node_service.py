@@ -3,7 +3,11 @@
 At each fusion round the node sends every boat a close request, collects the sub-maps that
 come back (until every boat answered or ``collect_timeout_s`` passed: then it fuses those
 that came), fuses them with :class:`~cslam_hil.runtime.fusion_node.FusionNode` and sends
-each fused boat its new origin. A boat's sub-maps are fused in sequence order, each once
+each fused boat its new origin, then (``send_global_map``) every boat it can reach the global
+map (:class:`~cslam_hil.link.codec.GlobalMap`, float32, for display): at most one map in
+flight per boat, so on a slow radio a boat gets the newest map the budget allows and the
+maps never queue up behind each other (a round whose map would overtake one still in
+flight skips that boat, counted in ``global_maps_skipped``). A boat's sub-maps are fused in sequence order, each once
 (idempotent per (vehicle, sequence)): one closed by the boat's own policy between two
 rounds is fused before the one that answers the request; a duplicate (a boat resending
 after a lost acknowledgement) is counted and dropped; a sub-map that comes after its
@@ -25,15 +29,28 @@ from typing import Any
 import numpy as np
 
 from cslam_hil.config import LinkProtocolConfig, link_key
-from cslam_hil.link.codec import CloseRequest, OriginUpdate, SubmapMessage
+from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.udp import UdpLink
 from cslam_hil.messages import ClosedSubmap
 from cslam_hil.runtime.boat_link import transfer_options
 from cslam_hil.runtime.clock import Clock
 from cslam_hil.runtime.fusion_node import FusionNode
+from cslam_hil.runtime.node_log import SUBMAP_TOPIC, read_node_log
 
-__all__ = ["FusionNodeService", "NodeStats"]
+__all__ = ["FusionNodeService", "NodeStats", "ResumeReport"]
+
+# What a re-fusion must reproduce of the logged summary (all but the timing).
+_CHECKED = (
+    "vehicles",
+    "duplicates_found",
+    "features_added",
+    "global_features",
+    "max_constraint_chi2",
+    "trace_reduction",
+    "position_trace_before_m2",
+    "position_trace_after_m2",
+)
 
 _HEALTH_PERIOD_NS = 1_000_000_000
 
@@ -53,8 +70,37 @@ class NodeStats:
     joined_late: int = 0
     """Of those, boats whose first sub-map heard was not their first (sequence > 0)."""
     origins_sent: int = 0
+    global_maps_sent: int = 0
+    global_maps_delivered: int = 0
+    """Global map transfers the boat acknowledged."""
+    global_maps_skipped: int = 0
+    """Boats not sent a round's map: their previous one was still in flight."""
+    global_maps_failed: int = 0
+    """Global map transfers that expired (the next round's map replaces them)."""
     foreign: int = 0
     """Valid messages from systems that are not our boats, or not sub-maps."""
+    resumed_fusions: int = 0
+    """Fusions redone from the log this node took over from (:meth:`resume`)."""
+    resumed_submaps: int = 0
+    """Sub-maps of that log (fused again, or pending)."""
+
+
+@dataclass(frozen=True)
+class ResumeReport:
+    """What :meth:`FusionNodeService.resume` rebuilt."""
+
+    path: str
+    complete: bool
+    """The log had its footer (False: a killed node's, read to its last flushed chunk)."""
+    error: str | None
+    """Why the read of a cut-short log stopped."""
+    round: int
+    """The last round of the log; the next round is one more."""
+    fusions: int
+    submaps_fused: int
+    submaps_pending: int
+    """Sub-maps in the log that no fusion used (fused at the next round)."""
+    global_features: int
 
 
 class FusionNodeService:
@@ -62,7 +108,8 @@ class FusionNodeService:
     clock in the desk rig); ``link_clock`` runs the link's timers and the collection timeout.
     ``vehicles`` (name -> vehicle id, default: the node's) are the boats asked for sub-maps;
     those the node does not know yet join it with their first sub-map's own origin
-    (:meth:`FusionNode.add_vehicle`), so a node started after the boats fuses them right."""
+    (:meth:`FusionNode.add_vehicle`), so a node started after the boats fuses them right.
+    ``send_global_map``: after each fusion, send the boats the global map."""
 
     def __init__(
         self,
@@ -73,6 +120,7 @@ class FusionNodeService:
         link_clock: Clock | None = None,
         collect_timeout_s: float = 5.0,
         vehicles: dict[str, int] | None = None,
+        send_global_map: bool = True,
     ) -> None:
         if not collect_timeout_s > 0:
             raise ValueError("collect_timeout_s must be > 0")
@@ -100,12 +148,85 @@ class FusionNodeService:
         self.udp = UdpLink(
             self.endpoint, link.url, self._on_message, lc.monotonic_ns, lambda: lc.now().host_utc_ns
         )
+        self.udp.after_io = self._after_io
+        self.send_global_map = send_global_map
+        self._map_in_flight: dict[int, int] = {}  # vehicle id -> transfer id
         self.round = 0
         self._pending: dict[str, dict[int, ClosedSubmap]] = {n: {} for n in fleet}
         self._next_seq: dict[str, int | None] = dict.fromkeys(fleet)
         self._answered: dict[str, int] = dict.fromkeys(fleet, 0)
         self._arrived = asyncio.Event()
         self._next_health_ns: int | None = None
+
+    def resume(self, path: str) -> ResumeReport:
+        """Take over from the node log ``path``: re-fuse its sub-maps in the same fusions and
+        order as the node that wrote it (the global map and the origins come out bit for
+        bit the same; checked against every logged summary), remember which (vehicle,
+        sequence) were fused so that resent ones are dropped, queue the unfused ones for the
+        next round, and continue the round count. Call on a fresh service (nothing fused),
+        before :meth:`start`; the restored sub-maps and re-fusions are recorded again, so
+        this node's own log can be taken over in turn. :class:`ValueError` naming the file
+        for a bad log, or a re-fusion that differs (other fusion options, another core)."""
+        if self.stats.rounds or self.node.events or any(self._pending.values()):
+            raise ValueError("resume needs a fresh fusion node service (nothing fused yet)")
+        log = read_node_log(path, self.fleet)
+        rec = self.node.recorder
+        if rec is not None:
+            for name, subs in log.received.items():
+                for c in subs.values():
+                    rec.write_json(
+                        SUBMAP_TOPIC,
+                        "cslam.Message",
+                        {**c.as_dict(), "round": log.rounds.get(name, 0), "restored": True},
+                        log_time_ns=c.closed_ns,
+                    )
+        fused: dict[str, set[int]] = {}
+        for f in log.fusions:
+            for name in self.fleet:  # fleet order, as fuse_pending registers them
+                c = f.submaps.get(name)
+                if c is not None and name not in self.node.vehicles:
+                    self.node.add_vehicle(
+                        name,
+                        self.fleet[name],
+                        np.asarray(c.origin),
+                        np.asarray(c.origin_covariance).reshape(3, 3),
+                    )
+            self.node.fuse(f.submaps, f.t_ns, f.round)
+            again = self.node.events[-1]
+            for key in _CHECKED:
+                if key in f.summary and again[key] != f.summary[key]:
+                    raise ValueError(
+                        f"{path}: re-fusing the fusion at t_ns {f.t_ns} gives {key} "
+                        f"{again[key]}, the log has {f.summary[key]} (other fusion options "
+                        "or another core than the node that wrote it?)"
+                    )
+            for name, c in f.submaps.items():
+                fused.setdefault(name, set()).add(c.sequence)
+        pending = 0
+        for name, subs in log.received.items():
+            done = fused.get(name, set())
+            if done:
+                self._next_seq[name] = max(done) + 1
+            for seq, c in subs.items():
+                if seq not in done and (not done or seq > max(done)):
+                    self._pending[name][seq] = c
+                    pending += 1
+            self._answered[name] = log.rounds.get(name, 0)
+        self.round = log.last_round
+        self.stats.resumed_fusions = len(log.fusions)
+        self.stats.resumed_submaps = sum(len(s) for s in log.received.values())
+        if log.fusions:
+            self.node.skip_first_delay()
+        return ResumeReport(
+            log.path,
+            log.complete,
+            log.error,
+            self.round,
+            len(log.fusions),
+            sum(len(f.submaps) for f in log.fusions),
+            pending,
+            self.node.clsf.num_features,
+        )
 
     async def start(self) -> None:
         await self.udp.start()
@@ -199,7 +320,7 @@ class FusionNodeService:
         replies: dict[str, dict[str, Any]] = {}
         for i in range(max((len(r) for r in runs.values()), default=0)):
             batch = {n: r[i] for n, r in runs.items() if i < len(r)}
-            replies.update(self.node.fuse(batch, utc_ns))
+            replies.update(self.node.fuse(batch, utc_ns, self.round))
             self.stats.submaps_fused += len(batch)
         out: dict[str, OriginUpdate] = {}
         for name, event in replies.items():
@@ -211,7 +332,30 @@ class FusionNodeService:
             self.udp.send(vid, update)
             self.stats.origins_sent += 1
             out[name] = update
+        if out and self.send_global_map:
+            self._send_global_map(utc_ns)
         return out
+
+    def _send_global_map(self, utc_ns: int) -> None:
+        message = GlobalMap.from_features(self.round, utc_ns, self.node.global_features())
+        for vid in self.fleet.values():
+            if not self.udp.reachable(vid):
+                continue
+            if vid in self._map_in_flight:
+                self.stats.global_maps_skipped += 1
+                continue
+            self._map_in_flight[vid] = self.udp.send(vid, message)
+            self.stats.global_maps_sent += 1
+
+    def _after_io(self) -> None:
+        t = self.endpoint.transfers
+        for key, counter in ((t.acked, "global_maps_delivered"), (t.failed, "global_maps_failed")):
+            for vid, tid in key:
+                if self._map_in_flight.get(vid) == tid:
+                    del self._map_in_flight[vid]
+                    setattr(self.stats, counter, getattr(self.stats, counter) + 1)
+        t.acked.clear()
+        t.failed.clear()
 
     def record_health(self, force: bool = False) -> None:
         """``/health`` with the link counters, at most once a second of ``clock`` time

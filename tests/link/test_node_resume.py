@@ -1,0 +1,195 @@
+"""A fusion node taking over from another's log: the global map and the origins rebuilt bit
+for bit, sub-maps fused once across the takeover, a killed node's log resumed up to its
+last flush, bad logs refused with the file named."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from link_helpers import Fleets
+
+from cslam_hil.config import LinkProtocolConfig
+from cslam_hil.link.codec import SubmapMessage, quantize
+from cslam_hil.link.endpoint import Received
+from cslam_hil.messages import ClosedSubmap, Stamp
+from cslam_hil.recording import McapRecorder, read_messages
+from cslam_hil.runtime.fusion_node import FusionNode
+from cslam_hil.runtime.fusion_node_service import FusionNodeService
+
+FLEET = {"boat1": 1, "boat2": 2}
+
+
+class _Clock:
+    def now(self) -> Stamp:
+        return Stamp(host_mono_ns=0, host_utc_ns=1)
+
+    def monotonic_ns(self) -> int:
+        return 0
+
+
+def _service(node: FusionNode) -> FusionNodeService:
+    link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
+    return FusionNodeService(node, 250, link, _Clock(), vehicles=FLEET)
+
+
+Snapshot = tuple[bytes, bytes, dict[int, tuple[bytes, bytes]]]
+
+
+def _snapshot(node: FusionNode) -> Snapshot:
+    c = node.clsf
+    origins = {}
+    for vid in node.vehicles.values():
+        o, P = c.origin(vid)
+        origins[vid] = (o.tobytes(), P.tobytes())
+    return c.state.tobytes(), c.covariance.tobytes(), origins
+
+
+def _deliver(service: FusionNodeService, *submaps: ClosedSubmap) -> None:
+    for c in submaps:
+        service._on_message(Received(c.vehicle_id, SubmapMessage(c, service.round)))
+
+
+def _round(service: FusionNodeService, *submaps: ClosedSubmap) -> dict[str, object]:
+    service.round += 1
+    _deliver(service, *submaps)
+    return dict(service.fuse_pending(1000 * service.round))
+
+
+@pytest.fixture
+def submaps(real_submaps: list[tuple[int, ClosedSubmap]]) -> dict[int, list[ClosedSubmap]]:
+    out: dict[int, list[ClosedSubmap]] = {1: [], 2: []}
+    for _, c in real_submaps:
+        out[c.vehicle_id].append(quantize(c))
+    assert [c.sequence for c in out[1]] == [0, 1, 2, 3, 4]
+    assert [c.sequence for c in out[2]] == [0, 1, 2, 3, 4]
+    return out
+
+
+def _original(
+    path: Path, s: dict[int, list[ClosedSubmap]]
+) -> tuple[FusionNodeService, list[Snapshot], list[int]]:
+    """Three rounds: both boats; boat 1 twice in one round while boat 2 has a gap; boat 2
+    fills it. The file size after each round's flush, for cutting the log short."""
+    rec = McapRecorder(path, chunk_size=1 << 30, compression="none")
+    a = _service(FusionNode({}, recorder=rec))
+    snaps, sizes = [], []
+    for batch in ((s[1][0], s[2][0]), (s[1][1], s[1][2], s[2][2]), (s[2][1], s[1][3])):
+        _round(a, *batch)
+        rec.flush()
+        rec._file.flush()
+        snaps.append(_snapshot(a.node))
+        sizes.append(path.stat().st_size)
+    rec.close()
+    return a, snaps, sizes
+
+
+def test_a_node_resumed_from_the_log_has_the_same_map_and_continues(
+    submaps: dict[int, list[ClosedSubmap]], tmp_path: Path
+) -> None:
+    log = tmp_path / "old.mcap"
+    a, snaps, _ = _original(log, submaps)
+    assert a.stats.submaps_fused == 7
+    assert len(a.node.events) == 5  # rounds 2 and 3 fused a boat twice
+    b = _service(FusionNode({}, recorder=McapRecorder(tmp_path / "new.mcap")))
+    report = b.resume(str(log))
+    assert report.complete
+    assert (report.round, report.fusions, report.submaps_fused) == (3, 5, 7)
+    assert report.submaps_pending == 0
+    assert _snapshot(b.node) == snaps[-1]  # state, covariance and origins, bit for bit
+    assert b.node.vehicles == a.node.vehicles
+    assert b.round == a.round
+    # A boat resending what the old node fused (its acknowledgement was lost) is dropped.
+    _deliver(b, submaps[1][3], submaps[2][2])
+    assert b.stats.submaps_duplicate == 2
+    assert b.stats.submaps_received == 0
+    # The next round is the one the old node would have done.
+    nxt = (submaps[1][4], submaps[2][3])
+    ra, rb = _round(a, *nxt), _round(b, *nxt)
+    assert rb == ra
+    assert set(rb) == {"boat1", "boat2"}
+    assert _snapshot(b.node) == _snapshot(a.node)
+    assert b.node.events[-1]["round"] == 4
+    # The new node's log holds everything again: a third node takes over from it.
+    assert b.node.recorder is not None
+    b.node.recorder.close()
+    c = _service(FusionNode({}))
+    assert c.resume(str(tmp_path / "new.mcap")).fusions == 6
+    assert _snapshot(c.node) == _snapshot(a.node)
+
+
+def test_a_killed_nodes_log_resumes_from_its_last_flush(
+    submaps: dict[int, list[ClosedSubmap]], tmp_path: Path
+) -> None:
+    log = tmp_path / "old.mcap"
+    a, snaps, sizes = _original(log, submaps)
+    data = log.read_bytes()
+    cut = tmp_path / "killed.mcap"
+    cut.write_bytes(data[: sizes[1] + (sizes[2] - sizes[1]) // 2])  # inside round 3's chunk
+    b = _service(FusionNode({}))
+    report = b.resume(str(cut))
+    assert not report.complete
+    assert (report.round, report.fusions, report.submaps_fused) == (2, 3, 4)
+    assert report.submaps_pending == 1  # boat 2's sequence 2, waiting for its 1
+    assert _snapshot(b.node) == snaps[1]
+    # Round 3 as the old node did it: boat 2's gap filled, both of its sub-maps fused.
+    _round(b, submaps[2][1], submaps[1][3])
+    assert _snapshot(b.node) == snaps[2]
+    assert b.stats.submaps_fused == 3
+
+
+def test_the_log_of_a_real_node_over_udp_is_rebuilt_exactly(fleets: Fleets) -> None:
+    """The desk rig's node (boats and node on 127.0.0.1): its last global map and the
+    origins the boats received, against a node rebuilt from its log."""
+    udp = fleets.udp
+    b = _service(FusionNode(dict(FLEET)))  # the rig's node knew its boats from the start
+    report = b.resume(str(udp.fusion_mcap))
+    assert report.complete
+    assert report.fusions == udp.fusions == 5
+    last_map = read_messages(udp.fusion_mcap, ["/fusion/map"])[0][-1].json()["features"]
+    rebuilt = b.node.global_features()
+    assert len(rebuilt) == len(last_map) > 10
+    for (p, P), f in zip(rebuilt, last_map, strict=True):
+        assert p.tolist() == [f["x_m"], f["y_m"]]
+        assert P.tolist() == f["P_xy_m2"]
+    for name, vid in FLEET.items():
+        events = [m.json() for m in read_messages(udp.mcaps[name], ["/link/in"])[0]]
+        sent = [e for e in events if e["kind"] == "origin"][-1]
+        o, P = b.node.clsf.origin(vid)
+        assert o.tolist() == sent["origin"]
+        assert (0.5 * (P + P.T)).reshape(-1).tolist() == sent["covariance"]
+
+
+def test_bad_logs_are_refused_naming_the_file(
+    submaps: dict[int, list[ClosedSubmap]], tmp_path: Path
+) -> None:
+    missing = tmp_path / "missing.mcap"
+    with pytest.raises(ValueError, match=f"{missing}: cannot read"):
+        _service(FusionNode({})).resume(str(missing))
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a recording\n")
+    with pytest.raises(ValueError, match=f"{text}: not an MCAP file"):
+        _service(FusionNode({})).resume(str(text))
+    boat = tmp_path / "boat.mcap"
+    with McapRecorder(boat) as rec:
+        rec.write_json("/estimate", "cslam.Message", {"x": 1}, 1)
+    with pytest.raises(ValueError, match=f"{boat}: not a fusion node log"):
+        _service(FusionNode({})).resume(str(boat))
+    log = tmp_path / "old.mcap"
+    _original(log, submaps)
+    link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
+    other = FusionNodeService(FusionNode({}), 250, link, _Clock(), vehicles={"boat1": 1})
+    with pytest.raises(ValueError, match=f"{log}: sub-map of vehicle 2, which is not one"):
+        other.resume(str(log))
+    busy = _service(FusionNode({}))
+    _round(busy, submaps[1][0])
+    with pytest.raises(ValueError, match="fresh fusion node service"):
+        busy.resume(str(log))
+    # Another fusion configuration would give another map: refused, not silently diverged.
+    from cslam_hil.core.clsf import FusionOptions
+    from cslam_hil.runtime.fusion_node import FusionNodeOptions
+
+    strict = FusionNodeOptions(fusion=FusionOptions(association="gated", innovation_jitter_m2=0.25))
+    with pytest.raises(ValueError, match=f"{log}: re-fusing the fusion at t_ns"):
+        _service(FusionNode({}, strict)).resume(str(log))
