@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 from link_helpers import Fleets
 
@@ -123,7 +122,7 @@ def test_a_killed_nodes_log_resumes_from_its_last_flush(
     submaps: dict[int, list[ClosedSubmap]], tmp_path: Path
 ) -> None:
     log = tmp_path / "old.mcap"
-    a, snaps, sizes = _original(log, submaps)
+    _, snaps, sizes = _original(log, submaps)
     data = log.read_bytes()
     cut = tmp_path / "killed.mcap"
     cut.write_bytes(data[: sizes[1] + (sizes[2] - sizes[1]) // 2])  # inside round 3's chunk
@@ -193,3 +192,36 @@ def test_bad_logs_are_refused_naming_the_file(
     strict = FusionNodeOptions(fusion=FusionOptions(association="gated", innovation_jitter_m2=0.25))
     with pytest.raises(ValueError, match=f"{log}: re-fusing the fusion at t_ns"):
         _service(FusionNode({}, strict)).resume(str(log))
+
+
+def test_fusion_node_command_resumes_or_names_the_bad_file(
+    fleets: Fleets, key_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import socket
+
+    from cslam_hil.cli.main import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cfg = tmp_path / "node.toml"
+    cfg.write_text(
+        'name = "shore"\n[vehicles.boat1]\nvehicle_id = 1\n[vehicles.boat2]\nvehicle_id = 2\n'
+        "[fusion]\nperiod_s = 1.0\ncollect_timeout_s = 0.5\n"
+        f'[link]\nurl = "udpin:127.0.0.1:{port}"\nkey_file = "{key_file}"\n'
+    )
+    new = tmp_path / "new.mcap"
+    args = ["fusion-node", "--config", str(cfg), "--mcap", str(new), "--duration", "0.3"]
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + bytes(50))
+    assert main([*args, "--resume", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert f"shore: cannot resume: {bad}: not a fusion node log" in err
+    # The rig's node log, taken over by the command (boats joining from their first
+    # sub-maps, opened on GNSS at the plane's origin: the same map as the rig's node).
+    assert main([*args, "--resume", str(fleets.udp.fusion_mcap)]) == 0
+    err = capsys.readouterr().err
+    assert f"resumed from {fleets.udp.fusion_mcap}: 5 fusions of 10 sub-maps redone" in err
+    assert "next round 6" in err
+    summaries = read_messages(new, ["/fusion/summary"])[0]
+    assert [m.json()["round"] for m in summaries] == [1, 2, 3, 4, 5]

@@ -2,9 +2,10 @@
 
 Listens on the fleet link (MAVLink 2 TUNNEL frames, signed), and at every fusion time asks
 each configured boat to close its sub-map, fuses the sub-maps that come (CLSF, into the
-global map), and sends each boat its fused origin and (``fusion.send_global_map``) the global map. Records the fusion summaries, the global
-map, every received sub-map and the link's health to MCAP. Stops cleanly on SIGINT or
-SIGTERM. Check the file with ``cslam-hil fusion-node --config node.toml --check``.
+global map), and sends each boat its fused origin and (``fusion.send_global_map``) the
+global map. Records the fusion summaries, the global map, every received sub-map and the
+link's health to MCAP. Stops cleanly on SIGINT or SIGTERM. Check the file with
+``cslam-hil fusion-node --config node.toml --check``.
 
 ``--resume OLD.mcap`` takes over from another node's recording (a killed node's too): the
 global map is rebuilt by re-fusing its logged sub-maps exactly as that node did, sub-maps

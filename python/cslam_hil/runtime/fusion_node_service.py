@@ -3,15 +3,19 @@
 At each fusion round the node sends every boat a close request, collects the sub-maps that
 come back (until every boat answered or ``collect_timeout_s`` passed: then it fuses those
 that came), fuses them with :class:`~cslam_hil.runtime.fusion_node.FusionNode` and sends
-each fused boat its new origin, then (``send_global_map``) every boat it can reach the global
-map (:class:`~cslam_hil.link.codec.GlobalMap`, float32, for display): at most one map in
-flight per boat, so on a slow radio a boat gets the newest map the budget allows and the
-maps never queue up behind each other (a round whose map would overtake one still in
-flight skips that boat, counted in ``global_maps_skipped``). A boat's sub-maps are fused in sequence order, each once
-(idempotent per (vehicle, sequence)): one closed by the boat's own policy between two
-rounds is fused before the one that answers the request; a duplicate (a boat resending
-after a lost acknowledgement) is counted and dropped; a sub-map that comes after its
-round's timeout is fused at the next round.
+each fused boat its new origin, then (``send_global_map``) every boat it can reach the
+global map (:class:`~cslam_hil.link.codec.GlobalMap`, float32, for display). At most one
+map is in flight per boat: on a slow radio maps never queue up behind each other, a round
+whose map finds the previous one still in flight skips that boat (``global_maps_skipped``;
+the next round's map is the fresher one anyway). Origins are single frames and go before
+the map's chunks. A node taking over from another's log rebuilds the global map first
+(:meth:`FusionNodeService.resume`).
+
+A boat's sub-maps are fused in sequence order, each once (idempotent per (vehicle,
+sequence)): one closed by the boat's own policy between two rounds is fused before the one
+that answers the request; a duplicate (a boat resending after a lost acknowledgement) is
+counted and dropped; a sub-map that comes after its round's timeout is fused at the next
+round.
 
 Every received sub-map is recorded (``/link/submap``, the decoded float32 values as
 float64, with the round it answers) beside the node's fusion records, so a node taking over
@@ -183,13 +187,13 @@ class FusionNodeService:
         fused: dict[str, set[int]] = {}
         for f in log.fusions:
             for name in self.fleet:  # fleet order, as fuse_pending registers them
-                c = f.submaps.get(name)
-                if c is not None and name not in self.node.vehicles:
+                first = f.submaps.get(name)
+                if first is not None and name not in self.node.vehicles:
                     self.node.add_vehicle(
                         name,
                         self.fleet[name],
-                        np.asarray(c.origin),
-                        np.asarray(c.origin_covariance).reshape(3, 3),
+                        np.asarray(first.origin),
+                        np.asarray(first.origin_covariance).reshape(3, 3),
                     )
             self.node.fuse(f.submaps, f.t_ns, f.round)
             again = self.node.events[-1]

@@ -27,20 +27,6 @@ __all__ = ["SUBMAP_TOPIC", "SUMMARY_TOPIC", "LoggedFusion", "NodeLog", "read_nod
 SUBMAP_TOPIC = "/link/submap"
 SUMMARY_TOPIC = "/fusion/summary"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-_SUBMAP_FIELDS = (
-    "vehicle_id",
-    "sequence",
-    "opened_ns",
-    "closed_ns",
-    "origin",
-    "origin_covariance",
-    "state",
-    "covariance",
-    "feature_ids",
-    "reason",
-    "feature_confirmed",
-    "vehicle_state_dim",
-)
 
 
 @dataclass(frozen=True)
@@ -75,11 +61,33 @@ class NodeLog:
         return max([*fused, *self.rounds.values(), 0])
 
 
+def _floats(d: Any, key: str) -> tuple[float, ...]:
+    return tuple(float(v) for v in d[key])
+
+
 def _submap(d: Any) -> ClosedSubmap:
-    values = {k: d[k] for k in _SUBMAP_FIELDS}
-    return ClosedSubmap(
-        **{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    """The sub-map of a ``/link/submap`` record (JSON floats are exact: repr round-trips)."""
+    o = _floats(d, "origin")
+    if len(o) != 3:
+        raise ValueError(f"origin has {len(o)} values")
+    c = ClosedSubmap(
+        vehicle_id=int(d["vehicle_id"]),
+        sequence=int(d["sequence"]),
+        opened_ns=int(d["opened_ns"]),
+        closed_ns=int(d["closed_ns"]),
+        origin=(o[0], o[1], o[2]),
+        origin_covariance=_floats(d, "origin_covariance"),
+        state=_floats(d, "state"),
+        covariance=_floats(d, "covariance"),
+        feature_ids=tuple(int(i) for i in d["feature_ids"]),
+        reason=str(d["reason"]),
+        feature_confirmed=tuple(bool(b) for b in d.get("feature_confirmed", ())),
+        vehicle_state_dim=int(d.get("vehicle_state_dim", 3)),
     )
+    n = len(c.state)
+    if len(c.covariance) != n * n or len(c.origin_covariance) != 9:
+        raise ValueError("covariance sizes do not match the state")
+    return c
 
 
 def read_node_log(path: str | Path, fleet: dict[str, int]) -> NodeLog:
@@ -135,14 +143,16 @@ def read_node_log(path: str | Path, fleet: dict[str, int]) -> NodeLog:
             raise ValueError(f"{p}: fusion at t_ns {d['t_ns']}: sequences do not match vehicles")
         batch: dict[str, ClosedSubmap] = {}
         for name, seq in zip(vehicles, seqs, strict=True):
-            c = received.get(name, {}).get(int(seq))
-            if c is None:
+            got = received.get(name, {}).get(int(seq))
+            if got is None:
                 raise ValueError(
                     f"{p}: fusion at t_ns {d['t_ns']} used sub-map {seq} of {name!r}, "
                     "which the log does not hold"
                 )
-            batch[name] = c
+            batch[name] = got
             next_seq[name] = int(seq) + 1
-        rnd = d.get("round")
-        fusions.append(LoggedFusion(d["t_ns"], None if rnd is None else int(rnd), batch, d))
+        logged_round = d.get("round")
+        fusions.append(
+            LoggedFusion(d["t_ns"], None if logged_round is None else int(logged_round), batch, d)
+        )
     return NodeLog(str(p), report.complete, report.error, fusions, received, rounds)
