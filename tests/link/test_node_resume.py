@@ -68,19 +68,23 @@ def submaps(real_submaps: list[tuple[int, ClosedSubmap]]) -> dict[int, list[Clos
 
 def _original(
     path: Path, s: dict[int, list[ClosedSubmap]]
-) -> tuple[FusionNodeService, list[Snapshot], list[int]]:
+) -> tuple[FusionNodeService, list[Snapshot], list[tuple[int, int]]]:
     """Three rounds: both boats; boat 1 twice in one round while boat 2 has a gap; boat 2
-    fills it. The file size after each round's flush, for cutting the log short."""
+    fills it. The file size after each round's sub-maps came (each is flushed as it comes)
+    and after its fusion, for cutting the log short."""
     rec = McapRecorder(path, chunk_size=1 << 30, compression="none")
     a = _service(FusionNode({}, recorder=rec))
     snaps, sizes = [], []
     for batch in ((s[1][0], s[2][0]), (s[1][1], s[1][2], s[2][2]), (s[2][1], s[1][3])):
-        _round(a, *batch)
+        a.round += 1
+        _deliver(a, *batch)
+        came = path.stat().st_size
+        a.fuse_pending(1000 * a.round)
         rec.flush()
-        rec._file.flush()
         snaps.append(_snapshot(a.node))
-        sizes.append(path.stat().st_size)
+        sizes.append((came, path.stat().st_size))
     rec.close()
+    a.node.recorder = None  # the old node goes on without a log (the reference)
     return a, snaps, sizes
 
 
@@ -124,8 +128,9 @@ def test_a_killed_nodes_log_resumes_from_its_last_flush(
     log = tmp_path / "old.mcap"
     _, snaps, sizes = _original(log, submaps)
     data = log.read_bytes()
+    # Killed while round 3's first sub-map was being written (inside its chunk).
     cut = tmp_path / "killed.mcap"
-    cut.write_bytes(data[: sizes[1] + (sizes[2] - sizes[1]) // 2])  # inside round 3's chunk
+    cut.write_bytes(data[: (sizes[1][1] + sizes[2][0]) // 2])
     b = _service(FusionNode({}))
     report = b.resume(str(cut))
     assert not report.complete
@@ -136,6 +141,27 @@ def test_a_killed_nodes_log_resumes_from_its_last_flush(
     _round(b, submaps[2][1], submaps[1][3])
     assert _snapshot(b.node) == snaps[2]
     assert b.stats.submaps_fused == 3
+    # Killed after round 3's sub-maps came, before its fusion: they wait in the new node.
+    cut.write_bytes(data[: sizes[2][0]])
+    c = _service(FusionNode({}))
+    report = c.resume(str(cut))
+    assert (report.round, report.fusions, report.submaps_pending) == (3, 3, 3)
+    _deliver(c, submaps[2][1])  # a resend of one that came: not fused twice
+    assert c.stats.submaps_duplicate == 1
+    _round(c)
+    assert _snapshot(c.node) == snaps[2]
+
+
+def test_a_received_submap_is_on_file_before_it_is_acknowledged(
+    submaps: dict[int, list[ClosedSubmap]], tmp_path: Path
+) -> None:
+    rec = McapRecorder(tmp_path / "live.mcap", compression="none")
+    service = _service(FusionNode({}, recorder=rec))
+    _deliver(service, submaps[1][0])  # the ACK would go out after this returns
+    got, report = read_messages(tmp_path / "live.mcap", ["/link/submap"])
+    assert not report.complete
+    assert [m.json()["sequence"] for m in got] == [0]
+    rec.close()
 
 
 def test_the_log_of_a_real_node_over_udp_is_rebuilt_exactly(fleets: Fleets) -> None:

@@ -272,6 +272,9 @@ class FusionNodeService:
                 {**c.as_dict(), "round": m.round, "host_utc_ns": stamp.host_utc_ns},
                 log_time_ns=stamp.host_utc_ns,
             )
+            # On file before the link acknowledges it (the ACK leaves after this returns):
+            # a boat never drops a sub-map that a node taking over from this log lacks.
+            rec.flush()
         self._arrived.set()
 
     async def fusion_round(self) -> dict[str, OriginUpdate]:
