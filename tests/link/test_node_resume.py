@@ -119,6 +119,7 @@ def test_a_node_resumed_from_the_log_has_the_same_map_and_continues(
     b.node.recorder.close()
     c = _service(FusionNode({}))
     assert c.resume(str(tmp_path / "new.mcap")).fusions == 6
+    assert c.round == b.round == 4
     assert _snapshot(c.node) == _snapshot(a.node)
 
 

@@ -176,14 +176,21 @@ class FusionNodeService:
         log = read_node_log(path, self.fleet)
         rec = self.node.recorder
         if rec is not None:
+            utc = self.clock.now().host_utc_ns
             for name, subs in log.received.items():
-                for c in subs.values():
+                for seq, c in subs.items():
                     rec.write_json(
                         SUBMAP_TOPIC,
                         "cslam.Message",
-                        {**c.as_dict(), "round": log.rounds.get(name, 0), "restored": True},
-                        log_time_ns=c.closed_ns,
+                        {
+                            **c.as_dict(),
+                            "round": log.answered[(name, seq)],
+                            "host_utc_ns": utc,
+                            "restored_from": log.path,
+                        },
+                        log_time_ns=utc,
                     )
+            rec.flush()
         fused: dict[str, set[int]] = {}
         for f in log.fusions:
             for name in self.fleet:  # fleet order, as fuse_pending registers them

@@ -54,6 +54,8 @@ class NodeLog:
     """Every sub-map logged, by vehicle name and sequence."""
     rounds: dict[str, int] = field(default_factory=dict)
     """Per vehicle, the last round its sub-maps answered."""
+    answered: dict[tuple[str, int], int] = field(default_factory=dict)
+    """Per (vehicle, sequence), the round the sub-map answered (0: the boat's own close)."""
 
     @property
     def last_round(self) -> int:
@@ -111,6 +113,7 @@ def read_node_log(path: str | Path, fleet: dict[str, int]) -> NodeLog:
     names = {vid: name for name, vid in fleet.items()}
     received: dict[str, dict[int, ClosedSubmap]] = {}
     rounds: dict[str, int] = {}
+    answered: dict[tuple[str, int], int] = {}
     summaries: list[dict[str, Any]] = []
     for i, m in enumerate(records):
         try:
@@ -130,7 +133,10 @@ def read_node_log(path: str | Path, fleet: dict[str, int]) -> NodeLog:
                 f"{p}: sub-map of vehicle {c.vehicle_id}, which is not one of this node's "
                 f"boats ({', '.join(f'{n} ({v})' for n, v in fleet.items())})"
             )
-        received.setdefault(name, {}).setdefault(c.sequence, c)
+        if c.sequence in received.setdefault(name, {}):
+            continue  # (not written by a node: it records each sub-map once)
+        received[name][c.sequence] = c
+        answered[(name, c.sequence)] = rnd
         rounds[name] = max(rounds.get(name, 0), rnd)
     fusions: list[LoggedFusion] = []
     next_seq = {n: min(s) for n, s in received.items()}  # for summaries without sequences
@@ -155,4 +161,4 @@ def read_node_log(path: str | Path, fleet: dict[str, int]) -> NodeLog:
         fusions.append(
             LoggedFusion(d["t_ns"], None if logged_round is None else int(logged_round), batch, d)
         )
-    return NodeLog(str(p), report.complete, report.error, fusions, received, rounds)
+    return NodeLog(str(p), report.complete, report.error, fusions, received, rounds, answered)
