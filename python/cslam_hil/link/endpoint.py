@@ -58,7 +58,11 @@ class LinkEndpoint:
 
     def send(self, target_system: int, message: LinkMessage, now_ns: int) -> int:
         """Queue ``message`` for ``target_system``; its transfer id."""
-        kind, data = encode(message)
+        return self.send_encoded(target_system, encode(message), now_ns)
+
+    def send_encoded(self, target_system: int, encoded: tuple[int, bytes], now_ns: int) -> int:
+        """:meth:`send` of a message already encoded (``codec.encode``'s kind and bytes)."""
+        kind, data = encoded
         return self.transfers.send(target_system, int(kind), data, now_ns)
 
     def receive(self, datagram: bytes, now_ns: int, utc_ns: int) -> list[Received]:

@@ -125,6 +125,12 @@ class UdpLink:
         self._wake.set()
         return transfer
 
+    def send_encoded(self, target_system: int, encoded: tuple[int, bytes]) -> int:
+        """:meth:`send` of a message already encoded (``codec.encode``'s kind and bytes)."""
+        transfer = self.endpoint.send_encoded(target_system, encoded, self.monotonic_ns())
+        self._wake.set()
+        return transfer
+
     def reachable(self, target_system: int) -> bool:
         """Whether a frame for ``target_system`` has somewhere to go (``udpout``: always;
         listening: once the system was heard)."""

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from cslam_hil.config import BoatConfig, link_key
-from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMessage
+from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMessage, encode
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.transfer import TransferOptions
 from cslam_hil.link.udp import UdpLink
@@ -104,8 +104,12 @@ class BoatLink:
         self.udp.after_io = self._after_io
         self._node = link.node_system_id
         self._round = 0
-        self._queue: deque[SubmapMessage] = deque()
-        self._in_flight: tuple[int, SubmapMessage] | None = None
+        # Sub-maps wait encoded (float32, about a tenth of the closed sub-map's Python
+        # floats: 31 kB for 60 features), so hours without the node cost megabytes, not
+        # hundreds of them; the queue is not bounded (a skipped sub-map would stall the
+        # node's in-order fusion of this boat).
+        self._queue: deque[tuple[int, bytes]] = deque()
+        self._in_flight: tuple[int, tuple[int, bytes]] | None = None
         core.submap_listeners.append(self._on_closed)
         core.health_extras["link"] = self.health
 
@@ -120,23 +124,30 @@ class BoatLink:
         """Sub-maps closed and not yet acknowledged by the node."""
         return len(self._queue) + (self._in_flight is not None)
 
+    @property
+    def pending_bytes(self) -> int:
+        """Their encoded size, bytes (what they hold in memory)."""
+        waiting = sum(len(data) for _, data in self._queue)
+        return waiting + (len(self._in_flight[1][1]) if self._in_flight is not None else 0)
+
     def health(self) -> dict[str, Any]:
         return {
             **dataclasses.asdict(self.stats),
             "pending_submaps": self.pending,
+            "pending_bytes": self.pending_bytes,
             **self.endpoint.counters(),
             "udp": dataclasses.asdict(self.udp.stats),
         }
 
     def _on_closed(self, closed: ClosedSubmap) -> None:
-        self._queue.append(SubmapMessage(closed, self._round))
+        self._queue.append(encode(SubmapMessage(closed, self._round)))
         self.stats.submaps_queued += 1
         self._pump()
 
     def _pump(self) -> None:
         if self._in_flight is None and self._queue:
-            message = self._queue.popleft()
-            self._in_flight = (self.udp.send(self._node, message), message)
+            encoded = self._queue.popleft()
+            self._in_flight = (self.udp.send_encoded(self._node, encoded), encoded)
 
     def _after_io(self) -> None:
         t = self.endpoint.transfers
