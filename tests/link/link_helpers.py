@@ -5,14 +5,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from cslam_hil.messages import ClosedSubmap
+from cslam_hil.config import LinkProtocolConfig
+from cslam_hil.messages import ClosedSubmap, Stamp
 from cslam_hil.recording import read_messages
+from cslam_hil.runtime.clock import ReplayClock
+from cslam_hil.runtime.fusion_node import FusionNode
+from cslam_hil.runtime.fusion_node_service import FusionNodeService
 from cslam_hil.sim.demo import DemoOptions
 from cslam_hil.sim.network_rig import FleetResult
 
 # Short and seeded: GNSS until 20 s, then a fusion every 5 s (5 rounds of 2 boats).
 FLEET = DemoOptions(vehicles=2, duration_s=40.0, seed=3, gps_withheld_after_s=20.0)
 KEY = bytes(range(1, 33))
+NODE_FLEET = {"boat1": 1, "boat2": 2}  # the node-service tests' fleet
 
 
 @dataclass(frozen=True)
@@ -34,3 +39,13 @@ def closed_submaps(mcap: Path) -> list[tuple[int, ClosedSubmap]]:
             )
         )
     return out
+
+
+def offline_service(node: FusionNode, vehicles: dict[str, int] | None = None) -> FusionNodeService:
+    """A fusion node service with its clock standing still and a link that is never
+    started: its bookkeeping is driven by hand through the tests."""
+    link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
+    clock = ReplayClock(Stamp(host_mono_ns=0, host_utc_ns=1))
+    return FusionNodeService(
+        node, 250, link, clock, vehicles=vehicles if vehicles is not None else NODE_FLEET
+    )

@@ -7,30 +7,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from link_helpers import Fleets
+from link_helpers import NODE_FLEET, Fleets, offline_service
 
-from cslam_hil.config import LinkProtocolConfig
 from cslam_hil.link.codec import SubmapMessage, quantize
 from cslam_hil.link.endpoint import Received
-from cslam_hil.messages import ClosedSubmap, Stamp
+from cslam_hil.messages import ClosedSubmap
 from cslam_hil.recording import McapRecorder, read_messages
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.runtime.fusion_node_service import FusionNodeService
 
-FLEET = {"boat1": 1, "boat2": 2}
-
-
-class _Clock:
-    def now(self) -> Stamp:
-        return Stamp(host_mono_ns=0, host_utc_ns=1)
-
-    def monotonic_ns(self) -> int:
-        return 0
-
-
-def _service(node: FusionNode) -> FusionNodeService:
-    link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
-    return FusionNodeService(node, 250, link, _Clock(), vehicles=FLEET)
+FLEET = NODE_FLEET
 
 
 Snapshot = tuple[bytes, bytes, dict[int, tuple[bytes, bytes]]]
@@ -73,7 +59,7 @@ def _original(
     fills it. The file size after each round's sub-maps came (each is flushed as it comes)
     and after its fusion, for cutting the log short."""
     rec = McapRecorder(path, chunk_size=1 << 30, compression="none")
-    a = _service(FusionNode({}, recorder=rec))
+    a = offline_service(FusionNode({}, recorder=rec))
     snaps, sizes = [], []
     for batch in ((s[1][0], s[2][0]), (s[1][1], s[1][2], s[2][2]), (s[2][1], s[1][3])):
         a.round += 1
@@ -95,7 +81,7 @@ def test_a_node_resumed_from_the_log_has_the_same_map_and_continues(
     a, snaps, _ = _original(log, submaps)
     assert a.stats.submaps_fused == 7
     assert len(a.node.events) == 5  # rounds 2 and 3 fused a boat twice
-    b = _service(FusionNode({}, recorder=McapRecorder(tmp_path / "new.mcap")))
+    b = offline_service(FusionNode({}, recorder=McapRecorder(tmp_path / "new.mcap")))
     report = b.resume(str(log))
     assert report.complete
     assert (report.round, report.fusions, report.submaps_fused) == (3, 5, 7)
@@ -117,7 +103,7 @@ def test_a_node_resumed_from_the_log_has_the_same_map_and_continues(
     # The new node's log holds everything again: a third node takes over from it.
     assert b.node.recorder is not None
     b.node.recorder.close()
-    c = _service(FusionNode({}))
+    c = offline_service(FusionNode({}))
     assert c.resume(str(tmp_path / "new.mcap")).fusions == 6
     assert c.round == b.round == 4
     assert _snapshot(c.node) == _snapshot(a.node)
@@ -132,7 +118,7 @@ def test_a_killed_nodes_log_resumes_from_its_last_flush(
     # Killed while round 3's first sub-map was being written (inside its chunk).
     cut = tmp_path / "killed.mcap"
     cut.write_bytes(data[: (sizes[1][1] + sizes[2][0]) // 2])
-    b = _service(FusionNode({}))
+    b = offline_service(FusionNode({}))
     report = b.resume(str(cut))
     assert not report.complete
     assert (report.round, report.fusions, report.submaps_fused) == (2, 3, 4)
@@ -144,7 +130,7 @@ def test_a_killed_nodes_log_resumes_from_its_last_flush(
     assert b.stats.submaps_fused == 3
     # Killed after round 3's sub-maps came, before its fusion: they wait in the new node.
     cut.write_bytes(data[: sizes[2][0]])
-    c = _service(FusionNode({}))
+    c = offline_service(FusionNode({}))
     report = c.resume(str(cut))
     assert (report.round, report.fusions, report.submaps_pending) == (3, 3, 3)
     _deliver(c, submaps[2][1])  # a resend of one that came: not fused twice
@@ -157,7 +143,7 @@ def test_a_received_submap_is_on_file_before_it_is_acknowledged(
     submaps: dict[int, list[ClosedSubmap]], tmp_path: Path
 ) -> None:
     rec = McapRecorder(tmp_path / "live.mcap", compression="none")
-    service = _service(FusionNode({}, recorder=rec))
+    service = offline_service(FusionNode({}, recorder=rec))
     _deliver(service, submaps[1][0])  # the ACK would go out after this returns
     got, report = read_messages(tmp_path / "live.mcap", ["/link/submap"])
     assert not report.complete
@@ -169,7 +155,7 @@ def test_the_log_of_a_real_node_over_udp_is_rebuilt_exactly(fleets: Fleets) -> N
     """The desk rig's node (boats and node on 127.0.0.1): its last global map and the
     origins the boats received, against a node rebuilt from its log."""
     udp = fleets.udp
-    b = _service(FusionNode(dict(FLEET)))  # the rig's node knew its boats from the start
+    b = offline_service(FusionNode(dict(FLEET)))  # the rig's node knew its boats from the start
     report = b.resume(str(udp.fusion_mcap))
     assert report.complete
     assert report.fusions == udp.fusions == 5
@@ -192,23 +178,22 @@ def test_bad_logs_are_refused_naming_the_file(
 ) -> None:
     missing = tmp_path / "missing.mcap"
     with pytest.raises(ValueError, match=f"{missing}: cannot read"):
-        _service(FusionNode({})).resume(str(missing))
+        offline_service(FusionNode({})).resume(str(missing))
     text = tmp_path / "notes.mcap"
     text.write_text("not a recording\n")
     with pytest.raises(ValueError, match=f"{text}: not an MCAP file"):
-        _service(FusionNode({})).resume(str(text))
+        offline_service(FusionNode({})).resume(str(text))
     boat = tmp_path / "boat.mcap"
     with McapRecorder(boat) as rec:
         rec.write_json("/estimate", "cslam.Message", {"x": 1}, 1)
     with pytest.raises(ValueError, match=f"{boat}: not a fusion node log"):
-        _service(FusionNode({})).resume(str(boat))
+        offline_service(FusionNode({})).resume(str(boat))
     log = tmp_path / "old.mcap"
     _original(log, submaps)
-    link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
-    other = FusionNodeService(FusionNode({}), 250, link, _Clock(), vehicles={"boat1": 1})
+    other = offline_service(FusionNode({}), {"boat1": 1})
     with pytest.raises(ValueError, match=f"{log}: sub-map of vehicle 2, which is not one"):
         other.resume(str(log))
-    busy = _service(FusionNode({}))
+    busy = offline_service(FusionNode({}))
     _round(busy, submaps[1][0])
     with pytest.raises(ValueError, match="fresh fusion node service"):
         busy.resume(str(log))
@@ -218,7 +203,7 @@ def test_bad_logs_are_refused_naming_the_file(
 
     strict = FusionNodeOptions(fusion=FusionOptions(association="gated", innovation_jitter_m2=0.25))
     with pytest.raises(ValueError, match=f"{log}: re-fusing the fusion at t_ns"):
-        _service(FusionNode({}, strict)).resume(str(log))
+        offline_service(FusionNode({}, strict)).resume(str(log))
 
 
 def test_fusion_node_command_resumes_or_names_the_bad_file(

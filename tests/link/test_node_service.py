@@ -7,26 +7,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+from link_helpers import offline_service
 
 from cslam_hil.config import LinkProtocolConfig
 from cslam_hil.link.codec import SubmapMessage, quantize
 from cslam_hil.link.endpoint import Received
-from cslam_hil.messages import ClosedSubmap, Stamp
+from cslam_hil.messages import ClosedSubmap
+from cslam_hil.runtime.clock import ReplayClock
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.runtime.fusion_node_service import FusionNodeService
-
-
-class _Clock:
-    def now(self) -> Stamp:
-        return Stamp(host_mono_ns=0, host_utc_ns=1)
-
-    def monotonic_ns(self) -> int:
-        return 0
-
-
-def _service(node: FusionNode) -> FusionNodeService:
-    link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
-    return FusionNodeService(node, 250, link, _Clock(), vehicles={"boat1": 1, "boat2": 2})
 
 
 def test_submaps_are_fused_once_in_order_and_origins_match_a_direct_fusion(
@@ -34,7 +23,7 @@ def test_submaps_are_fused_once_in_order_and_origins_match_a_direct_fusion(
 ) -> None:
     boat1 = [quantize(c) for _, c in real_submaps if c.vehicle_id == 1]
     assert [c.sequence for c in boat1] == [0, 1, 2, 3, 4]
-    service = _service(FusionNode({}))
+    service = offline_service(FusionNode({}))
     deliver = [boat1[1], boat1[0], boat1[1], boat1[3]]  # reordered, a duplicate, a gap
     for c in deliver:
         service._on_message(Received(1, SubmapMessage(c, 0)))
@@ -66,7 +55,7 @@ def test_a_boat_heard_first_mid_mission_joins_at_its_own_origin(
     assert late.sequence == 3
     assert np.abs(np.asarray(late.origin)).max() > 1.0  # not the plane's origin
     node = FusionNode({})
-    service = _service(node)
+    service = offline_service(node)
     service._on_message(Received(2, SubmapMessage(late, 4)))
     service._on_message(Received(7, SubmapMessage(late, 4)))  # not one of ours
     service._on_message(Received(1, SubmapMessage(late, 4)))  # boat 1 sending boat 2's
@@ -86,7 +75,7 @@ def test_a_boat_heard_first_mid_mission_joins_at_its_own_origin(
 def test_service_checks_its_vehicles() -> None:
     link = LinkProtocolConfig(url="udpin:127.0.0.1:0", require_signing=False)
     with pytest.raises(ValueError, match="not in vehicles"):
-        FusionNodeService(FusionNode({"x": 5}), 250, link, _Clock(), vehicles={"y": 5})
+        FusionNodeService(FusionNode({"x": 5}), 250, link, ReplayClock(), vehicles={"y": 5})
     with pytest.raises(ValueError, match="collect_timeout_s"):
-        FusionNodeService(FusionNode({}), 250, link, _Clock(), collect_timeout_s=0)
-    assert dataclasses.asdict(_service(FusionNode({})).stats)["rounds"] == 0
+        FusionNodeService(FusionNode({}), 250, link, ReplayClock(), collect_timeout_s=0)
+    assert dataclasses.asdict(offline_service(FusionNode({})).stats)["rounds"] == 0
