@@ -128,19 +128,35 @@ def _values(frame: bytes) -> _Values:
     return v
 
 
-def _sample(v: _Values, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSample:
-    gx, gy, gz, ax, ay, az, status, seq, temp = v
-    scale = math.pi / 180.0 if config.angle_unit is AngleUnit.DEG else 1.0
-    rot = (gx * scale, gy * scale, gz * scale)
+def _temperature_c(temp: int, config: KvhConfig) -> float:
     t = temp / 100.0 if config.temperature_hundredths else float(temp)
     if config.fahrenheit:
         t = (t - 32.0) * 5.0 / 9.0
-    accel = None
-    accel_valid = None
-    if config.accelerometers:
-        g = STANDARD_GRAVITY_MPS2
-        accel = (ax * g, ay * g, az * g)
-        accel_valid = (bool(status & 0x10), bool(status & 0x20), bool(status & 0x40))
+    return t
+
+
+def _acceleration(
+    v: _Values, config: KvhConfig
+) -> tuple[tuple[float, float, float] | None, tuple[bool, bool, bool] | None]:
+    """A frame's acceleration (m/s^2) and its valid bits, or (None, None) without
+    accelerometers."""
+    if not config.accelerometers:
+        return None, None
+    g = STANDARD_GRAVITY_MPS2
+    status = v[6]
+    return (v[3] * g, v[4] * g, v[5] * g), (
+        bool(status & 0x10),
+        bool(status & 0x20),
+        bool(status & 0x40),
+    )
+
+
+def _sample(v: _Values, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSample:
+    gx, gy, gz, _, _, _, status, seq, temp = v
+    scale = math.pi / 180.0 if config.angle_unit is AngleUnit.DEG else 1.0
+    rot = (gx * scale, gy * scale, gz * scale)
+    t = _temperature_c(temp, config)
+    accel, accel_valid = _acceleration(v, config)
     return ImuSample(
         host_mono_ns=stamp.host_mono_ns,
         host_utc_ns=stamp.host_utc_ns,
@@ -203,17 +219,11 @@ class KvhFrames:
             dz += v[2] * scale
             status_and &= v[6]
         # The last frame's other fields, as _sample gives them (without building it).
-        gx, gy, gz, ax, ay, az, status, seq, temp = self.values[-1]
+        last = self.values[-1]
+        gx, gy, gz, _, _, _, status, seq, temp = last
         rate = cfg.output is KvhOutput.RATE
-        t = temp / 100.0 if cfg.temperature_hundredths else float(temp)
-        if cfg.fahrenheit:
-            t = (t - 32.0) * 5.0 / 9.0
-        accel = None
-        accel_valid = None
-        if cfg.accelerometers:
-            g = STANDARD_GRAVITY_MPS2
-            accel = (ax * g, ay * g, az * g)
-            accel_valid = (bool(status & 0x10), bool(status & 0x20), bool(status & 0x40))
+        t = _temperature_c(temp, cfg)
+        accel, accel_valid = _acceleration(last, cfg)
         return ImuSample(
             host_mono_ns=self.stamp.host_mono_ns,
             host_utc_ns=self.stamp.host_utc_ns,
