@@ -84,8 +84,20 @@ def test_point_cloud_view_holds_the_turns_points_at_the_configured_rate(
         assert np.array_equal(pts, want)
 
 
-def test_point_cloud_view_off_and_bad_rate_named() -> None:
-    core = FusionCore(_config(0.0))  # type: ignore[arg-type]
+def test_point_cloud_view_off_and_bad_rate_named(shared_data: Path, tmp_path: Path) -> None:
+    capture = load_capture(
+        "velodyne", shared_data / "velodyne_pcap" / "velodyne_vlp16_example.pcap"
+    )
+    path = tmp_path / "off.mcap"
+    rec = McapRecorder(path, metadata={})
+    core = FusionCore(_config(0.0), rec)  # type: ignore[arg-type]
     assert core.cfg.outputs.mcap.point_cloud_hz == 0.0
+    for c in capture:
+        core.on_data("lidar", c.data, Stamp(c.offset_ns, _UTC0 + c.offset_ns))
+    rec.close()
+    assert core.stats.messages == 1  # a turn was decoded (and its slice recorded)...
+    msgs, _ = read_messages(path)
+    assert any(m.topic == "/laser/lidar" for m in msgs)
+    assert not any(m.topic.startswith("/cloud/") for m in msgs)  # ...but no cloud view
     with pytest.raises(ValueError, match=r"outputs\.mcap\.point_cloud_hz"):
         _config(-1.0)

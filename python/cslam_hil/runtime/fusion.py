@@ -486,18 +486,18 @@ class FusionCore:
         self, sensor: str, inputs: Sequence[Message], spacing: int, stamp: Stamp
     ) -> None:
         n = len(inputs)
+        clock = self.clocks.get(sensor)  # None: timed by arrival (the 1 kHz FOG's case)
         for i, msg in enumerate(inputs):
             self.health.on_message(sensor, stamp.host_mono_ns)
             # Frames that arrived in one read were measured one sample period apart, the
             # last one just before the read returned (the nominal rate de-jitters a sensor
             # without its own clock, like the KVH).
             t = msg.host_mono_ns - self._latency_ns[sensor] - (n - 1 - i) * spacing
-            clock = self.clocks.get(sensor)
-            device_ns = _device_stamp(msg) if clock is not None else None
-            if clock is not None and device_ns is not None:
-                # The device's stamp on the host clock (see device_clock.py), when it
-                # agrees with the mapping; the arrival otherwise.
-                mapped = clock.to_host(msg.host_mono_ns, device_ns)
+            if clock is not None:
+                # The device's stamp on the host clock (see device_clock.py), when it has one
+                # and it agrees with the mapping; the arrival otherwise.
+                device_ns = _device_stamp(msg)
+                mapped = None if device_ns is None else clock.to_host(msg.host_mono_ns, device_ns)
                 if mapped is not None:
                     t = mapped - self._latency_ns[sensor]
             for late in self.reorder.push(sensor, t, msg.host_mono_ns, msg):
