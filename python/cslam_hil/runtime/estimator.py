@@ -69,7 +69,7 @@ from cslam_hil.messages import (
 )
 from cslam_hil.runtime.geodesy import LocalTangentPlane
 
-__all__ = ["Applied", "VehicleEstimator"]
+__all__ = ["Applied", "VehicleEstimator", "slice_cloud"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -123,6 +123,26 @@ class Applied:
     initialized: int = 0
     nis: float = float("nan")
     reason: str = ""
+
+
+def slice_cloud(cloud: PointCloud) -> LaserScan:
+    """A lidar turn's horizontal slice (``core.horizontal_slice``) as a planar scan: uniform
+    bins from -pi, float32 ranges with NaN where a bin has no return. What the estimator
+    takes features from, and what the daemon records as the lidar's LaserScan view."""
+    pts = np.column_stack([cloud.x_m, cloud.y_m, cloud.z_m]).astype(np.float64)
+    ranges, angles = core.horizontal_slice(pts)
+    r32 = ranges.astype(np.float32)
+    r32[~np.isfinite(ranges)] = np.nan
+    return LaserScan(
+        host_mono_ns=cloud.host_mono_ns,
+        host_utc_ns=cloud.host_utc_ns,
+        device_ns=cloud.device_ns,
+        sensor=cloud.sensor,
+        ranges_m=r32,
+        angle_start_rad=float(angles[0]),
+        angle_increment_rad=2.0 * math.pi / angles.shape[0],  # the slice's own bin width
+        source=cloud.source,
+    )
 
 
 def _floored(cov: FloatArray, floor: tuple[float, float]) -> FloatArray:
@@ -312,9 +332,11 @@ class VehicleEstimator:
             ranges = np.asarray(msg.ranges_m, dtype=np.float64)
             return self._laser(sensor, scfg, t_ns, ranges, msg.angles_rad)
         if isinstance(msg, PointCloud):
-            pts = np.column_stack([msg.x_m, msg.y_m, msg.z_m]).astype(np.float64)
-            ranges, angles = core.horizontal_slice(pts)
-            return self._laser(sensor, scfg, t_ns, ranges, angles)
+            # The daemon slices each turn once, before the reorder buffer (it records the
+            # slice too); a cloud given here directly is sliced the same way.
+            scan = slice_cloud(msg)
+            ranges = np.asarray(scan.ranges_m, dtype=np.float64)
+            return self._laser(sensor, scfg, t_ns, ranges, scan.angles_rad)
         return self._ignored(sensor, type(msg).__name__, "not used by the estimator")
 
     def _ignored(self, sensor: str, kind: str, reason: str) -> Applied:

@@ -44,7 +44,6 @@ from cslam_drivers.fog.protocol import (
 from cslam_drivers.formats import decoder_for
 from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.laser.velodyne import VelodyneDecoder
-from cslam_hil import core
 from cslam_hil.config import BoatConfig, SensorConfig
 from cslam_hil.messages import (
     ClosedSubmap,
@@ -60,7 +59,7 @@ from cslam_hil.recording import McapRecorder
 from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.runtime.device_clock import DeviceClock
-from cslam_hil.runtime.estimator import Applied, VehicleEstimator
+from cslam_hil.runtime.estimator import Applied, VehicleEstimator, slice_cloud
 from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
 
@@ -266,25 +265,6 @@ def _merge_delta_imu(frames: list[Message]) -> Message:
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
-def _slice_scan(cloud: PointCloud) -> LaserScan:
-    """The cloud's horizontal slice (``core.horizontal_slice``) as a planar scan: uniform
-    bins from -pi, float32 ranges with NaN where a bin has no return."""
-    pts = np.column_stack([cloud.x_m, cloud.y_m, cloud.z_m]).astype(np.float64)
-    ranges, angles = core.horizontal_slice(pts)
-    r32 = ranges.astype(np.float32)
-    r32[~np.isfinite(ranges)] = np.nan
-    return LaserScan(
-        host_mono_ns=cloud.host_mono_ns,
-        host_utc_ns=cloud.host_utc_ns,
-        device_ns=cloud.device_ns,
-        sensor=cloud.sensor,
-        ranges_m=r32,
-        angle_start_rad=float(angles[0]),
-        angle_increment_rad=2.0 * math.pi / angles.shape[0],  # the slice's own bin width
-        source=cloud.source,
-    )
-
-
 def _decoder(s: SensorConfig) -> StreamDecoder:
     """The sensor's decoder, set up as the configuration says the device is."""
     if s.format == "kvh":
@@ -451,7 +431,7 @@ class FusionCore:
             for m in messages:
                 if isinstance(m, PointCloud):
                     self._record_cloud(sensor, m)
-            messages = [_slice_scan(m) if isinstance(m, PointCloud) else m for m in messages]
+            messages = [slice_cloud(m) if isinstance(m, PointCloud) else m for m in messages]
         self.health.on_decoder_stats(sensor, decoder.stats)
         # The estimate first, the records after: what an autopilot waits for leaves before
         # the (slower) JSON views of the same data are written. Messages keep the decoder's
