@@ -1,4 +1,4 @@
-"""Wire encoders against the byte layouts of protocols.md, checked field by field.
+"""Wire encoders against the byte layouts of docs/protocols.md, checked field by field.
 
 These checks decode with struct by hand (independently of the encoders' own code), so a
 wrong offset, sign or scale shows up as a value mismatch.

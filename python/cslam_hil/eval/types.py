@@ -27,7 +27,8 @@ class NoiseParameters:
     """Noise model of a unicycle robot with range-bearing sensing.
 
     Process noise enters as white noise on the inputs: ``Q = G diag(s_v^2, s_lat^2, s_r^2)
-    G^T dt`` (algorithms.md §1), so the densities are per square-root second.
+    G^T dt`` (docs/algorithms.md, the boat motion model), so the densities are per
+    square-root second.
     """
 
     #: Forward-speed noise density [m/s/sqrt(Hz)] = [m/sqrt(s)].

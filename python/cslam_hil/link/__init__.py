@@ -1,6 +1,6 @@
 """The inter-vehicle link: closed sub-maps to the fusion node; close requests, fused origins
-and the global map back, over MAVLink 2 TUNNEL frames, signed (see ARCHITECTURE.md,
-protocols.md 5.4).
+and the global map back, over MAVLink 2 TUNNEL frames, signed (see docs/architecture.md and
+docs/protocols.md, the fleet link).
 
 Layers, each sans-I/O but the last: :mod:`~cslam_hil.link.codec` (messages <-> bytes),
 :mod:`~cslam_hil.link.transfer` (chunks, selective ACKs, resends, rate budget),

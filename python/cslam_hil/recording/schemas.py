@@ -1,7 +1,7 @@
 """JSON schemas of what cslam-hil records, and builders of the matching JSON messages.
 
 Foxglove schemas (``foxglove.*``, written from the field lists of the Foxglove message
-reference, see docs/protocols.md section 6.3) are what a person opens in Foxglove: pose,
+reference, see docs/protocols.md, Foxglove views) are what a person opens in Foxglove: pose,
 GPS fixes, laser scans, the map with covariance ellipses, transforms and log lines. The
 ``cslam.*`` schemas are ours: decoded messages, the full estimate, ticks and health (the raw
 sensor bytes are binary, schemaless: recording/rawchunk.py). JSON rules: times are ``{sec, nsec}``,

@@ -1,6 +1,6 @@
 """The estimate to the autopilot over MAVLink 2, and the daemon's status.
 
-Frames (the one place that converts, as ARCHITECTURE.md asks): the estimate is ENU with a
+Frames (the one place that converts, as docs/architecture.md says): the estimate is ENU with a
 body frame x forward, y to port (FLU); MAVLink wants a local frame with z down and a body
 frame FRD. Positions go out as (north, east, 0) and the yaw as clockwise from north, which
 is MAV_FRAME_LOCAL_FRD with its forward axis on north at zero yaw (ArduPilot aligns an

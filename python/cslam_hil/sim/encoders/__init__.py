@@ -1,7 +1,7 @@
 """Encoders: simulated readings -> the exact bytes the real devices send.
 
 One module per wire format, each a set of pure functions (reading in, ``bytes`` out), with
-byte layouts from ``shared/docs/protocols.md``:
+the byte layouts of ``docs/protocols.md``:
 
 - :mod:`.nmea`: NMEA 0183 GGA, RMC, GST (GNSS) and HDT, ROT (gyrocompass), with checksums.
 - :mod:`.pd0`: Teledyne RDI PD0 ensembles (fixed + variable leader, bottom track).

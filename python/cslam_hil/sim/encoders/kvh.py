@@ -1,6 +1,6 @@
 """KVH DSP-1760 standard binary frame (36 bytes, big-endian).
 
-Layout (protocols.md 2.1): header FE 81 FF 55; X, Y, Z rotation as IEEE float32 (rad/s here:
+Layout (docs/protocols.md, KVH): header FE 81 FF 55; X, Y, Z rotation as IEEE float32 (rad/s here:
 the device is configured for rate output in radians); 12 reserved bytes (accelerations on
 the 1750/1775 IMUs, zero on the 1760); status (bits 0-2 gyro X/Y/Z valid, bits 3 and 7
 always 0); sequence 0..127; temperature int16 (whole degrees C); CRC-32/MPEG-2 (poly

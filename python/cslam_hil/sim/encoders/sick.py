@@ -2,11 +2,12 @@
 
 Frame: STX STX STX STX (02 02 02 02), u32 big-endian payload length, payload, one checksum
 byte = XOR of the payload. Payload = ``sSN LMDscandata `` then big-endian binary fields in
-the order of protocols.md 4.1: version, device number, serial, device status, telegram and
-scan counters, time since start-up and of transmission (microseconds), digital I/O, the
-reserved word, scan and measurement frequencies, encoders (none), one 16-bit channel
-``DIST1`` (scale 1.0, offset 0, start angle and step in 1/10000 deg, millimetre ranges,
-0 = no echo), no 8-bit channels, and the position, name, comment, time and event flags.
+the order of docs/protocols.md (SICK LMDscandata): version, device number, serial, device
+status, telegram and scan counters, time since start-up and of transmission (microseconds),
+digital I/O, the reserved word, scan and measurement frequencies, encoders (none), one
+16-bit channel ``DIST1`` (scale 1.0, offset 0, start angle and step in 1/10000 deg,
+millimetre ranges, 0 = no echo), no 8-bit channels, and the position, name, comment, time
+and event flags.
 """
 
 from __future__ import annotations
