@@ -18,7 +18,7 @@ from typing import Protocol
 
 from cslam_hil.messages import Message, Stamp
 
-__all__ = ["DecoderStats", "ParseError", "StreamDecoder"]
+__all__ = ["DecoderStats", "ParseError", "Resyncing", "StreamDecoder"]
 
 
 class ParseError(ValueError):
@@ -57,3 +57,26 @@ class StreamDecoder(Protocol):
     def flush(self, stamp: Stamp) -> list[Message]:
         """End of stream: decode what a terminator-less protocol still holds, drop the rest."""
         ...
+
+
+class Resyncing:
+    """What the decoders that search for frame starts share: their ``stats`` and the runs
+    of bytes they discard to find the next frame.
+
+    One run of discarded bytes is one resync, however the chunks split it; the run ends
+    when a frame is taken (``_garbage = False``; a frame rejected after it was framed ends
+    the run too, so the bytes skipped after it start a new one).
+    """
+
+    def __init__(self) -> None:
+        self.stats = DecoderStats()
+        self._garbage = False  # inside a run of discarded bytes
+
+    def _skip(self, n: int) -> None:
+        """Discard ``n`` bytes (nothing if ``n <= 0``)."""
+        if n <= 0:
+            return
+        if not self._garbage:
+            self.stats.resyncs += 1
+            self._garbage = True
+        self.stats.skipped_bytes += n

@@ -10,25 +10,25 @@ import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from cslam_drivers.dvl.pd0 import Pd0Decoder, parse_pd0, pd0_checksum
+from cslam_drivers.dvl.pd0 import Pd0Decoder, encode_pd0, parse_pd0
 from cslam_drivers.dvl.pd6 import Pd6Decoder, parse_pd6_line
 from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder, parse_waterlinked
 from cslam_drivers.fog.protocol import KvhDecoder, encode_kvh, parse_kvh
 from cslam_drivers.framing import StreamDecoder
-from cslam_drivers.gps.protocol import NmeaDecoder, parse_nmea
-from cslam_drivers.laser.sick import ColaADecoder, ColaBDecoder, parse_cola_a, parse_cola_b
+from cslam_drivers.gps.protocol import NmeaDecoder, encode_nmea, parse_nmea
+from cslam_drivers.laser.sick import (
+    ColaADecoder,
+    ColaBDecoder,
+    encode_cola_b,
+    parse_cola_a,
+    parse_cola_b,
+)
 from cslam_drivers.laser.velodyne import VelodyneDecoder, parse_velodyne
 from cslam_drivers.mavlink import MavlinkDecoder, parse_mavlink
 from cslam_hil.messages import Stamp
 
 STAMP = Stamp(host_mono_ns=11, host_utc_ns=12)
-
-
-def nmea(body: str) -> bytes:
-    x = 0
-    for c in body.encode():
-        x ^= c
-    return f"${body}*{x:02X}\r\n".encode()
+nmea = encode_nmea  # the tests' name for a sentence from its body
 
 
 def nmea_sentence(rng: random.Random) -> bytes:
@@ -72,7 +72,7 @@ def nmea_sentence(rng: random.Random) -> bytes:
             f"PASHR,{t},{rng.uniform(0, 359):.2f},T,{rng.uniform(-30, 30):+.2f},"
             f"{rng.uniform(-30, 30):+.2f},{rng.uniform(-2, 2):+.2f},0.010,0.010,0.020,1,1"
         )
-    return nmea(body)
+    return encode_nmea(body)
 
 
 def pd0_ensemble(rng: random.Random) -> bytes:
@@ -106,15 +106,7 @@ def pd0_ensemble(rng: random.Random) -> bytes:
             v = rng.choice([-32768, rng.randint(-3000, 3000)])
             bt[24 + 2 * i : 26 + 2 * i] = v.to_bytes(2, "little", signed=True)
         blocks.append(bytes(bt))
-    n = len(blocks)
-    offsets = []
-    pos = 6 + 2 * n
-    for b in blocks:
-        offsets.append(pos)
-        pos += len(b)
-    body = b"\x7f\x7f" + pos.to_bytes(2, "little") + b"\x00" + bytes([n])
-    body += b"".join(o.to_bytes(2, "little") for o in offsets) + b"".join(blocks)
-    return body + pd0_checksum(body, len(body)).to_bytes(2, "little")
+    return encode_pd0(blocks)
 
 
 def pd6_burst(rng: random.Random) -> bytes:
@@ -232,11 +224,7 @@ def scan_payload(rng: random.Random) -> tuple[bytes, bytes]:
 
 
 def cola_b(rng: random.Random) -> bytes:
-    payload = scan_payload(rng)[0]
-    x = 0
-    for c in payload:
-        x ^= c
-    return b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big") + payload + bytes([x])
+    return encode_cola_b(scan_payload(rng)[0])
 
 
 def cola_a(rng: random.Random) -> bytes:

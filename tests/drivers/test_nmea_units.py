@@ -8,7 +8,14 @@ import pytest
 from frames import nmea
 
 from cslam_drivers.framing import ParseError
-from cslam_drivers.gps.protocol import NmeaContext, NmeaDecoder, parse_nmea, split_nmea
+from cslam_drivers.gps.protocol import (
+    NmeaContext,
+    NmeaDecoder,
+    encode_nmea,
+    nmea_checksum,
+    parse_nmea,
+    split_nmea,
+)
 from cslam_hil.messages import (
     Attitude,
     FaaMode,
@@ -202,3 +209,29 @@ def test_decoder_counts_and_restarts_on_dollar() -> None:
     assert dec.stats.resyncs == 2  # the cut GGA, the junk line
     assert dec.stats.error_kinds == {"checksum mismatch": 1}
     assert dec.flush(STAMP) == []
+
+
+def test_encode_nmea_frames_what_split_nmea_reads() -> None:
+    line = encode_nmea("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,")
+    # gpsd's documentation example, checksum 47.
+    assert line == b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n"
+    assert split_nmea(line).fields[1] == "4807.038"
+    ais = encode_nmea("AIVDM,1,1,,A,13aEOK?P00PD2wVMdLDRhgvL289?,0", start="!")
+    assert split_nmea(ais).kind == "VDM"
+    assert encode_nmea("HEHDT,1.0,T")[-5:] == b"*%02X\r\n" % nmea_checksum(b"HEHDT,1.0,T")
+
+
+@pytest.mark.parametrize(
+    ("body", "start"),
+    [
+        ("GPHDT,1*2,T", "$"),
+        ("GP$HDT,1,T", "$"),
+        ("GPHDT,\t1,T", "$"),
+        ("GPHDT,°,T", "$"),
+        ("GPTXT," + "x" * 130, "$"),
+        ("GPHDT,1,T", "#"),
+    ],
+)
+def test_encode_nmea_refuses_what_is_no_sentence(body: str, start: str) -> None:
+    with pytest.raises(ValueError, match="NMEA"):
+        encode_nmea(body, start=start)

@@ -4,8 +4,10 @@ YAML, corrupted files, chunking, and bottom-track physics."""
 from __future__ import annotations
 
 import ast
+import dataclasses
 import itertools
 import random
+import struct
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -13,7 +15,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cslam_drivers.dvl.pd0 import BAD_VELOCITY, Pd0Decoder, parse_pd0, pd0_checksum
+from cslam_drivers.dvl.pd0 import (
+    BAD_VELOCITY,
+    Pd0Decoder,
+    encode_bottom_track,
+    encode_fixed_leader,
+    encode_pd0,
+    encode_variable_leader,
+    parse_pd0,
+    pd0_checksum,
+)
 from cslam_drivers.framing import ParseError
 from cslam_hil.messages import DvlFrame, DvlVelocity, Message, Pd0Ensemble, Stamp
 
@@ -392,11 +403,41 @@ def _synthetic_ensemble(*, bt_velocity: tuple[int, int, int, int]) -> bytes:
     for i, v in enumerate(bt_velocity):
         bt[24 + 2 * i : 26 + 2 * i] = v.to_bytes(2, "little", signed=True)
         bt[16 + 2 * i : 18 + 2 * i] = (1000 + i).to_bytes(2, "little")
-    header = 6 + 2 * 3
-    offsets = [header, header + len(fixed), header + len(fixed) + len(variable)]
-    nbytes = offsets[-1] + len(bt)
-    body = bytearray(b"\x7f\x7f" + nbytes.to_bytes(2, "little") + b"\x00\x03")
-    for off in offsets:
-        body += off.to_bytes(2, "little")
-    body += fixed + variable + bt
-    return bytes(body) + pd0_checksum(bytes(body), nbytes).to_bytes(2, "little")
+    return encode_pd0([bytes(fixed), bytes(variable), bytes(bt)])
+
+
+def test_encoders_write_back_what_the_parser_read() -> None:
+    ens = parse_pd0(_synthetic_ensemble(bt_velocity=(100, -200, 50, BAD_VELOCITY)), STAMP)
+    assert ens.bottom_track is not None
+    fixed, variable = encode_fixed_leader(ens.fixed), encode_variable_leader(ens.variable)
+    assert len(fixed) == 59  # the beam-angle byte was there
+    assert len(variable) == 65  # and the Y2K clock
+    bt = encode_bottom_track(ens.bottom_track, reference_layer_dm=(20, 40, 80), gain=1)
+    assert len(bt) == 81
+    again = parse_pd0(encode_pd0([fixed, variable, bt]), STAMP)
+    assert again == ens
+    # What the parser does not keep is where the RDI table puts it.
+    assert struct.unpack_from("<3H", bt, 44) == (20, 40, 80)
+    assert bt[76] == 1
+    assert struct.unpack_from("<4h", bt, 50) == (BAD_VELOCITY,) * 4
+    # A 24-bit range keeps its most significant byte at 77..80.
+    big = dataclasses.replace(
+        ens.bottom_track, range_cm=np.array([0x123456, 0, 1, 0xFFFFFF], dtype=np.uint32)
+    )
+    ranges = parse_pd0(encode_pd0([fixed, variable, encode_bottom_track(big)]), STAMP)
+    assert ranges.bottom_track is not None
+    assert ranges.bottom_track.range_cm.tolist() == [0x123456, 0, 1, 0xFFFFFF]
+
+
+def test_encoders_refuse_what_the_format_cannot_hold() -> None:
+    ens = parse_pd0(_synthetic_ensemble(bt_velocity=(1, 2, 3, 4)), STAMP)
+    assert ens.bottom_track is not None
+    with pytest.raises(ValueError, match="1 to 40"):
+        encode_pd0([])
+    with pytest.raises(ValueError, match="2-byte ID"):
+        encode_pd0([b"\x00"])
+    with pytest.raises(ValueError, match="24 bits"):
+        encode_variable_leader(dataclasses.replace(ens.variable, ensemble_number=1 << 24))
+    far = dataclasses.replace(ens.bottom_track, range_cm=np.array([1 << 24, 0, 0, 0]))
+    with pytest.raises(ValueError, match="24-bit"):
+        encode_bottom_track(far)

@@ -9,7 +9,11 @@ from pathlib import Path
 import pytest
 
 from cslam_drivers.dvl.pd6 import Pd6Decoder, parse_pd6_line
-from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder, parse_waterlinked
+from cslam_drivers.dvl.waterlinked import (
+    WaterLinkedDecoder,
+    encode_waterlinked,
+    parse_waterlinked,
+)
 from cslam_drivers.framing import ParseError
 from cslam_hil.messages import (
     Attitude,
@@ -149,3 +153,21 @@ def test_an_over_long_line_is_one_resync_however_it_is_chunked(
     assert pieces.stats == whole.stats
     assert whole.stats.resyncs == 1
     assert whole.stats.skipped_bytes == len(data)
+
+
+def test_encoded_waterlinked_report_is_one_compact_line() -> None:
+    report = {"type": "velocity", "vx": 0.5, "vy": -0.25, "vz": 0.0, "fom": 0.002,
+              "altitude": 3.2, "velocity_valid": True, "status": 0,
+              "time_of_validity": 1_700_000_000_000_000,
+              "covariance": [[4e-6, 0, 0], [0, 4e-6, 0], [0, 0, 4e-6]],
+              "transducers": []}  # fmt: skip
+    line = encode_waterlinked(report)
+    assert line.endswith(b"}\n")
+    assert line.count(b"\n") == 1
+    assert b" " not in line
+    v = parse_waterlinked(line.rstrip(b"\n"), STAMP)
+    assert isinstance(v, DvlVelocity)
+    assert v.velocity_mps == (0.5, -0.25, 0.0)
+    assert v.device_ns == 1_700_000_000_000_000_000
+    with pytest.raises(ValueError, match="Out of range"):
+        encode_waterlinked({**report, "vx": float("nan")})

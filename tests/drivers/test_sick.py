@@ -16,6 +16,9 @@ from cslam_drivers.framing import ParseError
 from cslam_drivers.laser.sick import (
     ColaADecoder,
     ColaBDecoder,
+    ScanTelegram,
+    encode_cola_b,
+    encode_scandata,
     parse_cola_a,
     parse_cola_b,
     sick_capture_payloads,
@@ -198,3 +201,47 @@ def test_cola_a_huge_hex_value_is_a_parse_error() -> None:
     dec = ColaADecoder()
     assert dec.feed(b"\x02" + text.encode() + b"\x03", STAMP) == []
     assert dec.stats.errors == 1
+
+
+def _telegram(**changes: object) -> ScanTelegram:
+    fields: dict[str, object] = {
+        "version": 1,
+        "device_number": 1,
+        "serial_number": 0x89A27F,
+        "device_status": (0, 0),
+        "telegram_counter": 0x343,
+        "scan_counter": 0x347,
+        "time_since_start_us": 0x27477BA9,
+        "time_of_transmission_us": 0x2747813B,
+        "scan_frequency_hz": 50.0,
+        "measurement_frequency_hz": 36_000.0,
+        "channels": ("DIST1",),
+    }
+    fields.update(changes)
+    return ScanTelegram(**fields)  # type: ignore[arg-type]
+
+
+def test_encoded_scan_is_the_documentation_telegram_in_binary() -> None:
+    # The same scan as test_lms1xx_documentation_style_cola_a_telegram, as CoLa-B.
+    payload = encode_scandata(_telegram(), -450_000, 5000, [0, 1000, 2000, 4000, 500])
+    telegram = encode_cola_b(payload)
+    assert telegram[:8] == b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big")
+    scan = parse_cola_b(telegram, STAMP)
+    assert scan is not None
+    np.testing.assert_allclose(scan.ranges_m, [np.nan, 1.0, 2.0, 4.0, 0.5])
+    assert math.degrees(scan.angle_start_rad) == pytest.approx(-135.0)
+    assert math.degrees(scan.angle_increment_rad) == pytest.approx(0.5)
+    assert scan.scan_counter == 0x347
+    assert scan.scan_period_ns == 20_000_000
+    assert scan.time_increment_ns == round(1e9 / 36_000)
+    assert scan.sensor_time_us == 0x27477BA9
+    assert ColaBDecoder().feed(b"\x00" + telegram + telegram[:5], STAMP) == [scan]
+
+
+def test_scan_encoders_refuse_what_the_telegram_cannot_hold() -> None:
+    with pytest.raises(ValueError, match="u16"):
+        encode_scandata(_telegram(), 0, 5000, [70_000])
+    with pytest.raises(ValueError, match="one row"):
+        encode_scandata(_telegram(), 0, 5000, [[1, 2]])
+    with pytest.raises(ValueError, match="payload"):
+        encode_cola_b(b"")

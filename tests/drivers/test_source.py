@@ -7,17 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from cslam_drivers.gps.protocol import NmeaDecoder
+from cslam_drivers.gps.protocol import NmeaDecoder, encode_nmea
 from cslam_drivers.source import SensorSource, SourceBatch
 from cslam_drivers.transport import FileStream
 from cslam_hil.messages import GpsFix, Stamp
-
-
-def checksum(body: str) -> str:
-    x = 0
-    for c in body.encode():
-        x ^= c
-    return f"${body}*{x:02X}\r\n"
 
 
 class StepClock:
@@ -34,7 +27,7 @@ class StepClock:
         return Stamp(self.t_ns, 1_700_000_000_000_000_000 + self.t_ns)
 
 
-GGA = checksum("GPGGA,123519.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,")
+GGA = encode_nmea("GPGGA,123519.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,").decode()
 
 
 def run_source(path: Path, clock: StepClock, chunk: int) -> tuple[list[SourceBatch], SensorSource]:

@@ -12,15 +12,15 @@ import struct
 import numpy as np
 import pytest
 
+from cslam_drivers.fog.protocol import crc32_mpeg2
+from cslam_drivers.gps.protocol import nmea_checksum
 from cslam_hil.sim.encoders import (
-    crc32_mpeg2,
     encode_cola_b_scan,
     encode_gps_epoch,
     encode_hdt,
     encode_kvh,
     encode_pd0,
     encode_rot,
-    nmea_checksum,
 )
 from cslam_hil.sim.sensors import DvlReading, FogReading, GpsReading, HeadingReading, LaserReading
 
@@ -52,7 +52,7 @@ UTC_NS = 1_781_514_000 * 10**9 + 1_250_000_000  # 2026-06-15 09:00:01.25
 def test_nmea_checksum_of_a_known_sentence() -> None:
     # gpsd's NMEA documentation example sentence and its checksum.
     body = "GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"
-    assert nmea_checksum(body) == 0x47
+    assert nmea_checksum(body.encode()) == 0x47
 
 
 def test_gps_epoch_fields_and_checksums() -> None:
@@ -61,7 +61,7 @@ def test_gps_epoch_fields_and_checksums() -> None:
     gst, gga, rmc = (ln.decode() for ln in lines[:3])
     for s in (gga, rmc, gst):
         body, hh = s[1:].split("*")
-        assert int(hh, 16) == nmea_checksum(body)
+        assert int(hh, 16) == nmea_checksum(body.encode())
         assert len(s) + 2 <= 82
     f = gga.split("*")[0].split(",")
     assert f[0] == "$GPGGA"
@@ -98,7 +98,7 @@ def test_heading_sentences() -> None:
     rot = encode_rot(r).decode()
     body, hh = rot[1:].strip().split("*")
     assert body == "HEROT,-12.0,A"
-    assert int(hh, 16) == nmea_checksum(body)
+    assert int(hh, 16) == nmea_checksum(body.encode())
 
 
 def test_crc32_mpeg2_check_value() -> None:

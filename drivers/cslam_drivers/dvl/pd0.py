@@ -13,11 +13,12 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import struct
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import (
     DvlFrame,
     DvlTracking,
@@ -34,6 +35,10 @@ __all__ = [
     "BAD_VELOCITY",
     "Pd0Decoder",
     "bottom_track_velocity",
+    "encode_bottom_track",
+    "encode_fixed_leader",
+    "encode_pd0",
+    "encode_variable_leader",
     "parse_pd0",
     "pd0_checksum",
 ]
@@ -54,6 +59,142 @@ def pd0_checksum(data: bytes | memoryview, nbytes: int) -> int:
     if nbytes > 256:
         return int(np.frombuffer(data, np.uint8, nbytes).sum(dtype=np.uint64)) & 0xFFFF
     return sum(data[:nbytes]) & 0xFFFF
+
+
+def encode_pd0(blocks: Sequence[bytes]) -> bytes:
+    """An ensemble around its data-type ``blocks`` (each starting with its u16 ID, in the
+    order they go): header, offsets and checksum, the framing :func:`parse_pd0` reads."""
+    if not 0 < len(blocks) <= _MAX_TYPES:
+        raise ValueError(f"an ensemble holds 1 to {_MAX_TYPES} data types")
+    offsets = []
+    off = 6 + 2 * len(blocks)
+    for block in blocks:
+        if len(block) < 2:
+            raise ValueError("a data-type block starts with its 2-byte ID")
+        offsets.append(off)
+        off += len(block)
+    if off > 0xFFFF:
+        raise ValueError("an ensemble is at most 65535 bytes")
+    head = _HEADER.pack(0x7F, 0x7F, off, 0, len(blocks)) + struct.pack(f"<{len(blocks)}H", *offsets)
+    body = head + b"".join(blocks)
+    return body + struct.pack("<H", pd0_checksum(body, len(body)))
+
+
+def encode_fixed_leader(f: Pd0FixedLeader) -> bytes:
+    """The fixed leader block: 58 bytes (Explorer, Workhorse), 59 with ``beam_angle_deg``;
+    the optional fields left None are written as 0."""
+    b = bytearray(58 if f.beam_angle_deg is None else 59)  # ID 0x0000
+    _FIXED.pack_into(
+        b,
+        2,
+        f.firmware_version,
+        f.firmware_revision,
+        f.system_config,
+        f.real_sim_flag,
+        f.lag_length,
+        f.num_beams,
+        f.num_cells,
+        f.pings_per_ensemble,
+        f.cell_length_cm,
+        f.blank_after_transmit_cm,
+        f.profiling_mode,
+        f.low_corr_threshold,
+        f.num_code_repetitions,
+        f.percent_good_min,
+        f.error_velocity_max_mm_s,
+        *f.time_between_pings,
+        f.coord_transform,
+        f.heading_alignment_cdeg,
+        f.heading_bias_cdeg,
+        f.sensor_source,
+        f.sensors_available,
+        f.bin1_distance_cm,
+        f.transmit_pulse_length_cm,
+        f.ref_layer_start_cell,
+        f.ref_layer_end_cell,
+        f.false_target_threshold,
+        f.transmit_lag_distance_cm,
+    )
+    b[42:50] = (f.cpu_board_serial or 0).to_bytes(8, "little")
+    struct.pack_into("<HB", b, 50, f.system_bandwidth or 0, f.system_power or 0)
+    _U32.pack_into(b, 54, f.serial_number or 0)
+    if f.beam_angle_deg is not None:
+        b[58] = f.beam_angle_deg
+    return bytes(b)
+
+
+def encode_variable_leader(v: Pd0VariableLeader) -> bytes:
+    """The variable leader block: 60 bytes (Explorer, Workhorse), 65 with ``rtc_y2k``; the
+    optional fields left None are written as 0."""
+    if not 0 <= v.ensemble_number < 1 << 24:
+        raise ValueError("the ensemble number is 24 bits")
+    b = bytearray(b"\x80\x00" + bytes(58 if v.rtc_y2k is None else 63))  # ID 0x0080
+    _VARIABLE.pack_into(
+        b,
+        2,
+        v.ensemble_number & 0xFFFF,
+        *v.rtc,
+        v.ensemble_number >> 16,
+        v.bit_result,
+        v.speed_of_sound_mps,
+        v.transducer_depth_dm,
+        v.heading_cdeg,
+        v.pitch_cdeg,
+        v.roll_cdeg,
+        v.salinity_ppt,
+        v.temperature_cc,
+        *v.mpt,
+        v.heading_std_deg,
+        v.pitch_std_ddeg,
+        v.roll_std_ddeg,
+        *v.adc,
+    )
+    _U32.pack_into(b, 42, v.error_status or 0)
+    _U32.pack_into(b, 48, v.pressure_dapa or 0)
+    _U32.pack_into(b, 52, v.pressure_variance_dapa or 0)
+    if v.rtc_y2k is not None:
+        b[57:65] = bytes(v.rtc_y2k)
+    return bytes(b)
+
+
+def encode_bottom_track(
+    bt: Pd0BottomTrack,
+    *,
+    reference_layer_dm: tuple[int, int, int] = (0, 0, 0),
+    rssi: tuple[int, int, int, int] = (0, 0, 0, 0),
+    gain: int = 0,
+) -> bytes:
+    """The 81-byte bottom-track block. The fields :class:`Pd0BottomTrack` does not keep
+    come as arguments: the reference layer (minimum, near and far boundary, dm), each beam's
+    RSSI amplitude and the gain; the reference layer's velocities are written as bad and
+    its correlation, intensity and percent good as 0 (no water-reference data)."""
+    b = bytearray(b"\x00\x06" + bytes(79))  # ID 0x0600
+    _BT_HEAD.pack_into(
+        b,
+        2,
+        bt.pings_per_ensemble,
+        bt.delay_before_reacquire,
+        bt.corr_mag_min,
+        bt.eval_amp_min,
+        bt.percent_good_min,
+        bt.mode,
+        bt.error_velocity_max_mm_s,
+    )
+    ranges = [int(r) for r in bt.range_cm]
+    if len(ranges) != 4 or min(ranges) < 0 or max(ranges) >= 1 << 24:
+        raise ValueError("bottom track has four 24-bit ranges")
+    struct.pack_into("<4H", b, 16, *(r & 0xFFFF for r in ranges))
+    struct.pack_into("<4h", b, 24, *(int(x) for x in bt.velocity_mm_s))
+    b[32:36] = bytes(int(x) for x in bt.correlation)
+    b[36:40] = bytes(int(x) for x in bt.eval_amplitude)
+    b[40:44] = bytes(int(x) for x in bt.percent_good)
+    struct.pack_into("<3H", b, 44, *reference_layer_dm)
+    struct.pack_into("<4h", b, 50, *([BAD_VELOCITY] * 4))
+    struct.pack_into("<H", b, 70, bt.max_depth_dm or 0)
+    b[72:76] = bytes(rssi)
+    b[76] = gain
+    b[77:81] = bytes(r >> 16 for r in ranges)
+    return bytes(b)
 
 
 def _rtc_ns(year: int, month: int, day: int, h: int, m: int, s: int, cs: int) -> int | None:
@@ -342,7 +483,7 @@ def bottom_track_velocity(ens: Pd0Ensemble) -> DvlVelocity | None:
     )
 
 
-class Pd0Decoder:
+class Pd0Decoder(Resyncing):
     """PD0 stream decoder. Emits each ensemble as :class:`Pd0Ensemble`, followed by a
     :class:`DvlVelocity` when it has bottom track (``velocities=False`` turns that off).
 
@@ -353,18 +494,9 @@ class Pd0Decoder:
     """
 
     def __init__(self, *, velocities: bool = True) -> None:
-        self.stats = DecoderStats()
+        super().__init__()
         self._velocities = velocities
         self._buf = bytearray()
-        self._garbage = False
-
-    def _skip(self, n: int) -> None:
-        if n <= 0:
-            return
-        if not self._garbage:
-            self.stats.resyncs += 1
-            self._garbage = True
-        self.stats.skipped_bytes += n
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         st = self.stats

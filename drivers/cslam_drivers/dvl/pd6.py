@@ -14,7 +14,7 @@ from __future__ import annotations
 import datetime as _dt
 from dataclasses import dataclass, field
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import Attitude, DvlFrame, DvlTracking, DvlVelocity, Message, Stamp
 
 __all__ = ["Pd6Burst", "Pd6Decoder", "Pd6Line", "parse_pd6_line", "pd6_messages"]
@@ -159,7 +159,7 @@ def pd6_messages(burst: Pd6Burst, stamp: Stamp, prefer: tuple[DvlFrame, ...]) ->
     return out
 
 
-class Pd6Decoder:
+class Pd6Decoder(Resyncing):
     """PD6 stream decoder: lines into bursts into messages.
 
     ``prefer`` orders the frames taken for the velocity (default ship axes, the vehicle's
@@ -174,20 +174,11 @@ class Pd6Decoder:
         allowed = (DvlFrame.SHIP, DvlFrame.INSTRUMENT, DvlFrame.EARTH)
         if not prefer or any(f not in allowed for f in prefer):
             raise ValueError("prefer must list PD6 frames: SHIP, INSTRUMENT, EARTH")
-        self.stats = DecoderStats()
+        super().__init__()
         self._prefer = prefer
         self._buf = b""
         self._burst = Pd6Burst()
-        self._garbage = False
         self._dropping = False
-
-    def _skip(self, n: int) -> None:
-        if n <= 0:
-            return
-        if not self._garbage:
-            self.stats.resyncs += 1
-            self._garbage = True
-        self.stats.skipped_bytes += n
 
     def _emit(self, stamp: Stamp, out: list[Message]) -> None:
         if self._burst.lines:

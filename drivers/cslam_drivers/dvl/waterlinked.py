@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from cslam_drivers.framing import DecoderStats, ParseError
@@ -23,7 +24,7 @@ from cslam_hil.messages import (
     Stamp,
 )
 
-__all__ = ["TCP_PORT", "WaterLinkedDecoder", "parse_waterlinked"]
+__all__ = ["TCP_PORT", "WaterLinkedDecoder", "encode_waterlinked", "parse_waterlinked"]
 
 TCP_PORT = 16171
 _MAX_LINE = 16_384
@@ -140,6 +141,18 @@ def parse_waterlinked(line: bytes, stamp: Stamp) -> Message | None:
     if isinstance(kind, str):
         return None
     raise ParseError("no report type")
+
+
+_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
+
+def encode_waterlinked(report: Mapping[str, Any]) -> bytes:
+    """One report as the DVL sends it: compact JSON, ASCII, one line. ValueError for
+    values JSON cannot carry (NaN, infinities: the DVL never sends them)."""
+    line = _ENCODE(report)
+    if len(line) >= _MAX_LINE:
+        raise ValueError(f"a report line is under {_MAX_LINE} bytes")
+    return line.encode("ascii") + b"\n"
 
 
 class WaterLinkedDecoder:

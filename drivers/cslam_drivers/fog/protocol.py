@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import ImuSample, Message, Stamp
 
 __all__ = [
@@ -358,7 +358,7 @@ def encode_kvh(
     return body + _CRC.pack(crc32_mpeg2(body))
 
 
-class KvhDecoder:
+class KvhDecoder(Resyncing):
     """KVH binary stream decoder: header search, CRC check, sequence-gap counting.
 
     The header FE 81 FF 55 can occur inside a frame's floats, so a candidate is accepted only
@@ -371,23 +371,18 @@ class KvhDecoder:
         """``bulk``: accept runs of whole, good frames in one pass (the same decisions as
         the per-frame loop, which ``bulk=False`` runs alone: the reference it is tested
         against)."""
-        self.stats = DecoderStats()
+        super().__init__()
         self.config = config
         self.bulk = bulk
         self.missed_frames = 0
         self._last_seq: int | None = None
         self._buf = bytearray()
-        self._garbage = False
         self._aligned = False  # the buffer starts where a good frame ended
 
     def _skip(self, n: int) -> None:
-        if n <= 0:
-            return
-        if not self._garbage:
-            self.stats.resyncs += 1
-            self._garbage = True
-        self.stats.skipped_bytes += n
-        self._aligned = False
+        if n > 0:
+            super()._skip(n)
+            self._aligned = False
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         values, missed = self._scan(data)

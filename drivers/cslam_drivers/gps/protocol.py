@@ -18,12 +18,12 @@ import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from cslam_drivers._construct import constructor
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import (
     Attitude,
     FaaMode,
@@ -46,6 +46,8 @@ __all__ = [
     "NmeaContext",
     "NmeaDecoder",
     "NmeaSentence",
+    "encode_nmea",
+    "nmea_checksum",
     "parse_nmea",
     "split_nmea",
 ]
@@ -98,7 +100,9 @@ class NmeaContext:
     extra: dict[str, object] = field(default_factory=dict)
 
 
-def _xor(data: bytes) -> int:
+def nmea_checksum(data: bytes) -> int:
+    """The XOR of ``data``'s bytes: a sentence's checksum, over what lies between its
+    ``$`` (or ``!``) and its ``*``."""
     # Fold the bytes as one integer: XOR of halves until one byte is left (all in C).
     n = len(data)
     if n == 0:
@@ -128,7 +132,7 @@ def split_nmea(sentence: bytes) -> NmeaSentence:
     if hh[0] not in _HEX or hh[1] not in _HEX:
         raise ParseError("malformed checksum")
     body = s[1:star]
-    if _xor(body) != int(hh, 16):
+    if nmea_checksum(body) != int(hh, 16):
         raise ParseError("checksum mismatch")
     if not body.isascii():
         raise ParseError("non-ASCII byte")
@@ -136,6 +140,23 @@ def split_nmea(sentence: bytes) -> NmeaSentence:
     if not text.isprintable():
         raise ParseError("non-printable character")
     return _tag(text)
+
+
+def encode_nmea(body: str, start: str = "$") -> bytes:
+    """The sentence ``$body*HH`` and CR LF, as a device sends it (``start`` "!" for AIS).
+
+    ``body`` is the tag and the fields ("GPHDT,274.07,T"). ValueError if the sentence would
+    not be one: characters other than printable ASCII, a ``$``, ``!`` or ``*`` inside, or
+    longer than :data:`MAX_SENTENCE_BYTES`.
+    """
+    if start not in ("$", "!"):
+        raise ValueError(f"an NMEA sentence starts with $ or !, not {start!r}")
+    if not (body.isascii() and body.isprintable()) or any(c in body for c in "$!*"):
+        raise ValueError(f"not an NMEA sentence body: {body!r}")
+    if len(body) + 4 > MAX_SENTENCE_BYTES:
+        raise ValueError(f"NMEA sentence over {MAX_SENTENCE_BYTES} characters: {body!r}")
+    raw = body.encode("ascii")
+    return b"%s%s*%02X\r\n" % (start.encode("ascii"), raw, nmea_checksum(raw))
 
 
 _TAG_CACHE: dict[str, tuple[str, str]] = {}  # tag -> (talker, kind), for valid tags
@@ -333,13 +354,41 @@ def _epoch_mode(ctx: NmeaContext, tod: int | None) -> FixMode:
     return FixMode.FIX_2D
 
 
-def _with_context(
-    ctx: NmeaContext, tod: int | None
-) -> tuple[float | None, float | None, float | None]:
-    gst = ctx.gst
-    if gst is not None and _fresh(ctx, gst.time_of_day_ns, tod):
-        return gst.std_lon_m, gst.std_lat_m, gst.std_alt_m
-    return None, None, None
+def _fix(
+    s: NmeaSentence,
+    st: Stamp,
+    ctx: NmeaContext | None,
+    date: _dt.date | None,
+    tod: int | None,
+    lat: float | None,
+    lon: float | None,
+    mode: FixMode,
+    **fields: Any,
+) -> list[Message]:
+    """The GpsFix of a GGA, RMC, GLL or GNS, dated ``date`` at ``tod``; with ``ctx``, the
+    position errors of the epoch's GST (a GLL carries no epoch to match one by)."""
+    se = sn = su = None
+    if ctx is not None:
+        gst = ctx.gst
+        if gst is not None and _fresh(ctx, gst.time_of_day_ns, tod):
+            se, sn, su = gst.std_lon_m, gst.std_lat_m, gst.std_alt_m
+    return [
+        _GpsFix(
+            host_mono_ns=st.host_mono_ns,
+            host_utc_ns=st.host_utc_ns,
+            device_ns=_utc_ns(date, tod),
+            lat_deg=lat,
+            lon_deg=lon,
+            mode=mode,
+            std_east_m=se,
+            std_north_m=sn,
+            std_up_m=su,
+            time_of_day_ns=tod,
+            sentence=s.kind,
+            talker=s.talker,
+            **fields,
+        )
+    ]
 
 
 def _gga(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
@@ -364,30 +413,23 @@ def _gga(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         mode = ctx.gsa_mode
     else:
         mode = FixMode.FIX_3D if alt is not None else FixMode.FIX_2D
-    se, sn, su = _with_context(ctx, tod)
-    return [
-        _GpsFix(
-            host_mono_ns=st.host_mono_ns,
-            host_utc_ns=st.host_utc_ns,
-            device_ns=_utc_ns(ctx.date, tod),
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_msl_m=alt,
-            geoid_separation_m=_f(_get(f, 10)),
-            quality=quality,
-            mode=mode,
-            num_satellites=sats,
-            hdop=_f(f[7]),
-            std_east_m=se,
-            std_north_m=sn,
-            std_up_m=su,
-            dgps_age_s=_f(_get(f, 12)),
-            dgps_station=_i(_get(f, 13)),
-            time_of_day_ns=tod,
-            sentence="GGA",
-            talker=s.talker,
-        )
-    ]
+    return _fix(
+        s,
+        st,
+        ctx,
+        ctx.date,
+        tod,
+        lat,
+        lon,
+        mode,
+        alt_msl_m=alt,
+        geoid_separation_m=_f(_get(f, 10)),
+        quality=quality,
+        num_satellites=sats,
+        hdop=_f(f[7]),
+        dgps_age_s=_f(_get(f, 12)),
+        dgps_station=_i(_get(f, 13)),
+    )
 
 
 def _rmc(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
@@ -407,27 +449,20 @@ def _rmc(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
         var = -var
     faa = _faa(_get(f, 11))
     mode = FixMode.NO_FIX if status != "A" or faa is FaaMode.NOT_VALID else _epoch_mode(ctx, tod)
-    se, sn, su = _with_context(ctx, tod)
-    return [
-        _GpsFix(
-            host_mono_ns=st.host_mono_ns,
-            host_utc_ns=st.host_utc_ns,
-            device_ns=_utc_ns(date if date is not None else ctx.date, tod),
-            lat_deg=lat,
-            lon_deg=lon,
-            mode=mode,
-            faa_mode=faa,
-            std_east_m=se,
-            std_north_m=sn,
-            std_up_m=su,
-            speed_mps=None if knots is None else knots * _KNOT_MPS,
-            track_true_deg=_f(f[7]),
-            magnetic_variation_deg=var,
-            time_of_day_ns=tod,
-            sentence="RMC",
-            talker=s.talker,
-        )
-    ]
+    return _fix(
+        s,
+        st,
+        ctx,
+        date if date is not None else ctx.date,
+        tod,
+        lat,
+        lon,
+        mode,
+        faa_mode=faa,
+        speed_mps=None if knots is None else knots * _KNOT_MPS,
+        track_true_deg=_f(f[7]),
+        magnetic_variation_deg=var,
+    )
 
 
 def _gll(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
@@ -441,20 +476,7 @@ def _gll(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     faa = _faa(_get(f, 6))
     valid = status == "A" and faa is not FaaMode.NOT_VALID and lat is not None
     mode = _epoch_mode(ctx, tod) if valid else FixMode.NO_FIX
-    return [
-        _GpsFix(
-            host_mono_ns=st.host_mono_ns,
-            host_utc_ns=st.host_utc_ns,
-            device_ns=_utc_ns(ctx.date, tod),
-            lat_deg=lat,
-            lon_deg=lon,
-            mode=mode,
-            faa_mode=faa,
-            time_of_day_ns=tod,
-            sentence="GLL",
-            talker=s.talker,
-        )
-    ]
+    return _fix(s, st, None, ctx.date, tod, lat, lon, mode, faa_mode=faa)
 
 
 def _gns(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
@@ -469,29 +491,22 @@ def _gns(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
     alt = _f(f[8])
     valid = lat is not None and bool(modes) and any(c not in "N" for c in modes)
     mode = (FixMode.FIX_3D if alt is not None else FixMode.FIX_2D) if valid else FixMode.NO_FIX
-    se, sn, su = _with_context(ctx, tod)
-    return [
-        _GpsFix(
-            host_mono_ns=st.host_mono_ns,
-            host_utc_ns=st.host_utc_ns,
-            device_ns=_utc_ns(ctx.date, tod),
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_msl_m=alt,
-            geoid_separation_m=_f(_get(f, 9)),
-            mode=mode,
-            faa_mode=faa,
-            num_satellites=_i(f[6]),
-            hdop=_f(f[7]),
-            std_east_m=se,
-            std_north_m=sn,
-            std_up_m=su,
-            dgps_age_s=_f(_get(f, 10)),
-            time_of_day_ns=tod,
-            sentence="GNS",
-            talker=s.talker,
-        )
-    ]
+    return _fix(
+        s,
+        st,
+        ctx,
+        ctx.date,
+        tod,
+        lat,
+        lon,
+        mode,
+        alt_msl_m=alt,
+        geoid_separation_m=_f(_get(f, 9)),
+        faa_mode=faa,
+        num_satellites=_i(f[6]),
+        hdop=_f(f[7]),
+        dgps_age_s=_f(_get(f, 10)),
+    )
 
 
 def _vtg(s: NmeaSentence, st: Stamp, ctx: NmeaContext) -> list[Message]:
@@ -768,7 +783,7 @@ def parse_nmea(sentence: bytes, stamp: Stamp, context: NmeaContext | None = None
     return fn(s, stamp, context if context is not None else NmeaContext())
 
 
-class NmeaDecoder:
+class NmeaDecoder(Resyncing):
     """NMEA 0183 stream decoder: frames sentences across chunks and keeps the context.
 
     Garbage between sentences, a ``$`` that restarts a sentence, and over-long lines are
@@ -777,11 +792,10 @@ class NmeaDecoder:
     """
 
     def __init__(self) -> None:
-        self.stats = DecoderStats()
+        super().__init__()
         self.context = NmeaContext()
         self.ignored: dict[str, int] = {}
         self._buf = b""
-        self._garbage = False  # the last bytes seen were discarded (not a line end)
         self._dropping = False  # discarding the rest of an over-long line
 
     def _context(self, msgs: list[Message]) -> None:
@@ -845,18 +859,11 @@ class NmeaDecoder:
         st.frames += 1
         out += msgs
 
-    def _skip(self, n: int, garbage: bool) -> None:
-        # One run of discarded bytes is one resync, however the chunks split it.
-        if garbage and not self._garbage:
-            self.stats.resyncs += 1
-            self._garbage = True
-        if garbage:
-            self.stats.skipped_bytes += n
-
     def _skip_between(self, seg: bytes) -> None:
         # Line ends between sentences are not garbage; only the other bytes count.
         ends = seg.count(b"\r") + seg.count(b"\n")
-        self._skip(len(seg) - ends, ends < len(seg))
+        if ends < len(seg):
+            self._skip(len(seg) - ends)
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
         self.stats.bytes_in += len(data)
@@ -927,19 +934,19 @@ class NmeaDecoder:
             if nxt >= 0:
                 # A new sentence start before the line end: the first one was cut short.
                 self._garbage = False
-                self._skip(nxt - pos, True)
+                self._skip(nxt - pos)
                 pos = nxt
                 continue
             if end < 0:
                 if n - pos > MAX_SENTENCE_BYTES + 2:
                     self._garbage = False
-                    self._skip(n - pos, True)
+                    self._skip(n - pos)
                     self._dropping = True
                     pos = n
                 break
             self._garbage = False
             if end - pos > MAX_SENTENCE_BYTES + 2:
-                self._skip(end - pos, True)
+                self._skip(end - pos)
                 pos = end
                 continue
             self._decode(buf[pos:end], stamp, out)

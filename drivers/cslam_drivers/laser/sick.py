@@ -23,14 +23,17 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import LaserScan, Message, Stamp
 
 __all__ = [
     "ColaADecoder",
     "ColaBDecoder",
     "ScanTelegram",
+    "encode_cola_b",
+    "encode_scandata",
     "parse_cola_a",
     "parse_cola_b",
     "parse_scan_payload",
@@ -324,21 +327,66 @@ def _xor(data: bytes) -> int:
     return int(np.bitwise_xor.reduce(a))
 
 
-class _SickDecoder:
+def encode_cola_b(payload: bytes) -> bytes:
+    """A CoLa-B telegram around ``payload``: start, u32 length, XOR checksum."""
+    if not payload or len(payload) > _MAX_TELEGRAM:
+        raise ValueError(f"a CoLa-B payload is 1 to {_MAX_TELEGRAM} bytes")
+    return b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big") + payload + bytes([_xor(payload)])
+
+
+_SCAN_HEAD = struct.Struct(">HHIBBHHIIBBBBHIIHH")
+_CHANNEL = struct.Struct(">ffiHH")
+
+
+def encode_scandata(
+    telegram: ScanTelegram, start_angle: int, step: int, ranges_mm: ArrayLike
+) -> bytes:
+    """The payload of a binary ``sSN LMDscandata`` (frame it with :func:`encode_cola_b`)
+    with one 16-bit channel ``DIST1`` (scale 1, offset 0) and nothing else: no encoders, no
+    8-bit channels, no optional blocks, digital I/O 0; what an LMS1xx streams with
+    remission output off.
+
+    ``start_angle`` and ``step`` in 1/10000 degree, SICK's own angles; ``ranges_mm`` the
+    u16 distances (0: no echo). The header fields come from ``telegram`` (its
+    ``channels`` are not read); frequencies are rounded to the wire's units (scan: 0.01
+    Hz, measurement: 100 Hz).
+    """
+    ranges = np.asarray(ranges_mm)
+    if ranges.ndim != 1 or ranges.size > 0xFFFF:
+        raise ValueError("DIST1 is one row of at most 65535 ranges")
+    if ranges.size and (ranges.min() < 0 or ranges.max() > 0xFFFF):
+        raise ValueError("DIST1 ranges are u16 millimetres")
+    head = _SCAN_COMMANDS[0] + _SCAN_HEAD.pack(
+        telegram.version,
+        telegram.device_number,
+        telegram.serial_number,
+        *telegram.device_status,
+        telegram.telegram_counter & 0xFFFF,
+        telegram.scan_counter & 0xFFFF,
+        telegram.time_since_start_us & 0xFFFFFFFF,
+        telegram.time_of_transmission_us & 0xFFFFFFFF,
+        0,
+        0,  # digital inputs
+        0,
+        0,  # digital outputs
+        0,  # reserved
+        round(telegram.scan_frequency_hz * 100),
+        round(telegram.measurement_frequency_hz / 100),
+        0,  # encoders
+        1,  # 16-bit channels
+    )
+    channel = b"DIST1" + _CHANNEL.pack(1.0, 0.0, start_angle, step, ranges.size)
+    # 8-bit channels, position, name, comment, time and event flags: none present.
+    tail = bytes(12)
+    return head + channel + ranges.astype(">u2").tobytes() + tail
+
+
+class _SickDecoder(Resyncing):
     def __init__(self, angle_offset_deg: float = -90.0) -> None:
-        self.stats = DecoderStats()
+        super().__init__()
         self.ignored = 0  # valid telegrams that are not scans (replies, other events)
         self.angle_offset_deg = angle_offset_deg
         self._buf = bytearray()
-        self._garbage = False
-
-    def _skip(self, n: int) -> None:
-        if n <= 0:
-            return
-        if not self._garbage:
-            self.stats.resyncs += 1
-            self._garbage = True
-        self.stats.skipped_bytes += n
 
     def _payload(self, payload: bytes, stamp: Stamp, binary: bool, out: list[Message]) -> None:
         self._garbage = False

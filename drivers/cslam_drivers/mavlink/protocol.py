@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, cast
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 
 __all__ = [
     "MAGIC_V1",
@@ -79,7 +79,7 @@ class MavlinkFrame:
     raw: bytes
 
 
-class MavlinkFramer:
+class MavlinkFramer(Resyncing):
     """Finds MAVLink frames in a byte stream, checks them and decodes their payloads.
 
     ``feed`` takes any chunking; ``stats`` counts frames, rejected frame starts by reason
@@ -91,18 +91,9 @@ class MavlinkFramer:
         self.dialect = load_dialect(dialect) if isinstance(dialect, str) else dialect
         self._map: dict[int, Any] = self.dialect.mavlink_map
         self._header_cls: Any = self.dialect.MAVLink_header
-        self.stats = DecoderStats()
+        super().__init__()
         self._buf = bytearray()
-        self._skipping = False  # inside a run of discarded bytes
         self._plans: dict[int, _Plan] = {}
-
-    def _skip(self, n: int) -> None:
-        if n <= 0:
-            return
-        if not self._skipping:
-            self.stats.resyncs += 1
-            self._skipping = True
-        self.stats.skipped_bytes += n
 
     def feed(self, data: bytes) -> list[MavlinkFrame]:
         self.stats.bytes_in += len(data)
@@ -147,7 +138,7 @@ class MavlinkFramer:
                 continue
             out.append(frame)
             self.stats.frames += 1
-            self._skipping = False
+            self._garbage = False
             i += total
         del buf[:i]
         return out

@@ -1,7 +1,7 @@
 """NMEA 0183 sentences as a GNSS receiver and a gyrocompass send them.
 
-Framing: ``$`` + talker/type + ``,fields`` + ``*HH`` + CR LF, where HH is the XOR of every
-character between ``$`` and ``*`` in upper-case hex. Latitude ``ddmm.mmmmm``, longitude
+The fields of each sentence; its framing (``$``, ``*HH`` checksum, CR LF) is the driver's
+(:func:`cslam_drivers.gps.protocol.encode_nmea`). Latitude ``ddmm.mmmmm``, longitude
 ``dddmm.mmmmm`` with hemisphere letters. Without a fix a receiver keeps sending its
 sentences with empty position fields, GGA quality 0 and RMC status V (what real receivers
 do in an outage, and what the parser must handle).
@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 
+from cslam_drivers.gps.protocol import encode_nmea
 from cslam_hil.sim.sensors import GpsReading, HeadingReading
 
 __all__ = [
@@ -21,23 +22,9 @@ __all__ = [
     "encode_hdt",
     "encode_rmc",
     "encode_rot",
-    "nmea_checksum",
-    "nmea_sentence",
 ]
 
 KNOTS_PER_MPS = 3600.0 / 1852.0
-
-
-def nmea_checksum(body: str) -> int:
-    """XOR of the characters of ``body`` (what lies between ``$`` and ``*``)."""
-    c = 0
-    for ch in body.encode("ascii"):
-        c ^= ch
-    return c
-
-
-def nmea_sentence(body: str) -> bytes:
-    return f"${body}*{nmea_checksum(body):02X}\r\n".encode("ascii")
 
 
 def _utc_fields(utc_ns: int) -> tuple[str, str]:
@@ -72,14 +59,14 @@ def _lon(lon_deg: float) -> tuple[str, str]:
 def encode_gga(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
     hms, _ = _utc_fields(utc_ns)
     if not r.fix:
-        return nmea_sentence(f"{talker}GGA,{hms},,,,,0,00,99.99,,M,,M,,")
+        return encode_nmea(f"{talker}GGA,{hms},,,,,0,00,99.99,,M,,M,,")
     lat, ns = _lat(r.lat_deg)
     lon, ew = _lon(r.lon_deg)
     geoid_m = 49.6  # geoid separation at the site; altitude printed above MSL
     differential = r.quality in (2, 4, 5)  # DGPS and RTK carry a correction age and station
     age = "1.2" if differential else ""
     station = "0131" if differential else ""
-    return nmea_sentence(
+    return encode_nmea(
         f"{talker}GGA,{hms},{lat},{ns},{lon},{ew},{r.quality},{r.satellites:02d},{r.hdop:.2f},"
         f"{r.alt_m - geoid_m:.2f},M,{geoid_m:.1f},M,{age},{station}"
     )
@@ -88,11 +75,11 @@ def encode_gga(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
 def encode_rmc(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
     hms, dmy = _utc_fields(utc_ns)
     if not r.fix:
-        return nmea_sentence(f"{talker}RMC,{hms},V,,,,,,,{dmy},,,N,V")
+        return encode_nmea(f"{talker}RMC,{hms},V,,,,,,,{dmy},,,N,V")
     lat, ns = _lat(r.lat_deg)
     lon, ew = _lon(r.lon_deg)
     mode = {2: "D", 4: "R", 5: "F"}.get(r.quality, "A")
-    return nmea_sentence(
+    return encode_nmea(
         f"{talker}RMC,{hms},A,{lat},{ns},{lon},{ew},{r.speed_mps * KNOTS_PER_MPS:.3f},"
         f"{r.course_deg:.2f},{dmy},,,{mode},V"
     )
@@ -102,12 +89,12 @@ def encode_gst(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
     """GST: RMS, error ellipse (semi-major, semi-minor, orientation), sigma lat/lon/alt."""
     hms, _ = _utc_fields(utc_ns)
     if not r.fix:
-        return nmea_sentence(f"{talker}GST,{hms},,,,,,,")
+        return encode_nmea(f"{talker}GST,{hms},,,,,,,")
     major = max(r.sigma_east_m, r.sigma_north_m)
     minor = min(r.sigma_east_m, r.sigma_north_m)
     orient = 0.0 if r.sigma_north_m >= r.sigma_east_m else 90.0
     rms = math.hypot(r.sigma_east_m, r.sigma_north_m)
-    return nmea_sentence(
+    return encode_nmea(
         f"{talker}GST,{hms},{rms:.2f},{major:.2f},{minor:.2f},{orient:.1f},"
         f"{r.sigma_north_m:.2f},{r.sigma_east_m:.2f},{r.sigma_alt_m:.2f}"
     )
@@ -124,9 +111,9 @@ def encode_gps_epoch(r: GpsReading, utc_ns: int, talker: str = "GP") -> bytes:
 
 
 def encode_hdt(r: HeadingReading, talker: str = "HE") -> bytes:
-    return nmea_sentence(f"{talker}HDT,{r.heading_true_deg:.2f},T")
+    return encode_nmea(f"{talker}HDT,{r.heading_true_deg:.2f},T")
 
 
 def encode_rot(r: HeadingReading, talker: str = "HE") -> bytes:
     """ROT in degrees per minute, negative = bow turning to port; A = valid."""
-    return nmea_sentence(f"{talker}ROT,{r.rate_of_turn_deg_per_min:.1f},A")
+    return encode_nmea(f"{talker}ROT,{r.rate_of_turn_deg_per_min:.1f},A")

@@ -1,84 +1,99 @@
 """Teledyne RDI PD0 ensembles as an Explorer DVL sends them (bottom track only, no cells).
 
-Ensemble = header (7F 7F, u16 byte count excluding the checksum, spare, number of data
-types, u16 offsets) + fixed leader (58 B, ExplorerDVL firmware) + variable leader (60 B) +
-bottom track (81 B) + u16 checksum (sum of all preceding bytes mod 65536). All little-endian.
-
-Velocities are in ship coordinates (EX bits 4-3 = 10: starboard, forward, up, error), and,
-as PD0 bottom track does, as the *bottom's* velocity relative to the instrument: the
-negative of the vehicle's velocity. Bad values are -32768; no bottom detection is range 0.
+What an Explorer's ensemble holds for a simulated reading; the byte layout (fixed leader,
+variable leader, bottom track, header and checksum) is the driver's
+(:mod:`cslam_drivers.dvl.pd0`). Velocities are in ship coordinates (EX bits 4-3 = 10:
+starboard, forward, up, error), and, as PD0 bottom track does, the *bottom's* velocity
+relative to the instrument: the negative of the vehicle's velocity. Bad values are -32768;
+no bottom detection is range 0.
 """
 
 from __future__ import annotations
 
-import struct
 import time
 
+import numpy as np
+
+from cslam_drivers.dvl import pd0 as rdi
+from cslam_hil.messages import Pd0BottomTrack, Pd0FixedLeader, Pd0VariableLeader
 from cslam_hil.sim.sensors import DvlReading
 
 __all__ = ["PD0_BAD_VELOCITY", "encode_pd0"]
 
-PD0_BAD_VELOCITY = -32768
-FIXED_LEADER_SIZE = 58
-VARIABLE_LEADER_SIZE = 60
-BOTTOM_TRACK_SIZE = 81
+PD0_BAD_VELOCITY = rdi.BAD_VELOCITY
 
-
-def _fixed_leader() -> bytes:
-    b = bytearray(FIXED_LEADER_SIZE)
-    struct.pack_into("<H", b, 0, 0x0000)
-    b[2], b[3] = 11, 5  # firmware 11.05 (ExplorerDVL family)
-    b[4] = 0x4B  # 600 kHz (011), convex (bit 3), transducer attached (bit 6), down-facing
-    b[5] = 0x42  # 30 degree beams (10), 4-beam janus
-    b[6] = 0  # real data, not simulated by the instrument
-    b[7] = 0  # lag length
-    b[8] = 4  # beams
-    b[9] = 0  # cells: bottom track only
-    struct.pack_into("<HHH", b, 10, 1, 100, 88)  # pings/ensemble, cell length cm, blank cm
-    b[16], b[17], b[18], b[19] = 1, 64, 5, 0
-    struct.pack_into("<H", b, 20, 2000)  # error velocity max mm/s
-    b[22], b[23], b[24] = 0, 0, 20  # time between pings 0:00.20
-    b[25] = 0b00010111  # EX: ship coordinates, tilts used, 3-beam allowed, bin mapping
-    struct.pack_into("<hh", b, 26, 0, 0)  # heading alignment, heading bias (0.01 deg)
-    b[30], b[31] = 0x3D, 0x3D  # sensor source / available: sound speed, heading, pitch, roll
-    struct.pack_into("<HHH", b, 32, 0, 0, 0x0501)  # bin-1 distance, pulse length, ref layer
-    b[38] = 50  # false target threshold
-    struct.pack_into("<H", b, 40, 0)  # transmit lag distance
-    b[42:50] = b"\x07\x01\x02\x03\x04\x05\x06\x07"  # CPU board serial
-    struct.pack_into("<H", b, 50, 0)  # bandwidth: wide
-    b[52] = 255  # system power
-    struct.pack_into("<I", b, 54, 20417)  # instrument serial number
-    return bytes(b)
-
-
-_FIXED = _fixed_leader()
+_FIXED = rdi.encode_fixed_leader(
+    Pd0FixedLeader(
+        firmware_version=11,  # firmware 11.05 (ExplorerDVL family)
+        firmware_revision=5,
+        # 600 kHz (011), convex (bit 3), transducer attached (bit 6), down-facing;
+        # 30 degree beams (10), 4-beam janus.
+        system_config=0x424B,
+        real_sim_flag=0,  # real data, not simulated by the instrument
+        lag_length=0,
+        num_beams=4,
+        num_cells=0,  # bottom track only
+        pings_per_ensemble=1,
+        cell_length_cm=100,
+        blank_after_transmit_cm=88,
+        profiling_mode=1,
+        low_corr_threshold=64,
+        num_code_repetitions=5,
+        percent_good_min=0,
+        error_velocity_max_mm_s=2000,
+        time_between_pings=(0, 0, 20),  # 0:00.20
+        coord_transform=0b00010111,  # EX: ship coordinates, tilts, 3-beam, bin mapping
+        heading_alignment_cdeg=0,
+        heading_bias_cdeg=0,
+        sensor_source=0x3D,  # sound speed, heading, pitch, roll
+        sensors_available=0x3D,
+        bin1_distance_cm=0,
+        transmit_pulse_length_cm=0,
+        ref_layer_start_cell=1,
+        ref_layer_end_cell=5,
+        false_target_threshold=50,
+        transmit_lag_distance_cm=0,
+        cpu_board_serial=0x0706050403020107,
+        system_bandwidth=0,  # wide
+        system_power=255,
+        serial_number=20417,
+    )
+)
 
 
 def _variable_leader(r: DvlReading, device_utc_ns: int) -> bytes:
-    b = bytearray(VARIABLE_LEADER_SIZE)
-    struct.pack_into("<HH", b, 0, 0x0080, r.ensemble & 0xFFFF)
     sec, ns = divmod(device_utc_ns, 1_000_000_000)
     tm = time.gmtime(sec)
-    b[4:11] = bytes(
-        [
-            tm.tm_year % 100,
-            tm.tm_mon,
-            tm.tm_mday,
-            tm.tm_hour,
-            tm.tm_min,
-            tm.tm_sec,
-            ns // 10_000_000,
-        ]
+    return rdi.encode_variable_leader(
+        Pd0VariableLeader(
+            ensemble_number=r.ensemble & 0xFFFFFF,
+            rtc=(
+                tm.tm_year % 100,
+                tm.tm_mon,
+                tm.tm_mday,
+                tm.tm_hour,
+                tm.tm_min,
+                tm.tm_sec,
+                ns // 10_000_000,
+            ),
+            bit_result=0,  # no errors
+            speed_of_sound_mps=round(r.sound_speed_mps),
+            transducer_depth_dm=4,  # 0.4 m
+            heading_cdeg=round(r.heading_deg * 100) % 36000,
+            pitch_cdeg=0,  # a flat sea
+            roll_cdeg=0,
+            salinity_ppt=35,
+            temperature_cc=round(r.temperature_c * 100),
+            mpt=(0, 0, 0),
+            heading_std_deg=0,
+            pitch_std_ddeg=0,
+            roll_std_ddeg=0,
+            adc=(0,) * 8,
+            error_status=0,
+            pressure_dapa=0,
+            pressure_variance_dapa=0,
+        )
     )
-    b[11] = (r.ensemble >> 16) & 0xFF
-    struct.pack_into("<H", b, 12, 0)  # BIT result: no errors
-    struct.pack_into("<H", b, 14, round(r.sound_speed_mps))
-    struct.pack_into("<H", b, 16, 4)  # transducer depth 0.4 m (dm)
-    struct.pack_into("<H", b, 18, round(r.heading_deg * 100) % 36000)
-    struct.pack_into("<hh", b, 20, 0, 0)  # pitch, roll (0.01 deg): a flat sea
-    struct.pack_into("<H", b, 24, 35)  # salinity ppt
-    struct.pack_into("<h", b, 26, round(r.temperature_c * 100))
-    return bytes(b)
 
 
 def _mm(v_mps: float) -> int:
@@ -86,47 +101,41 @@ def _mm(v_mps: float) -> int:
 
 
 def _bottom_track(r: DvlReading) -> bytes:
-    b = bytearray(BOTTOM_TRACK_SIZE)
-    struct.pack_into("<HHH", b, 0, 0x0600, 1, 0)
-    b[6], b[7], b[8], b[9] = 220, 30, 0, 5
-    struct.pack_into("<H", b, 10, 1000)
     ranges_cm = [max(0, min(0xFFFFFF, round(x * 100.0))) for x in r.beam_range_m]
-    struct.pack_into("<4H", b, 16, *(c & 0xFFFF for c in ranges_cm))
     if r.bottom_lock:
         vx, vy, vz = r.velocity_mps  # vehicle over ground in the DVL frame: fwd, left, up
         # Ship frame (starboard, forward, up) of the bottom's motion = -(vehicle's motion).
         vel = [_mm(vy), _mm(-vx), _mm(-vz)]
-        err = PD0_BAD_VELOCITY if r.three_beam else _mm(r.error_velocity_mps)
-        vel.append(err)
+        vel.append(PD0_BAD_VELOCITY if r.three_beam else _mm(r.error_velocity_mps))
         good = [0 if rc == 0 else 100 for rc in ranges_cm]
         corr = [0 if rc == 0 else 240 for rc in ranges_cm]
     else:
         vel = [PD0_BAD_VELOCITY] * 4
         good = [0, 0, 0, 0]
         corr = [0, 0, 0, 0]
-    struct.pack_into("<4h", b, 24, *vel)
-    b[32:36] = bytes(corr)
-    b[36:40] = bytes(90 if c else 0 for c in corr)
-    b[40:44] = bytes(good)
-    struct.pack_into("<HHH", b, 44, 20, 40, 80)  # reference layer min/near/far, dm
-    struct.pack_into("<4h", b, 50, *([PD0_BAD_VELOCITY] * 4))  # no water reference layer
-    struct.pack_into("<H", b, 70, 800)  # max tracking depth dm
-    b[72:76] = bytes(150 if c else 20 for c in corr)
-    b[76] = 1
-    b[77:81] = bytes((c >> 16) & 0xFF for c in ranges_cm)
-    return bytes(b)
+    bt = Pd0BottomTrack(
+        pings_per_ensemble=1,
+        delay_before_reacquire=0,
+        corr_mag_min=220,
+        eval_amp_min=30,
+        percent_good_min=0,
+        mode=5,
+        error_velocity_max_mm_s=1000,
+        range_cm=np.array(ranges_cm, dtype=np.uint32),
+        velocity_mm_s=np.array(vel, dtype=np.int16),
+        correlation=np.array(corr, dtype=np.uint8),
+        eval_amplitude=np.array([90 if c else 0 for c in corr], dtype=np.uint8),
+        percent_good=np.array(good, dtype=np.uint8),
+        max_depth_dm=800,
+    )
+    r1, r2, r3, r4 = (150 if c else 20 for c in corr)  # RSSI: an echo or the noise floor
+    return rdi.encode_bottom_track(
+        bt, reference_layer_dm=(20, 40, 80), rssi=(r1, r2, r3, r4), gain=1
+    )
 
 
 def encode_pd0(r: DvlReading, utc_ns: int) -> bytes:
     """One PD0 ensemble; ``utc_ns`` is the ping time, the RTC adds the device's offset."""
-    n_types = 3
-    header_size = 6 + 2 * n_types
-    fl_off = header_size
-    vl_off = fl_off + FIXED_LEADER_SIZE
-    bt_off = vl_off + VARIABLE_LEADER_SIZE
-    nbytes = bt_off + BOTTOM_TRACK_SIZE
-    header = struct.pack("<BBHBB3H", 0x7F, 0x7F, nbytes, 0, n_types, fl_off, vl_off, bt_off)
-    body = (
-        header + _FIXED + _variable_leader(r, utc_ns + r.device_clock_offset_ns) + _bottom_track(r)
+    return rdi.encode_pd0(
+        [_FIXED, _variable_leader(r, utc_ns + r.device_clock_offset_ns), _bottom_track(r)]
     )
-    return body + struct.pack("<H", sum(body) & 0xFFFF)

@@ -9,8 +9,7 @@ velocity, unlike PD0 bottom track), ``fom``, ``covariance`` 3x3, ``altitude``,
 
 from __future__ import annotations
 
-import json
-
+from cslam_drivers.dvl.waterlinked import encode_waterlinked
 from cslam_hil.sim.sensors import DvlReading
 
 __all__ = ["encode_waterlinked_velocity"]
@@ -51,4 +50,4 @@ def encode_waterlinked_velocity(
         "time_of_validity": (utc_ns + r.device_clock_offset_ns) // 1000,
         "time_of_transmission": (transmit_utc_ns + r.device_clock_offset_ns) // 1000,
     }
-    return (json.dumps(doc, separators=(",", ":")) + "\n").encode("ascii")
+    return encode_waterlinked(doc)
