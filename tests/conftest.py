@@ -2,7 +2,9 @@
 
 Tests that use the real recordings in ``../shared/data`` take the ``shared_data`` fixture.
 When that folder is absent they skip with the reason, except under ``CI=true``, where a
-missing data folder is a failure (CI always has it).
+missing data folder is a failure (CI always has it). The small captures committed in
+``tests/data/<format>/`` (a good one and a corrupt one per decoder format, see their
+SOURCE.md) come with the ``test_data`` fixture and are always there.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+TEST_DATA = REPO_ROOT / "tests" / "data"
 
 
 def _shared_data_dir() -> Path:
@@ -36,3 +39,8 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def test_data() -> Path:
+    return TEST_DATA

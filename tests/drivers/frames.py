@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import random
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from cslam_drivers.dvl.pd0 import Pd0Decoder, encode_pd0, parse_pd0
@@ -29,6 +29,12 @@ from cslam_hil.messages import Stamp
 
 STAMP = Stamp(host_mono_ns=11, host_utc_ns=12)
 nmea = encode_nmea  # the tests' name for a sentence from its body
+
+
+def is_subsequence(needles: Sequence[object], hay: Sequence[object]) -> bool:
+    """``needles`` stand in ``hay`` in the same order (others may stand between)."""
+    it = iter(hay)
+    return all(any(n == h for h in it) for n in needles)
 
 
 def nmea_sentence(rng: random.Random) -> bytes:
@@ -229,6 +235,52 @@ def cola_b(rng: random.Random) -> bytes:
 
 def cola_a(rng: random.Random) -> bytes:
     return b"\x02" + scan_payload(rng)[1] + b"\x03"
+
+
+def cola_a_from_cola_b(telegram: bytes) -> bytes:
+    """Re-encode a binary LMDscandata telegram as CoLa-A tokens, field by field, from the
+    documented order (an encoder written independently of the decoder)."""
+    body = telegram[8:-1]
+    head = b"sSN LMDscandata "
+    p = len(head)
+    toks: list[str] = ["sSN", "LMDscandata"]
+
+    def take(fmt: str) -> int:
+        nonlocal p
+        (v,) = struct.unpack_from(">" + fmt, body, p)
+        p += struct.calcsize(">" + fmt)
+        return int(v)
+
+    for fmt in ("H", "H", "I", "B", "B", "H", "H", "I", "I", "B", "B", "B", "B", "H", "I", "I"):
+        toks.append(f"{take(fmt):X}")
+    encoders = take("H")
+    toks.append(f"{encoders:X}")
+    for width in ("H", "B"):
+        count = take("H")
+        toks.append(f"{count:X}")
+        for _ in range(count):
+            toks.append(body[p : p + 5].decode())
+            p += 5
+            toks.append(body[p : p + 4].hex().upper())  # scale float bits
+            toks.append(body[p + 4 : p + 8].hex().upper())  # offset float bits
+            p += 8
+            toks.append(f"{take('i') & 0xFFFFFFFF:X}")
+            toks.append(f"{take('H'):X}")
+            n = take("H")
+            toks.append(f"{n:X}")
+            toks += [f"{take(width):X}" for _ in range(n)]
+    for _ in range(3):  # position, name, comment: absent in these captures
+        flag = take("H")
+        assert flag == 0
+        toks.append("0")
+    if take("H"):
+        toks.append("1")
+        toks += [f"{take(fmt):X}" for fmt in ("H", "B", "B", "B", "B", "B", "I")]
+    else:
+        toks.append("0")
+    while p < len(body):
+        toks.append(f"{take('H'):X}")  # event flag
+    return b"\x02" + " ".join(toks).encode() + b"\x03"
 
 
 def velodyne_packet(rng: random.Random) -> bytes:

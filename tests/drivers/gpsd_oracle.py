@@ -58,13 +58,18 @@ class Comparison:
             self.mismatches[name].append(detail)
 
 
-def decode_log(path: Path) -> tuple[NmeaDecoder, list[Message]]:
-    """Decode a gpsd log as gpsfake feeds it: comment lines removed."""
-    dec = NmeaDecoder()
-    out: list[Message] = []
-    data = b"".join(
+def gpsfake_bytes(path: Path) -> bytes:
+    """A gpsd log as gpsfake feeds it: comment lines removed."""
+    return b"".join(
         line for line in path.read_bytes().splitlines(keepends=True) if not line.startswith(b"#")
     )
+
+
+def decode_log(path: Path) -> tuple[NmeaDecoder, list[Message]]:
+    """Decode a gpsd log as gpsfake feeds it."""
+    dec = NmeaDecoder()
+    out: list[Message] = []
+    data = gpsfake_bytes(path)
     out += dec.feed(data, STAMP)
     out += dec.flush(STAMP)
     return dec, out

@@ -10,7 +10,7 @@ import random
 from typing import Any
 
 import pytest
-from frames import PROTOCOLS, STAMP, Protocol, nmea
+from frames import PROTOCOLS, STAMP, Protocol, is_subsequence, nmea
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -119,12 +119,7 @@ def test_decoder_never_raises_chunking_does_not_matter_and_resyncs(
     # Every intact frame after garbage is decoded: the messages of the clean frames appear
     # in order (decoded together, so context such as the NMEA date is the same).
     expected, _ = _decode(proto, [b"".join(frames)])
-    assert _is_subsequence(expected, whole)
-
-
-def _is_subsequence(needles: list[Message], hay: list[Message]) -> bool:
-    it = iter(hay)
-    return all(any(n == h for h in it) for n in needles)
+    assert is_subsequence(expected, whole)
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from frames import cola_a_from_cola_b
 
 from cslam_drivers import formats
 from cslam_drivers.captures import load_capture
@@ -116,8 +117,8 @@ CASES: list[tuple[str, str, int | None]] = [
     ("pd0", "shared:rdi_pd0/ooi_glider_explorer_dvl/LB180210_3_corrupted.PD0", None),
     ("pd0", "shared:rdi_pd0/ooi_moored_adcp/ADCP_CCE1T_20.000", None),
     ("pd0", "shared:rdi_pd0/oce/adp_rdi.000", None),
-    ("pd6", "repo:tests/data/dvl/pd6_pathfinder.txt", None),
-    ("waterlinked", "repo:tests/data/dvl/waterlinked_a50.jsonl", None),
+    ("pd6", "repo:tests/data/pd6/good.txt", None),
+    ("waterlinked", "repo:tests/data/waterlinked/good.jsonl", None),
     ("kvh", "shared:kvh_fog_1750/kvh_direct_imu_delta.log", 1500),
     ("cola-a", "cola-a-from:sick_cola/20210302_lms111.pcapng.json", None),
     ("cola-b", "shared:sick_cola/20210302_lms111.pcapng.json", 120),
@@ -142,11 +143,9 @@ def case_capture(fmt: str, where: str, keep: int | None, shared: Callable[[], Pa
 def cola_a_capture(cola_b_json: Path) -> Capture:
     """Scans of a real CoLa-B session re-encoded as CoLa-A telegrams (with the CoLa-A encoder
     of the SICK tests), as an untimed stream."""
-    from test_sick import _to_cola_a  # the parsers' independent encoder
-
     telegrams = [c.data for c in load_capture("cola-b", cola_b_json)]
     scans = [t for t in telegrams if t[8:24] == b"sSN LMDscandata "][:30]
-    return Capture.from_bytes(b"".join(_to_cola_a(t) for t in scans), split_after=b"\x03")
+    return Capture.from_bytes(b"".join(cola_a_from_cola_b(t) for t in scans), split_after=b"\x03")
 
 
 @pytest.fixture

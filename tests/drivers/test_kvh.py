@@ -7,6 +7,7 @@ import itertools
 import json
 import math
 import random
+import struct
 from pathlib import Path
 
 import pytest
@@ -305,3 +306,25 @@ def test_columns_json_is_the_encoders_text(
     assert sum(len(f) for f in frames) == sum(len(r) for r in reads)
     want = json.dumps(kvh_columns(frames), separators=(",", ":"), allow_nan=False)
     assert kvh_columns_json(frames) == want
+
+
+def test_repository_capture_is_a_steady_turn(test_data: Path) -> None:
+    # tests/data/kvh: 250 frames of our encoder (no KVH recording has a licence we may
+    # copy), delta-angle radians at 1 kHz of a 0.5 rad/s turn about z, counter from 120.
+    data = (test_data / "kvh" / "good.bin").read_bytes()
+    assert len(data) == 250 * FRAME_BYTES
+    dec = KvhDecoder(KvhConfig(output=KvhOutput.DELTA_ANGLE))
+    samples = [m for m in dec.feed(data, STAMP) if isinstance(m, ImuSample)]
+    assert len(samples) == 250
+    assert [s.sequence for s in samples[:10]] == [120, 121, 122, 123, 124, 125, 126, 127, 0, 1]
+    assert dec.missed_frames == 0
+    step = struct.unpack(">f", struct.pack(">f", 0.0005))[0]  # as float32 carries it
+    for s in samples:
+        assert s.delta_angle_rad == (0.0, 0.0, step)
+        assert s.acceleration_mps2 == (0.0, 0.0, 9.80665)
+        assert s.gyro_valid == (True, True, True)
+        assert s.accel_valid == (True, True, True)
+        assert s.temperature_c == 25.0
+    assert math.fsum(s.delta_angle_rad[2] for s in samples if s.delta_angle_rad) == (
+        pytest.approx(0.125, rel=1e-6)
+    )

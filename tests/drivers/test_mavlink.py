@@ -33,6 +33,7 @@ from cslam_hil.messages import (
     GlobalPosition,
     GpsFix,
     LocalPosition,
+    Message,
     Stamp,
 )
 
@@ -362,24 +363,9 @@ def test_ardusub_tlog_is_read_to_the_end_as_pymavlink_reads_it(shared_data: Path
     assert stats.trailing_bytes == 0
     assert sum(8 + len(r.data) for r in records) == path.stat().st_size
 
-    got: list[Any] = []
-    dec = MavlinkDecoder(on_frame=lambda f: got.append(f.message))
-    messages = [m for r in records for m in dec.feed(r.data, Stamp(r.time_us, r.time_us))]
-
-    # Oracle: pymavlink's own decoder on each record's frame.
-    mav = packer()
-    ref = []
-    for r in records:
-        with contextlib.suppress(apm.MAVError):
-            ref.append(mav.decode(bytearray(r.data)))
-    assert len(got) == len(ref) == 35912
-    assert collections.Counter(m.get_type() for m in got) == collections.Counter(
-        m.get_type() for m in ref
-    )
+    messages, ref, dec = _decode_like_pymavlink(records)
+    assert len(ref) == 35912
     assert dec.stats.error_kinds == {"crc": 4}  # the 4 frames pymavlink rejects as BAD_DATA
-    for ours, theirs in zip(got, ref, strict=True):
-        assert ours.to_dict() == theirs.to_dict()
-
     kinds = collections.Counter(
         (type(m).__name__, getattr(m, "source", "") or getattr(m, "sentence", "")) for m in messages
     )
@@ -391,6 +377,51 @@ def test_ardusub_tlog_is_read_to_the_end_as_pymavlink_reads_it(shared_data: Path
     ref_gp = [m for m in ref if m.get_type() == "GLOBAL_POSITION_INT"]
     assert [g.lat_deg for g in gps] == [m.lat * 1e-7 for m in ref_gp]
     assert [g.lon_deg for g in gps] == [m.lon * 1e-7 for m in ref_gp]
+
+
+def test_repository_tlog_and_stream_decode_as_pymavlink_decodes_them(test_data: Path) -> None:
+    # tests/data/tlog: records 20000-20599 of the ArduSub tlog; tests/data/mavlink: their
+    # frames without the record times.
+    stats = TlogStats()
+    records = list(iter_tlog((test_data / "tlog" / "good.tlog").read_bytes(), stats))
+    assert (stats.records, stats.resyncs, stats.trailing_bytes) == (600, 0, 0)
+    messages, ref, dec = _decode_like_pymavlink(records)
+    assert len(ref) == 600
+    assert dec.stats.errors == 0
+    gps = [m for m in messages if isinstance(m, GlobalPosition)]
+    ref_gp = [m for m in ref if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert len(gps) == len(ref_gp) > 10
+    assert [(g.lat_deg, g.lon_deg) for g in gps] == [(m.lat * 1e-7, m.lon * 1e-7) for m in ref_gp]
+    att = [m for m in messages if isinstance(m, Attitude) and m.source == "ATTITUDE"]
+    ref_att = [m for m in ref if m.get_type() == "ATTITUDE"]
+    assert [a.yaw_rad for a in att] == [m.yaw for m in ref_att]
+    # The same frames as one byte stream (no record boundaries) decode to the same messages.
+    stream = MavlinkDecoder()
+    data = (test_data / "mavlink" / "good.bin").read_bytes()
+    assert data == b"".join(r.data for r in records)
+    assert stream.feed(data, STAMP) + stream.flush(STAMP) == [
+        m for r in records for m in MavlinkDecoder().feed(r.data, STAMP)
+    ]
+
+
+def _decode_like_pymavlink(records: list[Any]) -> tuple[list[Message], list[Any], MavlinkDecoder]:
+    """Decode tlog records (each stamped with its time) and compare every frame's fields
+    with pymavlink's own decoder on the record: our messages, pymavlink's, the decoder."""
+    got: list[Any] = []
+    dec = MavlinkDecoder(on_frame=lambda f: got.append(f.message))
+    messages = [m for r in records for m in dec.feed(r.data, Stamp(r.time_us, r.time_us))]
+    mav = packer()
+    ref = []
+    for r in records:
+        with contextlib.suppress(apm.MAVError):
+            ref.append(mav.decode(bytearray(r.data)))
+    assert len(got) == len(ref)
+    assert collections.Counter(m.get_type() for m in got) == collections.Counter(
+        m.get_type() for m in ref
+    )
+    for ours, theirs in zip(got, ref, strict=True):
+        assert ours.to_dict() == theirs.to_dict()
+    return messages, ref, dec
 
 
 def test_pymavlink_capture_with_short_frames_yields_no_false_messages(shared_data: Path) -> None:

@@ -76,3 +76,23 @@ def test_nmea_fuzzy_cases_decode_without_escape(shared_data: Path) -> None:
     dec, messages = decode_log(shared_data / "nmea_gpsd_logs" / "nmea-fuzzy-cases.log")
     assert dec.stats.frames == 28
     assert messages
+
+
+def test_repository_capture_agrees_with_gpsd(test_data: Path) -> None:
+    # tests/data/nmea holds hemi.log and gpsd's output for it: the same comparison without
+    # ../shared/data.
+    log = test_data / "nmea" / "good.log"
+    result = compare_log(log)
+    assert not result.mismatches
+    assert dict(result.compared) == {
+        "mode": 215,
+        "time": 343,
+        "lat": 19,
+        "lon": 19,
+        "altMSL": 6,
+        "speed": 6,
+        "track": 6,
+        "heading": 4,
+    }
+    dec, _ = decode_log(log)
+    assert (dec.stats.frames, dec.stats.errors, dec.stats.resyncs) == (753, 0, 0)

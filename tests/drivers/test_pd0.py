@@ -233,8 +233,17 @@ ORACLES = [
 @pytest.mark.parametrize(("pd0", "yml"), ORACLES)
 def test_pd0_matches_ooi_oracle_field_by_field(shared_data: Path, pd0: str, yml: str) -> None:
     root = shared_data / "rdi_pd0"
-    expected = read_oracle(root / yml)
-    dec, messages = decode_file(root / pd0)
+    assert_matches_oracle(root / pd0, root / yml)
+
+
+def test_repository_capture_matches_its_ooi_records(test_data: Path) -> None:
+    # The first four ensembles of LA101636_20.PD0 and their records (tests/data/pd0).
+    assert_matches_oracle(test_data / "pd0" / "good.pd0", test_data / "pd0" / "good.yml")
+
+
+def assert_matches_oracle(pd0: Path, yml: Path) -> None:
+    expected = read_oracle(yml)
+    dec, messages = decode_file(pd0)
     ensembles = [m for m in messages if isinstance(m, Pd0Ensemble)]
     assert len(ensembles) == len(expected)
     assert dec.stats.errors == 0
@@ -361,6 +370,35 @@ def test_explorer_bottom_track_is_vehicle_velocity_consistent_with_range(
     observed = good[-1].altitude_m - good[0].altitude_m  # type: ignore[operator]
     assert observed < -20.0  # it descended tens of metres
     assert predicted == pytest.approx(observed, rel=0.25)
+
+
+def test_repository_bottom_track_capture_read_by_hand(test_data: Path) -> None:
+    # Eight bottom-track ensembles of LA100204.PD0 (tests/data/pd0): each ensemble's
+    # bottom-track block found by its offset and read at the RDI table's offsets here.
+    data = (test_data / "pd0" / "good_bottom_track.pd0").read_bytes()
+    dec, messages = decode_file(test_data / "pd0" / "good_bottom_track.pd0")
+    velocities = [m for m in messages if isinstance(m, DvlVelocity)]
+    assert len(velocities) == 8
+    assert (dec.stats.frames, dec.stats.errors, dec.stats.resyncs) == (8, 0, 0)
+    pos = 0
+    for v in velocities:
+        nbytes, _, ntypes = struct.unpack_from("<HBB", data, pos + 2)
+        offsets = struct.unpack_from(f"<{ntypes}H", data, pos + 6)
+        (bt,) = (pos + o for o in offsets if data[pos + o : pos + o + 2] == b"\x00\x06")
+        raw_v = struct.unpack_from("<4h", data, bt + 24)
+        raw_r = [lo + (hi << 16) for lo, hi in zip(
+            struct.unpack_from("<4H", data, bt + 16), data[bt + 77 : bt + 81], strict=True
+        )]  # fmt: skip
+        assert v.frame is DvlFrame.EARTH  # EX bits 4-3 of these files
+        assert v.beam_ranges_m == tuple(None if r == 0 else r / 100.0 for r in raw_r)
+        if BAD_VELOCITY in raw_v[:3]:
+            assert not v.valid
+        else:
+            # The bottom's velocity relative to the glider, negated: the glider's own.
+            assert v.velocity_mps == tuple(-x / 1000.0 for x in raw_v[:3])
+        pos += nbytes + 2
+    assert pos == len(data)
+    assert sum(v.valid for v in velocities) >= 6
 
 
 def test_bad_bottom_track_beam_marks_three_beam_solution() -> None:

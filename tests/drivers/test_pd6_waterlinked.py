@@ -1,5 +1,5 @@
 """PD6 ASCII and Water Linked JSON DVL output, on fixtures written from the protocol docs
-(no public captures exist: see tests/data/dvl/SOURCE.md)."""
+(no public captures exist: see tests/data/pd6/SOURCE.md and tests/data/waterlinked/SOURCE.md)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from cslam_hil.messages import (
     Stamp,
 )
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "dvl"
+DATA = Path(__file__).resolve().parents[1] / "data"
 STAMP = Stamp(host_mono_ns=1, host_utc_ns=2)
 
 
@@ -37,7 +37,7 @@ def _bytewise(decoder: Pd6Decoder | WaterLinkedDecoder, data: bytes) -> list[Mes
 
 
 def test_pd6_bursts_give_ship_frame_velocity_range_time_and_attitude() -> None:
-    data = (DATA / "pd6_pathfinder.txt").read_bytes()
+    data = (DATA / "pd6" / "good.txt").read_bytes()
     dec = Pd6Decoder()
     out = dec.feed(data, STAMP) + dec.flush(STAMP)
     assert dec.stats.frames == 2
@@ -64,7 +64,7 @@ def test_pd6_bursts_give_ship_frame_velocity_range_time_and_attitude() -> None:
 
 
 def test_pd6_frame_preference_and_instrument_error_velocity() -> None:
-    data = (DATA / "pd6_pathfinder.txt").read_bytes()
+    data = (DATA / "pd6" / "good.txt").read_bytes()
     dec = Pd6Decoder(prefer=(DvlFrame.INSTRUMENT,))
     v = next(m for m in dec.feed(data, STAMP) if isinstance(m, DvlVelocity))
     assert v.frame is DvlFrame.INSTRUMENT
@@ -75,7 +75,7 @@ def test_pd6_frame_preference_and_instrument_error_velocity() -> None:
 
 
 def test_pd6_garbage_and_bad_lines_are_counted_and_skipped() -> None:
-    data = (DATA / "pd6_pathfinder.txt").read_bytes()
+    data = (DATA / "pd6" / "good.txt").read_bytes()
     noisy = b"\x00\xffnoise" + data[:40] + b"\r\n:BI,+1,+2,A\r\n" + data
     dec = Pd6Decoder()
     out = dec.feed(noisy, STAMP) + dec.flush(STAMP)
@@ -91,7 +91,7 @@ def test_pd6_garbage_and_bad_lines_are_counted_and_skipped() -> None:
 
 
 def test_waterlinked_reports() -> None:
-    data = (DATA / "waterlinked_a50.jsonl").read_bytes()
+    data = (DATA / "waterlinked" / "good.jsonl").read_bytes()
     dec = WaterLinkedDecoder()
     out = dec.feed(data, STAMP) + dec.flush(STAMP)
     assert dec.stats.frames == 4

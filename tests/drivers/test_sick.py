@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from frames import cola_a_from_cola_b
 
 from cslam_drivers.framing import ParseError
 from cslam_drivers.laser.sick import (
@@ -62,21 +63,7 @@ def test_cola_b_captures_point_counts_angles_and_ranges(
     hz: float,
 ) -> None:
     payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / name)]
-    dec = ColaBDecoder()
-    out = _decode(dec, payloads)
-    assert len(out) == scans
-    assert dec.stats.errors == 0
-    assert dec.stats.resyncs == 0
-    telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"]
-    assert len(telegrams) == scans
-    for scan, telegram in zip(out, telegrams, strict=True):
-        assert scan.ranges_m.shape == (points,)
-        assert math.degrees(scan.angle_start_rad) == pytest.approx(start_deg - 90.0)
-        assert math.degrees(scan.angle_increment_rad) == pytest.approx(step_deg, abs=1e-4)
-        raw = np.array(_raw_dist1(telegram))
-        expected = np.where(raw == 0, np.nan, raw / 1000.0)
-        np.testing.assert_allclose(scan.ranges_m, expected, rtol=1e-6)
-        assert scan.scan_period_ns == round(1e9 / hz)
+    out, telegrams = _assert_scans(payloads, scans, points, start_deg, step_deg, hz)
     # A static indoor scene: consecutive scans agree to a few centimetres (median).
     diffs = [np.nanmedian(np.abs(a.ranges_m - b.ranges_m)) for a, b in itertools.pairwise(out)]
     assert max(diffs) < 0.03
@@ -87,57 +74,56 @@ def test_cola_b_captures_point_counts_angles_and_ranges(
         assert step == 1 or (step == 0 and telegrams[i] == telegrams[i - 1])
 
 
-def _to_cola_a(telegram: bytes) -> bytes:
-    """Re-encode a binary LMDscandata telegram as CoLa-A tokens, field by field, from the
-    documented order (an encoder written independently of the decoder)."""
-    body = telegram[8:-1]
-    head = b"sSN LMDscandata "
-    p = len(head)
-    toks: list[str] = ["sSN", "LMDscandata"]
+def test_repository_captures_hold_three_lms111_scans(test_data: Path) -> None:
+    # tests/data/cola-b: the first three scans of the LMS111 capture as the scanner sent
+    # them; tests/data/cola-a: the same scans as CoLa-A telegrams.
+    data = (test_data / "cola-b" / "good.bin").read_bytes()
+    scans, telegrams = _assert_scans([data], 3, *CAPTURES[0][2:])
+    # The scan counter, read at its offset (telegram counter, then scan counter).
+    head = len(b"sSN LMDscandata ")
+    assert [s.scan_counter for s in scans] == [
+        struct.unpack_from(">H", t, 8 + head + 12)[0] for t in telegrams
+    ]
+    ascii_dec = ColaADecoder()
+    assert _decode(ascii_dec, [(test_data / "cola-a" / "good.txt").read_bytes()]) == scans
+    assert ascii_dec.stats.errors == 0
 
-    def take(fmt: str) -> int:
-        nonlocal p
-        (v,) = struct.unpack_from(">" + fmt, body, p)
-        p += struct.calcsize(">" + fmt)
-        return int(v)
 
-    for fmt in ("H", "H", "I", "B", "B", "H", "H", "I", "I", "B", "B", "B", "B", "H", "I", "I"):
-        toks.append(f"{take(fmt):X}")
-    encoders = take("H")
-    toks.append(f"{encoders:X}")
-    for width in ("H", "B"):
-        count = take("H")
-        toks.append(f"{count:X}")
-        for _ in range(count):
-            toks.append(body[p : p + 5].decode())
-            p += 5
-            toks.append(body[p : p + 4].hex().upper())  # scale float bits
-            toks.append(body[p + 4 : p + 8].hex().upper())  # offset float bits
-            p += 8
-            toks.append(f"{take('i') & 0xFFFFFFFF:X}")
-            toks.append(f"{take('H'):X}")
-            n = take("H")
-            toks.append(f"{n:X}")
-            toks += [f"{take(width):X}" for _ in range(n)]
-    for _ in range(3):  # position, name, comment: absent in these captures
-        flag = take("H")
-        assert flag == 0
-        toks.append("0")
-    if take("H"):
-        toks.append("1")
-        toks += [f"{take(fmt):X}" for fmt in ("H", "B", "B", "B", "B", "B", "I")]
-    else:
-        toks.append("0")
-    while p < len(body):
-        toks.append(f"{take('H'):X}")  # event flag
-    return b"\x02" + " ".join(toks).encode() + b"\x03"
+def _assert_scans(
+    payloads: list[bytes], scans: int, points: int, start_deg: float, step_deg: float, hz: float
+) -> tuple[list[LaserScan], list[bytes]]:
+    """Decode a CoLa-B stream; check each scan against its telegram's own fields. Returns
+    the scans and their telegrams."""
+    dec = ColaBDecoder()
+    out = _decode(dec, payloads)
+    assert len(out) == scans
+    assert dec.stats.errors == 0
+    assert dec.stats.resyncs == 0
+    telegrams = []
+    for p in payloads:
+        pos = 0
+        while p[pos : pos + 4] == b"\x02\x02\x02\x02":
+            n = int.from_bytes(p[pos + 4 : pos + 8], "big") + 9
+            if p[pos + 8 : pos + 23] == b"sSN LMDscandata":
+                telegrams.append(p[pos : pos + n])
+            pos += n
+    assert len(telegrams) == scans
+    for scan, telegram in zip(out, telegrams, strict=True):
+        assert scan.ranges_m.shape == (points,)
+        assert math.degrees(scan.angle_start_rad) == pytest.approx(start_deg - 90.0)
+        assert math.degrees(scan.angle_increment_rad) == pytest.approx(step_deg, abs=1e-4)
+        raw = np.array(_raw_dist1(telegram))
+        expected = np.where(raw == 0, np.nan, raw / 1000.0)
+        np.testing.assert_allclose(scan.ranges_m, expected, rtol=1e-6)
+        assert scan.scan_period_ns == round(1e9 / hz)
+    return out, telegrams
 
 
 def test_cola_a_gives_the_same_scans_as_cola_b(shared_data: Path) -> None:
     for name, *_ in CAPTURES:
         payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / name)]
         telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"][:20]
-        ascii_stream = b"".join(_to_cola_a(t) for t in telegrams)
+        ascii_stream = b"".join(cola_a_from_cola_b(t) for t in telegrams)
         binary = _decode(ColaBDecoder(), telegrams)
         rng = random.Random(name)
         chunks = []

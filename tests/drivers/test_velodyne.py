@@ -85,7 +85,27 @@ def test_pcaps_decode_without_errors_and_the_same_whatever_the_chunking(
 
 def test_points_follow_the_manual_geometry(shared_data: Path) -> None:
     packet = next(p for p in _datagrams(shared_data, "velodyne_vlp16_example.pcap"))
-    cloud = parse_velodyne(packet, STAMP)
+    assert _assert_manual_geometry(packet, parse_velodyne(packet, STAMP))
+
+
+def test_repository_capture_packets_follow_the_manual_geometry(test_data: Path) -> None:
+    # tests/data/velodyne: the first 14 records of velodyne_vlp16.pcap, whose product byte
+    # says HDL-32E (its timing is a VLP-16's: test_packet_period_is_vlp16_firing_timing).
+    grams = pcap_udp_payloads(test_data / "velodyne" / "good.pcap")
+    assert [len(g.payload) for g in grams].count(512) == 1
+    assert {g.dst_port for g in grams} == {DATA_PORT, POSITION_PORT}
+    data = [g.payload for g in grams if g.dst_port == DATA_PORT]
+    assert len(data) == 13
+    assert all(p[1205] == 0x21 for p in data)
+    by_hand = [_assert_manual_geometry(p, parse_velodyne(p, STAMP, "VLP-16")) for p in data]
+    assert sum(by_hand) >= 5
+    stamps = np.diff([struct.unpack_from("<I", p, 1200)[0] for p in data])
+    assert np.all(np.abs(stamps - 1327.1) <= 1.0)
+
+
+def _assert_manual_geometry(packet: bytes, cloud: PointCloud) -> bool:
+    """Check ``packet``'s points against the manual's geometry; True if its first return
+    (block 0, laser 0) was there to be checked by hand too."""
     assert cloud.model == "VLP-16"
     # Every point sits on its laser's elevation cone.
     elev = np.degrees(np.arctan2(cloud.z_m, np.hypot(cloud.x_m, cloud.y_m)))
@@ -95,7 +115,13 @@ def test_points_follow_the_manual_geometry(shared_data: Path) -> None:
     # from forward, elevation -15 degrees.
     (az_raw,) = struct.unpack_from("<H", packet, 2)
     (d_raw,) = struct.unpack_from("<H", packet, 4)
-    assert d_raw > 0
+    # Returns with distance 0 are dropped: the count is the non-zero distances.
+    dists = np.frombuffer(packet, np.uint8, 1200).reshape(12, 100)[:, 4:]
+    raw = dists.reshape(12, 32, 3)[:, :, :2].copy().view("<u2")[..., 0]
+    assert len(cloud) == int(np.count_nonzero(raw))
+    assert cloud.sensor_time_us == struct.unpack_from("<I", packet, 1200)[0]
+    if d_raw == 0:
+        return False
     r = d_raw * 0.002
     alpha = math.radians(az_raw / 100.0)
     omega = math.radians(-15.0)
@@ -103,11 +129,7 @@ def test_points_follow_the_manual_geometry(shared_data: Path) -> None:
     assert (float(cloud.x_m[0]), float(cloud.y_m[0])) == pytest.approx(expected, abs=1e-5)
     assert float(cloud.z_m[0]) == pytest.approx(r * math.sin(omega), abs=1e-5)
     assert int(cloud.time_offset_ns[0]) == 0
-    assert cloud.sensor_time_us == struct.unpack_from("<I", packet, 1200)[0]
-    # Returns with distance 0 are dropped: the count is the non-zero distances.
-    dists = np.frombuffer(packet, np.uint8, 1200).reshape(12, 100)[:, 4:]
-    raw = dists.reshape(12, 32, 3)[:, :, :2].copy().view("<u2")[..., 0]
-    assert len(cloud) == int(np.count_nonzero(raw))
+    return True
 
 
 def test_revolutions_and_horizontal_slice(shared_data: Path) -> None:
