@@ -96,9 +96,7 @@ def _int(x: Any) -> int | None:
 def _zda_cs(year: Any, month: Any, day: Any, t: Any) -> int | None:
     if "" in (year, month, day) or t in (None, ""):
         return None
-    d = dt.datetime(
-        int(year), int(month), int(day), t.hour, t.minute, t.second, tzinfo=dt.timezone.utc
-    )
+    d = dt.datetime(int(year), int(month), int(day), t.hour, t.minute, t.second, tzinfo=dt.UTC)
     return int(d.timestamp()) * 100 + t.microsecond // 10_000
 
 

@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/clsf_sim_figures.py OUT_DIR [--seed N]
 
-needs matplotlib (``pip install matplotlib``; extra ``plots`` of pyproject.toml). Writes
+draws with matplotlib (a dependency of the package: the demo's report uses it too). Writes
 ``clsf_tracks.png`` (true and estimated tracks with 3-sigma position ellipses every 20 s,
 features and the fused map), ``clsf_x_error.png`` (boat 1's x error with its +-2 sigma
 envelope, CLSF and single-vehicle EKF-SLAM) and ``clsf_cov_norm.png`` (each boat's position

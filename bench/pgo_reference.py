@@ -68,20 +68,6 @@ def to_gtsam(graph: PoseGraph) -> tuple[Any, Any]:
     return factors, values
 
 
-def values_to_rows(values: Any, ids: np.ndarray, three_d: bool) -> np.ndarray:
-    rows = []
-    for i in ids:
-        if three_d:
-            p = values.atPose3(int(i))
-            q = p.rotation().toQuaternion()
-            t = p.translation()
-            rows.append([t[0], t[1], t[2], q.x(), q.y(), q.z(), q.w()])
-        else:
-            p = values.atPose2(int(i))
-            rows.append([p.x(), p.y(), p.theta()])
-    return np.asarray(rows)
-
-
 def run_gtsam(
     factors: Any, values: Any, method: str, rel_tol: float, max_it: int
 ) -> tuple[Run, Any]:

@@ -37,10 +37,5 @@ def shared_data() -> Path:
 
 
 @pytest.fixture(scope="session")
-def repo_root() -> Path:
-    return REPO_ROOT
-
-
-@pytest.fixture(scope="session")
 def test_data() -> Path:
     return TEST_DATA

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from cslam_hil.cli.main import main
 from cslam_hil.config import ConfigError, dump_toml, load_config, parse_config

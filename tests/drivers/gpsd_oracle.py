@@ -35,7 +35,7 @@ WEEK_ROLLOVER_NS = 1024 * 7 * 86_400 * 1_000_000_000
 
 def gpsd_time_ns(text: str) -> int:
     base, _, frac = text.rstrip("Z").partition(".")
-    t = dt.datetime.fromisoformat(base).replace(tzinfo=dt.timezone.utc)
+    t = dt.datetime.fromisoformat(base).replace(tzinfo=dt.UTC)
     return int(t.timestamp()) * 1_000_000_000 + int(frac.ljust(9, "0")[:9] or 0)
 
 

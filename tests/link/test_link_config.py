@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from cslam_hil.cli.main import main
 from cslam_hil.config import ConfigError, dump_toml, parse_config

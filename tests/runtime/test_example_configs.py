@@ -24,13 +24,13 @@ import math
 import random
 import socket
 import sys
+import tomllib
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pytest
-import tomllib
 from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_drivers.captures import CaptureOptions, load_capture

@@ -72,7 +72,7 @@ def parse_pd6_line(line: bytes) -> Pd6Line:
                 int(t[6:8]),
                 int(t[8:10]),
                 int(t[10:12]),
-                tzinfo=_dt.timezone.utc,
+                tzinfo=_dt.UTC,
             )
         except ValueError:
             raise ParseError(":TS bad time") from None

@@ -243,7 +243,7 @@ def _scan(r: _Reader, stamp: Stamp, angle_offset_deg: float) -> LaserScan:
             # An unset scanner clock reads 1970: that is not a UTC time.
             if year >= 2000:
                 try:
-                    t = _dt.datetime(year, month, day, hh, mm, ss, tzinfo=_dt.timezone.utc)
+                    t = _dt.datetime(year, month, day, hh, mm, ss, tzinfo=_dt.UTC)
                     device_ns = int(t.timestamp()) * 1_000_000_000 + us * 1000
                 except ValueError:
                     device_ns = None

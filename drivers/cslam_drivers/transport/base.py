@@ -121,7 +121,7 @@ class ByteStream(abc.ABC):
         """Sleep ``delay_s``; raise :class:`TransportClosedError` as soon as the stream closes."""
         try:
             await asyncio.wait_for(self._closing().wait(), timeout=delay_s)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             return
         raise TransportClosedError(self.name)
 

@@ -211,7 +211,7 @@ class PtyEmulator(_Emulator):
         deadline = None if self.reader_timeout_s is None else loop.time() + self.reader_timeout_s
         while not self.reader_attached():
             if deadline is not None and loop.time() > deadline:
-                raise asyncio.TimeoutError(f"no reader opened {self.path}")
+                raise TimeoutError(f"no reader opened {self.path}")
             await asyncio.sleep(0.005)
         settle_until = loop.time() + self.reader_settle_s
         while not self._take_input() and loop.time() < settle_until:
@@ -252,7 +252,7 @@ class PtyEmulator(_Emulator):
                 loop.add_writer(self._master, on_writable)
                 try:
                     await asyncio.wait_for(ready, timeout=0.05)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
                 finally:
                     loop.remove_writer(self._master)

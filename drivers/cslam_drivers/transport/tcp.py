@@ -67,7 +67,7 @@ class TcpClientStream(ByteStream):
                     asyncio.open_connection(self.host, self.port),
                     timeout=policy.open_timeout_s if policy is not None else None,
                 )
-            except (OSError, asyncio.TimeoutError) as exc:
+            except (TimeoutError, OSError) as exc:
                 self.stats.failed_opens += 1
                 self.stats.last_error = str(exc) or type(exc).__name__
                 if policy is None:
@@ -96,7 +96,7 @@ class TcpClientStream(ByteStream):
                 data = await asyncio.wait_for(
                     self._reader.read(self.options.max_read), timeout=self.options.idle_timeout_s
                 )
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 await self._drop("idle timeout")
                 continue
             except OSError as exc:

@@ -12,7 +12,6 @@ consistent filter its mean is 2 (the 95 % band over time comes from the chi-squa
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,20 +138,3 @@ def score_track(
         error_xy_m=err,
         nees=nees,
     )
-
-
-def interp_track(track: Track, t_ns: npt.NDArray[np.int64]) -> FloatArray:
-    q = t_ns.astype(np.float64)
-    tf = track.t_ns.astype(np.float64)
-    return np.stack([np.interp(q, tf, track.xy_m[:, 0]), np.interp(q, tf, track.xy_m[:, 1])], 1)
-
-
-def chi2_band(dof: int, n: int, p: float = 0.95) -> tuple[float, float]:
-    """Two-sided bounds of the mean of ``n`` chi-square(dof) samples (Wilson-Hilferty)."""
-    z = 1.959963984540054 if abs(p - 0.95) < 1e-12 else 2.5758293035489
-    k = dof * n
-
-    def q(zz: float) -> float:
-        return k * (1.0 - 2.0 / (9.0 * k) + zz * math.sqrt(2.0 / (9.0 * k))) ** 3
-
-    return q(-z) / n, q(z) / n

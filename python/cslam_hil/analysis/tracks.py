@@ -8,7 +8,6 @@ nanoseconds (MCAP ``log_time``). A :class:`Track` is one estimator's output for 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -129,12 +128,6 @@ class TruthData:
         q = t_ns.astype(np.float64)
         out = np.stack([np.interp(q, tf, xy[:, 0]), np.interp(q, tf, xy[:, 1])], axis=1)
         return out, inside
-
-    def yaw_at(self, vehicle: str, t_ns: IntArray) -> FloatArray:
-        tt, _, yaw = self.trajectories[vehicle]
-        un = np.unwrap(yaw)
-        out: FloatArray = np.interp(t_ns.astype(np.float64), tt.astype(np.float64), un)
-        return np.asarray([math.remainder(a, math.tau) for a in out])
 
 
 @dataclass

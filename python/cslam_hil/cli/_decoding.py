@@ -92,7 +92,7 @@ async def _decode_live(
                     break
             try:
                 batch = await asyncio.wait_for(batches.__anext__(), timeout=timeout)
-            except (asyncio.TimeoutError, StopAsyncIteration):
+            except (TimeoutError, StopAsyncIteration):
                 break
             count += _emit(batch.messages, out, not args.no_stamps)
     finally:

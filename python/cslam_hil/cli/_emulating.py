@@ -65,7 +65,7 @@ def run_emulate(args: argparse.Namespace) -> int:
         return 2
     try:
         stats = asyncio.run(_run(args))
-    except asyncio.TimeoutError:
+    except TimeoutError:
         print("emulate: no client connected", file=sys.stderr)
         return 1
     except (OSError, ValueError) as exc:

@@ -176,7 +176,7 @@ async def run_lockstep(
                     c.progressed.clear()
                     try:
                         await asyncio.wait_for(c.progressed.wait(), timeout=read_timeout_s)
-                    except asyncio.TimeoutError:
+                    except TimeoutError:
                         raise RuntimeError(
                             f"{ep.vehicle}/{ep.stream.sensor}: the daemon read {c.consumed} "
                             f"of {ep.sent} bytes within {read_timeout_s} s"

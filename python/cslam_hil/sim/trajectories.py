@@ -55,9 +55,6 @@ class Path:
         object.__setattr__(self, "_len", ln)
         object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(ln)]))
 
-    def segments(self) -> FloatArray:
-        return self._seg.copy()
-
     def length_m(self) -> float:
         return float(self._cum[-1])
 
