@@ -17,13 +17,12 @@ import json
 import math
 import re
 import textwrap
+import tomllib
 import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
-
-import tomllib
 
 from cslam_hil.config.schema import BoatConfig, LinkProtocolConfig, NodeConfig, SensorConfig
 

@@ -12,10 +12,9 @@ configuration the same raw data is re-processed under the new settings.
 from __future__ import annotations
 
 import json
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-
-import tomllib
 
 from cslam_hil.config import BoatConfig, load_config, parse_config
 from cslam_hil.messages import Stamp
