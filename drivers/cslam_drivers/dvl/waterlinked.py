@@ -14,7 +14,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import (
     DvlDeadReckoning,
     DvlFrame,
@@ -155,11 +155,13 @@ def encode_waterlinked(report: Mapping[str, Any]) -> bytes:
     return line.encode("ascii") + b"\n"
 
 
-class WaterLinkedDecoder:
-    """Newline-delimited JSON stream decoder for the Water Linked DVL."""
+class WaterLinkedDecoder(Resyncing):
+    """Newline-delimited JSON stream decoder for the Water Linked DVL. Bytes before a
+    report's ``{`` and lines that hold none are resynchronizations; a line whose reports
+    all fail to parse is an error."""
 
     def __init__(self) -> None:
-        self.stats = DecoderStats()
+        super().__init__()
         self.ignored = 0
         self._buf = b""
         self._dropping = False
@@ -170,16 +172,15 @@ class WaterLinkedDecoder:
             self._dropping = False
             return
         if len(line) > _MAX_LINE:
-            self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(line)
+            self._garbage = False  # an over-long line is a resync of its own, as in PD6
+            self._skip(len(line))
             return
         text = line.strip()
         if not text:
             return
         brace = text.find(b"{")
         if brace < 0:
-            self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(text)
+            self._skip(len(text))
             return
         first_error = ""
         while brace >= 0:
@@ -191,15 +192,15 @@ class WaterLinkedDecoder:
                 first_error = first_error or str(e)
                 brace = text.find(b"{", brace + 1)
                 continue
-            if brace:
-                self.stats.resyncs += 1
-                self.stats.skipped_bytes += brace
+            self._skip(brace)
+            self._garbage = False
             if msg is None:
                 self.ignored += 1
             else:
                 self.stats.frames += 1
                 out.append(msg)
             return
+        self._garbage = False
         self.stats.count_error(first_error)
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
@@ -215,8 +216,8 @@ class WaterLinkedDecoder:
             self.stats.skipped_bytes += len(rest)
             rest = b""
         elif len(rest) > _MAX_LINE:
-            self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(rest)
+            self._garbage = False
+            self._skip(len(rest))
             self._dropping = True
             rest = b""
         self._buf = rest
