@@ -146,14 +146,16 @@ def test_cola_a_gives_the_same_scans_as_cola_b(shared_data: Path) -> None:
                 assert a.intensities.tobytes() == b.intensities.tobytes()
 
 
+# Hand-written after the LMS1xx telegram listing: 50 Hz, DIST1 with 5 points from -45 degrees
+# in 0.5 degree steps, no RSSI, no optional blocks.
+DOCUMENTATION_TELEGRAM = (
+    b"\x02sRA LMDscandata 1 1 89A27F 0 0 343 347 27477BA9 2747813B 0 0 7 0 0 1388 168 0 1 "
+    b"DIST1 3F800000 00000000 FFF92230 1388 5 0 3E8 7D0 FA0 1F4 0 0 0 0 0 0\x03"
+)
+
+
 def test_lms1xx_documentation_style_cola_a_telegram() -> None:
-    # Hand-written after the LMS1xx telegram listing: 50 Hz, DIST1 with 5 points from -45
-    # degrees in 0.5 degree steps, no RSSI, no optional blocks.
-    text = (
-        "sRA LMDscandata 1 1 89A27F 0 0 343 347 27477BA9 2747813B 0 0 7 0 0 1388 168 0 1 "
-        "DIST1 3F800000 00000000 FFF92230 1388 5 0 3E8 7D0 FA0 1F4 0 0 0 0 0 0"
-    )
-    scan = parse_cola_a(b"\x02" + text.encode() + b"\x03", STAMP)
+    scan = parse_cola_a(DOCUMENTATION_TELEGRAM, STAMP)
     assert scan is not None
     np.testing.assert_allclose(scan.ranges_m, [np.nan, 1.0, 2.0, 4.0, 0.5])
     assert math.degrees(scan.angle_start_rad) == pytest.approx(-135.0)
@@ -214,11 +216,7 @@ def test_encoded_scan_is_the_documentation_telegram_in_binary() -> None:
     assert telegram[:8] == b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big")
     scan = parse_cola_b(telegram, STAMP)
     assert scan is not None
-    np.testing.assert_allclose(scan.ranges_m, [np.nan, 1.0, 2.0, 4.0, 0.5])
-    assert math.degrees(scan.angle_start_rad) == pytest.approx(-135.0)
-    assert math.degrees(scan.angle_increment_rad) == pytest.approx(0.5)
-    assert scan.scan_counter == 0x347
-    assert scan.scan_period_ns == 20_000_000
+    assert scan == parse_cola_a(DOCUMENTATION_TELEGRAM, STAMP)
     assert scan.time_increment_ns == round(1e9 / 36_000)
     assert scan.sensor_time_us == 0x27477BA9
     assert ColaBDecoder().feed(b"\x00" + telegram + telegram[:5], STAMP) == [scan]
