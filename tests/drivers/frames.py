@@ -7,28 +7,34 @@ from __future__ import annotations
 import json
 import random
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from cslam_drivers.dvl.pd0 import Pd0Decoder, parse_pd0, pd0_checksum
+from cslam_drivers.dvl.pd0 import Pd0Decoder, encode_pd0, parse_pd0
 from cslam_drivers.dvl.pd6 import Pd6Decoder, parse_pd6_line
 from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder, parse_waterlinked
 from cslam_drivers.fog.protocol import KvhDecoder, encode_kvh, parse_kvh
 from cslam_drivers.framing import StreamDecoder
-from cslam_drivers.gps.protocol import NmeaDecoder, parse_nmea
-from cslam_drivers.laser.sick import ColaADecoder, ColaBDecoder, parse_cola_a, parse_cola_b
+from cslam_drivers.gps.protocol import NmeaDecoder, encode_nmea, parse_nmea
+from cslam_drivers.laser.sick import (
+    ColaADecoder,
+    ColaBDecoder,
+    encode_cola_b,
+    parse_cola_a,
+    parse_cola_b,
+)
 from cslam_drivers.laser.velodyne import VelodyneDecoder, parse_velodyne
 from cslam_drivers.mavlink import MavlinkDecoder, parse_mavlink
 from cslam_hil.messages import Stamp
 
 STAMP = Stamp(host_mono_ns=11, host_utc_ns=12)
+nmea = encode_nmea  # the tests' name for a sentence from its body
 
 
-def nmea(body: str) -> bytes:
-    x = 0
-    for c in body.encode():
-        x ^= c
-    return f"${body}*{x:02X}\r\n".encode()
+def is_subsequence(needles: Sequence[object], hay: Sequence[object]) -> bool:
+    """``needles`` stand in ``hay`` in the same order (others may stand between)."""
+    it = iter(hay)
+    return all(any(n == h for h in it) for n in needles)
 
 
 def nmea_sentence(rng: random.Random) -> bytes:
@@ -72,7 +78,7 @@ def nmea_sentence(rng: random.Random) -> bytes:
             f"PASHR,{t},{rng.uniform(0, 359):.2f},T,{rng.uniform(-30, 30):+.2f},"
             f"{rng.uniform(-30, 30):+.2f},{rng.uniform(-2, 2):+.2f},0.010,0.010,0.020,1,1"
         )
-    return nmea(body)
+    return encode_nmea(body)
 
 
 def pd0_ensemble(rng: random.Random) -> bytes:
@@ -106,15 +112,7 @@ def pd0_ensemble(rng: random.Random) -> bytes:
             v = rng.choice([-32768, rng.randint(-3000, 3000)])
             bt[24 + 2 * i : 26 + 2 * i] = v.to_bytes(2, "little", signed=True)
         blocks.append(bytes(bt))
-    n = len(blocks)
-    offsets = []
-    pos = 6 + 2 * n
-    for b in blocks:
-        offsets.append(pos)
-        pos += len(b)
-    body = b"\x7f\x7f" + pos.to_bytes(2, "little") + b"\x00" + bytes([n])
-    body += b"".join(o.to_bytes(2, "little") for o in offsets) + b"".join(blocks)
-    return body + pd0_checksum(body, len(body)).to_bytes(2, "little")
+    return encode_pd0(blocks)
 
 
 def pd6_burst(rng: random.Random) -> bytes:
@@ -232,15 +230,57 @@ def scan_payload(rng: random.Random) -> tuple[bytes, bytes]:
 
 
 def cola_b(rng: random.Random) -> bytes:
-    payload = scan_payload(rng)[0]
-    x = 0
-    for c in payload:
-        x ^= c
-    return b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big") + payload + bytes([x])
+    return encode_cola_b(scan_payload(rng)[0])
 
 
 def cola_a(rng: random.Random) -> bytes:
     return b"\x02" + scan_payload(rng)[1] + b"\x03"
+
+
+def cola_a_from_cola_b(telegram: bytes) -> bytes:
+    """Re-encode a binary LMDscandata telegram as CoLa-A tokens, field by field, from the
+    documented order (an encoder written independently of the decoder)."""
+    body = telegram[8:-1]
+    head = b"sSN LMDscandata "
+    p = len(head)
+    toks: list[str] = ["sSN", "LMDscandata"]
+
+    def take(fmt: str) -> int:
+        nonlocal p
+        (v,) = struct.unpack_from(">" + fmt, body, p)
+        p += struct.calcsize(">" + fmt)
+        return int(v)
+
+    for fmt in ("H", "H", "I", "B", "B", "H", "H", "I", "I", "B", "B", "B", "B", "H", "I", "I"):
+        toks.append(f"{take(fmt):X}")
+    encoders = take("H")
+    toks.append(f"{encoders:X}")
+    for width in ("H", "B"):
+        count = take("H")
+        toks.append(f"{count:X}")
+        for _ in range(count):
+            toks.append(body[p : p + 5].decode())
+            p += 5
+            toks.append(body[p : p + 4].hex().upper())  # scale float bits
+            toks.append(body[p + 4 : p + 8].hex().upper())  # offset float bits
+            p += 8
+            toks.append(f"{take('i') & 0xFFFFFFFF:X}")
+            toks.append(f"{take('H'):X}")
+            n = take("H")
+            toks.append(f"{n:X}")
+            toks += [f"{take(width):X}" for _ in range(n)]
+    for _ in range(3):  # position, name, comment: absent in these captures
+        flag = take("H")
+        assert flag == 0
+        toks.append("0")
+    if take("H"):
+        toks.append("1")
+        toks += [f"{take(fmt):X}" for fmt in ("H", "B", "B", "B", "B", "B", "I")]
+    else:
+        toks.append("0")
+    while p < len(body):
+        toks.append(f"{take('H'):X}")  # event flag
+    return b"\x02" + " ".join(toks).encode() + b"\x03"
 
 
 def velodyne_packet(rng: random.Random) -> bytes:

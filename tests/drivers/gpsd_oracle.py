@@ -35,7 +35,7 @@ WEEK_ROLLOVER_NS = 1024 * 7 * 86_400 * 1_000_000_000
 
 def gpsd_time_ns(text: str) -> int:
     base, _, frac = text.rstrip("Z").partition(".")
-    t = dt.datetime.fromisoformat(base).replace(tzinfo=dt.timezone.utc)
+    t = dt.datetime.fromisoformat(base).replace(tzinfo=dt.UTC)
     return int(t.timestamp()) * 1_000_000_000 + int(frac.ljust(9, "0")[:9] or 0)
 
 
@@ -58,13 +58,18 @@ class Comparison:
             self.mismatches[name].append(detail)
 
 
-def decode_log(path: Path) -> tuple[NmeaDecoder, list[Message]]:
-    """Decode a gpsd log as gpsfake feeds it: comment lines removed."""
-    dec = NmeaDecoder()
-    out: list[Message] = []
-    data = b"".join(
+def gpsfake_bytes(path: Path) -> bytes:
+    """A gpsd log as gpsfake feeds it: comment lines removed."""
+    return b"".join(
         line for line in path.read_bytes().splitlines(keepends=True) if not line.startswith(b"#")
     )
+
+
+def decode_log(path: Path) -> tuple[NmeaDecoder, list[Message]]:
+    """Decode a gpsd log as gpsfake feeds it."""
+    dec = NmeaDecoder()
+    out: list[Message] = []
+    data = gpsfake_bytes(path)
     out += dec.feed(data, STAMP)
     out += dec.flush(STAMP)
     return dec, out

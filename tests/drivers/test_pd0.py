@@ -4,8 +4,10 @@ YAML, corrupted files, chunking, and bottom-track physics."""
 from __future__ import annotations
 
 import ast
+import dataclasses
 import itertools
 import random
+import struct
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -13,7 +15,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cslam_drivers.dvl.pd0 import BAD_VELOCITY, Pd0Decoder, parse_pd0, pd0_checksum
+from cslam_drivers.dvl.pd0 import (
+    BAD_VELOCITY,
+    Pd0Decoder,
+    encode_bottom_track,
+    encode_fixed_leader,
+    encode_pd0,
+    encode_variable_leader,
+    parse_pd0,
+    pd0_checksum,
+)
 from cslam_drivers.framing import ParseError
 from cslam_hil.messages import DvlFrame, DvlVelocity, Message, Pd0Ensemble, Stamp
 
@@ -222,8 +233,17 @@ ORACLES = [
 @pytest.mark.parametrize(("pd0", "yml"), ORACLES)
 def test_pd0_matches_ooi_oracle_field_by_field(shared_data: Path, pd0: str, yml: str) -> None:
     root = shared_data / "rdi_pd0"
-    expected = read_oracle(root / yml)
-    dec, messages = decode_file(root / pd0)
+    assert_matches_oracle(root / pd0, root / yml)
+
+
+def test_repository_capture_matches_its_ooi_records(test_data: Path) -> None:
+    # The first four ensembles of LA101636_20.PD0 and their records (tests/data/pd0).
+    assert_matches_oracle(test_data / "pd0" / "good.pd0", test_data / "pd0" / "good.yml")
+
+
+def assert_matches_oracle(pd0: Path, yml: Path) -> None:
+    expected = read_oracle(yml)
+    dec, messages = decode_file(pd0)
     ensembles = [m for m in messages if isinstance(m, Pd0Ensemble)]
     assert len(ensembles) == len(expected)
     assert dec.stats.errors == 0
@@ -352,6 +372,35 @@ def test_explorer_bottom_track_is_vehicle_velocity_consistent_with_range(
     assert predicted == pytest.approx(observed, rel=0.25)
 
 
+def test_repository_bottom_track_capture_read_by_hand(test_data: Path) -> None:
+    # Eight bottom-track ensembles of LA100204.PD0 (tests/data/pd0): each ensemble's
+    # bottom-track block found by its offset and read at the RDI table's offsets here.
+    data = (test_data / "pd0" / "good_bottom_track.pd0").read_bytes()
+    dec, messages = decode_file(test_data / "pd0" / "good_bottom_track.pd0")
+    velocities = [m for m in messages if isinstance(m, DvlVelocity)]
+    assert len(velocities) == 8
+    assert (dec.stats.frames, dec.stats.errors, dec.stats.resyncs) == (8, 0, 0)
+    pos = 0
+    for v in velocities:
+        nbytes, _, ntypes = struct.unpack_from("<HBB", data, pos + 2)
+        offsets = struct.unpack_from(f"<{ntypes}H", data, pos + 6)
+        (bt,) = (pos + o for o in offsets if data[pos + o : pos + o + 2] == b"\x00\x06")
+        raw_v = struct.unpack_from("<4h", data, bt + 24)
+        raw_r = [lo + (hi << 16) for lo, hi in zip(
+            struct.unpack_from("<4H", data, bt + 16), data[bt + 77 : bt + 81], strict=True
+        )]  # fmt: skip
+        assert v.frame is DvlFrame.EARTH  # EX bits 4-3 of these files
+        assert v.beam_ranges_m == tuple(None if r == 0 else r / 100.0 for r in raw_r)
+        if BAD_VELOCITY in raw_v[:3]:
+            assert not v.valid
+        else:
+            # The bottom's velocity relative to the glider, negated: the glider's own.
+            assert v.velocity_mps == tuple(-x / 1000.0 for x in raw_v[:3])
+        pos += nbytes + 2
+    assert pos == len(data)
+    assert sum(v.valid for v in velocities) >= 6
+
+
 def test_bad_bottom_track_beam_marks_three_beam_solution() -> None:
     ens = _synthetic_ensemble(bt_velocity=(100, -200, 50, BAD_VELOCITY))
     v = Pd0Decoder().feed(ens, STAMP)[1]
@@ -392,11 +441,41 @@ def _synthetic_ensemble(*, bt_velocity: tuple[int, int, int, int]) -> bytes:
     for i, v in enumerate(bt_velocity):
         bt[24 + 2 * i : 26 + 2 * i] = v.to_bytes(2, "little", signed=True)
         bt[16 + 2 * i : 18 + 2 * i] = (1000 + i).to_bytes(2, "little")
-    header = 6 + 2 * 3
-    offsets = [header, header + len(fixed), header + len(fixed) + len(variable)]
-    nbytes = offsets[-1] + len(bt)
-    body = bytearray(b"\x7f\x7f" + nbytes.to_bytes(2, "little") + b"\x00\x03")
-    for off in offsets:
-        body += off.to_bytes(2, "little")
-    body += fixed + variable + bt
-    return bytes(body) + pd0_checksum(bytes(body), nbytes).to_bytes(2, "little")
+    return encode_pd0([bytes(fixed), bytes(variable), bytes(bt)])
+
+
+def test_encoders_write_back_what_the_parser_read() -> None:
+    ens = parse_pd0(_synthetic_ensemble(bt_velocity=(100, -200, 50, BAD_VELOCITY)), STAMP)
+    assert ens.bottom_track is not None
+    fixed, variable = encode_fixed_leader(ens.fixed), encode_variable_leader(ens.variable)
+    assert len(fixed) == 59  # the beam-angle byte was there
+    assert len(variable) == 65  # and the Y2K clock
+    bt = encode_bottom_track(ens.bottom_track, reference_layer_dm=(20, 40, 80), gain=1)
+    assert len(bt) == 81
+    again = parse_pd0(encode_pd0([fixed, variable, bt]), STAMP)
+    assert again == ens
+    # What the parser does not keep is where the RDI table puts it.
+    assert struct.unpack_from("<3H", bt, 44) == (20, 40, 80)
+    assert bt[76] == 1
+    assert struct.unpack_from("<4h", bt, 50) == (BAD_VELOCITY,) * 4
+    # A 24-bit range keeps its most significant byte at 77..80.
+    big = dataclasses.replace(
+        ens.bottom_track, range_cm=np.array([0x123456, 0, 1, 0xFFFFFF], dtype=np.uint32)
+    )
+    ranges = parse_pd0(encode_pd0([fixed, variable, encode_bottom_track(big)]), STAMP)
+    assert ranges.bottom_track is not None
+    assert ranges.bottom_track.range_cm.tolist() == [0x123456, 0, 1, 0xFFFFFF]
+
+
+def test_encoders_refuse_what_the_format_cannot_hold() -> None:
+    ens = parse_pd0(_synthetic_ensemble(bt_velocity=(1, 2, 3, 4)), STAMP)
+    assert ens.bottom_track is not None
+    with pytest.raises(ValueError, match="1 to 40"):
+        encode_pd0([])
+    with pytest.raises(ValueError, match="2-byte ID"):
+        encode_pd0([b"\x00"])
+    with pytest.raises(ValueError, match="24 bits"):
+        encode_variable_leader(dataclasses.replace(ens.variable, ensemble_number=1 << 24))
+    far = dataclasses.replace(ens.bottom_track, range_cm=np.array([1 << 24, 0, 0, 0]))
+    with pytest.raises(ValueError, match="24-bit"):
+        encode_bottom_track(far)

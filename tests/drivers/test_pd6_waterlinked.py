@@ -1,5 +1,5 @@
 """PD6 ASCII and Water Linked JSON DVL output, on fixtures written from the protocol docs
-(no public captures exist: see tests/data/dvl/SOURCE.md)."""
+(no public captures exist: see tests/data/pd6/SOURCE.md and tests/data/waterlinked/SOURCE.md)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,11 @@ from pathlib import Path
 import pytest
 
 from cslam_drivers.dvl.pd6 import Pd6Decoder, parse_pd6_line
-from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder, parse_waterlinked
+from cslam_drivers.dvl.waterlinked import (
+    WaterLinkedDecoder,
+    encode_waterlinked,
+    parse_waterlinked,
+)
 from cslam_drivers.framing import ParseError
 from cslam_hil.messages import (
     Attitude,
@@ -21,7 +25,7 @@ from cslam_hil.messages import (
     Stamp,
 )
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "dvl"
+DATA = Path(__file__).resolve().parents[1] / "data"
 STAMP = Stamp(host_mono_ns=1, host_utc_ns=2)
 
 
@@ -33,7 +37,7 @@ def _bytewise(decoder: Pd6Decoder | WaterLinkedDecoder, data: bytes) -> list[Mes
 
 
 def test_pd6_bursts_give_ship_frame_velocity_range_time_and_attitude() -> None:
-    data = (DATA / "pd6_pathfinder.txt").read_bytes()
+    data = (DATA / "pd6" / "good.txt").read_bytes()
     dec = Pd6Decoder()
     out = dec.feed(data, STAMP) + dec.flush(STAMP)
     assert dec.stats.frames == 2
@@ -60,7 +64,7 @@ def test_pd6_bursts_give_ship_frame_velocity_range_time_and_attitude() -> None:
 
 
 def test_pd6_frame_preference_and_instrument_error_velocity() -> None:
-    data = (DATA / "pd6_pathfinder.txt").read_bytes()
+    data = (DATA / "pd6" / "good.txt").read_bytes()
     dec = Pd6Decoder(prefer=(DvlFrame.INSTRUMENT,))
     v = next(m for m in dec.feed(data, STAMP) if isinstance(m, DvlVelocity))
     assert v.frame is DvlFrame.INSTRUMENT
@@ -71,7 +75,7 @@ def test_pd6_frame_preference_and_instrument_error_velocity() -> None:
 
 
 def test_pd6_garbage_and_bad_lines_are_counted_and_skipped() -> None:
-    data = (DATA / "pd6_pathfinder.txt").read_bytes()
+    data = (DATA / "pd6" / "good.txt").read_bytes()
     noisy = b"\x00\xffnoise" + data[:40] + b"\r\n:BI,+1,+2,A\r\n" + data
     dec = Pd6Decoder()
     out = dec.feed(noisy, STAMP) + dec.flush(STAMP)
@@ -87,7 +91,7 @@ def test_pd6_garbage_and_bad_lines_are_counted_and_skipped() -> None:
 
 
 def test_waterlinked_reports() -> None:
-    data = (DATA / "waterlinked_a50.jsonl").read_bytes()
+    data = (DATA / "waterlinked" / "good.jsonl").read_bytes()
     dec = WaterLinkedDecoder()
     out = dec.feed(data, STAMP) + dec.flush(STAMP)
     assert dec.stats.frames == 4
@@ -149,3 +153,21 @@ def test_an_over_long_line_is_one_resync_however_it_is_chunked(
     assert pieces.stats == whole.stats
     assert whole.stats.resyncs == 1
     assert whole.stats.skipped_bytes == len(data)
+
+
+def test_encoded_waterlinked_report_is_one_compact_line() -> None:
+    report = {"type": "velocity", "vx": 0.5, "vy": -0.25, "vz": 0.0, "fom": 0.002,
+              "altitude": 3.2, "velocity_valid": True, "status": 0,
+              "time_of_validity": 1_700_000_000_000_000,
+              "covariance": [[4e-6, 0, 0], [0, 4e-6, 0], [0, 0, 4e-6]],
+              "transducers": []}  # fmt: skip
+    line = encode_waterlinked(report)
+    assert line.endswith(b"}\n")
+    assert line.count(b"\n") == 1
+    assert b" " not in line
+    v = parse_waterlinked(line.rstrip(b"\n"), STAMP)
+    assert isinstance(v, DvlVelocity)
+    assert v.velocity_mps == (0.5, -0.25, 0.0)
+    assert v.device_ns == 1_700_000_000_000_000_000
+    with pytest.raises(ValueError, match="Out of range"):
+        encode_waterlinked({**report, "vx": float("nan")})

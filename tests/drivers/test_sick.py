@@ -11,11 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from frames import cola_a_from_cola_b
 
 from cslam_drivers.framing import ParseError
 from cslam_drivers.laser.sick import (
     ColaADecoder,
     ColaBDecoder,
+    ScanTelegram,
+    encode_cola_b,
+    encode_scandata,
     parse_cola_a,
     parse_cola_b,
     sick_capture_payloads,
@@ -59,21 +63,7 @@ def test_cola_b_captures_point_counts_angles_and_ranges(
     hz: float,
 ) -> None:
     payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / name)]
-    dec = ColaBDecoder()
-    out = _decode(dec, payloads)
-    assert len(out) == scans
-    assert dec.stats.errors == 0
-    assert dec.stats.resyncs == 0
-    telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"]
-    assert len(telegrams) == scans
-    for scan, telegram in zip(out, telegrams, strict=True):
-        assert scan.ranges_m.shape == (points,)
-        assert math.degrees(scan.angle_start_rad) == pytest.approx(start_deg - 90.0)
-        assert math.degrees(scan.angle_increment_rad) == pytest.approx(step_deg, abs=1e-4)
-        raw = np.array(_raw_dist1(telegram))
-        expected = np.where(raw == 0, np.nan, raw / 1000.0)
-        np.testing.assert_allclose(scan.ranges_m, expected, rtol=1e-6)
-        assert scan.scan_period_ns == round(1e9 / hz)
+    out, telegrams = _assert_scans(payloads, scans, points, start_deg, step_deg, hz)
     # A static indoor scene: consecutive scans agree to a few centimetres (median).
     diffs = [np.nanmedian(np.abs(a.ranges_m - b.ranges_m)) for a, b in itertools.pairwise(out)]
     assert max(diffs) < 0.03
@@ -84,57 +74,56 @@ def test_cola_b_captures_point_counts_angles_and_ranges(
         assert step == 1 or (step == 0 and telegrams[i] == telegrams[i - 1])
 
 
-def _to_cola_a(telegram: bytes) -> bytes:
-    """Re-encode a binary LMDscandata telegram as CoLa-A tokens, field by field, from the
-    documented order (an encoder written independently of the decoder)."""
-    body = telegram[8:-1]
-    head = b"sSN LMDscandata "
-    p = len(head)
-    toks: list[str] = ["sSN", "LMDscandata"]
+def test_repository_captures_hold_three_lms111_scans(test_data: Path) -> None:
+    # tests/data/cola-b: the first three scans of the LMS111 capture as the scanner sent
+    # them; tests/data/cola-a: the same scans as CoLa-A telegrams.
+    data = (test_data / "cola-b" / "good.bin").read_bytes()
+    scans, telegrams = _assert_scans([data], 3, *CAPTURES[0][2:])
+    # The scan counter, read at its offset (telegram counter, then scan counter).
+    head = len(b"sSN LMDscandata ")
+    assert [s.scan_counter for s in scans] == [
+        struct.unpack_from(">H", t, 8 + head + 12)[0] for t in telegrams
+    ]
+    ascii_dec = ColaADecoder()
+    assert _decode(ascii_dec, [(test_data / "cola-a" / "good.txt").read_bytes()]) == scans
+    assert ascii_dec.stats.errors == 0
 
-    def take(fmt: str) -> int:
-        nonlocal p
-        (v,) = struct.unpack_from(">" + fmt, body, p)
-        p += struct.calcsize(">" + fmt)
-        return int(v)
 
-    for fmt in ("H", "H", "I", "B", "B", "H", "H", "I", "I", "B", "B", "B", "B", "H", "I", "I"):
-        toks.append(f"{take(fmt):X}")
-    encoders = take("H")
-    toks.append(f"{encoders:X}")
-    for width in ("H", "B"):
-        count = take("H")
-        toks.append(f"{count:X}")
-        for _ in range(count):
-            toks.append(body[p : p + 5].decode())
-            p += 5
-            toks.append(body[p : p + 4].hex().upper())  # scale float bits
-            toks.append(body[p + 4 : p + 8].hex().upper())  # offset float bits
-            p += 8
-            toks.append(f"{take('i') & 0xFFFFFFFF:X}")
-            toks.append(f"{take('H'):X}")
-            n = take("H")
-            toks.append(f"{n:X}")
-            toks += [f"{take(width):X}" for _ in range(n)]
-    for _ in range(3):  # position, name, comment: absent in these captures
-        flag = take("H")
-        assert flag == 0
-        toks.append("0")
-    if take("H"):
-        toks.append("1")
-        toks += [f"{take(fmt):X}" for fmt in ("H", "B", "B", "B", "B", "B", "I")]
-    else:
-        toks.append("0")
-    while p < len(body):
-        toks.append(f"{take('H'):X}")  # event flag
-    return b"\x02" + " ".join(toks).encode() + b"\x03"
+def _assert_scans(
+    payloads: list[bytes], scans: int, points: int, start_deg: float, step_deg: float, hz: float
+) -> tuple[list[LaserScan], list[bytes]]:
+    """Decode a CoLa-B stream; check each scan against its telegram's own fields. Returns
+    the scans and their telegrams."""
+    dec = ColaBDecoder()
+    out = _decode(dec, payloads)
+    assert len(out) == scans
+    assert dec.stats.errors == 0
+    assert dec.stats.resyncs == 0
+    telegrams = []
+    for p in payloads:
+        pos = 0
+        while p[pos : pos + 4] == b"\x02\x02\x02\x02":
+            n = int.from_bytes(p[pos + 4 : pos + 8], "big") + 9
+            if p[pos + 8 : pos + 23] == b"sSN LMDscandata":
+                telegrams.append(p[pos : pos + n])
+            pos += n
+    assert len(telegrams) == scans
+    for scan, telegram in zip(out, telegrams, strict=True):
+        assert scan.ranges_m.shape == (points,)
+        assert math.degrees(scan.angle_start_rad) == pytest.approx(start_deg - 90.0)
+        assert math.degrees(scan.angle_increment_rad) == pytest.approx(step_deg, abs=1e-4)
+        raw = np.array(_raw_dist1(telegram))
+        expected = np.where(raw == 0, np.nan, raw / 1000.0)
+        np.testing.assert_allclose(scan.ranges_m, expected, rtol=1e-6)
+        assert scan.scan_period_ns == round(1e9 / hz)
+    return out, telegrams
 
 
 def test_cola_a_gives_the_same_scans_as_cola_b(shared_data: Path) -> None:
     for name, *_ in CAPTURES:
         payloads = [p for _, p in sick_capture_payloads(shared_data / "sick_cola" / name)]
         telegrams = [p for p in payloads if p[8:23] == b"sSN LMDscandata"][:20]
-        ascii_stream = b"".join(_to_cola_a(t) for t in telegrams)
+        ascii_stream = b"".join(cola_a_from_cola_b(t) for t in telegrams)
         binary = _decode(ColaBDecoder(), telegrams)
         rng = random.Random(name)
         chunks = []
@@ -157,14 +146,16 @@ def test_cola_a_gives_the_same_scans_as_cola_b(shared_data: Path) -> None:
                 assert a.intensities.tobytes() == b.intensities.tobytes()
 
 
+# Hand-written after the LMS1xx telegram listing: 50 Hz, DIST1 with 5 points from -45 degrees
+# in 0.5 degree steps, no RSSI, no optional blocks.
+DOCUMENTATION_TELEGRAM = (
+    b"\x02sRA LMDscandata 1 1 89A27F 0 0 343 347 27477BA9 2747813B 0 0 7 0 0 1388 168 0 1 "
+    b"DIST1 3F800000 00000000 FFF92230 1388 5 0 3E8 7D0 FA0 1F4 0 0 0 0 0 0\x03"
+)
+
+
 def test_lms1xx_documentation_style_cola_a_telegram() -> None:
-    # Hand-written after the LMS1xx telegram listing: 50 Hz, DIST1 with 5 points from -45
-    # degrees in 0.5 degree steps, no RSSI, no optional blocks.
-    text = (
-        "sRA LMDscandata 1 1 89A27F 0 0 343 347 27477BA9 2747813B 0 0 7 0 0 1388 168 0 1 "
-        "DIST1 3F800000 00000000 FFF92230 1388 5 0 3E8 7D0 FA0 1F4 0 0 0 0 0 0"
-    )
-    scan = parse_cola_a(b"\x02" + text.encode() + b"\x03", STAMP)
+    scan = parse_cola_a(DOCUMENTATION_TELEGRAM, STAMP)
     assert scan is not None
     np.testing.assert_allclose(scan.ranges_m, [np.nan, 1.0, 2.0, 4.0, 0.5])
     assert math.degrees(scan.angle_start_rad) == pytest.approx(-135.0)
@@ -198,3 +189,43 @@ def test_cola_a_huge_hex_value_is_a_parse_error() -> None:
     dec = ColaADecoder()
     assert dec.feed(b"\x02" + text.encode() + b"\x03", STAMP) == []
     assert dec.stats.errors == 1
+
+
+def _telegram(**changes: object) -> ScanTelegram:
+    fields: dict[str, object] = {
+        "version": 1,
+        "device_number": 1,
+        "serial_number": 0x89A27F,
+        "device_status": (0, 0),
+        "telegram_counter": 0x343,
+        "scan_counter": 0x347,
+        "time_since_start_us": 0x27477BA9,
+        "time_of_transmission_us": 0x2747813B,
+        "scan_frequency_hz": 50.0,
+        "measurement_frequency_hz": 36_000.0,
+        "channels": ("DIST1",),
+    }
+    fields.update(changes)
+    return ScanTelegram(**fields)  # type: ignore[arg-type]
+
+
+def test_encoded_scan_is_the_documentation_telegram_in_binary() -> None:
+    # The same scan as test_lms1xx_documentation_style_cola_a_telegram, as CoLa-B.
+    payload = encode_scandata(_telegram(), -450_000, 5000, [0, 1000, 2000, 4000, 500])
+    telegram = encode_cola_b(payload)
+    assert telegram[:8] == b"\x02\x02\x02\x02" + len(payload).to_bytes(4, "big")
+    scan = parse_cola_b(telegram, STAMP)
+    assert scan is not None
+    assert scan == parse_cola_a(DOCUMENTATION_TELEGRAM, STAMP)
+    assert scan.time_increment_ns == round(1e9 / 36_000)
+    assert scan.sensor_time_us == 0x27477BA9
+    assert ColaBDecoder().feed(b"\x00" + telegram + telegram[:5], STAMP) == [scan]
+
+
+def test_scan_encoders_refuse_what_the_telegram_cannot_hold() -> None:
+    with pytest.raises(ValueError, match="u16"):
+        encode_scandata(_telegram(), 0, 5000, [70_000])
+    with pytest.raises(ValueError, match="one row"):
+        encode_scandata(_telegram(), 0, 5000, [[1, 2]])
+    with pytest.raises(ValueError, match="payload"):
+        encode_cola_b(b"")

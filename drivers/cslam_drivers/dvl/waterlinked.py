@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from typing import Any
 
-from cslam_drivers.framing import DecoderStats, ParseError
+from cslam_drivers.framing import ParseError, Resyncing
 from cslam_hil.messages import (
     DvlDeadReckoning,
     DvlFrame,
@@ -23,7 +24,7 @@ from cslam_hil.messages import (
     Stamp,
 )
 
-__all__ = ["TCP_PORT", "WaterLinkedDecoder", "parse_waterlinked"]
+__all__ = ["TCP_PORT", "WaterLinkedDecoder", "encode_waterlinked", "parse_waterlinked"]
 
 TCP_PORT = 16171
 _MAX_LINE = 16_384
@@ -142,11 +143,25 @@ def parse_waterlinked(line: bytes, stamp: Stamp) -> Message | None:
     raise ParseError("no report type")
 
 
-class WaterLinkedDecoder:
-    """Newline-delimited JSON stream decoder for the Water Linked DVL."""
+_ENCODE = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
+
+def encode_waterlinked(report: Mapping[str, Any]) -> bytes:
+    """One report as the DVL sends it: compact JSON, ASCII, one line. ValueError for
+    values JSON cannot carry (NaN, infinities: the DVL never sends them)."""
+    line = _ENCODE(report)
+    if len(line) >= _MAX_LINE:
+        raise ValueError(f"a report line is under {_MAX_LINE} bytes")
+    return line.encode("ascii") + b"\n"
+
+
+class WaterLinkedDecoder(Resyncing):
+    """Newline-delimited JSON stream decoder for the Water Linked DVL. Bytes before a
+    report's ``{`` and lines that hold none are resynchronizations; a line whose reports
+    all fail to parse is an error."""
 
     def __init__(self) -> None:
-        self.stats = DecoderStats()
+        super().__init__()
         self.ignored = 0
         self._buf = b""
         self._dropping = False
@@ -157,16 +172,15 @@ class WaterLinkedDecoder:
             self._dropping = False
             return
         if len(line) > _MAX_LINE:
-            self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(line)
+            self._garbage = False  # an over-long line is a resync of its own, as in PD6
+            self._skip(len(line))
             return
         text = line.strip()
         if not text:
             return
         brace = text.find(b"{")
         if brace < 0:
-            self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(text)
+            self._skip(len(text))
             return
         first_error = ""
         while brace >= 0:
@@ -178,15 +192,15 @@ class WaterLinkedDecoder:
                 first_error = first_error or str(e)
                 brace = text.find(b"{", brace + 1)
                 continue
-            if brace:
-                self.stats.resyncs += 1
-                self.stats.skipped_bytes += brace
+            self._skip(brace)
+            self._garbage = False
             if msg is None:
                 self.ignored += 1
             else:
                 self.stats.frames += 1
                 out.append(msg)
             return
+        self._garbage = False
         self.stats.count_error(first_error)
 
     def feed(self, data: bytes, stamp: Stamp) -> list[Message]:
@@ -202,8 +216,8 @@ class WaterLinkedDecoder:
             self.stats.skipped_bytes += len(rest)
             rest = b""
         elif len(rest) > _MAX_LINE:
-            self.stats.resyncs += 1
-            self.stats.skipped_bytes += len(rest)
+            self._garbage = False
+            self._skip(len(rest))
             self._dropping = True
             rest = b""
         self._buf = rest
