@@ -3,7 +3,7 @@
 One module per wire format, each a set of pure functions (reading in, ``bytes`` out) that
 say what the device reports for a reading; the byte layouts are the drivers' encoders
 (``encode_*`` beside each ``parse_*`` in :mod:`cslam_drivers`), so what the simulator sends
-is what the parsers read: (layouts in ``docs/protocols.md``)
+is what the parsers read (layouts in ``docs/protocols.md``):
 
 - :mod:`.nmea`: NMEA 0183 GGA, RMC, GST (GNSS) and HDT, ROT (gyrocompass).
 - :mod:`.pd0`: Teledyne RDI PD0 ensembles (fixed + variable leader, bottom track).
