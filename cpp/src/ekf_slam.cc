@@ -4,13 +4,14 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
-#include <functional>
 #include <limits>
 #include <numeric>
 #include <stdexcept>
 #include <string>
 
 #include "cslam/chi_square.h"
+#include "jcbb.h"
+#include "validation.h"
 
 namespace cslam {
 namespace {
@@ -18,48 +19,26 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr double kTwoPi = 6.283185307179586;
 
-void Require(bool ok, const std::string& what) {
-  if (!ok) throw std::invalid_argument(what);
+// An observation covariance: finite and symmetric positive definite. `name()` builds the
+// message's subject only for a bad one: this runs per observation.
+template <class Name>
+void RequireObservationCovariance(const Matrix2& R, const Name& name) {
+  if (!R.allFinite()) throw std::invalid_argument(name() + " must be finite");
+  if (!SymmetricPositiveDefinite2(R))
+    throw std::invalid_argument(name() + " must be symmetric positive definite");
 }
 
-bool Positive(double v) { return std::isfinite(v) && v > 0.0; }
-bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
-bool Probability(double p) { return std::isfinite(p) && p > 0.0 && p < 1.0; }
-
-void RequireCovariance(const Eigen::MatrixXd& C, const char* what, bool allow_semidefinite) {
-  Require(C.allFinite(), std::string(what) + ": must be finite");
-  Require((C - C.transpose()).cwiseAbs().maxCoeff() <= 1e-9 * (1.0 + C.cwiseAbs().maxCoeff()),
-          std::string(what) + ": must be symmetric");
-  if (C.size() == 0) return;
-  Eigen::LDLT<Eigen::MatrixXd> ldlt(C);
-  const double tol = -1e-12 * (1.0 + C.cwiseAbs().maxCoeff());
-  const bool ok =
-      ldlt.info() == Eigen::Success &&
-      (allow_semidefinite ? ldlt.vectorD().minCoeff() >= tol : ldlt.vectorD().minCoeff() > 0.0);
-  Require(ok, std::string(what) + (allow_semidefinite ? ": must be positive semi-definite"
-                                                      : ": must be positive definite"));
-}
-
-// A 2x2 symmetric positive definite check by hand: it runs per observation at sensor rate,
-// and the general LDLT check allocates.
-bool SymmetricPositiveDefinite2(const Matrix2& C) {
-  return std::abs(C(0, 1) - C(1, 0)) <= 1e-12 * (std::abs(C(0, 0)) + std::abs(C(1, 1))) &&
-         C(0, 0) > 0.0 && C.determinant() > 0.0;
-}
-
-// One covariance per observation row, each finite and symmetric positive definite; the
-// message names the first bad row so that a caller can find the feature that produced it.
+// One covariance per observation row; the message names the first bad row so that a caller
+// can find the feature that produced it.
 void RequireObservationCovariances(const std::vector<Matrix2>& R, Eigen::Index nobs,
                                    const char* where) {
   Require(static_cast<Eigen::Index>(R.size()) == nobs,
           std::string(where) + ": covariances must have one entry per observation (" +
               std::to_string(nobs) + "), got " + std::to_string(R.size()));
   for (size_t i = 0; i < R.size(); ++i) {
-    Require(R[i].allFinite(),
-            std::string(where) + ": covariances[" + std::to_string(i) + "] must be finite");
-    Require(SymmetricPositiveDefinite2(R[i]), std::string(where) + ": covariances[" +
-                                                  std::to_string(i) +
-                                                  "] must be symmetric positive definite");
+    RequireObservationCovariance(R[i], [&] {
+      return std::string(where) + ": covariances[" + std::to_string(i) + "]";
+    });
   }
 }
 
@@ -201,7 +180,7 @@ EkfSlam::EkfSlam(const Options& options, const Pose2& pose, const Matrix3& pose_
     : options_(options), time_ns_(time_ns) {
   options_.Validate();
   Require(pose.allFinite(), "EkfSlam: pose must be finite");
-  RequireCovariance(pose_covariance, "EkfSlam: pose_covariance", true);
+  RequireCovariance(pose_covariance, "EkfSlam: pose_covariance", Definiteness::kSemidefinite);
   vehicle_dim_ = options_.estimate_odometry_scale ? 5 : 3;
   n_ = vehicle_dim_;
   Reserve(std::max(n_, 64));
@@ -311,7 +290,7 @@ void EkfSlam::SetState(const Eigen::VectorXd& state, const Eigen::MatrixXd& cova
           "EkfSlam::SetState: covariance must be " + std::to_string(n) + " x " + std::to_string(n));
   Require(confirmed.size() == ids.size(), "EkfSlam::SetState: confirmed must have one flag per id");
   Require(state.allFinite(), "EkfSlam::SetState: state must be finite");
-  RequireCovariance(covariance, "EkfSlam::SetState: covariance", true);
+  RequireCovariance(covariance, "EkfSlam::SetState: covariance", Definiteness::kSemidefinite);
   std::vector<int64_t> sorted = ids;
   std::sort(sorted.begin(), sorted.end());
   Require(std::adjacent_find(sorted.begin(), sorted.end()) == sorted.end(),
@@ -590,7 +569,7 @@ UpdateResult EkfSlam::UpdateGps(const Point2& position_enu_m, const Matrix2& cov
     counts_.Add(res.reason);
     return res;
   }
-  RequireCovariance(covariance_m2, "EkfSlam::UpdateGps: covariance_m2", false);
+  RequireCovariance(covariance_m2, "EkfSlam::UpdateGps: covariance_m2", Definiteness::kDefinite);
   Matrix23 J;
   const Point2 a(options_.gps_antenna_x_m, options_.gps_antenna_y_m);
   const Point2 g = GpsPosition(x_.head<3>(), a, &J);
@@ -730,110 +709,106 @@ std::vector<int> EkfSlam::NearestNeighbour(int num_obs, std::vector<Candidate> c
   return assign;
 }
 
-// Joint compatibility branch and bound (Neira & Tardos, IEEE T-RA 2001): depth-first over
-// observations, each either paired with an individually compatible, unused feature or left
-// unpaired; a hypothesis is kept only if its joint NIS passes chi2(2p). It maximizes the
-// number of pairings, then minimizes the joint NIS. The joint innovation covariance is
-// factored incrementally (one 2-row block of its Cholesky factor per pairing), so a node
-// costs O(p^2) for p pairings so far.
+// JCBB (jcbb.h) over the scan's observations, candidates best first. The joint innovation
+// covariance is factored incrementally (one 2-row block of its Cholesky factor per pairing),
+// so a search node costs O(p^2) for p pairings so far.
 std::vector<int> EkfSlam::Jcbb(int num_obs, const std::vector<Candidate>& cands,
                                const std::vector<Matrix2>& R, bool* budget_hit) const {
   std::vector<std::vector<int>> by_obs(num_obs);
   for (int c = 0; c < static_cast<int>(cands.size()); ++c) by_obs[cands[c].obs].push_back(c);
   for (auto& list : by_obs)
     std::sort(list.begin(), list.end(), [&](int a, int b) { return cands[a].d2 < cands[b].d2; });
-  // Number of observations from i on that have any candidate: the bound on extra pairings.
-  std::vector<int> remaining(num_obs + 1, 0);
-  for (int i = num_obs - 1; i >= 0; --i)
-    remaining[i] = remaining[i + 1] + (by_obs[i].empty() ? 0 : 1);
+  std::vector<std::vector<int>> targets(num_obs);
+  for (int i = 0; i < num_obs; ++i)
+    for (int c : by_obs[i]) targets[i].push_back(cands[c].feature);
 
-  std::vector<double> thresholds(num_obs + 1, 0.0);
-  for (int p = 1; p <= num_obs; ++p)
-    thresholds[p] = ChiSquareQuantile(options_.joint_gate_probability, 2 * p);
+  class IncrementalFactor : public JointCompatibility {
+   public:
+    IncrementalFactor(const EkfSlam& filter, const std::vector<Candidate>& cands,
+                      const std::vector<std::vector<int>>& by_obs, const std::vector<Matrix2>& R,
+                      int num_obs)
+        : f_(filter),
+          cands_(cands),
+          by_obs_(by_obs),
+          R_(R),
+          Pvv_(filter.pose_covariance()),
+          L_(Eigen::MatrixXd::Zero(std::max(2 * num_obs, 1), std::max(2 * num_obs, 1))),
+          y_(Eigen::VectorXd::Zero(std::max(2 * num_obs, 1))),
+          nis_(1, 0.0) {}
 
-  const Matrix3 Pvv = pose_covariance();
-  // Cross-covariance block of two pairings: H_a P H_b^T over pose and the two features.
-  auto cross = [&](const Candidate& a, const Candidate& b) {
-    const int fa = FeatureIndex(a.feature);
-    const int fb = FeatureIndex(b.feature);
-    Eigen::Matrix<double, 3, 2> Pv_fb, Pv_fa;
-    Matrix2 Pfa_fb;
-    for (int r = 0; r < 3; ++r) {
-      Pv_fb(r, 0) = P(r, fb);
-      Pv_fb(r, 1) = P(r, fb + 1);
-      Pv_fa(r, 0) = P(r, fa);
-      Pv_fa(r, 1) = P(r, fa + 1);
-    }
-    Pfa_fb << P(fa, fb), P(fa, fb + 1), P(fa + 1, fb), P(fa + 1, fb + 1);
-    return Matrix2(a.H_v * Pvv * b.H_v.transpose() + a.H_v * Pv_fb * b.H_m.transpose() +
-                   a.H_m * Pv_fa.transpose() * b.H_v.transpose() +
-                   a.H_m * Pfa_fb * b.H_m.transpose());
-  };
-
-  const int max_dim = 2 * num_obs;
-  Eigen::MatrixXd L = Eigen::MatrixXd::Zero(std::max(max_dim, 1), std::max(max_dim, 1));
-  Eigen::VectorXd y = Eigen::VectorXd::Zero(std::max(max_dim, 1));
-  std::vector<int> chosen;  // candidate indices of the current hypothesis, in depth order
-  std::vector<int> hyp(num_obs, -1), best(num_obs, -1);
-  std::vector<bool> used(num_features(), false);
-  int best_pairings = 0;
-  double best_d2 = std::numeric_limits<double>::infinity();
-  int64_t nodes = 0;
-  bool stop = false;
-
-  std::function<void(int, int, double)> recurse = [&](int i, int p, double d2) {
-    if (stop) return;
-    if (++nodes > options_.jcbb_max_nodes) {
-      stop = true;
-      return;
-    }
-    if (p + remaining[i] < best_pairings) return;
-    if (i == num_obs) {
-      if (p > best_pairings || (p == best_pairings && d2 < best_d2)) {
-        best_pairings = p;
-        best_d2 = d2;
-        best = hyp;
-      }
-      return;
-    }
-    for (int ci : by_obs[i]) {
-      const Candidate& c = cands[ci];
-      if (used[c.feature]) continue;
+    double Push(int level, int index) override {
+      const int ci = by_obs_[level][index];
+      const Candidate& c = cands_[ci];
+      const int p = static_cast<int>(chosen_.size());
+      const double nis_before = nis_.back();
+      chosen_.push_back(ci);
+      nis_.push_back(std::numeric_limits<double>::infinity());
       // Extend the factor: B = C(H, c), X = L^-1 B, Schur = C_cc - X^T X.
       const int d = 2 * p;
       Eigen::MatrixXd B(d, 2);
-      for (int q = 0; q < p; ++q) B.block<2, 2>(2 * q, 0) = cross(cands[chosen[q]], c);
+      for (int q = 0; q < p; ++q) B.block<2, 2>(2 * q, 0) = Cross(cands_[chosen_[q]], c);
       Eigen::MatrixXd X(d, 2);
-      if (d > 0) X = L.topLeftCorner(d, d).triangularView<Eigen::Lower>().solve(B);
+      if (d > 0) X = L_.topLeftCorner(d, d).triangularView<Eigen::Lower>().solve(B);
       // Observation noise is independent across rows: only the diagonal block gets R_i.
-      Matrix2 C_cc = cross(c, c) + R[c.obs];
+      Matrix2 C_cc = Cross(c, c) + R_[c.obs];
       if (d > 0) C_cc -= X.transpose() * X;
       Eigen::LLT<Matrix2> llt(C_cc);
-      if (llt.info() != Eigen::Success) continue;
+      if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
       const Matrix2 Lc = llt.matrixL();
       Eigen::Vector2d r = c.nu;
-      if (d > 0) r -= X.transpose() * y.head(d);
+      if (d > 0) r -= X.transpose() * y_.head(d);
       const Eigen::Vector2d yc = Lc.triangularView<Eigen::Lower>().solve(r);
-      const double d2_new = d2 + yc.squaredNorm();
-      if (d2_new >= thresholds[p + 1]) continue;
-      if (d > 0) L.block(d, 0, 2, d) = X.transpose();
-      L.block<2, 2>(d, d) = Lc;
-      y.segment<2>(d) = yc;
-      chosen.push_back(ci);
-      used[c.feature] = true;
-      hyp[i] = c.feature;
-      recurse(i + 1, p + 1, d2_new);
-      hyp[i] = -1;
-      used[c.feature] = false;
-      chosen.pop_back();
-      if (stop) return;
+      // Rows d, d+1 are read only by deeper pushes, which follow only if this one passes.
+      if (d > 0) L_.block(d, 0, 2, d) = X.transpose();
+      L_.block<2, 2>(d, d) = Lc;
+      y_.segment<2>(d) = yc;
+      nis_.back() = nis_before + yc.squaredNorm();
+      return nis_.back();
     }
-    // Leave observation i unpaired only if that can still beat the best.
-    if (p + remaining[i + 1] >= best_pairings) recurse(i + 1, p, d2);
+
+    void Pop() override {
+      chosen_.pop_back();
+      nis_.pop_back();
+    }
+
+   private:
+    // Cross-covariance block of two pairings: H_a P H_b^T over pose and the two features.
+    Matrix2 Cross(const Candidate& a, const Candidate& b) const {
+      const int fa = f_.FeatureIndex(a.feature);
+      const int fb = f_.FeatureIndex(b.feature);
+      Eigen::Matrix<double, 3, 2> Pv_fb, Pv_fa;
+      Matrix2 Pfa_fb;
+      for (int r = 0; r < 3; ++r) {
+        Pv_fb(r, 0) = f_.P(r, fb);
+        Pv_fb(r, 1) = f_.P(r, fb + 1);
+        Pv_fa(r, 0) = f_.P(r, fa);
+        Pv_fa(r, 1) = f_.P(r, fa + 1);
+      }
+      Pfa_fb << f_.P(fa, fb), f_.P(fa, fb + 1), f_.P(fa + 1, fb), f_.P(fa + 1, fb + 1);
+      return Matrix2(a.H_v * Pvv_ * b.H_v.transpose() + a.H_v * Pv_fb * b.H_m.transpose() +
+                     a.H_m * Pv_fa.transpose() * b.H_v.transpose() +
+                     a.H_m * Pfa_fb * b.H_m.transpose());
+    }
+
+    const EkfSlam& f_;
+    const std::vector<Candidate>& cands_;
+    const std::vector<std::vector<int>>& by_obs_;
+    const std::vector<Matrix2>& R_;
+    const Matrix3 Pvv_;
+    Eigen::MatrixXd L_;         // Cholesky factor of the joint innovation covariance
+    Eigen::VectorXd y_;         // L^-1 times the stacked innovations
+    std::vector<int> chosen_;   // candidate indices of the hypothesis, in depth order
+    std::vector<double> nis_;   // joint NIS per depth (nis_[0] = 0: no pairing)
   };
-  recurse(0, 0, 0.0);
-  if (budget_hit != nullptr) *budget_hit = stop;
-  return best;
+
+  IncrementalFactor joint(*this, cands, by_obs, R, num_obs);
+  JcbbOptions options;
+  options.joint_probability = options_.joint_gate_probability;
+  options.max_nodes = options_.jcbb_max_nodes;
+  options.bound_on_entry = true;
+  const JcbbResult result = JcbbSearch(targets, num_features(), &joint, options);
+  if (budget_hit != nullptr) *budget_hit = result.budget_hit;
+  return result.assignment;
 }
 
 std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
@@ -849,9 +824,8 @@ std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
 
 std::vector<int> EkfSlam::Associate(const Eigen::Ref<const ObservationRows>& z,
                                     const Matrix2& covariance, Association mode) const {
-  Require(covariance.allFinite(), "EkfSlam::Associate: covariance must be finite");
-  Require(SymmetricPositiveDefinite2(covariance),
-          "EkfSlam::Associate: covariance must be symmetric positive definite");
+  RequireObservationCovariance(covariance,
+                               [] { return std::string("EkfSlam::Associate: covariance"); });
   return Associate(z, std::vector<Matrix2>(z.rows(), covariance), mode);
 }
 
@@ -904,9 +878,8 @@ void EkfSlam::CountMissesAndPrune(const std::vector<bool>& seen) {
 std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const ObservationRows>& z,
                                                       const std::vector<int64_t>* ids,
                                                       const Matrix2& covariance) {
-  Require(covariance.allFinite(), "EkfSlam::UpdateRangeBearing: covariance must be finite");
-  Require(SymmetricPositiveDefinite2(covariance),
-          "EkfSlam::UpdateRangeBearing: covariance must be symmetric positive definite");
+  RequireObservationCovariance(covariance,
+                               [] { return std::string("EkfSlam::UpdateRangeBearing: covariance"); });
   return UpdateRangeBearing(z, ids, std::vector<Matrix2>(z.rows(), covariance));
 }
 

@@ -5,14 +5,11 @@
 #include <cmath>
 #include <numeric>
 #include <random>
-#include <stdexcept>
+
+#include "validation.h"
 
 namespace cslam {
 namespace {
-
-void Require(bool ok, const std::string& what) {
-  if (!ok) throw std::invalid_argument(what);
-}
 
 struct Hypothesis {
   Pose2 T;

@@ -8,14 +8,12 @@
 #include <string>
 #include <utility>
 
+#include "validation.h"
+
 namespace cslam {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
-
-void Require(bool ok, const std::string& message) {
-  if (!ok) throw std::invalid_argument("LaserFeatureOptions: " + message);
-}
 
 // Covariance of p = r (cos b, sin b) from independent range and bearing noise.
 Matrix2 XyCovarianceFromRangeBearing(double r, double b, const Matrix2& covariance_rb) {
@@ -201,31 +199,31 @@ LaserFeature MakePointFeature(const std::vector<ScanPoint>& cluster, double beam
 }  // namespace
 
 void LaserFeatureOptions::Validate() const {
-  Require(std::isfinite(min_range_m) && min_range_m >= 0.0, "min_range_m must be >= 0");
+  Require(NonNegative(min_range_m), "LaserFeatureOptions: min_range_m must be >= 0");
   Require(std::isfinite(max_range_m) && max_range_m > min_range_m,
-          "max_range_m must be finite and > min_range_m");
-  Require(std::isfinite(range_sigma_m) && range_sigma_m > 0.0, "range_sigma_m must be > 0");
-  Require(std::isfinite(bearing_sigma_rad) && bearing_sigma_rad > 0.0,
-          "bearing_sigma_rad must be > 0");
+          "LaserFeatureOptions: max_range_m must be finite and > min_range_m");
+  Require(Positive(range_sigma_m), "LaserFeatureOptions: range_sigma_m must be > 0");
+  Require(Positive(bearing_sigma_rad),
+          "LaserFeatureOptions: bearing_sigma_rad must be > 0");
   Require(breakpoint_incidence_rad > 0.0 && breakpoint_incidence_rad < 0.5 * kPi,
-          "breakpoint_incidence_rad must be in (0, pi/2)");
-  Require(max_missing_beams >= 0, "max_missing_beams must be >= 0");
-  Require(min_cluster_points >= 1, "min_cluster_points must be >= 1");
-  Require(std::isfinite(max_point_extent_m) && max_point_extent_m >= 0.0,
-          "max_point_extent_m must be >= 0");
-  Require(std::isfinite(flat_point_tolerance_m) && flat_point_tolerance_m >= 0.0,
-          "flat_point_tolerance_m must be >= 0");
-  Require(std::isfinite(point_shape_sigma_fraction) && point_shape_sigma_fraction >= 0.0,
-          "point_shape_sigma_fraction must be >= 0");
-  Require(std::isfinite(line_split_distance_m) && line_split_distance_m > 0.0,
-          "line_split_distance_m must be > 0");
-  Require(min_line_points >= 2, "min_line_points must be >= 2");
-  Require(std::isfinite(min_line_length_m) && min_line_length_m >= 0.0,
-          "min_line_length_m must be >= 0");
+          "LaserFeatureOptions: breakpoint_incidence_rad must be in (0, pi/2)");
+  Require(max_missing_beams >= 0, "LaserFeatureOptions: max_missing_beams must be >= 0");
+  Require(min_cluster_points >= 1, "LaserFeatureOptions: min_cluster_points must be >= 1");
+  Require(NonNegative(max_point_extent_m),
+          "LaserFeatureOptions: max_point_extent_m must be >= 0");
+  Require(NonNegative(flat_point_tolerance_m),
+          "LaserFeatureOptions: flat_point_tolerance_m must be >= 0");
+  Require(NonNegative(point_shape_sigma_fraction),
+          "LaserFeatureOptions: point_shape_sigma_fraction must be >= 0");
+  Require(Positive(line_split_distance_m),
+          "LaserFeatureOptions: line_split_distance_m must be > 0");
+  Require(min_line_points >= 2, "LaserFeatureOptions: min_line_points must be >= 2");
+  Require(NonNegative(min_line_length_m),
+          "LaserFeatureOptions: min_line_length_m must be >= 0");
   Require(min_corner_angle_rad > 0.0 && min_corner_angle_rad <= 0.5 * kPi,
-          "min_corner_angle_rad must be in (0, pi/2]");
-  Require(std::isfinite(max_corner_gap_m) && max_corner_gap_m >= 0.0,
-          "max_corner_gap_m must be >= 0");
+          "LaserFeatureOptions: min_corner_angle_rad must be in (0, pi/2]");
+  Require(NonNegative(max_corner_gap_m),
+          "LaserFeatureOptions: max_corner_gap_m must be >= 0");
 }
 
 LaserLine FitLineTotalLeastSquares(const std::vector<Point2>& points,

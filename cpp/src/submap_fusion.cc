@@ -5,24 +5,20 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <functional>
 #include <limits>
 #include <map>
 #include <stdexcept>
 #include <unordered_map>
 #include <unordered_set>
 
-#include "cslam/chi_square.h"
+#include "jcbb.h"
+#include "validation.h"
 
 namespace cslam {
 namespace {
 
 using Eigen::MatrixXd;
 using Eigen::VectorXd;
-
-void Require(bool ok, const std::string& what) {
-  if (!ok) throw std::invalid_argument(what);
-}
 
 // One state entry that a local feature may be a duplicate of.
 struct PoolEntry {
@@ -62,71 +58,30 @@ double PairChi2(const VectorXd& y, const MatrixXd& p, int a, int b, double jitte
   return d.dot(s.inverse() * d);
 }
 
-// Joint compatibility branch and bound (Neira & Tardos 2001) over `features`, each with its
-// individually compatible candidates; maximizes the number of pairs, then minimizes the joint
-// distance. Candidates are pool entries; each pool entry is used at most once.
-class Jcbb {
+// JCBB's joint test for fusion: the joint Mahalanobis distance of the hypothesis's pairs,
+// refactored whole at each push. Level l is the local feature at state index features[l];
+// its targets are pool entries, paired by their state index.
+class JointPairs : public JointCompatibility {
  public:
-  Jcbb(const VectorXd& y, const MatrixXd& p, const std::vector<int>& features,
-       const std::vector<std::vector<int>>& candidates, const FusionOptions& options)
-      : y_(y), p_(p), features_(features), candidates_(candidates), options_(options) {}
+  JointPairs(const VectorXd& y, const MatrixXd& p, const std::vector<int>& features,
+             const std::vector<std::vector<int>>& candidates, const std::vector<PoolEntry>& pool,
+             double jitter)
+      : y_(y), p_(p), features_(features), candidates_(candidates), pool_(pool), jitter_(jitter) {}
 
-  std::vector<std::pair<int, int>> Run(int* nodes) {
-    std::vector<std::pair<int, int>> current;
-    Recurse(0, &current);
-    *nodes = nodes_;
-    return best_;
+  double Push(int level, int index) override {
+    pairs_.emplace_back(features_[level], pool_[candidates_[level][index]].index);
+    return JointChi2(y_, p_, pairs_, jitter_);
   }
+  void Pop() override { pairs_.pop_back(); }
 
  private:
-  void Recurse(size_t level, std::vector<std::pair<int, int>>* current) {
-    if (nodes_ >= options_.jcbb_max_nodes) return;
-    ++nodes_;
-    if (level == features_.size()) {
-      const double chi2 = JointChi2(y_, p_, *current, options_.innovation_jitter_m2);
-      if (current->size() > best_.size() ||
-          (current->size() == best_.size() && chi2 < best_chi2_)) {
-        best_ = *current;
-        best_chi2_ = chi2;
-      }
-      return;
-    }
-    const int a = features_[level];
-    for (int b : candidates_[level]) {
-      bool used = false;
-      for (const auto& pr : *current) used = used || pr.second == b;
-      if (used) continue;
-      current->emplace_back(a, b);
-      const double chi2 = JointChi2(y_, p_, *current, options_.innovation_jitter_m2);
-      if (chi2 < JointGate(current->size())) {
-        Recurse(level + 1, current);
-      }
-      current->pop_back();
-    }
-    // Leaving this feature unpaired can still tie or beat the best only if enough levels remain.
-    const size_t remaining = features_.size() - level - 1;
-    if (current->size() + remaining >= best_.size()) Recurse(level + 1, current);
-  }
-
-  // Chi-square(2 pairs) quantile of the joint test, computed once per pair count.
-  double JointGate(size_t pairs) {
-    while (gates_.size() <= pairs) {
-      gates_.push_back(gates_.empty() ? 0.0
-                                      : ChiSquareQuantile(options_.jcbb_joint_probability,
-                                                          2 * static_cast<int>(gates_.size())));
-    }
-    return gates_[pairs];
-  }
-
-  std::vector<double> gates_;
   const VectorXd& y_;
   const MatrixXd& p_;
   const std::vector<int>& features_;
   const std::vector<std::vector<int>>& candidates_;
-  const FusionOptions& options_;
-  std::vector<std::pair<int, int>> best_;
-  double best_chi2_ = std::numeric_limits<double>::infinity();
-  int nodes_ = 0;
+  const std::vector<PoolEntry>& pool_;
+  const double jitter_;
+  std::vector<std::pair<int, int>> pairs_;
 };
 
 // J_q P_L J_q^T for the block-diagonal J_q of TransformLocalState, in O(n^2): J_q is
@@ -161,13 +116,9 @@ void LocalMap::validate() const {
           "LocalMap: covariance must be " + std::to_string(dim) + "x" + std::to_string(dim) +
               ", got " + std::to_string(covariance.rows()) + "x" +
               std::to_string(covariance.cols()));
-  Require(pose.allFinite() && features_m.allFinite() && covariance.allFinite(),
-          "LocalMap: non-finite pose, feature or covariance");
-  const double scale = std::max(1.0, covariance.cwiseAbs().maxCoeff());
-  Require((covariance - covariance.transpose()).cwiseAbs().maxCoeff() <= 1e-9 * scale,
-          "LocalMap: covariance is not symmetric");
-  Require((covariance.diagonal().array() >= -1e-12 * scale).all(),
-          "LocalMap: covariance has a negative diagonal entry");
+  Require(pose.allFinite() && features_m.allFinite(), "LocalMap: non-finite pose or feature");
+  // Local maps may arrive quantized over the link: the diagonal test, not an LDLT.
+  RequireCovariance(covariance, "LocalMap: covariance", Definiteness::kNonNegativeDiagonal);
 }
 
 VectorXd TransformLocalState(const Pose2& origin, const VectorXd& local_state,
@@ -196,7 +147,7 @@ VectorXd TransformLocalState(const Pose2& origin, const VectorXd& local_state,
 
 void FusionPolicy::validate() const {
   Require(every_ns >= 0, "FusionPolicy: every_ns must be >= 0 (0 disables)");
-  Require(std::isfinite(every_distance_m) && every_distance_m >= 0.0,
+  Require(NonNegative(every_distance_m),
           "FusionPolicy: every_distance_m must be finite and >= 0 (0 disables)");
   Require(every_features >= 0, "FusionPolicy: every_features must be >= 0 (0 disables)");
 }
@@ -210,12 +161,12 @@ bool FusionPolicy::Due(std::int64_t now_ns, std::int64_t last_fusion_ns,
 }
 
 void FusionOptions::validate() const {
-  Require(std::isfinite(gate_chi2) && gate_chi2 > 0.0, "FusionOptions: gate_chi2 must be > 0");
-  Require(jcbb_joint_probability > 0.0 && jcbb_joint_probability < 1.0,
+  Require(Positive(gate_chi2), "FusionOptions: gate_chi2 must be > 0");
+  Require(Probability(jcbb_joint_probability),
           "FusionOptions: jcbb_joint_probability must be in (0, 1)");
   Require(jcbb_max_nodes >= 1, "FusionOptions: jcbb_max_nodes must be >= 1");
   Require(std::isfinite(known_id_reject_chi2), "FusionOptions: known_id_reject_chi2 not finite");
-  Require(std::isfinite(innovation_jitter_m2) && innovation_jitter_m2 >= 0.0,
+  Require(NonNegative(innovation_jitter_m2),
           "FusionOptions: innovation_jitter_m2 must be >= 0");
   Require(psd_tolerance >= 0.0, "FusionOptions: psd_tolerance must be >= 0");
 }
@@ -237,12 +188,9 @@ void SubmapFusion::AddVehicle(int vehicle_id, const Pose2& origin,
     Require(v != vehicle_id,
             "SubmapFusion: vehicle " + std::to_string(vehicle_id) + " is already registered");
   }
-  Require(origin.allFinite() && origin_covariance.allFinite(),
-          "SubmapFusion::AddVehicle: non-finite origin or covariance");
-  Require((origin_covariance - origin_covariance.transpose()).cwiseAbs().maxCoeff() <= 1e-12,
-          "SubmapFusion::AddVehicle: origin covariance is not symmetric");
-  Require((origin_covariance.diagonal().array() >= 0.0).all(),
-          "SubmapFusion::AddVehicle: origin covariance has a negative variance");
+  Require(origin.allFinite(), "SubmapFusion::AddVehicle: non-finite origin");
+  RequireCovariance(origin_covariance, "SubmapFusion::AddVehicle: origin covariance",
+                    Definiteness::kNonNegativeDiagonal);
   // The new origin goes after the existing ones, before the features.
   const int n_origins = 3 * static_cast<int>(vehicle_ids_.size());
   const int n_old = static_cast<int>(state_.size());
@@ -437,7 +385,7 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
       } else {
         std::vector<int> free_c;
         for (int e : c) {
-          if (!pool_used[e]) free_c.push_back(pool[e].index);
+          if (!pool_used[e]) free_c.push_back(e);
         }
         if (!free_c.empty()) {
           contested_features.push_back(offset[i] + 3 + 2 * k);
@@ -446,13 +394,18 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
       }
     }
     if (!contested_features.empty()) {
-      Jcbb jcbb(y, p, contested_features, contested_candidates, options_);
-      int nodes = 0;
-      const auto best = jcbb.Run(&nodes);
-      summary.jcbb_nodes += nodes;
-      for (const auto& pr : best) {
-        pairs.push_back(pr);
-        matched[i][(pr.first - offset[i] - 3) / 2] = true;
+      JointPairs joint(y, p, contested_features, contested_candidates, pool, jitter);
+      JcbbOptions jcbb;
+      jcbb.joint_probability = options_.jcbb_joint_probability;
+      jcbb.max_nodes = options_.jcbb_max_nodes;
+      jcbb.bound_on_entry = false;  // keeps FusionSummary::jcbb_nodes as it was defined
+      const JcbbResult best =
+          JcbbSearch(contested_candidates, static_cast<int>(pool.size()), &joint, jcbb);
+      summary.jcbb_nodes += static_cast<int>(best.nodes);
+      for (size_t l = 0; l < contested_features.size(); ++l) {
+        if (best.assignment[l] < 0) continue;
+        pairs.emplace_back(contested_features[l], pool[best.assignment[l]].index);
+        matched[i][(contested_features[l] - offset[i] - 3) / 2] = true;
       }
     }
     // Features of this map that matched nothing become pool entries for later maps.

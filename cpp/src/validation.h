@@ -1,0 +1,39 @@
+// Argument checks shared by the core. Misuse throws std::invalid_argument with a message
+// that names the argument: the core never prints or aborts, and a caller (the Python layer
+// turns these into ValueError) can tell which input was bad.
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <string>
+
+namespace cslam {
+
+// Throws std::invalid_argument(what) unless ok.
+void Require(bool ok, const std::string& what);
+
+inline bool Positive(double v) { return std::isfinite(v) && v > 0.0; }
+inline bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
+inline bool Probability(double p) { return std::isfinite(p) && p > 0.0 && p < 1.0; }
+
+// How much of positive definiteness RequireCovariance proves beyond finite and symmetric.
+enum class Definiteness {
+  // Variances >= 0 only (O(n^2)). For matrices that arrive quantized (sub-maps and origins
+  // sent over the link round each entry once), where a rounding-level negative eigenvalue
+  // of a near-singular covariance must not refuse the data.
+  kNonNegativeDiagonal,
+  kSemidefinite,  // LDLT pivots >= 0 (up to rounding): a filter's own state covariance
+  kDefinite,      // LDLT pivots > 0: a covariance that is inverted (measurement noise)
+};
+
+// Requires C finite, symmetric and as definite as asked; the message is `what` followed by
+// the property that failed (": must be finite", ": must be symmetric", ...). Symmetry and
+// the semidefinite pivots allow rounding relative to 1 + max |C_ij|.
+void RequireCovariance(const Eigen::MatrixXd& C, const std::string& what,
+                       Definiteness definiteness);
+
+// A 2x2 symmetric positive definite test by hand, for checks at sensor rate (per
+// observation), where the general check's LDLT would allocate.
+bool SymmetricPositiveDefinite2(const Eigen::Matrix2d& C);
+
+}  // namespace cslam
