@@ -36,9 +36,8 @@ void RequireObservationCovariances(const std::vector<Matrix2>& R, Eigen::Index n
           std::string(where) + ": covariances must have one entry per observation (" +
               std::to_string(nobs) + "), got " + std::to_string(R.size()));
   for (size_t i = 0; i < R.size(); ++i) {
-    RequireObservationCovariance(R[i], [&] {
-      return std::string(where) + ": covariances[" + std::to_string(i) + "]";
-    });
+    RequireObservationCovariance(
+        R[i], [&] { return std::string(where) + ": covariances[" + std::to_string(i) + "]"; });
   }
 }
 
@@ -795,17 +794,16 @@ std::vector<int> EkfSlam::Jcbb(int num_obs, const std::vector<Candidate>& cands,
     const std::vector<std::vector<int>>& by_obs_;
     const std::vector<Matrix2>& R_;
     const Matrix3 Pvv_;
-    Eigen::MatrixXd L_;         // Cholesky factor of the joint innovation covariance
-    Eigen::VectorXd y_;         // L^-1 times the stacked innovations
-    std::vector<int> chosen_;   // candidate indices of the hypothesis, in depth order
-    std::vector<double> nis_;   // joint NIS per depth (nis_[0] = 0: no pairing)
+    Eigen::MatrixXd L_;        // Cholesky factor of the joint innovation covariance
+    Eigen::VectorXd y_;        // L^-1 times the stacked innovations
+    std::vector<int> chosen_;  // candidate indices of the hypothesis, in depth order
+    std::vector<double> nis_;  // joint NIS per depth (nis_[0] = 0: no pairing)
   };
 
   IncrementalFactor joint(*this, cands, by_obs, R, num_obs);
   JcbbOptions options;
   options.joint_probability = options_.joint_gate_probability;
   options.max_nodes = options_.jcbb_max_nodes;
-  options.bound_on_entry = true;
   const JcbbResult result = JcbbSearch(targets, num_features(), &joint, options);
   if (budget_hit != nullptr) *budget_hit = result.budget_hit;
   return result.assignment;
@@ -878,8 +876,8 @@ void EkfSlam::CountMissesAndPrune(const std::vector<bool>& seen) {
 std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const ObservationRows>& z,
                                                       const std::vector<int64_t>* ids,
                                                       const Matrix2& covariance) {
-  RequireObservationCovariance(covariance,
-                               [] { return std::string("EkfSlam::UpdateRangeBearing: covariance"); });
+  RequireObservationCovariance(
+      covariance, [] { return std::string("EkfSlam::UpdateRangeBearing: covariance"); });
   return UpdateRangeBearing(z, ids, std::vector<Matrix2>(z.rows(), covariance));
 }
 

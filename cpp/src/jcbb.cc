@@ -9,8 +9,8 @@ namespace {
 
 class Search {
  public:
-  Search(const std::vector<std::vector<int>>& targets, int num_targets,
-         JointCompatibility* joint, const JcbbOptions& options)
+  Search(const std::vector<std::vector<int>>& targets, int num_targets, JointCompatibility* joint,
+         const JcbbOptions& options)
       : targets_(targets),
         joint_(joint),
         options_(options),
@@ -41,7 +41,6 @@ class Search {
       return;
     }
     ++result_.nodes;
-    if (options_.bound_on_entry && pairings + remaining_[level] < best_pairings_) return;
     if (level == levels_) {
       if (pairings > best_pairings_ || (pairings == best_pairings_ && nis < best_nis_)) {
         best_pairings_ = pairings;
@@ -65,7 +64,9 @@ class Search {
       joint_->Pop();
       if (stop_) return;
     }
-    // Leave the level unpaired only if that can still tie the best.
+    // Leave the level unpaired only if that can still tie the best. This is the only bound
+    // needed: a paired child can still reach as many pairings as this node (the level had a
+    // candidate), and no hypothesis found below this node has more.
     if (pairings + remaining_[level + 1] >= best_pairings_) Visit(level + 1, pairings, nis);
   }
 

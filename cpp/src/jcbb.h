@@ -32,12 +32,6 @@ struct JcbbOptions {
   double joint_probability = 0.99;  // of the chi-square(2 p) gate on p pairings
   // The search stops after expanding this many nodes and keeps the best hypothesis so far.
   std::int64_t max_nodes = 1;
-  // Bound every node on entry: its pairings plus the later levels that have candidates must
-  // reach the best hypothesis's pairings. Without it a subtree is bounded only when a level
-  // is left unpaired. Both give the same hypothesis when the budget is not hit, but not the
-  // same node count: sub-map fusion reports that count (FusionSummary::jcbb_nodes) and keeps
-  // the looser bound, EKF-SLAM uses the tighter one.
-  bool bound_on_entry = true;
 };
 
 struct JcbbResult {

@@ -203,14 +203,12 @@ void LaserFeatureOptions::Validate() const {
   Require(std::isfinite(max_range_m) && max_range_m > min_range_m,
           "LaserFeatureOptions: max_range_m must be finite and > min_range_m");
   Require(Positive(range_sigma_m), "LaserFeatureOptions: range_sigma_m must be > 0");
-  Require(Positive(bearing_sigma_rad),
-          "LaserFeatureOptions: bearing_sigma_rad must be > 0");
+  Require(Positive(bearing_sigma_rad), "LaserFeatureOptions: bearing_sigma_rad must be > 0");
   Require(breakpoint_incidence_rad > 0.0 && breakpoint_incidence_rad < 0.5 * kPi,
           "LaserFeatureOptions: breakpoint_incidence_rad must be in (0, pi/2)");
   Require(max_missing_beams >= 0, "LaserFeatureOptions: max_missing_beams must be >= 0");
   Require(min_cluster_points >= 1, "LaserFeatureOptions: min_cluster_points must be >= 1");
-  Require(NonNegative(max_point_extent_m),
-          "LaserFeatureOptions: max_point_extent_m must be >= 0");
+  Require(NonNegative(max_point_extent_m), "LaserFeatureOptions: max_point_extent_m must be >= 0");
   Require(NonNegative(flat_point_tolerance_m),
           "LaserFeatureOptions: flat_point_tolerance_m must be >= 0");
   Require(NonNegative(point_shape_sigma_fraction),
@@ -218,12 +216,10 @@ void LaserFeatureOptions::Validate() const {
   Require(Positive(line_split_distance_m),
           "LaserFeatureOptions: line_split_distance_m must be > 0");
   Require(min_line_points >= 2, "LaserFeatureOptions: min_line_points must be >= 2");
-  Require(NonNegative(min_line_length_m),
-          "LaserFeatureOptions: min_line_length_m must be >= 0");
+  Require(NonNegative(min_line_length_m), "LaserFeatureOptions: min_line_length_m must be >= 0");
   Require(min_corner_angle_rad > 0.0 && min_corner_angle_rad <= 0.5 * kPi,
           "LaserFeatureOptions: min_corner_angle_rad must be in (0, pi/2]");
-  Require(NonNegative(max_corner_gap_m),
-          "LaserFeatureOptions: max_corner_gap_m must be >= 0");
+  Require(NonNegative(max_corner_gap_m), "LaserFeatureOptions: max_corner_gap_m must be >= 0");
 }
 
 LaserLine FitLineTotalLeastSquares(const std::vector<Point2>& points,

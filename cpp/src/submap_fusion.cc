@@ -166,8 +166,7 @@ void FusionOptions::validate() const {
           "FusionOptions: jcbb_joint_probability must be in (0, 1)");
   Require(jcbb_max_nodes >= 1, "FusionOptions: jcbb_max_nodes must be >= 1");
   Require(std::isfinite(known_id_reject_chi2), "FusionOptions: known_id_reject_chi2 not finite");
-  Require(NonNegative(innovation_jitter_m2),
-          "FusionOptions: innovation_jitter_m2 must be >= 0");
+  Require(NonNegative(innovation_jitter_m2), "FusionOptions: innovation_jitter_m2 must be >= 0");
   Require(psd_tolerance >= 0.0, "FusionOptions: psd_tolerance must be >= 0");
 }
 
@@ -398,7 +397,6 @@ FusionSummary SubmapFusion::Fuse(const std::vector<LocalMap>& maps) {
       JcbbOptions jcbb;
       jcbb.joint_probability = options_.jcbb_joint_probability;
       jcbb.max_nodes = options_.jcbb_max_nodes;
-      jcbb.bound_on_entry = false;  // keeps FusionSummary::jcbb_nodes as it was defined
       const JcbbResult best =
           JcbbSearch(contested_candidates, static_cast<int>(pool.size()), &joint, jcbb);
       summary.jcbb_nodes += static_cast<int>(best.nodes);

@@ -1,4 +1,5 @@
-// EKF-SLAM for one surface craft (../shared/docs/algorithms.md §1-2).
+// EKF-SLAM for one surface craft (docs/algorithms.md, from "The boat motion model" to
+// "Feature management"; the sub-map frame in "The boat's sub-map frame").
 //
 // State x = [x_m, y_m, psi_rad, (s_uv, s_r), m_1x, m_1y, ..., m_Kx, m_Ky]: the vehicle pose in
 // the (sub-)map frame, optionally two odometry scale factors (Options::estimate_odometry_scale),

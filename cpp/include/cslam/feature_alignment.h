@@ -1,6 +1,6 @@
 // Alignment of a sub-map to the global map by matching feature constellations, for vehicles
-// that start at an unknown pose relative to each other (no GPS): ../shared/docs/algorithms.md
-// section 3, "Unknown relative start poses".
+// that start at an unknown pose relative to each other (no GPS): docs/algorithms.md,
+// "Constellation alignment".
 //
 // Hypotheses come from pairs of correspondences (i, j) <-> (k, l) whose inter-feature
 // distances agree (a rigid transform preserves them); each hypothesis is the rigid transform

@@ -1,4 +1,4 @@
-// Pose-graph optimization on SE(2) and SE(3) (../shared/docs/algorithms.md §4).
+// Pose-graph optimization on SE(2) and SE(3) (docs/algorithms.md, "Pose graphs").
 //
 // Nodes are poses, edges relative-pose measurements Z_ij with information matrices Omega_ij.
 // The error is GTSAM's graph error, so figures compare directly:

@@ -1,6 +1,7 @@
 // Measurement and motion models of the EKF-SLAM filter, with their Jacobians J_out_in
-// (../shared/docs/algorithms.md §1). Every pointer argument is optional (nullptr skips it);
-// each Jacobian is checked against central finite differences in range_bearing_test.cc.
+// (docs/algorithms.md, "The boat motion model" and "Measurement models"). Every pointer
+// argument is optional (nullptr skips it); each Jacobian is checked against central finite
+// differences in range_bearing_test.cc.
 #pragma once
 
 #include <Eigen/Core>
@@ -36,10 +37,11 @@ struct MotionInput {
 //   x  += s_uv (u cos psi_m - v sin psi_m) dt
 //   y  += s_uv (u sin psi_m + v cos psi_m) dt
 //   psi = wrap(psi + s_r r dt)
-// The midpoint heading makes the step second-order accurate (Euler's form in algorithms.md
-// §1 is its first-order truncation) at the same cost, which matters when inputs arrive at
-// 1-10 Hz while the boat turns. J_out_pose is 3x3; J_out_input is 3x3 with respect to
-// (u, v, r); J_out_scale is 3x2 with respect to (scale_uv, scale_r).
+// The midpoint heading makes the step second-order accurate (the Euler step beside it in
+// docs/algorithms.md, "The boat motion model", is its first-order truncation) at the same
+// cost, which matters when inputs arrive at 1-10 Hz while the boat turns. J_out_pose is 3x3;
+// J_out_input is 3x3 with respect to (u, v, r); J_out_scale is 3x2 with respect to (scale_uv,
+// scale_r).
 Pose2 PredictPose(const Pose2& pose, const MotionInput& input, double dt_s,
                   Matrix3* J_out_pose = nullptr, Matrix3* J_out_input = nullptr,
                   Eigen::Matrix<double, 3, 2>* J_out_scale = nullptr);

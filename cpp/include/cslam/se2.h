@@ -1,4 +1,4 @@
-// SE(2) geometry in the project's notation (../shared/docs/algorithms.md).
+// SE(2) geometry in the project's notation (docs/algorithms.md, "Notation and SE(2)").
 //
 // A pose is the vector p = (x, y, psi): the position of a frame's origin and its yaw
 // (counter-clockwise, radians) in the parent frame. `a (+) b` is composition,

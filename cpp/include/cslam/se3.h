@@ -1,5 +1,5 @@
 // SE(3) geometry for pose graphs of underwater vehicles, in GTSAM's conventions so that graph
-// errors compare directly (../shared/docs/algorithms.md §4).
+// errors compare directly (docs/algorithms.md, "Pose graphs").
 //
 // A pose T = (R, t) maps points of its frame into the parent frame: p_parent = R p + t.
 // The tangent vector is xi = (v, omega): translation part first, then rotation, the order of

@@ -1,5 +1,5 @@
 // Constrained Local Sub-map Filter (CLSF) fusion of N vehicles' local EKF-SLAM sub-maps
-// (Williams, Dissanayake, Durrant-Whyte, ICRA 2002; ../shared/docs/algorithms.md section 3).
+// (Williams, Dissanayake, Durrant-Whyte, ICRA 2002; docs/algorithms.md, "CLSF fusion").
 //
 // The global state X_G = [o_1, ..., o_N, m_1, ..., m_K] holds, in frame G, the origin o_i of
 // each vehicle's current sub-map frame L_i and the global point features, with full covariance
