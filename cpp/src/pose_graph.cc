@@ -14,6 +14,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "validation.h"
+
 namespace cslam {
 namespace {
 
@@ -261,13 +263,6 @@ std::unique_ptr<ceres::LossFunction> MakeLoss(const RobustLoss& loss) {
 // chi^2 quantile 0.9999 for 3 and 6 degrees of freedom.
 double DefaultRejectChi2(int dof) { return dof == 3 ? 21.1075 : 27.8563; }
 
-void RequirePositive(double v, const char* name) {
-  if (!(v > 0.0) || !std::isfinite(v)) {
-    throw std::invalid_argument(std::string(name) + " must be finite and > 0, got " +
-                                std::to_string(v));
-  }
-}
-
 }  // namespace
 
 const char* TerminationName(Termination t) {
@@ -286,9 +281,7 @@ const char* TerminationName(Termination t) {
 
 void OutlierOptions::validate() const {
   RequirePositive(dcs_phi, "OutlierOptions.dcs_phi");
-  if (!(reject_chi2 >= 0.0) || !std::isfinite(reject_chi2)) {
-    throw std::invalid_argument("OutlierOptions.reject_chi2 must be finite and >= 0");
-  }
+  Require(NonNegative(reject_chi2), "OutlierOptions.reject_chi2 must be finite and >= 0");
 }
 
 void PoseGraphOptions::validate() const {

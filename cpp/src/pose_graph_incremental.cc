@@ -4,6 +4,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "validation.h"
+
 namespace cslam {
 
 void IncrementalOptions::validate() const {
@@ -15,9 +17,7 @@ void IncrementalOptions::validate() const {
   if (global_max_iterations < 1) {
     throw std::invalid_argument("IncrementalOptions.global_max_iterations must be >= 1");
   }
-  if (!(global_max_seconds > 0.0) || !std::isfinite(global_max_seconds)) {
-    throw std::invalid_argument("IncrementalOptions.global_max_seconds must be finite and > 0");
-  }
+  RequirePositive(global_max_seconds, "IncrementalOptions.global_max_seconds");
   solver.validate();
 }
 

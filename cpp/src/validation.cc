@@ -10,6 +10,11 @@ void Require(bool ok, const std::string& what) {
   if (!ok) throw std::invalid_argument(what);
 }
 
+void RequirePositive(double v, const std::string& name) {
+  if (!Positive(v))
+    throw std::invalid_argument(name + " must be finite and > 0, got " + std::to_string(v));
+}
+
 void RequireCovariance(const Eigen::MatrixXd& C, const std::string& what,
                        Definiteness definiteness) {
   Require(C.allFinite(), what + ": must be finite");

@@ -12,6 +12,9 @@ namespace cslam {
 // Throws std::invalid_argument(what) unless ok.
 void Require(bool ok, const std::string& what);
 
+// Throws "<name> must be finite and > 0, got <v>" unless Positive(v).
+void RequirePositive(double v, const std::string& name);
+
 inline bool Positive(double v) { return std::isfinite(v) && v > 0.0; }
 inline bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
 inline bool Probability(double p) { return std::isfinite(p) && p > 0.0 && p < 1.0; }
