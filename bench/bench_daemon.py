@@ -197,9 +197,9 @@ def _core_alone(log: Path, out: Path) -> tuple[float, float]:
     (cslam_hil.runtime.replay) to a fresh core recording to ``out`` and sending MAVLink
     to a local socket; best of 3. Returns (share of one core, span of the events in s)."""
     from cslam_hil.recording import McapRecorder
-    from cslam_hil.runtime.fusion import FusionCore
     from cslam_hil.runtime.mavlink_out import MavlinkOutput
     from cslam_hil.runtime.replay import feed_events, recorded_config, recorded_events
+    from cslam_hil.runtime.wiring import build_core
 
     cfg = recorded_config(log)
     events, _ = recorded_events(log)
@@ -214,7 +214,7 @@ def _core_alone(log: Path, out: Path) -> tuple[float, float]:
     for _ in range(3):
         rec = McapRecorder(out, metadata={})
         mav = MavlinkOutput(mav_cfg, cfg.vehicle_id)
-        core = FusionCore(cfg, rec, [mav])
+        core = build_core(cfg, rec, [mav])
         c0 = time.process_time()
         feed_events(core, events)
         best = min(best, time.process_time() - c0)

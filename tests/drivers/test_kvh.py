@@ -3,6 +3,7 @@ the real 1750 recording (decoded text, re-encoded to the documented binary layou
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -137,6 +138,22 @@ def test_kvh_1750_recording_integrates_to_the_documented_angle(shared_data: Path
     assert dec.missed_frames == expected_missed > 0
 
 
+def _merge(frames: list[ImuSample]) -> ImuSample:
+    """The reference merge of one read's delta-angle samples: the deltas summed in frame
+    order, gyro valid where every frame says so, the frames beyond one counted as missed."""
+    d = [0.0, 0.0, 0.0]
+    for m in frames:
+        assert m.delta_angle_rad is not None
+        d = [d[k] + m.delta_angle_rad[k] for k in range(3)]
+    last = frames[-1]
+    return dataclasses.replace(
+        last,
+        delta_angle_rad=(d[0], d[1], d[2]),
+        gyro_valid=tuple(all(m.gyro_valid[k] for m in frames) for k in range(3)),  # type: ignore[arg-type]
+        missed_before=sum(m.missed_before for m in frames) + len(frames) - 1,
+    )
+
+
 @pytest.mark.parametrize(
     "config",
     [
@@ -145,12 +162,12 @@ def test_kvh_1750_recording_integrates_to_the_documented_angle(shared_data: Path
         KvhConfig(accelerometers=False),
     ],
 )
-def test_feed_frames_matches_feed_and_per_frame_merge(config: KvhConfig) -> None:
+def test_feed_batch_matches_feed_and_per_frame_merge(config: KvhConfig) -> None:
     # The same stream (good frames, a sequence gap, a corrupted CRC at a frame boundary,
-    # garbage, a bad status byte, chunks split mid-frame) through feed and feed_frames:
-    # identical samples, stats and gap counts; merged() equals the fusion loop's merge of
-    # the per-frame samples, float for float; columns() equals the samples' fields.
-    from cslam_hil.runtime.fusion import _merge_delta_imu
+    # garbage, a bad status byte, chunks split mid-frame) through feed and feed_batch:
+    # identical samples, stats and gap counts; merged() equals the reference merge of the
+    # per-frame samples, float for float; the record's columns equal the samples' fields.
+    from cslam_hil.recording.json_text import imu_batch_columns
 
     rng = random.Random(7)
     stream = bytearray()
@@ -174,15 +191,15 @@ def test_feed_frames_matches_feed_and_per_frame_merge(config: KvhConfig) -> None
     for k, chunk in enumerate(chunks):
         stamp = Stamp(host_mono_ns=1000 + k, host_utc_ns=2000 + k)
         per_frame = a.feed(chunk, stamp)
-        frames = b.feed_frames(chunk, stamp)
+        frames = b.feed_batch(chunk, stamp)
         assert frames.samples() == per_frame
         assert len(frames) == len(per_frame)
         n_total += len(frames)
         if per_frame:
             merged = frames.merged()
-            expected = per_frame[0] if len(per_frame) == 1 else _merge_delta_imu(per_frame)
+            expected = per_frame[0] if len(per_frame) == 1 else _merge(per_frame)
             assert merged == expected
-            cols = frames.columns()
+            cols = imu_batch_columns([frames])
             for name, values in cols.items():
                 want = [getattr(m, name) for m in per_frame]
                 want = [list(v) if isinstance(v, tuple) else v for v in want]
@@ -206,10 +223,9 @@ def _decode_both(data: bytes, cuts: list[int], config: KvhConfig | None = None) 
     edges = [0, *sorted(c for c in cuts if 0 < c < len(data)), len(data)]
     for k, (a, b) in enumerate(itertools.pairwise(edges)):
         stamp = Stamp(host_mono_ns=10 + k, host_utc_ns=20 + k)
-        want = plain.feed_frames(data[a:b], stamp)
-        got = bulk.feed_frames(data[a:b], stamp)
-        assert got.values == want.values
-        assert got.missed == want.missed
+        want = plain.feed_batch(data[a:b], stamp)
+        got = bulk.feed_batch(data[a:b], stamp)
+        assert got == want
     assert bulk.flush(STAMP) == plain.flush(STAMP) == []
     assert bulk.stats == plain.stats
     assert bulk.missed_frames == plain.missed_frames
@@ -285,13 +301,19 @@ _FINITE32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
         max_size=12,
     ),
 )
-def test_columns_json_is_the_encoders_text(
+def test_batch_record_text_is_the_encoders_text_of_the_samples(
     config: KvhConfig,
     reads: list[list[tuple[tuple[float, float, float], tuple[float, float, float], int, int]]],
 ) -> None:
     # Reads of 0..12 frames (any finite float32, -0.0 and extremes included) through the
-    # decoder; the direct JSON text equals the encoder's text of the column lists.
-    from cslam_drivers.fog.protocol import kvh_columns, kvh_columns_json
+    # decoder; the recording's direct JSON text of the batches equals the encoder's text
+    # of the column lists and what the per-frame messages' batch record holds.
+    from cslam_hil.recording.json_text import (
+        batch_json,
+        field_names,
+        imu_batch_columns,
+        imu_batch_columns_json,
+    )
 
     dec = KvhDecoder(config)
     frames = []
@@ -301,7 +323,13 @@ def test_columns_json_is_the_encoders_text(
         for rot, acc, status, temp in read:
             data += encode_kvh(rot, acc, status, seq, temp)
             seq = (seq + 1 + k % 3) % 128
-        frames.append(dec.feed_frames(data, Stamp(host_mono_ns=k * 10**7, host_utc_ns=10**18 + k)))
+        frames.append(dec.feed_batch(data, Stamp(host_mono_ns=k * 10**7, host_utc_ns=10**18 + k)))
     assert sum(len(f) for f in frames) == sum(len(r) for r in reads)
-    want = json.dumps(kvh_columns(frames), separators=(",", ":"), allow_nan=False)
-    assert kvh_columns_json(frames) == want
+    want = json.dumps(imu_batch_columns(frames), separators=(",", ":"), allow_nan=False)
+    assert imu_batch_columns_json(frames) == want
+    samples = [s for f in frames for s in f.samples()]
+    if samples:
+        names = [n for n in field_names(ImuSample) if n != "sensor"]
+        columns = {n: [getattr(s, n) for s in samples] for n in names}
+        record = batch_json({}, columns)
+        assert record == '{"fields":' + want + "}"

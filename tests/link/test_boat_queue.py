@@ -10,7 +10,7 @@ from cslam_hil.link.codec import SubmapMessage, encode
 from cslam_hil.messages import ClosedSubmap
 from cslam_hil.runtime.boat_link import BoatLink
 from cslam_hil.runtime.clock import WallClock
-from cslam_hil.runtime.fusion import FusionCore
+from cslam_hil.runtime.wiring import build_core
 
 
 def test_submaps_wait_encoded_while_the_node_is_away(
@@ -25,7 +25,7 @@ def test_submaps_wait_encoded_while_the_node_is_away(
             "link": {"enabled": True, "url": f"udpout:127.0.0.1:{port}", "key_file": str(key_file)},
         }
     )
-    core = FusionCore(cfg)
+    core = build_core(cfg)
     link = BoatLink(cfg, core, WallClock(), WallClock())  # never started: the node is away
     submaps = [sm for _, sm in real_submaps]  # (both boats': only the queue is tested)
     assert len(submaps) >= 3

@@ -19,7 +19,7 @@ from cslam_hil.link.codec import (
     encode,
     quantize,
 )
-from cslam_hil.messages import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap, OriginEvent, link_event_json
 
 
 def _submap(nf: int = 1, seed: int = 0) -> ClosedSubmap:
@@ -113,7 +113,9 @@ def test_small_messages_round_trip_exactly() -> None:
     assert kind is Kind.ORIGIN
     assert len(data) == 1 + 1 + 4 + 4 + 96
     assert decode(kind, data) == origin
-    assert origin.as_link_event() == {
+    event = origin.as_link_event()
+    assert event == OriginEvent(12, (1e6 + 1e-9, -2.5, math.pi), origin.covariance, round=5)
+    assert link_event_json(event) == {
         "kind": "origin",
         "submap": 12,
         "origin": [1e6 + 1e-9, -2.5, math.pi],

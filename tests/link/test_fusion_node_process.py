@@ -177,7 +177,7 @@ def test_fusion_node_process_and_a_live_boat(tmp_path: Path, key_file: Path) -> 
         d = {k: v for k, v in r.items() if k not in ("round", "host_utc_ns")}
         c = ClosedSubmap(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
         reply = ref.fuse({"testboat": c}, 0)["testboat"]
-        expected[reply["submap"]] = (reply["origin"], reply["covariance"])
+        expected[reply.submap] = (list(reply.origin), list(reply.covariance))
     origins = [m.json() for m in boat if m.topic == "/link/in" and m.json()["kind"] == "origin"]
     assert len(origins) == stats.origins_applied + stats.origins_stale >= 2
     for o in origins:

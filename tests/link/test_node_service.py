@@ -44,8 +44,8 @@ def test_submaps_are_fused_once_in_order_and_origins_match_a_direct_fusion(
     ref = FusionNode({"boat1": 1})
     for c in boat1[:4]:
         reply = ref.fuse({"boat1": c}, 0)["boat1"]
-    assert list(second["boat1"].origin) == reply["origin"]
-    assert list(second["boat1"].covariance) == reply["covariance"]
+    assert second["boat1"].origin == reply.origin
+    assert second["boat1"].covariance == reply.covariance
 
 
 def test_a_boat_heard_first_mid_mission_joins_at_its_own_origin(

@@ -11,16 +11,16 @@ import pytest
 from cslam_hil.messages import DvlVelocity, Heading
 from cslam_hil.messages.dvl import DvlFrame, DvlTracking
 from cslam_hil.messages.heading import HeadingReference
-from cslam_hil.runtime.fusion import _field_names, _jsonable, batch_json
+from cslam_hil.recording.json_text import batch_json, field_names, jsonable
 
 
 def _careful(obj: dict[str, object], columns: dict[str, list[object]]) -> str:
-    fields = {n: [_jsonable(v) for v in c] for n, c in columns.items()}
+    fields = {n: [jsonable(v) for v in c] for n, c in columns.items()}
     return json.dumps({**obj, "fields": fields}, separators=(",", ":"), allow_nan=False)
 
 
 def _columns(batch: list[object]) -> dict[str, list[object]]:
-    names = _field_names(type(batch[0]))
+    names = field_names(type(batch[0]))
     return {n: [getattr(m, n) for m in batch] for n in names if n != "sensor"}
 
 

@@ -14,7 +14,7 @@ from cslam_drivers.laser.velodyne import VelodyneDecoder
 from cslam_hil.config import parse_config
 from cslam_hil.messages import PointCloud, Stamp
 from cslam_hil.recording import McapRecorder, read_messages
-from cslam_hil.runtime.fusion import FusionCore
+from cslam_hil.runtime.wiring import build_core
 
 _UTC0 = 1_700_000_000_000_000_000
 
@@ -52,7 +52,7 @@ def test_point_cloud_view_holds_the_turns_points_at_the_configured_rate(
     assert len(turns) >= 10
     path = tmp_path / "cloud.mcap"
     rec = McapRecorder(path, metadata={})
-    core = FusionCore(_config(2.0), rec)  # type: ignore[arg-type]
+    core = build_core(_config(2.0), rec)  # type: ignore[arg-type]
     for t, data in chunks:
         core.on_data("lidar", data, Stamp(t, _UTC0 + t))
     rec.close()
@@ -90,7 +90,7 @@ def test_point_cloud_view_off_and_bad_rate_named(shared_data: Path, tmp_path: Pa
     )
     path = tmp_path / "off.mcap"
     rec = McapRecorder(path, metadata={})
-    core = FusionCore(_config(0.0), rec)  # type: ignore[arg-type]
+    core = build_core(_config(0.0), rec)  # type: ignore[arg-type]
     assert core.cfg.outputs.mcap.point_cloud_hz == 0.0
     for c in capture:
         core.on_data("lidar", c.data, Stamp(c.offset_ns, _UTC0 + c.offset_ns))

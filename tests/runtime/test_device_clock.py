@@ -13,8 +13,9 @@ from cslam_hil.config import parse_config
 from cslam_hil.messages import Stamp
 from cslam_hil.recording import McapRecorder, read_messages
 from cslam_hil.runtime import emulated_boat as eb
+from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.device_clock import DeviceClock
-from cslam_hil.runtime.fusion import FusionCore
+from cslam_hil.runtime.wiring import build_core
 
 _MS = 1_000_000
 
@@ -70,7 +71,7 @@ def test_a_stall_is_one_outlier_and_a_clock_jump_restarts_the_mapping() -> None:
         DeviceClock(window_ns=0, jump_ns=1)
 
 
-def _core(time_source: str, rec: McapRecorder | None = None) -> FusionCore:
+def _core(time_source: str, rec: McapRecorder | None = None) -> BoatCore:
     cfg = parse_config(
         {
             "vehicle_id": 1,
@@ -87,7 +88,7 @@ def _core(time_source: str, rec: McapRecorder | None = None) -> FusionCore:
             },
         }
     )
-    return FusionCore(cfg, rec)
+    return build_core(cfg, rec)
 
 
 def test_gnss_fixes_are_used_at_their_epoch(tmp_path: Path) -> None:

@@ -47,7 +47,7 @@ from cslam_hil.messages import Stamp
 from cslam_hil.recording import read_messages
 from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime import emulated_boat as eb
-from cslam_hil.runtime.fusion import FusionCore
+from cslam_hil.runtime.wiring import build_core
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "examples" / "fleet"
@@ -371,7 +371,7 @@ def test_daemon_joins_velodyne_packets_into_turns(shared_data: Path) -> None:
             },
         }
     )
-    core = FusionCore(cfg)
+    core = build_core(cfg)
     for k, chunk in enumerate(capture):
         core.on_data("lidar", chunk.data, Stamp(chunk.offset_ns, 1_700_000_000_000_000_000 + k))
     # The 84 packets sweep 234 -> 360 -> 271 degrees: one turn ends inside the capture.

@@ -10,8 +10,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_hil.config import parse_config
 from cslam_hil.messages import Stamp
-from cslam_hil.runtime.fusion import FusionCore
 from cslam_hil.runtime.geodesy import LocalTangentPlane
+from cslam_hil.runtime.wiring import build_core
 
 
 def test_autopilot_gps_and_attitude_drive_the_estimate() -> None:
@@ -24,7 +24,7 @@ def test_autopilot_gps_and_attitude_drive_the_estimate() -> None:
             "outputs": {"mcap": {"enabled": False}},
         }
     )
-    core = FusionCore(cfg)
+    core = build_core(cfg)
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     ltp = LocalTangentPlane(39.55, 2.62)
     for k in range(20):

@@ -10,7 +10,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_hil.config import MavlinkOutputConfig
-from cslam_hil.runtime.fusion import EstimateOut
+from cslam_hil.messages import EstimateOut
 from cslam_hil.runtime.mavlink_out import (
     TILT_VARIANCE_RAD2,
     Z_VARIANCE_M2,

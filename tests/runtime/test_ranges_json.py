@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from cslam_hil.runtime.fusion import _ranges_json, ranges_json_text
+from cslam_hil.recording.json_text import _ranges_json, ranges_json_text
 
 
 def test_hand_example() -> None:
@@ -40,7 +40,7 @@ def test_edge_cases_take_the_general_path(ranges: list[float]) -> None:
 def test_table_lookup_writes_the_digit_paths_text(scale: float) -> None:
     # Below 10 km the integer part and the places are looked up as text; the characters
     # are those of the digit-by-digit path (the one used beyond), nulls included.
-    from cslam_hil.runtime.fusion import _ranges_text_digits
+    from cslam_hil.recording.json_text import _ranges_text_digits
 
     rng = np.random.default_rng(int(scale * 10) + 7)
     for trial in range(150):

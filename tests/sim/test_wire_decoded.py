@@ -31,7 +31,7 @@ from cslam_hil.sim.wire import sensor_streams
 
 def _decoder(fmt: str) -> StreamDecoder:
     """The decoder of ``fmt``, set up as the simulated devices are (the boat configs say the
-    same with ``kvh_output = "rate"``): the DSP-1760 sends rates in radians."""
+    same with ``output = "rate"`` in their decoder table): the DSP-1760 sends rates in radians."""
     if fmt == "kvh":
         return KvhDecoder(KvhConfig(output=KvhOutput.RATE, accelerometers=False))
     return decoder_for(fmt)

@@ -16,17 +16,13 @@ whose gaps (mod 128) say how many frames were lost.
 from __future__ import annotations
 
 import enum
-import json
 import math
 import struct
 import zlib
-from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from cslam_drivers.framing import DecoderStats, ParseError
-from cslam_hil.messages import ImuSample, Message, Stamp
+from cslam_hil.messages import ImuBatch, ImuSample, Message, Stamp
 
 __all__ = [
     "FRAME_BYTES",
@@ -34,12 +30,9 @@ __all__ = [
     "AngleUnit",
     "KvhConfig",
     "KvhDecoder",
-    "KvhFrames",
     "KvhOutput",
     "crc32_mpeg2",
     "encode_kvh",
-    "kvh_columns",
-    "kvh_columns_json",
     "parse_kvh",
 ]
 
@@ -173,177 +166,33 @@ def _sample(v: _Values, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSamp
     )
 
 
-@dataclass(frozen=True, slots=True)
-class KvhFrames:
-    """The good frames of one chunk as raw field tuples (no per-frame objects).
-
-    For a high-rate consumer that merges a read into one input: ``merged()`` is the sum
-    of the frames the way the fusion loop merges ``ImuSample`` lists (same floats, summed
-    in frame order), ``samples()`` the per-frame messages ``KvhDecoder.feed`` gives, and
-    ``columns()`` the per-field value lists of those messages (for columnar records).
-    """
-
-    stamp: Stamp
-    config: KvhConfig
-    values: list[_Values]
-    missed: list[int]
-
-    def __len__(self) -> int:
-        return len(self.values)
-
-    def samples(self) -> list[ImuSample]:
-        return [
-            _sample(v, self.stamp, self.config, m)
-            for v, m in zip(self.values, self.missed, strict=True)
-        ]
-
-    def merged(self) -> ImuSample:
-        """One sample for the whole chunk (needs at least one frame).
-
-        Rotation: the summed per-frame rotations (delta angles add up over the read);
-        ``missed_before`` counts the frames the sum stands for beyond one, plus the lost
-        ones; gyro valid only where every frame says so; the rest from the last frame.
-        """
-        n = len(self.values)
-        if n == 0:
-            raise ValueError("no frames to merge")
-        if n == 1:
-            return _sample(self.values[0], self.stamp, self.config, self.missed[0])
-        cfg = self.config
-        scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
-        dx = dy = dz = 0.0
-        status_and = 0x07
-        for v in self.values:
-            dx += v[0] * scale
-            dy += v[1] * scale
-            dz += v[2] * scale
-            status_and &= v[6]
-        # The last frame's other fields, as _sample gives them (without building it).
-        last = self.values[-1]
-        gx, gy, gz, _, _, _, status, seq, temp = last
-        rate = cfg.output is KvhOutput.RATE
-        t = _temperature_c(temp, cfg)
-        accel, accel_valid = _acceleration(last, cfg)
-        return ImuSample(
-            host_mono_ns=self.stamp.host_mono_ns,
-            host_utc_ns=self.stamp.host_utc_ns,
-            angular_rate_radps=(gx * scale, gy * scale, gz * scale) if rate else None,
-            delta_angle_rad=None if rate else (dx, dy, dz),
-            acceleration_mps2=accel,
-            gyro_valid=(bool(status_and & 1), bool(status_and & 2), bool(status_and & 4)),
-            accel_valid=accel_valid,
-            status=status,
-            sequence=seq,
-            missed_before=sum(self.missed) + n - 1,
-            temperature_c=t,
-            source="KVH",
-        )
-
-    def columns(self) -> dict[str, list[object]]:
-        """``ImuSample`` field name -> the frames' values (``sensor`` left out), as lists."""
-        return kvh_columns([self])
-
-
-def kvh_columns(reads: Sequence[KvhFrames]) -> dict[str, list[object]]:
-    """``KvhFrames.columns`` of several reads concatenated, built in one pass (array
-    operations pay off over a batch of reads, not over the ten frames of one)."""
-    values = [v for r in reads for v in r.values]
-    n = len(values)
-    cfg = reads[0].config if reads else KvhConfig()
-    a = np.array(values, dtype=np.float64).reshape(n, 9)
-    scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
-    rot: list[object] = (a[:, 0:3] * scale).tolist()
-    status = a[:, 6].astype(np.int64)
-    bits = ((status[:, None] >> np.arange(7)[None, :]) & 1).astype(bool)
-    temp = a[:, 8] / 100.0 if cfg.temperature_hundredths else a[:, 8].copy()
-    if cfg.fahrenheit:
-        temp = (temp - 32.0) * 5.0 / 9.0
-    none: list[object] = [None] * n
-    rate = cfg.output is KvhOutput.RATE
-    return {
-        "host_mono_ns": [r.stamp.host_mono_ns for r in reads for _ in r.values],
-        "host_utc_ns": [r.stamp.host_utc_ns for r in reads for _ in r.values],
-        "device_ns": list(none),
-        "angular_rate_radps": rot if rate else list(none),
-        "delta_angle_rad": list(none) if rate else rot,
-        "acceleration_mps2": (a[:, 3:6] * STANDARD_GRAVITY_MPS2).tolist()
-        if cfg.accelerometers
-        else list(none),
-        "gyro_valid": bits[:, 0:3].tolist(),
-        "accel_valid": bits[:, 4:7].tolist() if cfg.accelerometers else list(none),
-        "status": status.tolist(),
-        "sequence": a[:, 7].astype(np.int64).tolist(),
-        "missed_before": [m for r in reads for m in r.missed],
-        "temperature_c": temp.tolist(),
-        "source": ["KVH"] * n,
-    }
-
-
-_ENCODE_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
-_TRIPLE = "[%r,%r,%r]"
-# "[true,false,true]" for the three bits of each value 0..7 (gyro and accelerometer valid).
-_BITS_JSON = tuple(
-    "[" + ",".join("true" if s >> k & 1 else "false" for k in range(3)) + "]" for s in range(8)
-)
-
-
-def kvh_columns_json(reads: Sequence[KvhFrames]) -> str:
-    """``kvh_columns(reads)`` as compact JSON text, the same characters as
-    ``json.dumps(kvh_columns(reads), separators=(",", ":"), allow_nan=False)``.
-
-    Written column by column with %-formatting and join instead of building the lists of
-    lists first and walking them with the encoder: for a 1 kHz unit's 100-frame records
-    that halves the cost (what remains is mostly Python's float repr, the same digits the
-    encoder writes). Values the encoder would refuse (non-finite; the decoder never
-    returns any) take the encoder, which raises as before.
-    """
-    values = [v for r in reads for v in r.values]
-    n = len(values)
-    cfg = reads[0].config if reads else KvhConfig()
-    cols = list(zip(*values, strict=True)) if n else [()] * 9
-    if n == 0 or not math.isfinite(
-        sum(cols[0]) + sum(cols[1]) + sum(cols[2]) + sum(cols[3]) + sum(cols[4]) + sum(cols[5])
-    ):
-        return _ENCODE_JSON(kvh_columns(reads))
-    scale = math.pi / 180.0 if cfg.angle_unit is AngleUnit.DEG else 1.0
+def _batch(values: list[_Values], missed: list[int], stamp: Stamp, config: KvhConfig) -> ImuBatch:
+    """The good frames of one chunk as one columnar message: what ``_sample`` gives for each
+    frame (the same floats), column by column."""
+    scale = math.pi / 180.0 if config.angle_unit is AngleUnit.DEG else 1.0
     if scale == 1.0:
-        rot = ",".join([_TRIPLE % v[0:3] for v in values])
+        rot = [v[0:3] for v in values]
     else:
-        rot = ",".join([_TRIPLE % (v[0] * scale, v[1] * scale, v[2] * scale) for v in values])
-    nulls = ",".join(["null"] * n)
-    status = cols[6]
-    if cfg.accelerometers:
+        rot = [(v[0] * scale, v[1] * scale, v[2] * scale) for v in values]
+    accel = accel_valid = None
+    if config.accelerometers:
         g = STANDARD_GRAVITY_MPS2
-        accel = ",".join([_TRIPLE % (v[3] * g, v[4] * g, v[5] * g) for v in values])
-        accel_valid = ",".join([_BITS_JSON[s >> 4 & 7] for s in status])
-    else:
-        accel = accel_valid = nulls
-    if cfg.temperature_hundredths:
-        temp = [t / 100.0 for t in cols[8]]
-    else:
-        temp = [float(t) for t in cols[8]]
-    if cfg.fahrenheit:
-        temp = [(t - 32.0) * 5.0 / 9.0 for t in temp]
-    stamps = [r for r in reads if r.values]
-    mono = ",".join([",".join([str(r.stamp.host_mono_ns)] * len(r.values)) for r in stamps])
-    utc = ",".join([",".join([str(r.stamp.host_utc_ns)] * len(r.values)) for r in stamps])
-    rate = cfg.output is KvhOutput.RATE
-    parts = (
-        ("host_mono_ns", mono),
-        ("host_utc_ns", utc),
-        ("device_ns", nulls),
-        ("angular_rate_radps", rot if rate else nulls),
-        ("delta_angle_rad", nulls if rate else rot),
-        ("acceleration_mps2", accel),
-        ("gyro_valid", ",".join([_BITS_JSON[s & 7] for s in status])),
-        ("accel_valid", accel_valid),
-        ("status", ",".join(map(str, status))),
-        ("sequence", ",".join(map(str, cols[7]))),
-        ("missed_before", ",".join([str(m) for r in reads for m in r.missed])),
-        ("temperature_c", ",".join(map(repr, temp))),
-        ("source", ",".join(['"KVH"'] * n)),
+        accel = [(v[3] * g, v[4] * g, v[5] * g) for v in values]
+        accel_valid = [v[6] >> 4 & 7 for v in values]
+    return ImuBatch(
+        host_mono_ns=stamp.host_mono_ns,
+        host_utc_ns=stamp.host_utc_ns,
+        delta=config.output is KvhOutput.DELTA_ANGLE,
+        rotation=rot,
+        acceleration_mps2=accel,
+        gyro_valid=[v[6] & 7 for v in values],
+        accel_valid=accel_valid,
+        status=[v[6] for v in values],
+        sequence=[v[7] for v in values],
+        missed_before=missed,
+        temperature_c=[_temperature_c(v[8], config) for v in values],
+        source="KVH",
     )
-    return "{" + ",".join([f'"{name}":[{text}]' for name, text in parts]) + "}"
 
 
 def encode_kvh(
@@ -393,10 +242,11 @@ class KvhDecoder:
         values, missed = self._scan(data)
         return [_sample(v, stamp, self.config, m) for v, m in zip(values, missed, strict=True)]
 
-    def feed_frames(self, data: bytes, stamp: Stamp) -> KvhFrames:
-        """``feed`` without building per-frame messages: same state, stats and counting."""
+    def feed_batch(self, data: bytes, stamp: Stamp) -> ImuBatch:
+        """``feed`` as one columnar message, without an object per frame: same state, stats
+        and counting."""
         values, missed = self._scan(data)
-        return KvhFrames(stamp, self.config, values, missed)
+        return _batch(values, missed, stamp, self.config)
 
     def _scan(self, data: bytes) -> tuple[list[_Values], list[int]]:
         st = self.stats

@@ -98,7 +98,7 @@ async def _decode_live(
     finally:
         await batches.aclose()
         await source.close()
-    count += _emit(decoder.flush(WallClock().now()), out, not args.no_stamps)
+    count += _emit(source.flush(), out, not args.no_stamps)
     h = source.health()
     print(
         _summary(
@@ -114,19 +114,22 @@ def _decode_file(decoder: StreamDecoder, args: argparse.Namespace, out: TextIO) 
         args.fmt, args.source, CaptureOptions(baud=args.baud, udp_port=args.udp_port)
     )
     start_utc = capture.start_utc_ns or 0
+    # The capture's own times stand for the clock; messages keep the decoder's empty sensor.
+    source = SensorSource(args.fmt, None, decoder, None, label=False)
     count = 0
     stamp = Stamp(0, start_utc)
     for chunk in capture:
         stamp = Stamp(chunk.offset_ns, start_utc + chunk.offset_ns)
-        count += _emit(decoder.feed(chunk.data, stamp), out, not args.no_stamps)
-    count += _emit(decoder.flush(stamp), out, not args.no_stamps)
+        count += _emit(source.decode(chunk.data, stamp), out, not args.no_stamps)
+    count += _emit(source.flush(stamp), out, not args.no_stamps)
     print(_summary(args.fmt, decoder, count, f", {len(capture)} chunks"), file=sys.stderr)
     return 0
 
 
 def run_decode(args: argparse.Namespace) -> int:
     try:
-        decoder = formats.decoder_for(args.fmt)
+        options = formats.parse_options(args.fmt, args.decoder_option)
+        decoder = formats.decoder_for(args.fmt, options)
         stream = _live_stream(args.source, args.baud, args.reconnect)
     except ValueError as exc:
         print(f"decode: {exc}", file=sys.stderr)

@@ -29,6 +29,15 @@ def register(subparsers: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--format", "-f", required=True, dest="fmt", help="protocol format")
+    parser.add_argument(
+        "--decoder-option",
+        "-o",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set up the decoder as the device is (the keys of a sensor's "
+        "[sensors.NAME.decoder] table, e.g. output=rate for a KVH sending rates); repeatable",
+    )
     parser.add_argument("source", help="capture file, serial device, tcp://H:P or udp://[H]:P")
     parser.add_argument(
         "--baud", type=int, default=115200, help="serial baud rate (default 115200)"

@@ -25,7 +25,9 @@ from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_
 
 import tomllib
 
+from cslam_hil.config.link_values import parse_udp_url, read_key_file
 from cslam_hil.config.schema import BoatConfig, LinkProtocolConfig, NodeConfig, SensorConfig
+from cslam_hil.messages.decoder_options import DECODER_OPTIONS, DecoderOptions
 
 __all__ = [
     "ConfigError",
@@ -118,6 +120,14 @@ def _convert(tp: Any, value: Any, path: str, issues: list[ConfigIssue]) -> Any:
         out = _convert(args[0], value, path, sub)
         issues.extend(sub)
         return out
+    if origin is tuple:
+        (item_tp, _) = get_args(tp)  # tuple[X, ...]
+        if not isinstance(value, list):
+            issues.append(ConfigIssue(path, f"expected a list of {_describe(item_tp)}"))
+            return None
+        before = len(issues)
+        items = tuple(_convert(item_tp, v, f"{path}[{i}]", issues) for i, v in enumerate(value))
+        return items if len(issues) == before else None
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             issues.append(ConfigIssue(path, f"expected a table, got {value!r}"))
@@ -156,6 +166,11 @@ def _build(cls: type[T], data: dict[str, Any], path: str, issues: list[ConfigIss
     ok = True
     for key, value in data.items():
         key_path = f"{path}.{key}" if path else key
+        if cls is SensorConfig and key in ("decoder", "kvh_output"):
+            decoder = _sensor_decoder(data, key, key_path, issues)
+            if decoder is not None:
+                kwargs["decoder"] = decoder
+            continue
         if key not in fields:
             issues.append(
                 ConfigIssue(key_path, f"unknown key; allowed keys: {', '.join(sorted(fields))}")
@@ -180,11 +195,38 @@ def _build(cls: type[T], data: dict[str, Any], path: str, issues: list[ConfigIss
             ok = False
     if not ok:
         return None
+    if cls is SensorConfig and "decoder" not in kwargs:
+        options = DECODER_OPTIONS.get(data.get("format"))  # type: ignore[arg-type]
+        if options is not None:
+            kwargs["decoder"] = options()
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
         issues.append(ConfigIssue(path, str(exc)))
         return None
+
+
+def _sensor_decoder(
+    data: dict[str, Any], key: str, path: str, issues: list[ConfigIssue]
+) -> DecoderOptions | None:
+    """A sensor's ``decoder`` table as its format's options (messages/decoder_options.py);
+    an unknown format is reported by the format check."""
+    if key == "kvh_output":
+        issues.append(
+            ConfigIssue(path, "moved: set output in the sensor's [sensors.NAME.decoder] table")
+        )
+        return None
+    options = DECODER_OPTIONS.get(data.get("format"))  # type: ignore[arg-type]
+    if options is None:
+        return None
+    if not isinstance(data[key], dict):
+        issues.append(ConfigIssue(path, f"expected a table, got {data[key]!r}"))
+        return None
+    if not dataclasses.fields(options) and data[key]:
+        issues.append(ConfigIssue(path, f"format {data['format']!r} takes no decoder options"))
+        return None
+    built: DecoderOptions | None = _build(options, data[key], path, issues)
+    return built
 
 
 # --- checks beyond types -------------------------------------------------------------------
@@ -223,14 +265,12 @@ def _check_core_options(section: str, options: Any, issues: list[ConfigIssue]) -
 
 
 def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
-    from cslam_drivers.formats import DECODERS
-
     if not 1 <= cfg.vehicle_id <= 255:
         issues.append(ConfigIssue("vehicle_id", f"must be in 1..255, got {cfg.vehicle_id}"))
     if not cfg.tick_ms > 0:
         issues.append(ConfigIssue("tick_ms", "must be > 0"))
     for name, s in cfg.sensors.items():
-        _check_sensor(name, s, sorted(DECODERS), issues)
+        _check_sensor(name, s, sorted(DECODER_OPTIONS), issues)
     _check_core_options("estimator", cfg.estimator, issues)
     _check_core_options("laser_features", cfg.laser_features, issues)
     f = cfg.frame
@@ -283,8 +323,6 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
 def _check_link(link: LinkProtocolConfig, p: str, issues: list[ConfigIssue]) -> None:
     """The link keys of a boat or the node (the key file's content is checked when the
     link starts, :func:`link_key`: a replay elsewhere needs no key)."""
-    from cslam_hil.link.udp import parse_udp_url
-
     try:
         if parse_udp_url(link.url)[2] == 0:
             issues.append(ConfigIssue(f"{p}.url", "port must be in 1..65535"))
@@ -316,8 +354,6 @@ def link_key(link: LinkProtocolConfig, p: str = "link") -> bytes | None:
     with the key path when the file is missing or not a key."""
     if not link.key_file:
         return None
-    from cslam_hil.link.framing import read_key_file
-
     try:
         return read_key_file(link.key_file)
     except ValueError as exc:
@@ -486,7 +522,8 @@ def _dump_table(obj: Any, path: str, out: list[str], doc: str = "") -> None:
         value = getattr(obj, f.name)
         sub = f"{path}.{f.name}" if path else f.name
         if dataclasses.is_dataclass(value):
-            tables.append((sub, value, docs.get(f.name, "")))
+            if dataclasses.fields(value):  # a table without keys (NoOptions) says nothing
+                tables.append((sub, value, docs.get(f.name, "")))
             continue
         if isinstance(value, dict):
             for k, v in value.items():
@@ -496,6 +533,8 @@ def _dump_table(obj: Any, path: str, out: list[str], doc: str = "") -> None:
             _comment(docs[f.name], out)
         if value is None:
             out.append(f"# {f.name} = (unset)")
+        elif isinstance(value, tuple):
+            out.append(f"{f.name} = [{', '.join(toml_value(v) for v in value)}]")
         else:
             out.append(f"{f.name} = {toml_value(value)}")
     for sub, value, doc in tables:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from cslam_hil.core import EkfSlamOptions, LaserFeatureOptions
+from cslam_hil.messages.decoder_options import DecoderOptions, NoOptions
 
 __all__ = [
     "BoatConfig",
@@ -55,7 +56,12 @@ class SensorConfig:
     role: Role
     """What the estimator uses it for."""
     format: str
-    """Decoder name from the drivers' format registry (``cslam-hil decode --list``)."""
+    """Decoder name from the drivers' format registry (``cslam-hil decode --format``)."""
+    decoder: DecoderOptions = field(default_factory=NoOptions)
+    """How the format's decoder is set up (what the device's bytes do not say), the
+    ``[sensors.NAME.decoder]`` table: its keys depend on the format (``config dump``
+    shows them with their defaults), e.g. a KVH FOG's ``output`` ("delta_angle" or
+    "rate", as the unit's =ROTFMT)."""
     transport: Transport = "serial"
     """How the bytes arrive."""
     port: str = ""
@@ -106,9 +112,6 @@ class SensorConfig:
     rate_hz: float = 0.0
     """Nominal output rate, Hz: a FOG giving delta angles (KVH) needs it to form rates; also
     the expected rate in health reports (0 = not checked)."""
-    kvh_output: Literal["delta_angle", "rate"] = "delta_angle"
-    """KVH FOG: what the unit is set to send (=ROTFMT): delta angles or angular rates; the
-    frames do not say which."""
     use: bool = True
     """False: decode and record only (for evaluation against GPS withheld from the filter)."""
     use_for_s: float = 0.0

@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cslam_hil.messages import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap, OriginEvent
 
 __all__ = [
     "VERSION",
@@ -110,15 +110,9 @@ class OriginUpdate:
     origin: tuple[float, float, float]
     covariance: tuple[float, ...]  # 3x3 row-major
 
-    def as_link_event(self) -> dict[str, object]:
-        """The event :meth:`cslam_hil.runtime.fusion.FusionCore.on_link` applies."""
-        return {
-            "kind": "origin",
-            "submap": self.submap,
-            "origin": list(self.origin),
-            "covariance": list(self.covariance),
-            "round": self.round,
-        }
+    def as_link_event(self) -> OriginEvent:
+        """The event :meth:`cslam_hil.runtime.boat_core.BoatCore.on_link` applies."""
+        return OriginEvent(self.submap, self.origin, self.covariance, self.round)
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,9 +24,10 @@ from __future__ import annotations
 import hashlib
 import struct
 from dataclasses import dataclass
-from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from cslam_hil.config.link_values import read_key_file
 
 __all__ = [
     "DEFAULT_PAYLOAD_TYPE",
@@ -51,28 +52,6 @@ _TS = struct.Struct("<IH")
 def signing_timestamp(utc_ns: int) -> int:
     """MAVLink signing time (10 us since 2015-01-01 UTC) of a UTC time in ns."""
     return max(0, (utc_ns - _SIGNING_EPOCH_S * 1_000_000_000) // 10_000)
-
-
-def read_key_file(path: str | Path) -> bytes:
-    """The 32-byte secret of a key file: 32 raw bytes, or 64 hexadecimal digits (one line).
-
-    :class:`ValueError` saying what is wrong otherwise (missing, unreadable, wrong size).
-    """
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise ValueError(f"cannot read key file {path}: {exc.strerror}") from None
-    if len(raw) == 32:
-        return raw
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    raise ValueError(
-        f"key file {path} must hold 32 raw bytes or 64 hexadecimal digits, got {len(raw)} bytes"
-    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,26 +21,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from cslam_hil.config.link_values import parse_udp_url
 from cslam_hil.link.codec import LinkMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 
 __all__ = ["UdpLink", "UdpStats", "parse_udp_url"]
-
-
-def parse_udp_url(url: str) -> tuple[bool, str, int]:
-    """``(listen, host, port)`` of a ``udpin:``/``udp:``/``udpout:`` connection string."""
-    scheme, _, rest = url.partition(":")
-    host, _, port_text = rest.rpartition(":")
-    if scheme not in ("udp", "udpin", "udpout") or not host or not port_text.isdigit():
-        raise ValueError(
-            f"link url {url!r}: expected udpin:HOST:PORT, udp:HOST:PORT or udpout:HOST:PORT"
-        )
-    port = int(port_text)
-    listen = scheme != "udpout"
-    # Port 0 to listen on: any free port (tests, the desk rig; see UdpLink.local_port).
-    if not (0 if listen else 1) <= port < 65536:
-        raise ValueError(f"link url {url!r}: port must be in 1..65535")
-    return listen, host, port
 
 
 @dataclass

@@ -32,10 +32,10 @@ from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMe
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.transfer import TransferOptions
 from cslam_hil.link.udp import UdpLink
-from cslam_hil.messages import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap, CloseSubmapEvent
 from cslam_hil.recording.schemas import scene_update_features
+from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.clock import Clock
-from cslam_hil.runtime.fusion import FusionCore
 
 __all__ = ["GLOBAL_MAP_TOPIC", "BoatLink", "BoatLinkStats", "transfer_options"]
 
@@ -75,7 +75,7 @@ class BoatLinkStats:
 class BoatLink:
     """See the module docstring."""
 
-    def __init__(self, cfg: BoatConfig, core: FusionCore, clock: Clock, link_clock: Clock) -> None:
+    def __init__(self, cfg: BoatConfig, core: BoatCore, clock: Clock, link_clock: Clock) -> None:
         link = cfg.link
         key = link_key(link)
         self.cfg = cfg
@@ -173,7 +173,7 @@ class BoatLink:
             self.stats.close_requests += 1
             self._round = m.round  # the sub-map this closes answers the request
             try:
-                self.core.on_link({"kind": "close_submap", "round": m.round}, self.clock.now())
+                self.core.on_link(CloseSubmapEvent(m.round), self.clock.now())
             finally:
                 self._round = 0
         elif isinstance(m, OriginUpdate):
@@ -204,4 +204,4 @@ class BoatLink:
             {"key": "round", "value": str(m.round)},
             {"key": "fusion_utc_ns", "value": str(m.fusion_utc_ns)},
         ]
-        rec.write_json(GLOBAL_MAP_TOPIC, "foxglove.SceneUpdate", scene, stamp.host_utc_ns)
+        rec.mcap.write_json(GLOBAL_MAP_TOPIC, "foxglove.SceneUpdate", scene, stamp.host_utc_ns)

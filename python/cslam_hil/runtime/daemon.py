@@ -1,7 +1,8 @@
-"""The onboard daemon's asyncio loop: transports -> :class:`FusionCore`, plus the tick.
+"""The onboard daemon's asyncio loop: sensor sources -> :class:`BoatCore`, plus the tick.
 
-One task per sensor awaits its transport's ``read()`` and hands each chunk, stamped by the
-runtime clock the moment it returned, to the core; one task ticks every ``tick_ms`` and
+One task per sensor awaits its source's next read (runtime/wiring.py builds the sources and
+their transports from the configuration) and hands each chunk, stamped by the runtime
+clock the moment it returned, to the core; one task ticks every ``tick_ms`` and
 reports transport link changes (a pty closed, a TCP peer gone) as connection events before
 the tick. Transports reconnect by themselves (drivers' transport layer). Everything the core
 does is single-threaded in the event loop, so the order of events is the order the core
@@ -18,30 +19,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cslam_drivers.transport.base import ByteStream, TransportClosedError
-from cslam_drivers.transport.file import FileStream
-from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
-from cslam_drivers.transport.tcp import TcpClientStream
-from cslam_drivers.transport.udp import UdpReceiver
-from cslam_hil.config import BoatConfig, SensorConfig, dump_toml
+from cslam_drivers.source import SensorSource
+from cslam_drivers.transport.base import ByteStream
+from cslam_hil.config import BoatConfig, dump_toml
 from cslam_hil.recording import McapRecorder
+from cslam_hil.runtime.boat_core import BoatCore, Output
 from cslam_hil.runtime.clock import Clock, WallClock
-from cslam_hil.runtime.fusion import FusionCore, Output
+from cslam_hil.runtime.wiring import build_sources, build_transport
 
 if TYPE_CHECKING:
     from cslam_hil.runtime.boat_link import BoatLink
 
-__all__ = ["Daemon", "build_transport", "recording_path"]
-
-
-def build_transport(name: str, s: SensorConfig) -> ByteStream:
-    if s.transport == "serial":
-        return SerialStream(s.port, SerialOptions(baudrate=s.baudrate), name=name)
-    if s.transport == "tcp":
-        return TcpClientStream(s.host, s.net_port, name=name)
-    if s.transport == "udp":
-        return UdpReceiver(s.host or "0.0.0.0", s.net_port, name=name)
-    return FileStream(s.port, name=name)
+__all__ = ["Daemon", "DaemonResult", "recording_path"]
 
 
 def recording_path(cfg: BoatConfig, utc_ns: int) -> Path:
@@ -112,15 +101,17 @@ class Daemon:
 
             self._mavlink = MavlinkOutput(cfg.outputs.mavlink, cfg.vehicle_id)
             outs.append(self._mavlink)
-        self.core = FusionCore(
+        self.transports = transports or {
+            name: build_transport(name, s) for name, s in cfg.sensors.items()
+        }
+        self.sources = build_sources(cfg, self.clock, self.transports)
+        self.core = BoatCore(
             cfg,
+            self.sources,
             self.recorder,
             outs,
             latency_clock=self.clock.monotonic_ns if measure_latency else None,
         )
-        self.transports = transports or {
-            name: build_transport(name, s) for name, s in cfg.sensors.items()
-        }
         self._connected = dict.fromkeys(self.transports, False)
         # The fleet link (cfg.link.enabled); its timers run on link_clock (default: ours).
         self.link: BoatLink | None = None
@@ -132,17 +123,17 @@ class Daemon:
         self.stop_event = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
 
-    async def _reader(self, name: str, transport: ByteStream) -> None:
-        core, clock = self.core, self.clock
+    async def _reader(self, name: str, source: SensorSource) -> None:
+        core = self.core
+        transport = self.transports[name]
         pause = self.cfg.sensors[name].read_interval_ms / 1000.0
         while not self.stop_event.is_set():
             if pause > 0:
                 await asyncio.sleep(pause)
-            try:
-                data = await transport.read()
-            except TransportClosedError:
+            chunk = await source.read_chunk()
+            if chunk is None:
                 return
-            stamp = clock.now()
+            data, stamp = chunk.data, chunk.stamp
             if not self._connected[name] and transport.stats.connected:
                 self._connected[name] = True
                 core.on_connection(name, True, stamp)
@@ -176,8 +167,8 @@ class Daemon:
         # objects no longer walk it.
         gc.freeze()
         self._tasks = [
-            asyncio.create_task(self._reader(n, t), name=f"read-{n}")
-            for n, t in self.transports.items()
+            asyncio.create_task(self._reader(n, s), name=f"read-{n}")
+            for n, s in self.sources.items()
         ]
         if ticker:
             self._tasks.append(asyncio.create_task(self._ticker(), name="tick"))

@@ -7,7 +7,7 @@ are associated with the global map by the gated test (JCBB among competing candi
 duplicates become constraints, new features are appended, and the vehicle's next sub-map
 origin (its pose at the close) is estimated jointly with the map. What goes back to each
 boat is that origin and its covariance, as a link event for
-:meth:`~cslam_hil.runtime.fusion.FusionCore.on_link`; the boat keeps running its local
+:meth:`~cslam_hil.runtime.boat_core.BoatCore.on_link`; the boat keeps running its local
 filter undisturbed, and its published global pose is the fused origin composed with it.
 
 Every boat's first sub-map must be opened in the global frame itself (the local tangent
@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.core.clsf import Clsf, FusionOptions, LocalMap
-from cslam_hil.messages import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap, OriginEvent
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording.schemas import scene_update_features
 
@@ -100,7 +100,7 @@ class FusionNode:
 
     def fuse(
         self, closed: dict[str, ClosedSubmap], utc_ns: int, round: int | None = None
-    ) -> dict[str, dict[str, Any]]:
+    ) -> dict[str, OriginEvent]:
         """Fuse the closed sub-maps (by vehicle name); the origin event for each boat.
         ``round`` (the link's fusion round, when there is one) goes into the summary with
         each fused sub-map's sequence, so that a log can be re-fused exactly."""
@@ -120,15 +120,15 @@ class FusionNode:
                 keep=np.asarray(c.feature_confirmed or (True,) * n, dtype=bool),
             )
             parts.append(self.clsf.fuse([lm]))
-        replies: dict[str, dict[str, Any]] = {}
+        replies: dict[str, OriginEvent] = {}
         for name in names:
             o, P = self.clsf.origin(self.vehicles[name])
-            replies[name] = {
-                "kind": "origin",
-                "submap": closed[name].sequence + 1,
-                "origin": o.tolist(),
-                "covariance": (0.5 * (P + P.T)).reshape(-1).tolist(),
-            }
+            ox, oy, oyaw = o.tolist()
+            replies[name] = OriginEvent(
+                submap=closed[name].sequence + 1,
+                origin=(ox, oy, oyaw),
+                covariance=tuple((0.5 * (P + P.T)).reshape(-1).tolist()),
+            )
         event = {
             "t_ns": utc_ns,
             "vehicles": names,

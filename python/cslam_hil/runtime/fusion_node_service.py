@@ -36,7 +36,7 @@ from cslam_hil.config import LinkProtocolConfig, link_key
 from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.udp import UdpLink
-from cslam_hil.messages import ClosedSubmap
+from cslam_hil.messages import ClosedSubmap, OriginEvent
 from cslam_hil.runtime.boat_link import transfer_options
 from cslam_hil.runtime.clock import Clock
 from cslam_hil.runtime.fusion_node import FusionNode
@@ -331,7 +331,7 @@ class FusionNodeService:
                     )
                     self.stats.joined += 1
                     self.stats.joined_late += c.sequence > 0
-        replies: dict[str, dict[str, Any]] = {}
+        replies: dict[str, OriginEvent] = {}
         for i in range(max((len(r) for r in runs.values()), default=0)):
             batch = {n: r[i] for n, r in runs.items() if i < len(r)}
             replies.update(self.node.fuse(batch, utc_ns, self.round))
@@ -339,10 +339,7 @@ class FusionNodeService:
         out: dict[str, OriginUpdate] = {}
         for name, event in replies.items():
             vid = self.fleet[name]
-            o = event["origin"]
-            update = OriginUpdate(
-                vid, event["submap"], self.round, (o[0], o[1], o[2]), tuple(event["covariance"])
-            )
+            update = OriginUpdate(vid, event.submap, self.round, event.origin, event.covariance)
             self.udp.send(vid, update)
             self.stats.origins_sent += 1
             out[name] = update

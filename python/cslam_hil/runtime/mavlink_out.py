@@ -26,7 +26,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_hil.config import MavlinkOutputConfig
-from cslam_hil.runtime.fusion import EstimateOut
+from cslam_hil.messages import EstimateOut
 
 __all__ = ["MavlinkOutput", "enu_to_ned_covariance6"]
 

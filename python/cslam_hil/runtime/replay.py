@@ -2,11 +2,12 @@
 
 The recorded events (``/raw/<sensor>`` data and connection events, ``/cslam/tick`` ticks)
 are fed in their recorded sequence order with their recorded stamps to a fresh
-:class:`FusionCore` built from the same configuration (the one stored in the file's
-metadata, unless another is given): the same decoders see the same chunks, the reorder
-buffer and health see the same times, the filter gets the same calls, so the estimates are
-bit-identical (the ``/estimate`` records compare equal byte for byte). With a different
-configuration the same raw data is re-processed under the new settings.
+:class:`~cslam_hil.runtime.boat_core.BoatCore` built from the same configuration (the one
+stored in the file's metadata, unless another is given): the same decoders see the same
+chunks, the reorder buffer and health see the same times, the filter gets the same calls,
+so the estimates are bit-identical (the ``/estimate`` records compare equal byte for
+byte). With a different configuration the same raw data is re-processed under the new
+settings.
 """
 
 from __future__ import annotations
@@ -14,11 +15,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import tomllib
 
 from cslam_hil.config import BoatConfig, load_config, parse_config
-from cslam_hil.messages import Stamp
+from cslam_hil.messages import Stamp, link_event_from_json
 from cslam_hil.recording import (
     McapRecorder,
     ReadReport,
@@ -26,16 +28,18 @@ from cslam_hil.recording import (
     read_messages,
     read_metadata,
 )
+from cslam_hil.recording.boat_recorder import LINK_TOPIC, RAW_PREFIX, TICK_TOPIC
 from cslam_hil.recording.rawchunk import decode_raw
+from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.clock import ReplayClock
-from cslam_hil.runtime.fusion import LINK_TOPIC, RAW_PREFIX, TICK_TOPIC, FusionCore
+from cslam_hil.runtime.wiring import build_core
 
 __all__ = ["ReplayResult", "feed_events", "recorded_config", "recorded_events", "replay"]
 
 
 @dataclass(frozen=True, slots=True)
 class ReplayResult:
-    core: FusionCore
+    core: BoatCore
     report: ReadReport
     events: int
 
@@ -44,7 +48,19 @@ def recorded_config(path: str | Path) -> BoatConfig:
     meta = read_metadata(path).get("cslam")
     if meta is None or "config" not in meta:
         raise ValueError(f"{path}: no recorded configuration; pass --config")
-    return parse_config(tomllib.loads(meta["config"]), source=f"{path} (recorded)")
+    data = _upgrade(tomllib.loads(meta["config"]))
+    return parse_config(data, source=f"{path} (recorded)")
+
+
+def _upgrade(data: dict[str, Any]) -> dict[str, Any]:
+    """A configuration recorded by an older version, in today's keys: a KVH sensor's
+    ``kvh_output`` is its decoder table's ``output`` since the decoders have options."""
+    for s in data.get("sensors", {}).values():
+        if isinstance(s, dict) and "kvh_output" in s:
+            output = s.pop("kvh_output")
+            if s.get("format") == "kvh":
+                s.setdefault("decoder", {}).setdefault("output", output)
+    return data
 
 
 def recorded_events(
@@ -66,7 +82,7 @@ def recorded_events(
     return events, report
 
 
-def feed_events(core: FusionCore, events: list[RecordedMessage]) -> None:
+def feed_events(core: BoatCore, events: list[RecordedMessage]) -> None:
     """``events`` (from :func:`recorded_events`) into ``core`` with their recorded stamps,
     ending with the recorded final tick (or one at the last stamp: a recovered log of a
     killed daemon has none). Raw data of sensors the core does not know is skipped."""
@@ -79,7 +95,7 @@ def feed_events(core: FusionCore, events: list[RecordedMessage]) -> None:
             stamp = Stamp(host_mono_ns=obj.pop("host_mono_ns"), host_utc_ns=obj.pop("host_utc_ns"))
             clock.set(stamp)
             if m.topic == LINK_TOPIC:
-                core.on_link(obj, stamp)
+                core.on_link(link_event_from_json(obj), stamp)
                 continue
             if obj.get("final"):
                 core.finish(stamp)
@@ -136,7 +152,7 @@ def replay(
                 **(metadata or {}),
             },
         )
-    core = FusionCore(cfg, recorder)
+    core = build_core(cfg, recorder)
     try:
         feed_events(core, events)
     finally:

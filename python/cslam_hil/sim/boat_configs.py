@@ -75,7 +75,7 @@ _SENSORS: dict[str, dict[str, Any]] = {
     "fog": {
         "role": "yaw_rate",
         "format": "kvh",
-        "kvh_output": "rate",
+        "decoder": {"output": "rate"},
         "rate_hz": 100.0,
         "remove_earth_rate": True,
         "latency_ms": 0.5,
@@ -109,6 +109,7 @@ def boat_config(
     for sensor, ep in endpoints.items():
         spec = dict(_SENSORS[sensor])
         withhold = spec.pop("withhold", False)
+        decoder = spec.pop("decoder", {})
         latency = float(spec.pop("latency_ms")) + _HALF_STEP_MS
         keys: dict[str, Any] = {
             "role": spec.pop("role"),
@@ -121,6 +122,11 @@ def boat_config(
         if withhold:
             keys["use_for_s"] = gps_withheld_after_s
         lines += ["", f"[sensors.{sensor}]", *(f"{k} = {toml_value(v)}" for k, v in keys.items())]
+        if decoder:
+            lines += [
+                f"[sensors.{sensor}.decoder]",
+                *(f"{k} = {toml_value(v)}" for k, v in decoder.items()),
+            ]
     lines += [
         "",
         "[estimator]",

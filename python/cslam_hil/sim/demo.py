@@ -35,9 +35,10 @@ from cslam_hil.analysis.report import load_truth_file
 from cslam_hil.analysis.scoring import score_track
 from cslam_hil.config import load_config
 from cslam_hil.recording.writer import McapRecorder
-from cslam_hil.runtime.daemon import Daemon, build_transport
+from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.runtime.fusion_node import FusionNode, FusionNodeOptions
 from cslam_hil.runtime.replay import replay
+from cslam_hil.runtime.wiring import build_transport
 from cslam_hil.sim.boat_configs import boat_config, write_boat_config
 from cslam_hil.sim.rig import CountedStream, FleetRun, SimClock, open_endpoints, run_lockstep
 from cslam_hil.sim.scenario import ScenarioOptions, build_scenario, write_truth

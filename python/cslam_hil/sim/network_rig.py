@@ -25,9 +25,10 @@ from cslam_hil.config import LinkProtocolConfig, load_config, toml_value
 from cslam_hil.messages import Stamp
 from cslam_hil.recording.writer import McapRecorder
 from cslam_hil.runtime.clock import WallClock
-from cslam_hil.runtime.daemon import Daemon, build_transport
+from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.runtime.fusion_node import FusionNode, FusionNodeOptions
 from cslam_hil.runtime.fusion_node_service import FusionNodeService
+from cslam_hil.runtime.wiring import build_transport
 from cslam_hil.sim.boat_configs import boat_config, write_boat_config
 from cslam_hil.sim.demo import DemoOptions
 from cslam_hil.sim.rig import CountedStream, FleetRun, SimClock, open_endpoints, run_lockstep

@@ -28,7 +28,7 @@ from typing import Any
 
 from cslam_drivers.transport import Capture, PtyEmulator, TcpServerEmulator
 from cslam_drivers.transport.base import ByteStream
-from cslam_hil.messages import ClosedSubmap, Stamp
+from cslam_hil.messages import ClosedSubmap, CloseSubmapEvent, Stamp
 from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.sim.wire import SensorStream
@@ -208,7 +208,7 @@ def _fuse(daemons: dict[str, Daemon], node: FusionNode, stamp: Stamp, run: Fleet
     """One CLSF fusion over the in-memory link: close, fuse, origins back."""
     closed: dict[str, ClosedSubmap] = {}
     for vehicle, d in daemons.items():
-        c = d.core.on_link({"kind": "close_submap"}, stamp)
+        c = d.core.on_link(CloseSubmapEvent(), stamp)
         if c is not None:
             closed[vehicle] = c
     if not closed:
