@@ -67,6 +67,7 @@ lint: setup
 	$(VENV)/bin/ruff check $(PY_SOURCES)
 	$(VENV)/bin/ruff format --check $(PY_SOURCES)
 	$(VENV)/bin/mypy
+	$(VENV)/bin/lint-imports
 	clang-format --dry-run --Werror $(CLANG_FORMAT_FILES)
 
 format: setup
