@@ -71,7 +71,7 @@ asyncio.run(main())
 
 
 def _streams(seconds: float) -> dict[str, list[tuple[int, bytes]]]:
-    from cslam_hil.runtime import emulated_boat as eb
+    from cslam_hil.sim import emulated_boat as eb
 
     # Moored: the SICK capture is of a static scene, so the boat must not move for its
     # features to be re-observed (a moving boat would make every scan's features new ones

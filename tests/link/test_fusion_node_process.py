@@ -21,10 +21,10 @@ from cslam_hil.cli.main import main
 from cslam_hil.config import BoatConfig, parse_config
 from cslam_hil.messages import ClosedSubmap
 from cslam_hil.recording import read_messages
-from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.runtime.replay import replay
+from cslam_hil.sim import emulated_boat as eb
 
 BOAT_S = 6.0
 

@@ -17,8 +17,8 @@ from cslam_hil.messages import (
     link_event_json,
 )
 from cslam_hil.recording import McapRecorder, read_messages
-from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.wiring import build_core
+from cslam_hil.sim import emulated_boat as eb
 
 _MS = 1_000_000
 _UTC0 = 1_700_000_000_000_000_000

@@ -11,7 +11,7 @@ from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.cli.main import main
 from cslam_hil.recording import read_messages
-from cslam_hil.runtime import emulated_boat as eb
+from cslam_hil.sim import emulated_boat as eb
 
 
 def test_run_from_a_config_file_then_replay(tmp_path: Path) -> None:

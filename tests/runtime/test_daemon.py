@@ -17,9 +17,9 @@ from runtime_helpers import boat_config, estimates
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.recording import read_messages
-from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.runtime.replay import replay
+from cslam_hil.sim import emulated_boat as eb
 
 DURATION_S = 3.0
 

@@ -12,10 +12,10 @@ import pytest
 from cslam_hil.config import parse_config
 from cslam_hil.messages import Stamp
 from cslam_hil.recording import McapRecorder, read_messages
-from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.device_clock import DeviceClock
 from cslam_hil.runtime.wiring import build_core
+from cslam_hil.sim import emulated_boat as eb
 
 _MS = 1_000_000
 

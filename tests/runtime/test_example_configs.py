@@ -46,8 +46,8 @@ from cslam_hil.config import dump_toml, load_config, parse_config
 from cslam_hil.messages import Stamp
 from cslam_hil.recording import read_messages
 from cslam_hil.recording.rawchunk import decode_raw
-from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.wiring import build_core
+from cslam_hil.sim import emulated_boat as eb
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "examples" / "fleet"

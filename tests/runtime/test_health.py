@@ -20,8 +20,8 @@ from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.core import chi_square_quantile
 from cslam_hil.recording import read_messages
 from cslam_hil.recording.rawchunk import decode_raw
-from cslam_hil.runtime import emulated_boat as eb
 from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.sim import emulated_boat as eb
 
 OUTAGE_S = (1.5, 3.6)
 DURATION_S = 5.0

@@ -22,6 +22,7 @@ import random
 from dataclasses import dataclass
 
 from cslam_drivers.fog.protocol import encode_kvh
+from cslam_drivers.gps.protocol import encode_nmea
 from cslam_hil.runtime.geodesy import LocalTangentPlane
 
 __all__ = ["BoatTrack", "dvl_stream", "fog_stream", "gps_stream", "heading_stream", "nmea"]
@@ -29,10 +30,7 @@ __all__ = ["BoatTrack", "dvl_stream", "fog_stream", "gps_stream", "heading_strea
 
 def nmea(body: str) -> bytes:
     """``$body*CS\\r\\n`` with the XOR checksum."""
-    cs = 0
-    for ch in body.encode("ascii"):
-        cs ^= ch
-    return f"${body}*{cs:02X}\r\n".encode("ascii")
+    return encode_nmea(body)
 
 
 @dataclass(frozen=True, slots=True)
