@@ -1,7 +1,8 @@
 """Standard exchange formats from a log: TUM trajectories (for evo) and g2o pose graphs.
 
 TUM: one line per pose, ``timestamp tx ty tz qx qy qz qw`` (seconds, metres, unit
-quaternion of the yaw about z), the format evo's ``evo_ape tum`` reads.
+quaternion of the yaw about z), the format evo's ``evo_ape tum`` reads. ``read_tum`` reads
+such a file back as planar poses (the yaw of each quaternion).
 
 g2o: the track as a pose graph: keyframes every ``keyframe_distance_m`` travelled (or
 ``keyframe_period_s``), ``VERTEX_SE2 id x y theta`` and odometry edges
@@ -18,19 +19,58 @@ import math
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from cslam_hil.analysis.tracks import Track
 
-__all__ = ["write_g2o", "write_tum"]
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = ["read_tum", "write_g2o", "write_tum", "write_tum_poses"]
 
 
 def write_tum(track: Track, path: Path) -> int:
+    return write_tum_poses(path, track.t_ns / 1e9, np.column_stack([track.xy_m, track.yaw_rad]))
+
+
+def write_tum_poses(path: Path, t_s: npt.ArrayLike, poses: npt.ArrayLike) -> int:
+    """Planar poses ``(N, 3)`` rows ``(x_m, y_m, yaw_rad)`` at times ``t_s`` as a TUM file."""
+    t = np.asarray(t_s, dtype=np.float64).reshape(-1)
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    if t.shape[0] != p.shape[0]:
+        raise ValueError(f"{t.shape[0]} times for {p.shape[0]} poses")
     lines = []
-    for t, (x, y), yaw in zip(track.t_ns, track.xy_m, track.yaw_rad, strict=True):
+    for ti, (x, y, yaw) in zip(t.tolist(), p.tolist(), strict=True):
         qz, qw = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
-        lines.append(f"{int(t) / 1e9:.9f} {x:.6f} {y:.6f} 0.0 0.0 0.0 {qz:.9f} {qw:.9f}")
+        lines.append(f"{ti:.9f} {x:.6f} {y:.6f} 0.0 0.0 0.0 {qz:.9f} {qw:.9f}")
     path.write_text("\n".join(lines) + ("\n" if lines else ""))
     return len(lines)
+
+
+def read_tum(path: str | Path) -> tuple[FloatArray, FloatArray]:
+    """A TUM trajectory as times ``(N,)`` and planar poses ``(N, 3)`` (x, y, yaw of the
+    quaternion). Blank lines and ``#`` comments are skipped; ValueError names a bad line."""
+    times: list[float] = []
+    poses: list[tuple[float, float, float]] = []
+    for line_no, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        parts = text.split()
+        if len(parts) != 8:
+            raise ValueError(f"{path}:{line_no}: expected 8 fields (t x y z qx qy qz qw)")
+        try:
+            t, x, y, _z, qx, qy, qz, qw = (float(v) for v in parts)
+        except ValueError:
+            raise ValueError(f"{path}:{line_no}: a field is not a number") from None
+        if not all(math.isfinite(v) for v in (t, x, y, qx, qy, qz, qw)):
+            raise ValueError(f"{path}:{line_no}: a field is not finite")
+        if qx == qy == qz == qw == 0.0:
+            raise ValueError(f"{path}:{line_no}: zero quaternion")
+        # Yaw of the rotation (z-y-x Euler angles); both terms scale with |q|^2, which cancels.
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), qw * qw + qx * qx - qy * qy - qz * qz)
+        times.append(t)
+        poses.append((x, y, yaw))
+    return np.asarray(times, dtype=np.float64), np.asarray(poses, dtype=np.float64).reshape(-1, 3)
 
 
 def _keyframes(track: Track, distance_m: float, period_s: float) -> list[int]:

@@ -504,6 +504,114 @@ def open_laser_log(path: str | Path, fmt: LogFormat = "auto") -> LaserLog:
     return read_carmen(p)
 
 
-def read_mcap_laser(path: str | Path) -> LaserLog:
-    """Placeholder replaced in the next commit."""
-    raise NotImplementedError(f"MCAP laser logs are not readable yet: {path}")
+def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
+    """The laser scans of a cslam-hil daemon's MCAP log, with its estimate at each scan.
+
+    Scans are the ``foxglove.LaserScan`` views on ``/laser/<sensor>`` (``null`` ranges are
+    no-returns); the pose is the daemon's ``/estimate`` ``pose_global`` interpolated at the
+    scan's arrival time on the UTC scale (``time_utc_ns``), so the graph is seeded by what the
+    boat itself estimated. The mount and the maximum range come from the configuration the
+    daemon recorded in the ``cslam`` metadata (``sensors.<sensor>.mount``,
+    ``laser_features.max_range_m``); without it the mount is zero and the range unlimited.
+    ``sensor`` picks one laser when the log has several (ValueError names them). Issues
+    carry the message's index in the file (1-based) as their line number. A file cut short
+    keeps every message before the cut.
+    """
+    import tomllib
+
+    from cslam_hil.config import parse_config
+    from cslam_hil.recording.reader import read_messages, read_metadata
+
+    p = Path(path)
+    messages, report = read_messages(p)
+    issues: list[LineIssue] = []
+    unused: Counter[str] = Counter()
+    lasers = sorted({m.topic for m in messages if m.schema_name == "foxglove.LaserScan"})
+    if sensor is not None:
+        wanted = f"/laser/{sensor}"
+        if wanted not in lasers:
+            raise ValueError(f"{p}: no scans of laser {sensor!r} (laser topics: {lasers})")
+    elif len(lasers) > 1:
+        raise ValueError(f"{p}: several lasers ({', '.join(lasers)}): choose one with sensor=")
+    elif lasers:
+        wanted = lasers[0]
+    else:
+        wanted = ""
+    name = wanted.rsplit("/", 1)[-1]
+
+    offset: Pose2 = (0.0, 0.0, 0.0)
+    max_range = math.inf
+    config_text = read_metadata(p).get("cslam", {}).get("config")
+    if config_text is not None:
+        try:
+            cfg = parse_config(tomllib.loads(config_text), source=f"{p} metadata")
+        except (ValueError, tomllib.TOMLDecodeError) as exc:
+            issues.append(LineIssue(0, "cslam metadata", f"configuration unreadable: {exc}"))
+        else:
+            max_range = float(cfg.laser_features.max_range_m)
+            s = cfg.sensors.get(name)
+            if s is not None:
+                offset = (s.mount.x_m, s.mount.y_m, math.radians(s.mount.yaw_deg))
+
+    est_t: list[int] = []
+    est_pose: list[Pose2] = []
+    scans: list[tuple[int, int, FloatArray, float, float]] = []  # index, t_ns, ranges, a0, da
+    for index, m in enumerate(messages, start=1):
+        try:
+            if m.topic == "/estimate" and m.schema_name == "cslam.Estimate":
+                doc = m.json()
+                pose = doc["pose_global"]
+                est_t.append(int(doc.get("time_utc_ns", m.log_time_ns)))
+                est_pose.append(_pose([str(v) for v in pose[:3]], "pose_global"))
+            elif m.topic == wanted:
+                scans.append((index, m.log_time_ns, *_scan_view(m.json())))
+            else:
+                unused[m.topic] += 1
+        except (ValueError, KeyError, TypeError, IndexError) as exc:
+            issues.append(LineIssue(index, m.topic, f"unreadable message: {exc}"))
+    if report.error is not None:
+        issues.append(
+            LineIssue(len(messages) + 1, "", f"file ends early ({report.error}); the messages before are kept")
+        )
+
+    order = np.argsort(np.asarray(est_t, dtype=np.int64), kind="stable")
+    t_est = np.asarray(est_t, dtype=np.int64)[order]
+    poses_est = np.asarray(est_pose, dtype=np.float64).reshape(-1, 3)[order]
+    records: list[LaserRecord] = []
+    for index, t_ns, ranges, a0, da in scans:
+        if t_est.size == 0 or not (t_est[0] <= t_ns <= t_est[-1]):
+            issues.append(LineIssue(index, wanted, f"no estimate around the scan at {t_ns} ns"))
+            continue
+        # Relative times keep the interpolation exact to the nanosecond in float64.
+        q = _interpolate_odometry(
+            np.array([float(t_ns - t_est[0])]), (t_est - t_est[0]).astype(np.float64), poses_est
+        )[0]
+        records.append(
+            LaserRecord(
+                t_s=t_ns * 1e-9,
+                ranges_m=_no_returns_to_nan(ranges, max_range),
+                angle_min_rad=a0,
+                angle_increment_rad=da,
+                max_range_m=max_range,
+                odom_pose=(float(q[0]), float(q[1]), float(q[2])),
+                laser_offset=offset,
+            )
+        )
+    records.sort(key=lambda r: r.t_s)
+    issues.sort(key=lambda i: i.line_no)
+    return LaserLog(records, issues, p, "mcap", dict(unused))
+
+
+def _scan_view(doc: dict[str, object]) -> tuple[FloatArray, float, float]:
+    """A ``foxglove.LaserScan`` JSON view as ``(ranges, start angle, step)``."""
+    raw = doc["ranges"]
+    if not isinstance(raw, list):
+        raise ValueError("ranges is not a list")
+    ranges = np.array([np.nan if v is None else float(v) for v in raw], dtype=np.float64)
+    start = float(doc["start_angle"])  # type: ignore[arg-type]
+    end = float(doc["end_angle"])  # type: ignore[arg-type]
+    if not (math.isfinite(start) and math.isfinite(end)):
+        raise ValueError("start or end angle is not finite")
+    n = ranges.shape[0]
+    step = (end - start) / (n - 1) if n > 1 else 0.0
+    return ranges, start, step
