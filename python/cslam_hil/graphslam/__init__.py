@@ -1,0 +1,1 @@
+"""Single-session laser graph SLAM: keyframes, scan matching, loop closures, pose graph."""
