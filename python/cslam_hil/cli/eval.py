@@ -4,11 +4,17 @@
       [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
       [--recover-after-gated-scans N] --json
   cslam-hil eval victoria-park DIR [--association unknown|known] --json
+  cslam-hil eval relations TRAJECTORY RELATIONS [--tolerance-s S] [--json]
 
 ``mrclam`` runs each listed robot of a UTIAS MRCLAM directory (raw or resampled layout)
 from its ground-truth start and scores it against Vicon; ``victoria-park`` runs dead
 reckoning and EKF-SLAM with unknown association on the Victoria Park files and scores both
-against GPS after a 2D rigid alignment. Both print one JSON object (``--json``) or a table.
+against GPS after a 2D rigid alignment. ``relations`` scores a TUM trajectory (for example
+``graph-slam``'s ``trajectory_scans.tum``) against a relations file with the metric of
+Kümmerle et al. (2009): mean and standard deviation of the translational error (norm of the
+translation difference of each relative motion) and of the rotational error, poses matched
+to the relations' times by the nearest within the tolerance. Each prints one JSON object
+(``--json``) or a table.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from cslam_hil.eval.mrclam import MODES
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "eval",
-        help="evaluate the estimators on MRCLAM or Victoria Park against ground truth",
+        help="evaluate the estimators on MRCLAM or Victoria Park, or a trajectory on relations",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -84,6 +90,20 @@ def register(subparsers: Any) -> None:
     )
     victoria.add_argument("--json", action="store_true", help="print one JSON object")
     victoria.set_defaults(func=run_victoria_park)
+
+    relations = datasets.add_parser(
+        "relations", help="a TUM trajectory against a relations file (Kuemmerle et al. 2009)"
+    )
+    relations.add_argument("trajectory", help="TUM file: t x y z qx qy qz qw")
+    relations.add_argument("relations", help="relations file: t1 t2 dx dy dz droll dpitch dyaw")
+    relations.add_argument(
+        "--tolerance-s",
+        type=float,
+        default=0.01,
+        help="largest time difference between a relation's time and its pose (default 0.01)",
+    )
+    relations.add_argument("--json", action="store_true", help="print one JSON object")
+    relations.set_defaults(func=run_relations)
 
 
 def _robots(text: str) -> tuple[int, ...]:
@@ -168,6 +188,45 @@ def run_victoria_park(args: argparse.Namespace) -> int:
             f"{name:>14}: RMS {figures['rms_error_vs_gps_m']:7.2f} m, "
             f"max {figures['max_error_vs_gps_m']:7.2f} m over {figures['gps_fixes_scored']} fixes"
         )
+    return 0
+
+
+def run_relations(args: argparse.Namespace) -> int:
+    from cslam_hil.analysis.export import read_tum
+    from cslam_hil.graphslam.relations import evaluate_relations, read_relations
+
+    try:
+        times, poses = read_tum(args.trajectory)
+        rel = read_relations(args.relations)
+        errors = evaluate_relations(times, poses, rel, args.tolerance_s)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}")
+        return 2
+    report = _clean(
+        {"trajectory": args.trajectory, "relations_file": args.relations, **errors.summary()}
+    )
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0 if errors.num_matched else 1
+    print(
+        f"{report['matched']} of {report['relations']} relations matched "
+        f"(poses within {report['tolerance_s']} s of both times; {len(times)} poses)"
+    )
+    if not errors.num_matched:
+        print("no relation matched: nothing to score (times on another clock?)")
+        return 1
+    print(
+        f"translational error: {report['translation_mean_m']:.3f} +- "
+        f"{report['translation_std_m']:.3f} m   "
+        f"(squared {report['translation_squared_mean_m2']:.4f} +- "
+        f"{report['translation_squared_std_m2']:.4f} m^2)"
+    )
+    print(
+        f"rotational error:    {report['rotation_mean_deg']:.3f} +- "
+        f"{report['rotation_std_deg']:.3f} deg "
+        f"(squared {report['rotation_squared_mean_deg2']:.3f} +- "
+        f"{report['rotation_squared_std_deg2']:.3f} deg^2)"
+    )
     return 0
 
 

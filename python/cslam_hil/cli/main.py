@@ -26,6 +26,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.emulate",
     "cslam_hil.cli.eval",
     "cslam_hil.cli.pgo",
+    "cslam_hil.cli.graph_slam",
     "cslam_hil.cli.demo",
     "cslam_hil.cli.analyze",
 )

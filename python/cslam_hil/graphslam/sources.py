@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import bz2
 import gzip
-import io
 import math
 from collections import Counter
 from collections.abc import Iterator
@@ -177,7 +176,7 @@ def _count(tok: str, what: str) -> int:
 
 def _ranges(toks: list[str]) -> FloatArray:
     try:
-        return np.array([float(t) for t in toks], dtype=np.float64)
+        return np.array(toks, dtype=np.float64)
     except ValueError:
         bad = next(t for t in toks if not _is_float(t))
         raise _BadLine(f"range reading {bad!r} is not a number") from None
@@ -326,10 +325,11 @@ def _carmen_lines(path: Path) -> Iterator[tuple[int, str | None, str | None]]:
     else:
         stream = path.open("rb")
     line_no = 0
-    with stream, io.TextIOWrapper(stream, encoding="utf-8", errors="replace") as text:
+    with stream:
         try:
-            for line_no, line in enumerate(text, start=1):  # noqa: B007 (used after the loop)
-                yield line_no, line, None
+            # Binary lines, decoded one by one: a cut stream loses only the line it cuts.
+            for line_no, raw_line in enumerate(stream, start=1):  # noqa: B007 (used below)
+                yield line_no, raw_line.decode("utf-8", errors="replace"), None
         except (EOFError, OSError) as exc:
             yield line_no + 1, None, f"file ends early ({exc}); the lines before are kept"
 
@@ -437,8 +437,10 @@ def _carmen_records(
             unused[f"{names[s.kind]}{'' if s.kind == 'old' else s.laser}"] += 1
     if chosen == "old":
         if max_range_m is None:
-            finite = [float(np.max(s.ranges)) for s in mine if s.ranges.size]
-            max_range_m = max(finite) if finite else math.inf
+            tops = [
+                float(np.max(r)) for r in (s.ranges[np.isfinite(s.ranges)] for s in mine) if r.size
+            ]
+            max_range_m = max(tops) if tops else math.inf
         for s in mine:
             s.max_range = max_range_m
     if chosen == "raw":
