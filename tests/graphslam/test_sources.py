@@ -213,9 +213,9 @@ def test_fuzzed_logs_never_crash(tmp_path: Path, lines: list[str]) -> None:
     assert [r.t_s for r in log.records] == sorted(r.t_s for r in log.records)
 
 
-def test_aces_scans_sit_at_the_relations_times(shared_data: Path) -> None:
+def test_aces_scans_sit_at_the_relations_times(shared_data: Path, aces_log: LaserLog) -> None:
     folder = shared_data / "carmen_laser_logs"
-    log = read_carmen(folder / "aces.clf.bz2")
+    log = aces_log
     assert len(log.records) == 7374 and log.issues == []
     assert log.unused == {"PARAM": 4}
     r = log.records[0]
