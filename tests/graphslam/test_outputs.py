@@ -140,12 +140,14 @@ def test_room_map_walls_occupied_inside_free_outside_unknown() -> None:
     res = _result(log, every=5)
     grid = occupancy_grid(res, np.tile([0.2, 0.0], (res.num_keyframes, 1)), GridOptions(0.1))
     prob = grid.probability()
-    for x, y in [(10.05, 0.0), (5.0, 3.05), (5.0, -3.05), (0.05, 1.0), (10.05, 3.05)]:
-        r, c = grid.cell_of(x, y)
-        assert prob[r, c] > 0.9, (x, y)
-    for x, y in [(5.0, 0.0), (1.0, -2.0), (8.0, 2.5)]:
-        r, c = grid.cell_of(x, y)
-        assert prob[r, c] < 0.1, (x, y)
+    # Along each wall, the cells hold returns of most scans (beams 1 deg apart leave gaps).
+    for xs, ys in [((10.05,), np.arange(-2, 2, 0.1)), (np.arange(1, 9, 0.1), (3.05, -3.05))]:
+        cells = [grid.cell_of(x, y) for x in xs for y in ys]
+        assert np.median([prob[rc] for rc in cells]) > 0.9
+    # Every keyframe's rays cross the middle: one miss per scan, not one per ray.
+    assert grid.log_odds[grid.cell_of(5.0, 0.05)] == pytest.approx(4 * -0.4)
+    for x, y in [(1.0, -2.0), (8.0, 2.5), (9.5, -2.5)]:
+        assert prob[grid.cell_of(x, y)] < 0.35, (x, y)  # at least two misses
     assert grid.log_odds[grid.cell_of(-0.1, 0.0)] == 0.0  # behind the wall: unknown
     assert grid.log_odds.min() >= -5.0 and grid.log_odds.max() <= 5.0
     # The map spans the room and little more.

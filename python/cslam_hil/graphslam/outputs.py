@@ -209,7 +209,7 @@ def occupancy_grid(
 
     ``laser_origins_m`` ``(K, 2)`` is where each keyframe's rays start, in the robot frame
     (the laser's mount; default the robot origin). Along each ray the cells are sampled at a
-    quarter cell; within one scan a cell is updated once, as a hit if any return of the scan
+    half cell; within one scan a cell is updated once, as a hit if any return of the scan
     falls in it, else as a miss if a ray crosses it, so that the many rays near the scanner
     do not count as many observations.
     """
@@ -241,25 +241,29 @@ def occupancy_grid(
             f"{opts.max_cells}): choose a coarser resolution"
         )
     grid = np.zeros(rows * cols, dtype=np.float32)
-    step = 0.25 * res
+    crossed = np.zeros(rows * cols, dtype=bool)  # scratch: cells one scan's rays cross
+    step = 0.5 * res
     for start, ends in world:
         if ends.shape[0] == 0:
             continue
         d = ends - start
         length = np.hypot(d[:, 0], d[:, 1])
-        n = np.maximum(np.floor(length / step).astype(np.int64), 0)
+        n = np.floor(length / step).astype(np.int64)
         ray = np.repeat(np.arange(ends.shape[0]), n)
         # Sample j of a ray at j * step from the start: the offsets of each ray's run.
         first = np.cumsum(n) - n
         j = np.arange(ray.size) - np.repeat(first, n)
         frac = (j * step) / np.where(length > 0, length, 1.0)[ray]
-        samples = start + d[ray] * frac[:, None]
-        free = _cells(samples, lo, res, cols)
-        hit = np.unique(_cells(ends, lo, res, cols))
-        free = np.setdiff1d(np.unique(free), hit, assume_unique=True)
+        free = _cells(start + d[ray] * frac[:, None], lo, res, cols)
+        hit = _cells(ends, lo, res, cols)
+        # Fancy-index += adds once per distinct cell: one update per scan, as wanted. A cell
+        # holding a return is a hit only: its miss is taken back.
+        crossed[free] = True
         grid[free] += opts.log_odds_miss
-        grid[hit] += opts.log_odds_hit
-        np.clip(grid, -opts.log_odds_clamp, opts.log_odds_clamp, out=grid)
+        grid[hit] += opts.log_odds_hit - opts.log_odds_miss * crossed[hit]
+        crossed[free] = False
+        touched = np.concatenate([free, hit])
+        grid[touched] = np.clip(grid[touched], -opts.log_odds_clamp, opts.log_odds_clamp)
     return OccupancyGrid(grid.reshape(rows, cols), (float(lo[0]), float(lo[1])), res)
 
 
