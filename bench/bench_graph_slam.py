@@ -92,9 +92,7 @@ def bench(name: str, out: Path | None) -> dict[str, Any]:
         odo = np.array([r.odom_pose for r in log.records])
         row["relations"] = {
             "graph slam, every scan": evaluate_relations(t, p, rel),
-            "graph slam, keyframes": evaluate_relations(
-                result.keyframe_times_s, result.poses, rel
-            ),
+            "graph slam, keyframes": evaluate_relations(result.keyframe_times_s, result.poses, rel),
             "odometry": evaluate_relations(odo_t, odo, rel),
         }
     return row

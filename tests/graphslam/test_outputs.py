@@ -22,7 +22,6 @@ from cslam_hil.graphslam.outputs import (
     GridOptions,
     occupancy_grid,
     scan_poses,
-    write_outputs,
 )
 from cslam_hil.graphslam.result import Closure, GraphEdge, GraphSlamResult
 
@@ -44,7 +43,9 @@ def _compose(a: F, b: F) -> F:
 def _between(a: F, b: F) -> F:
     c, s = math.cos(a[2]), math.sin(a[2])
     d = b[:2] - a[:2]
-    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], math.remainder(b[2] - a[2], math.tau)])
+    return np.array(
+        [c * d[0] + s * d[1], -s * d[0] + c * d[1], math.remainder(b[2] - a[2], math.tau)]
+    )
 
 
 def _robot_points(r: LaserRecord) -> F:
@@ -54,13 +55,17 @@ def _robot_points(r: LaserRecord) -> F:
     return np.column_stack([ox + c * pts[:, 0] - s * pts[:, 1], oy + s * pts[:, 0] + c * pts[:, 1]])
 
 
-def _result(log: LaserLog, every: int, shift: tuple[float, float, float] | None = None) -> GraphSlamResult:
+def _result(
+    log: LaserLog, every: int, shift: tuple[float, float, float] | None = None
+) -> GraphSlamResult:
     idx = np.arange(0, len(log.records), every)
     odo = np.array([log.records[i].odom_pose for i in idx])
     poses = odo if shift is None else _compose(np.array(shift), odo)
     info = np.diag([400.0, 400.0, 2500.0])
     k = idx.size
-    edges = [GraphEdge(i, i + 1, _between(odo[i], odo[i + 1]), info, "odometry") for i in range(k - 1)]
+    edges = [
+        GraphEdge(i, i + 1, _between(odo[i], odo[i + 1]), info, "odometry") for i in range(k - 1)
+    ]
     loop = _between(poses[0], poses[k - 1])
     edges.append(GraphEdge(0, k - 1, loop, info, "loop"))
     edges.append(GraphEdge(1, k - 2, np.zeros(3), info, "loop", active=False))
@@ -131,7 +136,8 @@ def test_scan_between_keyframes_blends_the_two_placements() -> None:
     _, p = scan_poses(moved, log)
     # Record 5 is half way in time: from keyframe 0 it sits at y = 0, from keyframe 1 at 1.
     assert p[5, 1] == pytest.approx(0.5)
-    assert p[10, 1] == pytest.approx(1.0) and p[0, 1] == 0.0
+    assert p[10, 1] == pytest.approx(1.0)
+    assert p[0, 1] == 0.0
     assert p[19, 1] == pytest.approx(1.0)  # after the last keyframe: hangs from it
 
 
@@ -149,7 +155,8 @@ def test_room_map_walls_occupied_inside_free_outside_unknown() -> None:
     for x, y in [(1.0, -2.0), (8.0, 2.5), (9.5, -2.5)]:
         assert prob[grid.cell_of(x, y)] < 0.35, (x, y)  # at least two misses
     assert grid.log_odds[grid.cell_of(-0.1, 0.0)] == 0.0  # behind the wall: unknown
-    assert grid.log_odds.min() >= -5.0 and grid.log_odds.max() <= 5.0
+    assert grid.log_odds.min() >= -5.0
+    assert grid.log_odds.max() <= 5.0
     # The map spans the room and little more.
     assert grid.origin_m[0] == pytest.approx(-0.2, abs=0.11)
     assert grid.log_odds.shape[1] * 0.1 == pytest.approx(10.5, abs=0.3)
@@ -166,8 +173,12 @@ def test_write_outputs_and_the_command_report(
     assert write_and_report(res, log, out, GridOptions(0.1), as_json=False) == 0
     text = capsys.readouterr().out
     assert "aces.clf.bz2 (carmen): 300 scans" in text
-    assert "keyframes 30, loop closures 1 accepted, 2 rejected (1 ambiguous, 1 too few inliers)" in text
-    assert "real-time factor" in text and "map.png" in text
+    assert (
+        "keyframes 30, loop closures 1 accepted, 2 rejected (1 ambiguous, 1 too few inliers)"
+        in text
+    )
+    assert "real-time factor" in text
+    assert "map.png" in text
     t, p = read_tum(out / "trajectory.tum")
     np.testing.assert_allclose(t, res.keyframe_times_s, atol=1e-9)
     np.testing.assert_allclose(p, res.poses, atol=2e-6)
@@ -176,16 +187,21 @@ def test_write_outputs_and_the_command_report(
     graph = read_pose_graph(out / "graph.g2o").graph
     assert graph.num_nodes == 30
     edges = graph.edges()
-    assert edges.from_ids.size == 30  # 29 odometry + the accepted loop (the switched-off one left out)
+    assert (
+        edges.from_ids.size == 30
+    )  # 29 odometry + the accepted loop (the switched-off one left out)
     assert int(edges.is_loop_closure.sum()) == 1
     with (out / "closures.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert [r["accepted"] for r in rows] == ["1", "0", "0"]
-    assert rows[1]["reason"] == "too few inliers" and rows[0]["inliers"] == "57"
+    assert rows[1]["reason"] == "too few inliers"
+    assert rows[0]["inliers"] == "57"
     assert float(rows[0]["to_t_s"]) == pytest.approx(res.keyframe_times_s[-1])
     doc = json.loads((out / "summary.json").read_text())
-    assert doc["keyframes"] == 30 and doc["closures_accepted"] == 1
-    assert doc["closures_rejected"] == 2 and doc["edges"] == {"loop": 1, "odometry": 29}
+    assert doc["keyframes"] == 30
+    assert doc["closures_accepted"] == 1
+    assert doc["closures_rejected"] == 2
+    assert doc["edges"] == {"loop": 1, "odometry": 29}
     assert doc["real_time_factor"] == pytest.approx(log.duration_s / 2.0)
     from matplotlib import image
 

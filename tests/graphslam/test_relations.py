@@ -73,7 +73,8 @@ def test_nearest_pose_within_tolerance_and_unmatched_counted() -> None:
     )
     e = evaluate_relations(times, poses, rel, tolerance_s=0.01)
     assert e.matched.tolist() == [True, False, False]
-    assert e.translation_m[0] == 0.0 and np.isnan(e.translation_m[1:]).all()
+    assert e.translation_m[0] == 0.0
+    assert np.isnan(e.translation_m[1:]).all()
     assert e.translation_mean_m == 0.0
     wide = evaluate_relations(times, poses, rel, tolerance_s=0.6)
     assert wide.matched.tolist() == [True, True, False]
@@ -83,7 +84,8 @@ def test_nearest_pose_within_tolerance_and_unmatched_counted() -> None:
     with pytest.raises(ValueError, match="shape"):
         evaluate_relations(times, poses[:2], rel)
     empty = evaluate_relations([], np.zeros((0, 3)), rel)
-    assert empty.num_matched == 0 and math.isnan(empty.translation_mean_m)
+    assert empty.num_matched == 0
+    assert math.isnan(empty.translation_mean_m)
 
 
 def test_readers_and_the_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -103,12 +105,14 @@ def test_readers_and_the_command(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert len(rel) == 1
     assert main(["eval", "relations", str(traj), str(rel_file), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["matched"] == 1 and report["relations"] == 1
+    assert report["matched"] == 1
+    assert report["relations"] == 1
     assert report["translation_mean_m"] == pytest.approx(0.1, abs=1e-8)
     assert report["rotation_mean_deg"] == pytest.approx(2.0, abs=1e-6)
     assert main(["eval", "relations", str(traj), str(rel_file)]) == 0
     text = capsys.readouterr().out
-    assert "1 of 1 relations matched" in text and "0.100 +- 0.000 m" in text
+    assert "1 of 1 relations matched" in text
+    assert "0.100 +- 0.000 m" in text
     rel_file.write_text("10.0 11.0 1 2 3\n")
     assert main(["eval", "relations", str(traj), str(rel_file)]) == 2
     assert "r.relations:1: expected 8 fields" in capsys.readouterr().out

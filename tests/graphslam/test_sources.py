@@ -19,7 +19,9 @@ from cslam_hil.graphslam import LaserLog, open_laser_log, read_carmen
 STAMP = "nohost 0.5"
 
 
-def _flaser(ranges: list[float], laser: tuple[float, ...], odom: tuple[float, ...], t: float) -> str:
+def _flaser(
+    ranges: list[float], laser: tuple[float, ...], odom: tuple[float, ...], t: float
+) -> str:
     vals = " ".join(f"{r}" for r in ranges)
     pose = " ".join(f"{v}" for v in (*laser, *odom))
     return f"FLASER {len(ranges)} {vals} {pose} {t} {STAMP}"
@@ -45,7 +47,8 @@ def test_flaser_geometry_offset_and_no_returns(tmp_path: Path) -> None:
     laser = (1.0, 2.2, math.pi / 2)
     ranges = [1.0] * 179 + [81.83]
     log = read_carmen(_write(tmp_path, [_flaser(ranges, laser, odom, 10.25)]))
-    assert log.issues == [] and log.format == "carmen"
+    assert log.issues == []
+    assert log.format == "carmen"
     (r,) = log.records
     assert r.t_s == 10.25
     assert r.odom_pose == odom
@@ -56,7 +59,8 @@ def test_flaser_geometry_offset_and_no_returns(tmp_path: Path) -> None:
     assert r.angle_increment_rad == pytest.approx(math.radians(1.0))
     # The log's largest reading is its no-return value.
     assert r.max_range_m == 81.83
-    assert np.isnan(r.ranges_m[-1]) and np.all(r.ranges_m[:-1] == 1.0)
+    assert np.isnan(r.ranges_m[-1])
+    assert np.all(r.ranges_m[:-1] == 1.0)
     assert r.points_m().shape == (179, 2)
     np.testing.assert_allclose(r.points_m()[0], (0.0, -1.0), atol=1e-12)
 
@@ -67,7 +71,8 @@ def test_flaser_beam_counts(tmp_path: Path, n: int, fov_deg: float) -> None:
     (r,) = read_carmen(_write(tmp_path, [line]), max_range_m=50.0).records
     assert r.angle_min_rad == pytest.approx(-math.pi / 2)
     assert r.angle_increment_rad * (n - 1) == pytest.approx(math.radians(fov_deg))
-    assert r.max_range_m == 50.0 and np.all(r.ranges_m == 2.0)
+    assert r.max_range_m == 50.0
+    assert np.all(r.ranges_m == 2.0)
 
 
 def test_robotlaser_carries_its_config_and_poses(tmp_path: Path) -> None:
@@ -86,7 +91,8 @@ def test_robotlaser_carries_its_config_and_poses(tmp_path: Path) -> None:
     )
     np.testing.assert_allclose(r.laser_pose, (3.0, 4.0, 0.5), atol=1e-12)
     # Readings at or above the max range, and negative ones, are no-returns.
-    assert np.isnan(r.ranges_m[[2, 3, 4]]).all() and list(r.ranges_m[:2]) == [1.0, 2.0]
+    assert np.isnan(r.ranges_m[[2, 3, 4]]).all()
+    assert list(r.ranges_m[:2]) == [1.0, 2.0]
 
 
 def test_rawlaser_interpolates_odometry_and_uses_the_mount_params(tmp_path: Path) -> None:
@@ -120,7 +126,8 @@ def test_scans_with_a_pose_win_over_raw_duplicates(tmp_path: Path) -> None:
         _flaser([1.0, 2.0], (0.5, 0, 0), (0.5, 0, 0), 2.0),
     ]
     log = read_carmen(_write(tmp_path, lines))
-    assert len(log.records) == 1 and log.records[0].ranges_m.shape == (2,)
+    assert len(log.records) == 1
+    assert log.records[0].ranges_m.shape == (2,)
     assert log.unused == {"RAWLASER1": 1}
 
 
@@ -199,7 +206,9 @@ def _mutated_log(draw: st.DrawFn) -> list[str]:
     return out
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(lines=_mutated_log())
 def test_fuzzed_logs_never_crash(tmp_path: Path, lines: list[str]) -> None:
     path = _write(tmp_path, lines, "fuzz.clf")
@@ -209,17 +218,20 @@ def test_fuzzed_logs_never_crash(tmp_path: Path, lines: list[str]) -> None:
     for r in log.records:
         assert all(math.isfinite(v) for v in (*r.odom_pose, *r.laser_offset, r.t_s))
         ok = np.isfinite(r.ranges_m)
-        assert np.all(r.ranges_m[ok] > 0) and np.all(r.ranges_m[ok] < r.max_range_m)
+        assert np.all(r.ranges_m[ok] > 0)
+        assert np.all(r.ranges_m[ok] < r.max_range_m)
     assert [r.t_s for r in log.records] == sorted(r.t_s for r in log.records)
 
 
 def test_aces_scans_sit_at_the_relations_times(shared_data: Path, aces_log: LaserLog) -> None:
     folder = shared_data / "carmen_laser_logs"
     log = aces_log
-    assert len(log.records) == 7374 and log.issues == []
+    assert len(log.records) == 7374
+    assert log.issues == []
     assert log.unused == {"PARAM": 4}
     r = log.records[0]
-    assert r.ranges_m.shape == (180,) and r.max_range_m == 50.0  # ACES writes 50 m no-returns
+    assert r.ranges_m.shape == (180,)
+    assert r.max_range_m == 50.0
     assert r.t_s == 70.2899  # the IPC timestamp (the logger's starts at 0)
     assert log.duration_s == pytest.approx(1365.5201, abs=1e-4)
     times = np.array([r.t_s for r in log.records])

@@ -39,7 +39,8 @@ def test_scans_carry_the_configured_laser_geometry(boat_log: LaserLog) -> None:
     assert r.max_range_m == 19.5  # laser_features.max_range_m of the recorded config
     assert r.laser_offset == (0.0, 0.0, 0.0)
     returns = [int(np.isfinite(x.ranges_m).sum()) for x in log.records]
-    assert min(returns) > 0 and all(np.nanmax(x.ranges_m) < 19.5 for x in log.records)
+    assert min(returns) > 0
+    assert all(np.nanmax(x.ranges_m) < 19.5 for x in log.records)
     assert np.all(np.diff([x.t_s for x in log.records]) > 0)
     assert log.duration_s == pytest.approx(0.2 * (len(log.records) - 1), abs=0.05)
 

@@ -308,7 +308,8 @@ def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
         "real_time_factor": result.real_time_factor,
         "stats": dict(sorted(result.stats.items())),
     }
-    return _clean(doc)
+    out: dict[str, Any] = _clean(doc)
+    return out
 
 
 def _clean(value: Any) -> Any:

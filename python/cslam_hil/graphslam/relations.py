@@ -140,9 +140,7 @@ def _nearest(times: FloatArray, queries: FloatArray, tolerance_s: float) -> tupl
     """Index of the nearest of sorted ``times`` to each query, and whether it is in tolerance."""
     right = np.searchsorted(times, queries).clip(1, times.size - 1)
     left = right - 1
-    pick = np.where(
-        np.abs(times[left] - queries) <= np.abs(times[right] - queries), left, right
-    )
+    pick = np.where(np.abs(times[left] - queries) <= np.abs(times[right] - queries), left, right)
     return pick, np.abs(times[pick] - queries) <= tolerance_s
 
 

@@ -34,12 +34,13 @@ from __future__ import annotations
 
 import bz2
 import gzip
+import io
 import math
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Literal
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -150,17 +151,17 @@ def _no_returns_to_nan(ranges: FloatArray, max_range_m: float) -> FloatArray:
 # ---------------------------------------------------------------------------- CARMEN
 
 
-class _BadLine(ValueError):
-    pass
+class _BadLineError(ValueError):
+    """One line cannot be read: becomes a LineIssue."""
 
 
 def _num(tok: str, what: str) -> float:
     try:
         v = float(tok)
     except ValueError:
-        raise _BadLine(f"{what}: {tok!r} is not a number") from None
+        raise _BadLineError(f"{what}: {tok!r} is not a number") from None
     if not math.isfinite(v):
-        raise _BadLine(f"{what}: {tok!r} is not finite")
+        raise _BadLineError(f"{what}: {tok!r} is not finite")
     return v
 
 
@@ -168,9 +169,9 @@ def _count(tok: str, what: str) -> int:
     try:
         v = int(tok)
     except ValueError:
-        raise _BadLine(f"{what}: {tok!r} is not an integer") from None
+        raise _BadLineError(f"{what}: {tok!r} is not an integer") from None
     if v < 0:
-        raise _BadLine(f"{what}: {v} is negative")
+        raise _BadLineError(f"{what}: {v} is negative")
     return v
 
 
@@ -179,7 +180,7 @@ def _ranges(toks: list[str]) -> FloatArray:
         return np.array(toks, dtype=np.float64)
     except ValueError:
         bad = next(t for t in toks if not _is_float(t))
-        raise _BadLine(f"range reading {bad!r} is not a number") from None
+        raise _BadLineError(f"range reading {bad!r} is not a number") from None
 
 
 def _is_float(tok: str) -> bool:
@@ -196,7 +197,7 @@ def _pose(toks: list[str], what: str) -> Pose2:
 
 def _need(toks: list[str], n: int, layout: str) -> None:
     if len(toks) != n:
-        raise _BadLine(f"expected {n} fields ({layout}), got {len(toks)}")
+        raise _BadLineError(f"expected {n} fields ({layout}), got {len(toks)}")
 
 
 _STAMP_FIELDS = 3  # ipc_timestamp hostname logger_timestamp
@@ -244,7 +245,7 @@ _IGNORED_KINDS = frozenset({"PARAM", "SYNC", "TRUEPOS", "NMEA-GGA", "NMEA-RMC", 
 
 def _parse_old(toks: list[str], laser: int, line_no: int) -> _Scan:
     if len(toks) < 2:
-        raise _BadLine("missing the number of readings")
+        raise _BadLineError("missing the number of readings")
     n = _count(toks[1], "num_readings")
     layout = "name n ranges x y theta odom_x odom_y odom_theta ipc_time host logger_time"
     _need(toks, 2 + n + 6 + _STAMP_FIELDS, layout)
@@ -261,7 +262,7 @@ def _parse_old(toks: list[str], laser: int, line_no: int) -> _Scan:
 def _parse_config(toks: list[str]) -> tuple[float, float, float, int, FloatArray, int]:
     """RAWLASER/ROBOTLASER head: ``(start, step, max_range, n, ranges, index after)``."""
     if len(toks) < 9:
-        raise _BadLine("expected type start_angle fov resolution max_range accuracy mode n")
+        raise _BadLineError("expected type start_angle fov resolution max_range accuracy mode n")
     start = _num(toks[2], "start_angle")
     fov = _num(toks[3], "field of view")
     step = _num(toks[4], "angular resolution")
@@ -269,18 +270,18 @@ def _parse_config(toks: list[str]) -> tuple[float, float, float, int, FloatArray
     _num(toks[6], "accuracy")
     n = _count(toks[8], "num_readings")
     if max_range <= 0.0:
-        raise _BadLine(f"maximum range {max_range} is not positive")
+        raise _BadLineError(f"maximum range {max_range} is not positive")
     if n > 1 and step == 0.0:
-        raise _BadLine("angular resolution is zero")
+        raise _BadLineError("angular resolution is zero")
     if fov < 0.0:
-        raise _BadLine(f"field of view {fov} is negative")
+        raise _BadLineError(f"field of view {fov} is negative")
     if len(toks) < 10 + n:
-        raise _BadLine(f"{n} readings announced, {max(len(toks) - 9, 0)} fields follow")
+        raise _BadLineError(f"{n} readings announced, {max(len(toks) - 9, 0)} fields follow")
     ranges = _ranges(toks[9 : 9 + n])
     m = _count(toks[9 + n], "num_remissions")
     after = 10 + n + m
     if len(toks) < after:
-        raise _BadLine(f"{m} remissions announced, {len(toks) - 10 - n} fields follow")
+        raise _BadLineError(f"{m} remissions announced, {len(toks) - 10 - n} fields follow")
     for t in toks[10 + n : after]:
         _num(t, "remission")
     return start, step, max_range, n, ranges, after
@@ -317,18 +318,21 @@ def _carmen_lines(path: Path) -> Iterator[tuple[int, str | None, str | None]]:
     """``(line_no, text, None)`` per line; ``(line_no, None, error)`` once if the file is cut."""
     with path.open("rb") as raw:
         magic = raw.read(3)
-    stream: IO[bytes]
+    opener: Callable[[Path], io.BufferedIOBase]
     if magic[:3] == b"BZh":
-        stream = bz2.open(path, "rb")
+        opener = bz2.BZ2File
     elif magic[:2] == b"\x1f\x8b":
-        stream = gzip.open(path, "rb")
+        opener = gzip.GzipFile
     else:
-        stream = path.open("rb")
+
+        def opener(p: Path) -> io.BufferedIOBase:
+            return p.open("rb")
+
     line_no = 0
-    with stream:
+    with opener(path) as stream:
         try:
             # Binary lines, decoded one by one: a cut stream loses only the line it cuts.
-            for line_no, raw_line in enumerate(stream, start=1):  # noqa: B007 (used below)
+            for line_no, raw_line in enumerate(stream, start=1):
                 yield line_no, raw_line.decode("utf-8", errors="replace"), None
         except (EOFError, OSError) as exc:
             yield line_no + 1, None, f"file ends early ({exc}); the lines before are kept"
@@ -359,9 +363,7 @@ def _interpolate_odometry(t: FloatArray, odo_t: FloatArray, odo: FloatArray) -> 
     return out
 
 
-def read_carmen(
-    path: str | Path, *, laser: int = 1, max_range_m: float | None = None
-) -> LaserLog:
+def read_carmen(path: str | Path, *, laser: int = 1, max_range_m: float | None = None) -> LaserLog:
     """Read the scans of laser ``laser`` (1 front, 2 rear, 3 and 4 RAWLASER only) from a plain,
     bzip2 or gzip CARMEN log (the compression is told by the file's first bytes).
 
@@ -402,11 +404,11 @@ def read_carmen(
             elif kind == "PARAM" and len(toks) >= 3:
                 params[toks[1]] = toks[2]
                 unused[kind] += 1
-            elif kind in _IGNORED_KINDS or kind.isupper() and kind.replace("-", "").isalnum():
+            elif kind in _IGNORED_KINDS or (kind.isupper() and kind.replace("-", "").isalnum()):
                 unused[kind] += 1  # another CARMEN message: not needed for laser SLAM
             else:
-                raise _BadLine(f"unknown message {kind[:40]!r}")
-        except _BadLine as exc:
+                raise _BadLineError(f"unknown message {kind[:40]!r}")
+        except _BadLineError as exc:
             issues.append(LineIssue(line_no, line.rstrip("\n")[:_ISSUE_TEXT_CHARS], str(exc)))
     records = _carmen_records(
         scans, laser, max_range_m, params, odom_t, odom_pose, issues, unused, p
@@ -473,7 +475,9 @@ def _carmen_records(
     mine.sort(key=lambda s: s.t_s)
     out = []
     for s in mine:
-        assert s.max_range is not None and s.odom is not None and s.offset is not None
+        assert s.max_range is not None
+        assert s.odom is not None
+        assert s.offset is not None
         out.append(
             LaserRecord(
                 t_s=s.t_s,
@@ -573,7 +577,11 @@ def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
             issues.append(LineIssue(index, m.topic, f"unreadable message: {exc}"))
     if report.error is not None:
         issues.append(
-            LineIssue(len(messages) + 1, "", f"file ends early ({report.error}); the messages before are kept")
+            LineIssue(
+                len(messages) + 1,
+                "",
+                f"file ends early ({report.error}); the messages before are kept",
+            )
         )
 
     order = np.argsort(np.asarray(est_t, dtype=np.int64), kind="stable")
