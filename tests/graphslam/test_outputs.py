@@ -209,3 +209,20 @@ def test_write_outputs_and_the_command_report(
     assert png.shape[:2] == tuple(doc["map"]["cells"])
     assert write_and_report(res, log, tmp_path / "o2", GridOptions(0.1), as_json=True) == 0
     assert json.loads(capsys.readouterr().out)["keyframes"] == 30
+
+
+def test_command_refuses_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from cslam_hil.cli.main import main
+
+    out = str(tmp_path / "out")
+    assert main(["graph-slam", str(tmp_path / "missing.clf"), "--out", out]) == 2
+    assert "missing.clf" in capsys.readouterr().err
+    junk = tmp_path / "junk.clf"
+    junk.write_text("FLASER 2 1.0\nnot a log\n")
+    assert main(["graph-slam", str(junk), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "junk.clf:1: expected" in err
+    assert "no laser scans with odometry" in err
+    assert main(["graph-slam", str(junk), "--out", out, "--resolution", "0"]) == 2
+    assert "resolution_m must be > 0" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -58,7 +58,6 @@ def _read(args: argparse.Namespace) -> LaserLog:
 def run(args: argparse.Namespace) -> int:
     from cslam_hil.cli.progress import ProgressBar
     from cslam_hil.graphslam.outputs import GridOptions
-    from cslam_hil.graphslam.pipeline import run_graph_slam
 
     grid = GridOptions(resolution_m=args.resolution)
     try:
@@ -74,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     if not log.records:
         print(f"error: {log.source}: no laser scans with odometry", file=sys.stderr)
         return 2
+    from cslam_hil.graphslam.pipeline import run_graph_slam
+
     bar = ProgressBar("graph-slam")
     try:
         result = run_graph_slam(log, None, bar.update)
