@@ -25,7 +25,7 @@ from cslam_hil.analysis.tracks import Track
 
 FloatArray = npt.NDArray[np.float64]
 
-__all__ = ["read_tum", "write_g2o", "write_tum", "write_tum_poses"]
+__all__ = ["read_number_table", "read_tum", "write_g2o", "write_tum", "write_tum_poses"]
 
 
 def write_tum(track: Track, path: Path) -> int:
@@ -46,31 +46,41 @@ def write_tum_poses(path: Path, t_s: npt.ArrayLike, poses: npt.ArrayLike) -> int
     return len(lines)
 
 
-def read_tum(path: str | Path) -> tuple[FloatArray, FloatArray]:
-    """A TUM trajectory as times ``(N,)`` and planar poses ``(N, 3)`` (x, y, yaw of the
-    quaternion). Blank lines and ``#`` comments are skipped; ValueError names a bad line."""
-    times: list[float] = []
-    poses: list[tuple[float, float, float]] = []
+def read_number_table(path: str | Path, fields: int, layout: str) -> FloatArray:
+    """A text file of ``fields`` finite numbers a line as ``(N, fields)``. Blank lines and
+    ``#`` comments are skipped; anything else malformed is a ValueError naming the line
+    (``layout`` names the fields in the message)."""
+    rows: list[list[float]] = []
     for line_no, line in enumerate(Path(path).read_text().splitlines(), start=1):
         text = line.strip()
         if not text or text.startswith("#"):
             continue
         parts = text.split()
-        if len(parts) != 8:
-            raise ValueError(f"{path}:{line_no}: expected 8 fields (t x y z qx qy qz qw)")
+        if len(parts) != fields:
+            raise ValueError(
+                f"{path}:{line_no}: expected {fields} fields ({layout}), got {len(parts)}"
+            )
         try:
-            t, x, y, _z, qx, qy, qz, qw = (float(v) for v in parts)
+            row = [float(v) for v in parts]
         except ValueError:
             raise ValueError(f"{path}:{line_no}: a field is not a number") from None
-        if not all(math.isfinite(v) for v in (t, x, y, qx, qy, qz, qw)):
+        if not all(math.isfinite(v) for v in row):
             raise ValueError(f"{path}:{line_no}: a field is not finite")
-        if qx == qy == qz == qw == 0.0:
-            raise ValueError(f"{path}:{line_no}: zero quaternion")
-        # Yaw of the rotation (z-y-x Euler angles); both terms scale with |q|^2, which cancels.
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), qw * qw + qx * qx - qy * qy - qz * qz)
-        times.append(t)
-        poses.append((x, y, yaw))
-    return np.asarray(times, dtype=np.float64), np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        rows.append(row)
+    return np.asarray(rows, dtype=np.float64).reshape(-1, fields)
+
+
+def read_tum(path: str | Path) -> tuple[FloatArray, FloatArray]:
+    """A TUM trajectory as times ``(N,)`` and planar poses ``(N, 3)`` (x, y, yaw of the
+    quaternion), as :func:`read_number_table` reads it; a zero quaternion is a ValueError."""
+    a = read_number_table(path, 8, "t x y z qx qy qz qw")
+    qx, qy, qz, qw = a[:, 4], a[:, 5], a[:, 6], a[:, 7]
+    zero = (qx == 0) & (qy == 0) & (qz == 0) & (qw == 0)
+    if zero.any():
+        raise ValueError(f"{path}: zero quaternion in data row {int(np.argmax(zero)) + 1}")
+    # Yaw of the rotation (z-y-x Euler angles); both terms scale with |q|^2, which cancels.
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), qw * qw + qx * qx - qy * qy - qz * qz)
+    return a[:, 0].copy(), np.column_stack([a[:, 1], a[:, 2], yaw])
 
 
 def _keyframes(track: Track, distance_m: float, period_s: float) -> list[int]:

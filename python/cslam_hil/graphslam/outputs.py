@@ -287,7 +287,7 @@ def write_map_png(path: Path, grid: OccupancyGrid) -> None:
 
 
 def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
-    """The run in figures (JSON-ready; non-finite numbers as null)."""
+    """The run in figures, JSON-ready (non-finite numbers as null)."""
     accepted = [c for c in result.closures if c.accepted]
     rejected = Counter(c.reason for c in result.closures if not c.accepted)
     kinds = Counter(e.kind for e in result.edges if e.active)
@@ -296,7 +296,7 @@ def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
         "format": log.format,
         "records": len(log.records),
         "line_issues": len(log.issues),
-        "log_duration_s": result.log_duration_s,
+        "log_duration_s": _finite(result.log_duration_s),
         "keyframes": result.num_keyframes,
         "edges": dict(sorted(kinds.items())),
         "edges_switched_off": sum(1 for e in result.edges if not e.active),
@@ -304,24 +304,17 @@ def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
         "closures_accepted": len(accepted),
         "closures_rejected": sum(rejected.values()),
         "closures_rejected_by_reason": dict(sorted(rejected.items())),
-        "runtime_s": result.runtime_s,
-        "real_time_factor": result.real_time_factor,
-        "stats": dict(sorted(result.stats.items())),
+        "runtime_s": _finite(result.runtime_s),
+        "real_time_factor": _finite(result.real_time_factor),
+        "stats": {k: _finite(v) for k, v in sorted(result.stats.items())},
     }
-    out: dict[str, Any] = _clean(doc)
-    return out
+    return doc
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.generic):
-        return _clean(value.item())
-    return value
+def _finite(value: float) -> float | None:
+    """JSON has no NaN or infinity: null instead."""
+    v = float(value)
+    return v if math.isfinite(v) else None
 
 
 @dataclass(frozen=True)
@@ -375,5 +368,5 @@ def write_outputs(
         "cells": list(grid.log_odds.shape),
     }
     doc["outputs"] = {k: p.name for k, p in paths.files().items()}
-    paths.summary.write_text(json.dumps(doc, indent=2) + "\n")
+    paths.summary.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     return paths, doc

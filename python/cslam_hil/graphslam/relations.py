@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.analysis.export import read_number_table
+
 __all__ = ["RelationErrors", "Relations", "evaluate_relations", "read_relations"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -53,30 +55,8 @@ def read_relations(path: str | Path) -> Relations:
     """Read a ``.relations`` file (8 numbers a line). Blank lines and ``#`` comments are
     skipped; any other malformed line is a ValueError naming it: a reference silently read
     short would change the metric."""
-    times: list[tuple[float, float]] = []
-    motions: list[tuple[float, float, float]] = []
-    for line_no, line in enumerate(Path(path).read_text().splitlines(), start=1):
-        text = line.strip()
-        if not text or text.startswith("#"):
-            continue
-        parts = text.split()
-        if len(parts) != 8:
-            raise ValueError(
-                f"{path}:{line_no}: expected 8 fields (t1 t2 dx dy dz droll dpitch dyaw), "
-                f"got {len(parts)}"
-            )
-        try:
-            v = [float(p) for p in parts]
-        except ValueError:
-            raise ValueError(f"{path}:{line_no}: a field is not a number") from None
-        if not all(math.isfinite(x) for x in v):
-            raise ValueError(f"{path}:{line_no}: a field is not finite")
-        times.append((v[0], v[1]))
-        motions.append((v[2], v[3], v[7]))
-    return Relations(
-        np.asarray(times, dtype=np.float64).reshape(-1, 2),
-        np.asarray(motions, dtype=np.float64).reshape(-1, 3),
-    )
+    a = read_number_table(path, 8, "t1 t2 dx dy dz droll dpitch dyaw")
+    return Relations(a[:, :2].copy(), a[:, [2, 3, 7]].copy())
 
 
 @dataclass(frozen=True)
