@@ -1,0 +1,547 @@
+"""Single-session laser graph SLAM: keyframes, scan-to-map odometry, loop closures, back end.
+
+Per record of a :class:`~cslam_hil.graphslam.sources.LaserLog` (docs/graph-slam.md):
+
+1. The keyframe selector (C++) looks at the wheel odometry; scans between keyframes are
+   only carried by odometry (the outputs interpolate them).
+2. A keyframe's scan is matched by point-to-line ICP (C++, Ceres) against the local map (the
+   last ``local_map_keyframes`` keyframes placed at their current graph poses), seeded and
+   regularized by the odometry increment; the match and its information become the
+   odometry edge. A failed match falls back to the odometry with its noise model.
+3. Loop closures: every candidate source (proximity in the current estimate; place
+   recognition when available) proposes earlier keyframes; each is verified by an exact
+   correlative search over a window (rejecting ambiguous places), refined by ICP and
+   accepted only with a strict fitness, inlier and residual test.
+4. The incremental back end (C++ IncrementalPoseGraph) updates a window after every
+   keyframe, runs a time-bounded global solve after each accepted closure, and loop edges
+   carry dynamic covariance scaling; at the end a global solve with the outlier mechanism
+   (DCS, then switch off the still-inconsistent closures and re-solve) gives the result.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from cslam_hil.core.pose_graph import (
+    EdgeKind,
+    IncrementalOptions,
+    IncrementalPoseGraph,
+    OutlierOptions,
+    PoseGraphOptions,
+    RobustKernel,
+)
+from cslam_hil.core.scan_matching import (
+    CorrelativeOptions,
+    IcpOptions,
+    KeyframeOptions,
+    KeyframeSelector,
+    NormalOptions,
+    PointMap,
+    ScanMatch,
+    correlative_search,
+    match_scan,
+    scan_normals,
+)
+from cslam_hil.graphslam.result import Closure, GraphEdge, GraphSlamResult
+from cslam_hil.graphslam.sources import LaserLog, LaserRecord
+
+__all__ = [
+    "BackEndOptions",
+    "CandidateSource",
+    "GraphSlamOptions",
+    "LoopOptions",
+    "OdometryNoise",
+    "ProximityCandidates",
+    "SessionState",
+    "run_graph_slam",
+]
+
+FloatArray = npt.NDArray[np.float64]
+
+
+# ---------------------------------------------------------------------------- SE(2) rows
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def _compose(a: FloatArray, b: FloatArray) -> FloatArray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array(
+        [a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])]
+    )
+
+
+def _between(a: FloatArray, b: FloatArray) -> FloatArray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(b[2] - a[2])])
+
+
+def _transform(pose: FloatArray, pts: FloatArray) -> FloatArray:
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    out = np.empty_like(pts)
+    out[:, 0] = pose[0] + c * pts[:, 0] - s * pts[:, 1]
+    out[:, 1] = pose[1] + s * pts[:, 0] + c * pts[:, 1]
+    return out
+
+
+def _rotate(theta: float, v: FloatArray) -> FloatArray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]])
+
+
+# ---------------------------------------------------------------------------- options
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Wheel-odometry noise of one keyframe increment: sigma = floor + rate * motion.
+
+    It weighs the odometry prior of the scan-to-map match (it decides only where the scene
+    does not, e.g. along a corridor) and is the edge when a match fails.
+    """
+
+    sigma_xy_m: float = 0.02  # floor of the translation sigma
+    sigma_xy_per_m: float = 0.1  # translation sigma per metre travelled
+    sigma_theta_rad: float = 0.01  # floor of the heading sigma
+    sigma_theta_per_rad: float = 0.1  # heading sigma per radian turned
+    sigma_theta_per_m: float = 0.05  # heading sigma per metre travelled (slip)
+
+    def validate(self) -> None:
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if not (v >= 0.0 and math.isfinite(v)):
+                raise ValueError(f"OdometryNoise.{name} must be finite and >= 0, got {v}")
+        if self.sigma_xy_m <= 0.0 or self.sigma_theta_rad <= 0.0:
+            raise ValueError("OdometryNoise.sigma_xy_m and sigma_theta_rad must be > 0")
+
+    def information(self, delta: FloatArray) -> FloatArray:
+        d = math.hypot(delta[0], delta[1])
+        sxy = self.sigma_xy_m + self.sigma_xy_per_m * d
+        sth = (
+            self.sigma_theta_rad
+            + self.sigma_theta_per_rad * abs(delta[2])
+            + self.sigma_theta_per_m * d
+        )
+        return np.diag([1.0 / sxy**2, 1.0 / sxy**2, 1.0 / sth**2])
+
+
+@dataclass(frozen=True)
+class LoopOptions:
+    """Loop-closure candidates and their verification."""
+
+    search_radius_m: float = 5.0  # proximity candidates within this of the current estimate
+    min_travel_m: float = 8.0  # ... and at least this far back along the path
+    max_candidates: int = 2  # verified per keyframe and source, nearest first
+    reference_keyframes: int = 2  # the candidate's neighbours on each side join its map
+    min_score: float = 0.35  # correlative score (mean likelihood) required
+    min_fitness: float = 0.55  # fraction of the scan's points within inlier_m after ICP
+    min_inliers: int = 60  # inlier points after ICP
+    max_rms_m: float = 0.05  # RMS point-to-line residual of the inliers after ICP
+    max_refine_shift_m: float = 0.3  # ICP may move the correlative pose by at most this
+    correlative: CorrelativeOptions = field(default_factory=CorrelativeOptions)
+    icp: IcpOptions = field(default_factory=IcpOptions)
+
+    def validate(self) -> None:
+        if not self.search_radius_m > 0.0:
+            raise ValueError("LoopOptions.search_radius_m must be > 0")
+        if not self.min_travel_m >= 0.0:
+            raise ValueError("LoopOptions.min_travel_m must be >= 0")
+        if self.max_candidates < 0 or self.reference_keyframes < 0:
+            raise ValueError("LoopOptions.max_candidates and reference_keyframes must be >= 0")
+        if not (0.0 <= self.min_score <= 1.0 and 0.0 <= self.min_fitness <= 1.0):
+            raise ValueError("LoopOptions.min_score and min_fitness must be in [0, 1]")
+        if self.min_inliers < 3 or not self.max_rms_m > 0.0 or not self.max_refine_shift_m > 0:
+            raise ValueError("LoopOptions: min_inliers >= 3, max_rms_m and shift > 0 required")
+        self.correlative.validate()
+        self.icp.validate()
+
+
+@dataclass(frozen=True)
+class BackEndOptions:
+    """The incremental back end and the outlier handling of loop closures."""
+
+    incremental: IncrementalOptions = field(
+        default_factory=lambda: IncrementalOptions(global_every=0)
+    )
+    loop_dcs_phi: float = 5.0  # DCS Phi on loop edges in the online solves (chi^2 units)
+    closure_solve_seconds: float = 0.1  # bound of the global solve after an accepted closure
+    closure_solve_iterations: int = 10  # ... and its LM iterations
+    final_outliers: OutlierOptions = field(
+        default_factory=lambda: OutlierOptions(enabled=True, dcs_phi=5.0, reject_chi2=0.0)
+    )
+
+    def validate(self) -> None:
+        self.incremental.to_core()
+        PoseGraphOptions(outliers=self.final_outliers).to_core()
+        if not self.loop_dcs_phi > 0.0:
+            raise ValueError("BackEndOptions.loop_dcs_phi must be > 0")
+        if not self.closure_solve_seconds > 0.0 or self.closure_solve_iterations < 1:
+            raise ValueError("BackEndOptions: closure solve bounds must be positive")
+
+
+@dataclass(frozen=True)
+class GraphSlamOptions:
+    """Every parameter of the pipeline; C++ parts mirror their Options structs."""
+
+    keyframes: KeyframeOptions = field(default_factory=KeyframeOptions)
+    normals: NormalOptions = field(default_factory=NormalOptions)
+    icp: IcpOptions = field(default_factory=IcpOptions)
+    odometry: OdometryNoise = field(default_factory=OdometryNoise)
+    loops: LoopOptions = field(default_factory=LoopOptions)
+    backend: BackEndOptions = field(default_factory=BackEndOptions)
+    local_map_keyframes: int = 10  # keyframes in the scan-to-map odometry's local map
+    min_range_m: float = 0.1  # returns closer than this are dropped (the robot itself)
+    max_range_m: float = 30.0  # ... and farther (sparse, and hit by angular error)
+    min_tracking_fitness: float = 0.3  # a keyframe match below this falls back to odometry
+    map_cell_m: float = 0.5  # hash cell of the point maps (>= the association radius)
+
+    def validate(self) -> None:
+        self.keyframes.validate()
+        self.normals.validate()
+        self.icp.validate()
+        self.odometry.validate()
+        self.loops.validate()
+        self.backend.validate()
+        if self.local_map_keyframes < 1:
+            raise ValueError("local_map_keyframes must be >= 1")
+        if not (0.0 <= self.min_range_m < self.max_range_m):
+            raise ValueError("need 0 <= min_range_m < max_range_m")
+        if not 0.0 <= self.min_tracking_fitness <= 1.0:
+            raise ValueError("min_tracking_fitness must be in [0, 1]")
+        if not self.map_cell_m > 0.0:
+            raise ValueError("map_cell_m must be > 0")
+
+
+# ---------------------------------------------------------------------------- state
+
+
+@dataclass
+class SessionState:
+    """What candidate sources may look at: the keyframes so far and their estimates."""
+
+    points: list[FloatArray] = field(default_factory=list)  # robot frame, beam order
+    normals: list[FloatArray] = field(default_factory=list)
+    valid: list[npt.NDArray[np.bool_]] = field(default_factory=list)
+    times_s: list[float] = field(default_factory=list)
+    record_index: list[int] = field(default_factory=list)
+    odometry: list[FloatArray] = field(default_factory=list)
+    travel_m: list[float] = field(default_factory=list)  # path length up to each keyframe
+    poses: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # current estimates
+
+    @property
+    def num_keyframes(self) -> int:
+        return len(self.points)
+
+
+class CandidateSource(Protocol):
+    """Proposes earlier keyframes that may close a loop with ``keyframe`` (the newest)."""
+
+    name: str
+
+    def candidates(self, keyframe: int, state: SessionState) -> list[int]: ...
+
+
+@dataclass(frozen=True)
+class ProximityCandidates:
+    """Earlier keyframes near the current estimate, far enough back along the path."""
+
+    options: LoopOptions
+    name: str = "proximity"
+
+    def candidates(self, keyframe: int, state: SessionState) -> list[int]:
+        travel = np.asarray(state.travel_m)
+        old = np.flatnonzero(travel[keyframe] - travel[:keyframe] >= self.options.min_travel_m)
+        if old.size == 0:
+            return []
+        d = np.hypot(*(state.poses[old, :2] - state.poses[keyframe, :2]).T)
+        near = old[d <= self.options.search_radius_m]
+        order = np.argsort(d[d <= self.options.search_radius_m])
+        picked: list[int] = []
+        for i in near[order]:
+            # Spread the verifications: the neighbours of a picked keyframe see the same place.
+            if all(abs(int(i) - j) > 2 * self.options.reference_keyframes for j in picked):
+                picked.append(int(i))
+            if len(picked) >= self.options.max_candidates:
+                break
+        return picked
+
+
+# ---------------------------------------------------------------------------- pipeline
+
+
+def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
+    r = rec.ranges_m
+    a = rec.angle_min_rad + rec.angle_increment_rad * np.arange(r.shape[0])
+    ok = np.isfinite(r) & (r >= opts.min_range_m) & (r <= opts.max_range_m)
+    pts = np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+    return _transform(np.asarray(rec.laser_offset, dtype=np.float64), pts)
+
+
+class _Session:
+    def __init__(
+        self, opts: GraphSlamOptions, sources: Sequence[CandidateSource] | None
+    ) -> None:
+        self.o = opts
+        self.state = SessionState()
+        self.selector = KeyframeSelector(opts.keyframes)
+        self.sources: list[CandidateSource] = (
+            list(sources) if sources is not None else [ProximityCandidates(opts.loops)]
+        )
+        self.graph = IncrementalPoseGraph(2, opts.backend.incremental)
+        self.closures: list[Closure] = []
+        self.closure_edges: dict[int, int] = {}  # edge index -> closure index
+        self.stats: dict[str, float] = {
+            "tracking_failures": 0.0,
+            "match_s": 0.0,
+            "loop_s": 0.0,
+            "backend_s": 0.0,
+            "max_keyframe_s": 0.0,
+        }
+
+    # -- keyframes
+
+    def offer(self, index: int, rec: LaserRecord) -> None:
+        odo = np.asarray(rec.odom_pose, dtype=np.float64)
+        if not self.selector.offer(odo, rec.t_s):
+            return
+        t0 = time.perf_counter()
+        st = self.state
+        pts = _robot_points(rec, self.o)
+        normals, valid = (
+            scan_normals(pts, self.o.normals) if len(pts) >= 3 else (np.zeros_like(pts),
+                                                                   np.zeros(len(pts), bool))
+        )
+        k = st.num_keyframes
+        st.points.append(pts)
+        st.normals.append(normals)
+        st.valid.append(valid)
+        st.times_s.append(rec.t_s)
+        st.record_index.append(index)
+        st.odometry.append(odo)
+        if k == 0:
+            st.travel_m.append(0.0)
+            st.poses = odo.reshape(1, 3).copy()
+            self.graph.add_node(0, odo)
+            return
+        delta = _between(st.odometry[k - 1], odo)
+        prev = st.poses[k - 1]
+        guess = _compose(prev, delta)
+        z, info = self._track(k, pts, guess, delta)
+        st.travel_m.append(st.travel_m[-1] + math.hypot(z[0], z[1]))
+        pose = _compose(prev, z)
+        st.poses = np.vstack([st.poses, pose])
+        self.graph.add_node(k, pose)
+        self.graph.add_edge(k - 1, k, z, info, kind=EdgeKind.ODOMETRY)
+        t1 = time.perf_counter()
+        self.stats["match_s"] += t1 - t0
+        accepted = self._close_loops(k)
+        t2 = time.perf_counter()
+        self.stats["loop_s"] += t2 - t1
+        self._update(accepted)
+        t3 = time.perf_counter()
+        self.stats["backend_s"] += t3 - t2
+        self.stats["max_keyframe_s"] = max(self.stats["max_keyframe_s"], t3 - t0)
+
+    def _local_map(self, k: int) -> PointMap | None:
+        st = self.state
+        lo = max(0, k - self.o.local_map_keyframes)
+        pts, nrm = [], []
+        for j in range(lo, k):
+            v = st.valid[j]
+            pts.append(_transform(st.poses[j], st.points[j][v]))
+            nrm.append(_rotate(st.poses[j, 2], st.normals[j][v]))
+        if not pts:
+            return None
+        p = np.concatenate(pts)
+        if len(p) < self.o.icp.min_correspondences:
+            return None
+        return PointMap(p, np.concatenate(nrm), self.o.map_cell_m)
+
+    def _track(
+        self, k: int, pts: FloatArray, guess: FloatArray, delta: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        odo_info = self.o.odometry.information(delta)
+        local = self._local_map(k)
+        m: ScanMatch | None = None
+        if local is not None and len(pts) >= self.o.icp.min_correspondences:
+            m = match_scan(local, pts, guess, self.o.icp, guess, odo_info)
+        if m is None or not m.ok or m.fitness < self.o.min_tracking_fitness:
+            self.stats["tracking_failures"] += 1
+            return delta, odo_info
+        prev = self.state.poses[k - 1]
+        return _between(prev, m.pose), m.information
+
+    # -- loop closures
+
+    def _reference(self, i: int) -> tuple[FloatArray, FloatArray]:
+        """Keyframe i's map: its scan and its neighbours', in i's frame, with normals."""
+        st = self.state
+        r = self.o.loops.reference_keyframes
+        pts, nrm = [], []
+        for j in range(max(0, i - r), min(st.num_keyframes - 1, i + r + 1)):
+            rel = _between(st.poses[i], st.poses[j])
+            v = st.valid[j]
+            pts.append(_transform(rel, st.points[j][v]))
+            nrm.append(_rotate(rel[2], st.normals[j][v]))
+        return np.concatenate(pts), np.concatenate(nrm)
+
+    def _verify(self, i: int, k: int, source: str) -> tuple[Closure, FloatArray | None]:
+        lo = self.o.loops
+        st = self.state
+        scan = st.points[k]
+        zero = np.zeros(3)
+
+        def reject(reason: str, t: FloatArray = zero, inl: int = 0, fit: float = 0.0) -> Closure:
+            return Closure(i, k, t, inl, fit, False, reason, source)
+
+        if len(scan) < lo.min_inliers:
+            return reject("too few points in the scan"), None
+        ref_pts, ref_nrm = self._reference(i)
+        if len(ref_pts) < lo.min_inliers:
+            return reject("too few points in the candidate's map"), None
+        guess = _between(st.poses[i], st.poses[k])
+        c = correlative_search(ref_pts, scan, guess, lo.correlative)
+        if c.score < lo.min_score:
+            return reject(f"correlative score {c.score:.2f} < {lo.min_score}", c.pose), None
+        if c.second_score > 0.0:
+            return reject(
+                f"ambiguous: a distinct pose scores {c.second_score:.2f} vs {c.score:.2f}", c.pose
+            ), None
+        m = match_scan(PointMap(ref_pts, ref_nrm, self.o.map_cell_m), scan, c.pose, lo.icp)
+        if not m.ok:
+            return reject(f"ICP: {m.reason}", c.pose), None
+        if math.hypot(*(m.pose[:2] - c.pose[:2])) > lo.max_refine_shift_m:
+            return reject("ICP left the correlative optimum", m.pose, m.inliers, m.fitness), None
+        if m.fitness < lo.min_fitness:
+            return reject(
+                f"fitness {m.fitness:.2f} < {lo.min_fitness}", m.pose, m.inliers, m.fitness
+            ), None
+        if m.inliers < lo.min_inliers:
+            return reject(f"{m.inliers} inliers < {lo.min_inliers}", m.pose, m.inliers,
+                          m.fitness), None
+        if m.rms_m > lo.max_rms_m:
+            return reject(f"rms {m.rms_m:.3f} m > {lo.max_rms_m}", m.pose, m.inliers,
+                          m.fitness), None
+        return Closure(i, k, m.pose, m.inliers, m.fitness, True, "accepted", source), m.information
+
+    def _close_loops(self, k: int) -> bool:
+        accepted = False
+        tried: set[int] = set()
+        for src in self.sources:
+            for i in src.candidates(k, self.state):
+                if i in tried or not 0 <= i < k:
+                    continue
+                tried.add(i)
+                closure, info = self._verify(i, k, src.name)
+                self.closures.append(closure)
+                if info is not None:
+                    e = self.graph.add_edge(
+                        i,
+                        k,
+                        closure.transform,
+                        info,
+                        kernel=RobustKernel.DCS,
+                        width=self.o.backend.loop_dcs_phi,
+                        kind=EdgeKind.LOOP_CLOSURE,
+                    )
+                    self.closure_edges[e] = len(self.closures) - 1
+                    accepted = True
+        return accepted
+
+    # -- back end
+
+    def _update(self, closed_loop: bool) -> None:
+        self.graph.update()
+        if closed_loop:
+            b = self.o.backend
+            self.graph.graph.optimize(
+                replace(
+                    b.incremental.solver,
+                    max_iterations=b.closure_solve_iterations,
+                    max_solve_seconds=b.closure_solve_seconds,
+                )
+            )
+        self.state.poses = self.graph.graph.poses()
+
+    def finish(self) -> tuple[FloatArray, list[GraphEdge]]:
+        g = self.graph.graph
+        if self.state.num_keyframes > 1:
+            self.graph.finish()
+            loops = list(self.closure_edges)
+            if loops:
+                # The final solve: the outlier mechanism (DCS, switch-off, plain re-solve).
+                g.set_edge_losses(loops, RobustKernel.NONE, 1.0)
+                s = g.optimize(
+                    replace(self.o.backend.incremental.solver, outliers=self.o.backend.final_outliers)
+                )
+                for e in s.rejected_edges:
+                    if e in self.closure_edges:
+                        ci = self.closure_edges[e]
+                        self.closures[ci] = replace(
+                            self.closures[ci],
+                            accepted=False,
+                            reason="switched off by the back end (inconsistent with the graph)",
+                        )
+        arrays = g.edges()
+        edges = [
+            GraphEdge(
+                from_kf=int(arrays.from_ids[j]),
+                to_kf=int(arrays.to_ids[j]),
+                measurement=arrays.measurements[j].copy(),
+                information=arrays.information[j].copy(),
+                kind="loop" if arrays.is_loop_closure[j] else "odometry",
+                active=bool(arrays.active[j]),
+            )
+            for j in range(len(arrays.from_ids))
+        ]
+        return g.poses(), edges
+
+
+def run_graph_slam(
+    log: LaserLog,
+    options: GraphSlamOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    candidate_sources: Sequence[CandidateSource] | None = None,
+) -> GraphSlamResult:
+    """Builds and optimizes the keyframe graph of one session.
+
+    ``candidate_sources`` propose loop-closure candidates (default: proximity in the current
+    estimate only); every candidate is verified the same way. ``progress(done, total)`` is
+    called every few records.
+    """
+    opts = options or GraphSlamOptions()
+    opts.validate()
+    t0 = time.perf_counter()
+    session = _Session(opts, candidate_sources)
+    n = len(log.records)
+    step = max(1, n // 200)
+    for i, rec in enumerate(log.records):
+        session.offer(i, rec)
+        if progress is not None and (i % step == 0 or i == n - 1):
+            progress(i + 1, n)
+    t_fin = time.perf_counter()
+    poses, edges = session.finish()
+    st = session.state
+    session.stats["final_solve_s"] = time.perf_counter() - t_fin
+    return GraphSlamResult(
+        keyframe_times_s=np.asarray(st.times_s, dtype=np.float64),
+        keyframe_record_index=np.asarray(st.record_index, dtype=np.int64),
+        poses=np.asarray(poses, dtype=np.float64).reshape(-1, 3),
+        odometry_poses=np.asarray(st.odometry, dtype=np.float64).reshape(-1, 3),
+        keyframe_points=list(st.points),
+        edges=edges,
+        closures=session.closures,
+        runtime_s=time.perf_counter() - t0,
+        log_duration_s=log.duration_s,
+        stats=dict(session.stats),
+    )
