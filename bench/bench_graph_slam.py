@@ -6,8 +6,10 @@ accuracy on its relations (Kümmerle et al. 2009) beside the paper's figures.
 The real-time factor is the log's duration over the wall time of ``run_graph_slam`` (the
 whole pipeline: keyframes, scan matching, place recognition, verification, optimization),
 with the process pinned to one core and one thread for every library; reading the log and
-writing the outputs are timed apart. The ACES metric is computed on the per-scan trajectory
-(``trajectory_scans.tum``), on the keyframes alone, and on the raw odometry (the floor).
+writing the outputs are timed apart. ``RTFcpu`` uses the process's CPU time instead, the
+figure to trust on a shared machine (wall time there includes other jobs' turns). The ACES
+metric is computed on the per-scan trajectory (``trajectory_scans.tum``), on the keyframes
+alone, and on the raw odometry (the floor).
 Targets (issue 14): real-time factor >= 20 on ACES and intel; ACES translational error
 <= 0.044 m (the paper's graph mapping).
 """
@@ -67,16 +69,18 @@ def bench(name: str, out: Path | None) -> dict[str, Any]:
     t0 = time.perf_counter()
     log = read_carmen(LOGS / f"{name}.clf.bz2")
     read_s = time.perf_counter() - t0
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     result = run_graph_slam(log, None, None)
-    run_s = time.perf_counter() - t1
+    run_s, cpu_s = time.perf_counter() - t1, time.process_time() - c1
     row: dict[str, Any] = {
         "log": name,
         "scans": len(log.records),
         "duration_s": log.duration_s,
         "read_s": read_s,
         "run_s": run_s,
+        "cpu_s": cpu_s,
         "rtf": log.duration_s / run_s,
+        "rtf_cpu": log.duration_s / cpu_s,
         "keyframes": result.num_keyframes,
         "closures": len(result.accepted_closures),
     }
@@ -107,14 +111,18 @@ def main() -> int:
         print(f"shared logs not found at {LOGS} (set CSLAM_SHARED_DATA)")
         return 2
     print(f"graph-SLAM bench, {_one_core()}, OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
-    header = f"{'log':<10} {'scans':>6} {'log s':>8} {'read s':>7} {'run s':>7} {'RTF':>7}"
+    header = (
+        f"{'log':<10} {'scans':>6} {'log s':>8} {'read s':>7} {'wall s':>7} {'cpu s':>7} "
+        f"{'RTF':>6} {'RTFcpu':>6}"
+    )
     rows = [bench(name, args.out) for name in args.logs]
     print(header + f" {'kf':>6} {'loops':>6}  target RTF >= {RTF_TARGET:.0f}")
     for r in rows:
         ok = "ok" if r["rtf"] >= RTF_TARGET else "BELOW"
         print(
             f"{r['log']:<10} {r['scans']:6d} {r['duration_s']:8.1f} {r['read_s']:7.2f} "
-            f"{r['run_s']:7.2f} {r['rtf']:7.1f} {r['keyframes']:6d} {r['closures']:6d}  {ok}"
+            f"{r['run_s']:7.1f} {r['cpu_s']:7.1f} {r['rtf']:6.1f} {r['rtf_cpu']:6.1f} "
+            f"{r['keyframes']:6d} {r['closures']:6d}  {ok}"
         )
     for r in rows:
         if "relations" not in r:

@@ -72,7 +72,8 @@ def _result(
     closures = [
         Closure(0, k - 1, loop, 57, 0.81, True, "accepted"),
         Closure(1, k - 2, np.zeros(3), 4, 0.1, False, "too few inliers"),
-        Closure(2, k - 2, np.array([0.5, 0.1, 0.2]), 30, 0.5, False, "ambiguous"),
+        Closure(2, k - 2, np.array([0.5, 0.1, 0.2]), 30, 0.5, False, "ambiguous: 0.3 vs 0.36"),
+        Closure(3, k - 2, np.array([0.5, 0.1, 0.2]), 30, 0.5, False, "ambiguous: 0.3 vs 0.31"),
     ]
     return GraphSlamResult(
         keyframe_times_s=np.array([log.records[i].t_s for i in idx]),
@@ -174,7 +175,7 @@ def test_write_outputs_and_the_command_report(
     text = capsys.readouterr().out
     assert "aces.clf.bz2 (carmen): 300 scans" in text
     assert (
-        "keyframes 30, loop closures 1 accepted, 2 rejected (1 ambiguous, 1 too few inliers)"
+        "keyframes 30, loop closures 1 accepted, 3 rejected (2 ambiguous, 1 too few inliers)"
         in text
     )
     assert "real-time factor" in text
@@ -193,14 +194,15 @@ def test_write_outputs_and_the_command_report(
     assert int(edges.is_loop_closure.sum()) == 1
     with (out / "closures.csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert [r["accepted"] for r in rows] == ["1", "0", "0"]
+    assert [r["accepted"] for r in rows] == ["1", "0", "0", "0"]
+    assert rows[3]["reason"] == "ambiguous: 0.3 vs 0.31"
     assert rows[1]["reason"] == "too few inliers"
     assert rows[0]["inliers"] == "57"
     assert float(rows[0]["to_t_s"]) == pytest.approx(res.keyframe_times_s[-1])
     doc = json.loads((out / "summary.json").read_text())
     assert doc["keyframes"] == 30
     assert doc["closures_accepted"] == 1
-    assert doc["closures_rejected"] == 2
+    assert doc["closures_rejected"] == 3
     assert doc["edges"] == {"loop": 1, "odometry": 29}
     assert doc["real_time_factor"] == pytest.approx(log.duration_s / 2.0)
     from matplotlib import image

@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,7 @@ __all__ = [
     "OccupancyGrid",
     "OutputPaths",
     "occupancy_grid",
+    "reason_kind",
     "scan_poses",
     "summary",
     "write_closures_csv",
@@ -272,24 +274,41 @@ def _cells(xy: FloatArray, lo: FloatArray, res: float, cols: int) -> npt.NDArray
     return ij[:, 1] * cols + ij[:, 0]
 
 
+# The trinary reading of ROS's map_saver, which operators know: occupied above 0.65, free
+# below 0.196, unknown between (and where nothing was seen).
+OCCUPIED_P = 0.65
+FREE_P = 0.196
+
+
 def write_map_png(path: Path, grid: OccupancyGrid) -> None:
-    """Occupied black, free white, unknown mid-grey; north (+y) up, one pixel a cell."""
+    """Occupied black, free white, unknown grey (``OCCUPIED_P``/``FREE_P``); +y up, one
+    pixel a cell."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import image
 
-    shade = 1.0 - grid.probability()
+    p = grid.probability()
+    shade = np.full(p.shape, 0.5)
+    shade[p >= OCCUPIED_P] = 0.0
+    shade[p <= FREE_P] = 1.0
     image.imsave(str(path), shade, cmap="gray", vmin=0.0, vmax=1.0, origin="lower")
 
 
 # ---------------------------------------------------------------------------- summary
 
 
+def reason_kind(reason: str) -> str:
+    """A rejection reason without its figures (``"fitness 0.41 < 0.55"`` -> ``"fitness"``),
+    to count rejections by kind; the closures CSV keeps the whole text."""
+    kind = re.split(r"[:\d<>=]", reason, maxsplit=1)[0].strip()
+    return kind or reason
+
+
 def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
     """The run in figures, JSON-ready (non-finite numbers as null)."""
     accepted = [c for c in result.closures if c.accepted]
-    rejected = Counter(c.reason for c in result.closures if not c.accepted)
+    rejected = Counter(reason_kind(c.reason) for c in result.closures if not c.accepted)
     kinds = Counter(e.kind for e in result.edges if e.active)
     doc: dict[str, Any] = {
         "log": str(log.source),
