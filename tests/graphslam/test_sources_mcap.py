@@ -68,3 +68,29 @@ def test_a_cut_log_keeps_the_scans_before_the_cut(demo: DemoResult, tmp_path: Pa
     np.testing.assert_array_equal(log.records[5].ranges_m, full.records[5].ranges_m)
     with pytest.raises(ValueError, match="no scans of laser 'sick'"):
         read_mcap_laser(demo.mcaps[0], sensor="sick")
+
+
+def test_graph_slam_maps_the_boat_log(
+    demo: DemoResult, boat_log: LaserLog, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cslam_hil.analysis.export import read_tum
+    from cslam_hil.cli.main import main
+
+    out = tmp_path / "map"
+    assert main(["graph-slam", str(demo.mcaps[0]), "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["format"] == "mcap"
+    assert doc["records"] == len(boat_log.records)
+    assert doc["keyframes"] >= 10
+    t, poses = read_tum(out / "trajectory_scans.tum")
+    np.testing.assert_allclose(t, [r.t_s for r in boat_log.records], atol=1e-6)
+    # The map-frame trajectory starts at the first scan's estimate and keeps its shape.
+    odo = np.array([r.odom_pose for r in boat_log.records])
+    np.testing.assert_allclose(poses[0], odo[0], atol=1e-6)
+    path_map = np.hypot(*np.diff(poses[:, :2], axis=0).T).sum()
+    path_odo = np.hypot(*np.diff(odo[:, :2], axis=0).T).sum()
+    assert path_map == pytest.approx(path_odo, rel=0.1)
+    from matplotlib import image
+
+    png = image.imread(str(out / "map.png"))
+    assert (png[..., 0] == 0.0).sum() > 100  # occupied cells: the quay and the buoys

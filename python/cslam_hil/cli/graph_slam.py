@@ -95,7 +95,8 @@ def write_and_report(
         return 0
     print(
         f"{log.source.name} ({log.format}): {doc['records']} scans over "
-        f"{doc['log_duration_s']:.1f} s, {doc['line_issues']} lines skipped"
+        f"{doc['log_duration_s']:.1f} s, {doc['line_issues']} "
+        f"{'lines' if log.format == 'carmen' else 'messages'} skipped"
     )
     rejected = ", ".join(f"{n} {r}" for r, n in doc["closures_rejected_by_reason"].items())
     print(
