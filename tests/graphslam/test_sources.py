@@ -128,7 +128,7 @@ def test_scans_with_a_pose_win_over_raw_duplicates(tmp_path: Path) -> None:
     log = read_carmen(_write(tmp_path, lines))
     assert len(log.records) == 1
     assert log.records[0].ranges_m.shape == (2,)
-    assert log.unused == {"RAWLASER1": 1}
+    assert log.unused == {"RAWLASER1": 1, "ODOM": 2}
 
 
 @pytest.mark.parametrize("opener", [bz2.open, gzip.open])
@@ -228,7 +228,7 @@ def test_aces_scans_sit_at_the_relations_times(shared_data: Path, aces_log: Lase
     log = aces_log
     assert len(log.records) == 7374
     assert log.issues == []
-    assert log.unused == {"PARAM": 4}
+    assert log.unused == {"PARAM": 4, "ODOM": 7375}
     r = log.records[0]
     assert r.ranges_m.shape == (180,)
     assert r.max_range_m == 50.0

@@ -445,6 +445,8 @@ def _carmen_records(
             max_range_m = max(tops) if tops else math.inf
         for s in mine:
             s.max_range = max_range_m
+    if chosen != "raw" and odom_t:
+        unused["ODOM"] += len(odom_t)  # the scans carry their own odometry pose
     if chosen == "raw":
         offset = _offset_params(params, laser)
         t_odo = np.asarray(odom_t, dtype=np.float64)
