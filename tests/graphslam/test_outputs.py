@@ -152,9 +152,10 @@ def test_room_map_walls_occupied_inside_free_outside_unknown() -> None:
         cells = [grid.cell_of(x, y) for x in xs for y in ys]
         assert np.median([prob[rc] for rc in cells]) > 0.9
     # Every keyframe's rays cross the middle: one miss per scan, not one per ray.
-    assert grid.log_odds[grid.cell_of(5.0, 0.05)] == pytest.approx(4 * -0.4)
+    miss = GridOptions().log_odds_miss
+    assert grid.log_odds[grid.cell_of(5.0, 0.05)] == pytest.approx(4 * miss)
     for x, y in [(1.0, -2.0), (8.0, 2.5), (9.5, -2.5)]:
-        assert prob[grid.cell_of(x, y)] < 0.35, (x, y)  # at least two misses
+        assert grid.log_odds[grid.cell_of(x, y)] <= 2 * miss + 1e-6, (x, y)  # 2+ misses
     assert grid.log_odds[grid.cell_of(-0.1, 0.0)] == 0.0  # behind the wall: unknown
     assert grid.log_odds.min() >= -5.0
     assert grid.log_odds.max() <= 5.0

@@ -164,8 +164,10 @@ class GridOptions:
     """Cell size, m."""
     log_odds_hit: float = 0.85
     """Added to a cell holding a return in a scan (p = 0.7)."""
-    log_odds_miss: float = -0.4
-    """Added to a cell a ray of the scan crosses without a return there (p = 0.4)."""
+    log_odds_miss: float = -0.1
+    """Added to a cell a ray of the scan crosses without a return there (p = 0.475). Small
+    beside a hit: in a corridor the rays of many scans graze a wall cell for each scan that
+    returns from it, and equal weights would erase the walls (ACES at 0.05 m does)."""
     log_odds_clamp: float = 5.0
     """Cells stay within +-this, so a changed place can be re-learned."""
     max_cells: int = 40_000_000
@@ -274,14 +276,13 @@ def _cells(xy: FloatArray, lo: FloatArray, res: float, cols: int) -> npt.NDArray
     return ij[:, 1] * cols + ij[:, 0]
 
 
-# The trinary reading of ROS's map_saver, which operators know: occupied above 0.65, free
-# below 0.196, unknown between (and where nothing was seen).
+# Occupied as ROS's map_saver reads it (p >= 0.65); free wherever the misses outweigh the
+# hits (with small misses a cell seen free a few times must show so); unknown otherwise.
 OCCUPIED_P = 0.65
-FREE_P = 0.196
 
 
 def write_map_png(path: Path, grid: OccupancyGrid) -> None:
-    """Occupied black, free white, unknown grey (``OCCUPIED_P``/``FREE_P``); +y up, one
+    """Occupied (``OCCUPIED_P``) black, free (net misses) white, unknown grey; +y up, one
     pixel a cell."""
     import matplotlib
 
@@ -291,7 +292,7 @@ def write_map_png(path: Path, grid: OccupancyGrid) -> None:
     p = grid.probability()
     shade = np.full(p.shape, 0.5)
     shade[p >= OCCUPIED_P] = 0.0
-    shade[p <= FREE_P] = 1.0
+    shade[grid.log_odds < 0.0] = 1.0
     image.imsave(str(path), shade, cmap="gray", vmin=0.0, vmax=1.0, origin="lower")
 
 
