@@ -44,6 +44,7 @@ void BindScanMatching(py::module_& m) {
       .def_readwrite("min_correspondence_m", &IcpOptions::min_correspondence_m)
       .def_readwrite("huber_m", &IcpOptions::huber_m)
       .def_readwrite("min_sigma_m", &IcpOptions::min_sigma_m)
+      .def_readwrite("correlated_points", &IcpOptions::correlated_points)
       .def_readwrite("inlier_m", &IcpOptions::inlier_m)
       .def_readwrite("min_correspondences", &IcpOptions::min_correspondences)
       .def_readwrite("convergence_m", &IcpOptions::convergence_m)

@@ -209,6 +209,7 @@ void IcpOptions::validate() const {
           "IcpOptions.max_correspondence_m must be >= min_correspondence_m");
   Require(huber_m > 0.0, "IcpOptions.huber_m must be > 0");
   Require(min_sigma_m > 0.0, "IcpOptions.min_sigma_m must be > 0");
+  Require(correlated_points >= 1.0, "IcpOptions.correlated_points must be >= 1");
   Require(inlier_m > 0.0, "IcpOptions.inlier_m must be > 0");
   Require(min_correspondences >= 3, "IcpOptions.min_correspondences must be >= 3");
   Require(convergence_m > 0.0 && convergence_rad > 0.0,
@@ -324,7 +325,7 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
   }
   const double variance = weighted_sq / std::max(1.0, weight_sum - 3.0);
   out.sigma_m = std::max(options.min_sigma_m, std::sqrt(variance));
-  out.information = H / (out.sigma_m * out.sigma_m);
+  out.information = H / (out.sigma_m * out.sigma_m * options.correlated_points);
   if (use_prior) {
     const Matrix3 Jp = PriorTangentJacobian(prior, out.pose);
     out.information += Jp.transpose() * prior_information * Jp;

@@ -154,6 +154,7 @@ TEST(MatchScan, InformationFollowsTheResidualsAndIsConsistent) {
     const Points2 scan = CastScan(world, Compose(ref_pose, motion), 0.02, &rng);
     IcpOptions o;
     o.min_correspondence_m = 0.2;
+    o.correlated_points = 1.0;  // independent range noise on an exact map
     const ScanMatch m = MatchScan(MapOf(ref), scan, Pose2(0.3, 0.3, 0.0), o);
     ASSERT_TRUE(m.ok);
     const Tangent2 e = Log(Between(m.pose, motion));

@@ -10,7 +10,8 @@
 //    that of the final objective at its optimum, in the right-perturbation tangent space
 //    T (+) d = T Exp(d) of the pose graph: H = sum_i w_i J_i^T J_i / s^2 + Omega_p, where
 //    J_i = dr_i/dd, w_i the Huber weight and s^2 the weighted residual variance of this very
-//    match (floored by the range noise). So a good match in a feature-rich room is stiff, a
+//    match (floored by the range noise), divided by the number of points whose errors are
+//    correlated through a shared normal (IcpOptions::correlated_points). So a good match in a feature-rich room is stiff, a
 //    corridor is soft along its axis, and no edge has a constant information.
 //  * CorrelativeSearch: exhaustive search over a window of (x, y, theta) on a likelihood
 //    grid of the map (Olson, ICRA 2009), exact by branch and bound over two resolutions,
@@ -77,6 +78,10 @@ struct IcpOptions {
   double min_correspondence_m = 0.15;  // the radius shrinks to this (<= max_correspondence_m)
   double huber_m = 0.05;               // Huber width of the point-to-line residual (> 0)
   double min_sigma_m = 0.01;           // floor of the residual sigma for the information
+  // Neighbouring residuals share the error of the normal fitted over their neighbourhood
+  // (and of the local map's alignment), so N residuals carry the information of fewer
+  // independent ones: the information is divided by this (>= 1).
+  double correlated_points = 8.0;
   double inlier_m = 0.1;               // a point is an inlier if its residual is within this
   int min_correspondences = 30;        // fewer: no match
   double convergence_m = 1e-4;         // stop when a round moves less than this ...
@@ -113,11 +118,11 @@ Eigen::VectorXd PointToLineResiduals(const Points2& scan, const Points2& targets
 
 struct CorrelativeOptions {
   double window_xy_m = 2.0;       // search +- this in x and y around the guess (> 0)
-  double window_theta_rad = 0.5;  // ... and +- this in heading (>= 0)
-  double resolution_m = 0.05;     // fine grid cell (> 0)
-  int coarse_factor = 8;          // coarse cells are this many fine cells (>= 2)
-  double theta_step_rad = 0.0;    // heading step; 0 picks resolution / (max scan range)
-  double sigma_m = 0.05;          // likelihood kernel width (> 0)
+  double window_theta_rad = 0.4;  // ... and +- this in heading (>= 0)
+  double resolution_m = 0.1;      // fine grid cell (> 0); ICP refines below it
+  int coarse_factor = 4;          // coarse cells are this many fine cells (>= 2)
+  double theta_step_rad = 0.01;   // heading step; 0 picks resolution / (max scan range)
+  double sigma_m = 0.1;           // likelihood kernel width (> 0)
   double distinct_m = 0.5;        // a second hypothesis is this far in position ...
   double distinct_rad = 0.2;      // ... or this far in heading from the best
   double second_ratio = 0.85;     // second hypotheses scoring above this x best are found

@@ -112,6 +112,7 @@ class IcpOptions:
     min_correspondence_m: float = 0.15  # the radius shrinks to this
     huber_m: float = 0.05  # Huber width of the point-to-line residual
     min_sigma_m: float = 0.01  # floor of the residual sigma for the information
+    correlated_points: float = 8.0  # the information is divided by this (shared normals)
     inlier_m: float = 0.1  # inlier residual bound (fitness)
     min_correspondences: int = 30  # fewer: no match
     convergence_m: float = 1e-4  # a round moving less than this ...
@@ -133,11 +134,11 @@ class CorrelativeOptions:
     """Mirrors ``cslam::CorrelativeOptions`` (exact branch-and-bound window search)."""
 
     window_xy_m: float = 2.0  # +- window in x and y around the guess
-    window_theta_rad: float = 0.5  # +- window in heading
-    resolution_m: float = 0.05  # fine grid cell
-    coarse_factor: int = 8  # coarse cells in fine cells
-    theta_step_rad: float = 0.0  # 0: resolution / max scan range
-    sigma_m: float = 0.05  # likelihood kernel width
+    window_theta_rad: float = 0.4  # +- window in heading
+    resolution_m: float = 0.1  # fine grid cell (ICP refines below it)
+    coarse_factor: int = 4  # coarse cells in fine cells
+    theta_step_rad: float = 0.01  # 0: resolution / max scan range
+    sigma_m: float = 0.1  # likelihood kernel width
     distinct_m: float = 0.5  # a second hypothesis is this far in position ...
     distinct_rad: float = 0.2  # ... or in heading from the best
     second_ratio: float = 0.85  # second hypotheses above this x best are reported

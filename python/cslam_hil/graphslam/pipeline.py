@@ -139,21 +139,31 @@ class OdometryNoise:
 class LoopOptions:
     """Loop-closure candidates and their verification."""
 
-    search_radius_m: float = 5.0  # proximity candidates within this of the current estimate
+    # Proximity candidates lie within search_radius_m + gate_per_m * (path length since the
+    # candidate) of the current estimate, at most max_search_radius_m: the estimate drifts.
+    search_radius_m: float = 3.0
+    max_search_radius_m: float = 8.0
+    max_window_m: float = 4.0  # the correlative window is the gate, at most this
     min_travel_m: float = 8.0  # ... and at least this far back along the path
     max_candidates: int = 2  # verified per keyframe and source, nearest first
-    reference_keyframes: int = 2  # the candidate's neighbours on each side join its map
+    reference_keyframes: int = 4  # the candidate's neighbours on each side join its map
     min_score: float = 0.35  # correlative score (mean likelihood) required
     min_fitness: float = 0.55  # fraction of the scan's points within inlier_m after ICP
     min_inliers: int = 60  # inlier points after ICP
     max_rms_m: float = 0.05  # RMS point-to-line residual of the inliers after ICP
     max_refine_shift_m: float = 0.3  # ICP may move the correlative pose by at most this
+    # A closure may correct the estimate by at most gate_m + gate_per_m * (path length since
+    # the candidate): drift grows with travel, a look-alike place need not respect it.
+    gate_m: float = 0.5
+    gate_per_m: float = 0.05
     correlative: CorrelativeOptions = field(default_factory=CorrelativeOptions)
     icp: IcpOptions = field(default_factory=IcpOptions)
 
     def validate(self) -> None:
-        if not self.search_radius_m > 0.0:
-            raise ValueError("LoopOptions.search_radius_m must be > 0")
+        if not 0.0 < self.search_radius_m <= self.max_search_radius_m:
+            raise ValueError("LoopOptions: need 0 < search_radius_m <= max_search_radius_m")
+        if not (self.max_window_m > 0.0 and self.gate_m > 0.0 and self.gate_per_m >= 0.0):
+            raise ValueError("LoopOptions: max_window_m, gate_m > 0 and gate_per_m >= 0 required")
         if not self.min_travel_m >= 0.0:
             raise ValueError("LoopOptions.min_travel_m must be >= 0")
         if self.max_candidates < 0 or self.reference_keyframes < 0:
@@ -173,7 +183,10 @@ class BackEndOptions:
     incremental: IncrementalOptions = field(
         default_factory=lambda: IncrementalOptions(global_every=0)
     )
-    loop_dcs_phi: float = 5.0  # DCS Phi on loop edges in the online solves (chi^2 units)
+    # Online, loop edges carry a Huber kernel (whitened width): a verified closure after a
+    # long loop must be able to pull the drift in, which a redescending kernel would refuse;
+    # the final solve's outlier mechanism then removes what stays inconsistent.
+    loop_huber_width: float = 3.0
     closure_solve_seconds: float = 0.1  # bound of the global solve after an accepted closure
     closure_solve_iterations: int = 10  # ... and its LM iterations
     final_outliers: OutlierOptions = field(
@@ -183,8 +196,8 @@ class BackEndOptions:
     def validate(self) -> None:
         self.incremental.to_core()
         PoseGraphOptions(outliers=self.final_outliers).to_core()
-        if not self.loop_dcs_phi > 0.0:
-            raise ValueError("BackEndOptions.loop_dcs_phi must be > 0")
+        if not self.loop_huber_width > 0.0:
+            raise ValueError("BackEndOptions.loop_huber_width must be > 0")
         if not self.closure_solve_seconds > 0.0 or self.closure_solve_iterations < 1:
             raise ValueError("BackEndOptions: closure solve bounds must be positive")
 
@@ -263,9 +276,15 @@ class ProximityCandidates:
         old = np.flatnonzero(travel[keyframe] - travel[:keyframe] >= self.options.min_travel_m)
         if old.size == 0:
             return []
+        o = self.options
         d = np.hypot(*(state.poses[old, :2] - state.poses[keyframe, :2]).T)
-        near = old[d <= self.options.search_radius_m]
-        order = np.argsort(d[d <= self.options.search_radius_m])
+        radius = np.minimum(
+            o.search_radius_m + o.gate_per_m * (travel[keyframe] - travel[old]),
+            o.max_search_radius_m,
+        )
+        inside = d <= radius
+        near = old[inside]
+        order = np.argsort(d[inside])
         picked: list[int] = []
         for i in near[order]:
             # Spread the verifications: the neighbours of a picked keyframe see the same place.
@@ -410,7 +429,9 @@ class _Session:
         if len(ref_pts) < lo.min_inliers:
             return reject("too few points in the candidate's map"), None
         guess = _between(st.poses[i], st.poses[k])
-        c = correlative_search(ref_pts, scan, guess, lo.correlative)
+        gate = lo.gate_m + lo.gate_per_m * (st.travel_m[k] - st.travel_m[i])
+        window = replace(lo.correlative, window_xy_m=min(gate, lo.max_window_m))
+        c = correlative_search(ref_pts, scan, guess, window)
         if c.score < lo.min_score:
             return reject(f"correlative score {c.score:.2f} < {lo.min_score}", c.pose), None
         if c.second_score > 0.0:
@@ -420,6 +441,12 @@ class _Session:
         m = match_scan(PointMap(ref_pts, ref_nrm, self.o.map_cell_m), scan, c.pose, lo.icp)
         if not m.ok:
             return reject(f"ICP: {m.reason}", c.pose), None
+        correction = math.hypot(*_between(guess, m.pose)[:2])
+        if correction > gate:
+            return reject(
+                f"corrects the estimate by {correction:.2f} m > gate {gate:.2f} m",
+                m.pose, m.inliers, m.fitness,
+            ), None
         if math.hypot(*(m.pose[:2] - c.pose[:2])) > lo.max_refine_shift_m:
             return reject("ICP left the correlative optimum", m.pose, m.inliers, m.fitness), None
         if m.fitness < lo.min_fitness:
@@ -450,8 +477,8 @@ class _Session:
                         k,
                         closure.transform,
                         info,
-                        kernel=RobustKernel.DCS,
-                        width=self.o.backend.loop_dcs_phi,
+                        kernel=RobustKernel.HUBER,
+                        width=self.o.backend.loop_huber_width,
                         kind=EdgeKind.LOOP_CLOSURE,
                     )
                     self.closure_edges[e] = len(self.closures) - 1
@@ -522,6 +549,7 @@ def run_graph_slam(
     opts = options or GraphSlamOptions()
     opts.validate()
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     session = _Session(opts, candidate_sources)
     n = len(log.records)
     step = max(1, n // 200)
@@ -533,6 +561,8 @@ def run_graph_slam(
     poses, edges = session.finish()
     st = session.state
     session.stats["final_solve_s"] = time.perf_counter() - t_fin
+    # CPU time beside the wall time: on a shared machine the wall time overstates the cost.
+    session.stats["cpu_s"] = time.process_time() - cpu0
     return GraphSlamResult(
         keyframe_times_s=np.asarray(st.times_s, dtype=np.float64),
         keyframe_record_index=np.asarray(st.record_index, dtype=np.int64),
