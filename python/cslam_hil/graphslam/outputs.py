@@ -78,6 +78,15 @@ def scan_poses(result: GraphSlamResult, log: LaserLog) -> tuple[FloatArray, Floa
     or after the last keyframe hang from that keyframe alone; keyframes keep their pose.
     """
     t = np.array([r.t_s for r in log.records], dtype=np.float64)
+    if result.record_offsets is not None and result.record_keyframe is not None:
+        # The pipeline tracked every scan against its keyframe's local map: use the matches.
+        kf = np.asarray(result.record_keyframe, dtype=np.int64)
+        hung = kf >= 0
+        out = np.zeros((t.size, 3))
+        out[hung] = _compose_rows(
+            np.asarray(result.poses)[kf[hung]], np.asarray(result.record_offsets)[hung]
+        )
+        return t[hung], out[hung]
     odo = np.array([r.odom_pose for r in log.records], dtype=np.float64).reshape(-1, 3)
     k_t = np.asarray(result.keyframe_times_s, dtype=np.float64)
     if k_t.size == 0 or t.size == 0:

@@ -59,6 +59,7 @@ __all__ = [
     "LoopOptions",
     "OdometryNoise",
     "ProximityCandidates",
+    "SessionBackEnd",
     "SessionState",
     "run_graph_slam",
 ]
@@ -144,6 +145,7 @@ class LoopOptions:
     search_radius_m: float = 3.0
     max_search_radius_m: float = 8.0
     max_window_m: float = 4.0  # the correlative window is the gate, at most this
+    max_ambiguity_chi2: float = 9.21  # look-alike within this Mahalanobis^2 of the match: fine
     min_travel_m: float = 8.0  # ... and at least this far back along the path
     max_candidates: int = 2  # verified per keyframe and source, nearest first
     reference_keyframes: int = 4  # the candidate's neighbours on each side join its map
@@ -306,6 +308,66 @@ def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
     return _transform(np.asarray(rec.laser_offset, dtype=np.float64), pts)
 
 
+class SessionBackEnd:
+    """The incremental back end of one session (also replays a graph in the tests).
+
+    Keyframes arrive in order with their odometry edge; loop edges carry a Huber kernel
+    online. :meth:`update` bounds the work per keyframe: a window solve, plus a time-bounded
+    global solve when a loop was closed. :meth:`finish` solves globally with the outlier
+    mechanism and returns the loop edges it switched off.
+    """
+
+    def __init__(self, options: BackEndOptions) -> None:
+        self.o = options
+        self.graph = IncrementalPoseGraph(2, options.incremental)
+        self.loop_edges: list[int] = []
+        self.num_nodes = 0
+
+    def add_keyframe(self, pose: FloatArray, z: FloatArray | None, info: FloatArray | None) -> None:
+        k = self.num_nodes
+        self.graph.add_node(k, pose)
+        if k > 0 and z is not None and info is not None:
+            self.graph.add_edge(k - 1, k, z, info, kind=EdgeKind.ODOMETRY)
+        self.num_nodes += 1
+
+    def add_loop(self, i: int, k: int, z: FloatArray, info: FloatArray) -> int:
+        e = self.graph.add_edge(
+            i, k, z, info, kernel=RobustKernel.HUBER, width=self.o.loop_huber_width,
+            kind=EdgeKind.LOOP_CLOSURE,
+        )
+        self.loop_edges.append(e)
+        return e
+
+    def update(self, closed_loop: bool) -> FloatArray:
+        """Re-optimizes after the newest keyframe; returns every keyframe's pose."""
+        self.graph.update()
+        if closed_loop:
+            self.graph.graph.optimize(
+                replace(
+                    self.o.incremental.solver,
+                    max_iterations=self.o.closure_solve_iterations,
+                    max_solve_seconds=self.o.closure_solve_seconds,
+                )
+            )
+        return self.graph.graph.poses()
+
+    def finish(self) -> set[int]:
+        """The final solve; returns the loop edges the outlier mechanism switched off."""
+        if self.num_nodes < 2:
+            return set()
+        self.graph.finish()
+        if not self.loop_edges:
+            return set()
+        g = self.graph.graph
+        # The outlier mechanism: DCS on every loop, switch off the inconsistent, re-solve.
+        g.set_edge_losses(self.loop_edges, RobustKernel.NONE, 1.0)
+        s = g.optimize(replace(self.o.incremental.solver, outliers=self.o.final_outliers))
+        return set(s.rejected_edges) & set(self.loop_edges)
+
+    def poses(self) -> FloatArray:
+        return self.graph.graph.poses()
+
+
 class _Session:
     def __init__(
         self, opts: GraphSlamOptions, sources: Sequence[CandidateSource] | None
@@ -316,12 +378,18 @@ class _Session:
         self.sources: list[CandidateSource] = (
             list(sources) if sources is not None else [ProximityCandidates(opts.loops)]
         )
-        self.graph = IncrementalPoseGraph(2, opts.backend.incremental)
+        self.backend = SessionBackEnd(opts.backend)
         self.closures: list[Closure] = []
         self.closure_edges: dict[int, int] = {}  # edge index -> closure index
+        self.record_keyframe: list[int] = []
+        self.record_offsets: list[FloatArray] = []
+        self.last_odo = np.zeros(3)
+        self.last_pose = np.zeros(3)
+        self.tracking_map: PointMap | None = None
         self.stats: dict[str, float] = {
             "tracking_failures": 0.0,
             "match_s": 0.0,
+            "track_s": 0.0,
             "loop_s": 0.0,
             "backend_s": 0.0,
             "max_keyframe_s": 0.0,
@@ -331,10 +399,11 @@ class _Session:
 
     def offer(self, index: int, rec: LaserRecord) -> None:
         odo = np.asarray(rec.odom_pose, dtype=np.float64)
+        st = self.state
         if not self.selector.offer(odo, rec.t_s):
+            self._track_record(odo, rec)
             return
         t0 = time.perf_counter()
-        st = self.state
         pts = _robot_points(rec, self.o)
         normals, valid = (
             scan_normals(pts, self.o.normals) if len(pts) >= 3 else (np.zeros_like(pts),
@@ -350,7 +419,8 @@ class _Session:
         if k == 0:
             st.travel_m.append(0.0)
             st.poses = odo.reshape(1, 3).copy()
-            self.graph.add_node(0, odo)
+            self.backend.add_keyframe(odo, None, None)
+            self._keyframe_tracked(odo, odo)
             return
         delta = _between(st.odometry[k - 1], odo)
         prev = st.poses[k - 1]
@@ -359,17 +429,50 @@ class _Session:
         st.travel_m.append(st.travel_m[-1] + math.hypot(z[0], z[1]))
         pose = _compose(prev, z)
         st.poses = np.vstack([st.poses, pose])
-        self.graph.add_node(k, pose)
-        self.graph.add_edge(k - 1, k, z, info, kind=EdgeKind.ODOMETRY)
+        self.backend.add_keyframe(pose, z, info)
         t1 = time.perf_counter()
         self.stats["match_s"] += t1 - t0
         accepted = self._close_loops(k)
         t2 = time.perf_counter()
         self.stats["loop_s"] += t2 - t1
         self._update(accepted)
+        self._keyframe_tracked(odo, st.poses[k])
         t3 = time.perf_counter()
         self.stats["backend_s"] += t3 - t2
         self.stats["max_keyframe_s"] = max(self.stats["max_keyframe_s"], t3 - t0)
+
+    def _keyframe_tracked(self, odo: FloatArray, pose: FloatArray) -> None:
+        """A keyframe was added: it is the new reference of the records that follow."""
+        self.record_keyframe.append(self.state.num_keyframes - 1)
+        self.record_offsets.append(np.zeros(3))
+        self.last_odo = odo
+        self.last_pose = pose.copy()
+        self.tracking_map = self._local_map(self.state.num_keyframes)
+
+    def _track_record(self, odo: FloatArray, rec: LaserRecord) -> None:
+        """A record between keyframes: matched against the newest local map, for its pose."""
+        st = self.state
+        k = st.num_keyframes - 1
+        if k < 0:
+            self.record_keyframe.append(-1)
+            self.record_offsets.append(np.zeros(3))
+            return
+        t0 = time.perf_counter()
+        delta = _between(self.last_odo, odo)
+        guess = _compose(self.last_pose, delta)
+        pose = guess
+        pts = _robot_points(rec, self.o)
+        if self.tracking_map is not None and len(pts) >= self.o.icp.min_correspondences:
+            m = match_scan(
+                self.tracking_map, pts, guess, self.o.icp, guess, self.o.odometry.information(delta)
+            )
+            if m.ok and m.fitness >= self.o.min_tracking_fitness:
+                pose = m.pose
+        self.last_odo = odo
+        self.last_pose = pose
+        self.record_keyframe.append(k)
+        self.record_offsets.append(_between(st.poses[k], pose))
+        self.stats["track_s"] += time.perf_counter() - t0
 
     def _local_map(self, k: int) -> PointMap | None:
         st = self.state
@@ -434,13 +537,20 @@ class _Session:
         c = correlative_search(ref_pts, scan, guess, window)
         if c.score < lo.min_score:
             return reject(f"correlative score {c.score:.2f} < {lo.min_score}", c.pose), None
-        if c.second_score > 0.0:
-            return reject(
-                f"ambiguous: a distinct pose scores {c.second_score:.2f} vs {c.score:.2f}", c.pose
-            ), None
         m = match_scan(PointMap(ref_pts, ref_nrm, self.o.map_cell_m), scan, c.pose, lo.icp)
         if not m.ok:
             return reject(f"ICP: {m.reason}", c.pose), None
+        if c.second_score > 0.0:
+            # A look-alike pose is tolerated only where the match's own information already
+            # says it cannot tell the two apart (along a corridor); anywhere else it is a
+            # second place that fits, and the closure is ambiguous.
+            off = _between(m.pose, c.second_pose)
+            d2 = float(off @ m.information @ off)
+            if d2 > lo.max_ambiguity_chi2:
+                return reject(
+                    f"ambiguous: a distinct pose scores {c.second_score:.2f} vs {c.score:.2f}",
+                    c.pose,
+                ), None
         correction = math.hypot(*_between(guess, m.pose)[:2])
         if correction > gate:
             return reject(
@@ -472,15 +582,7 @@ class _Session:
                 closure, info = self._verify(i, k, src.name)
                 self.closures.append(closure)
                 if info is not None:
-                    e = self.graph.add_edge(
-                        i,
-                        k,
-                        closure.transform,
-                        info,
-                        kernel=RobustKernel.HUBER,
-                        width=self.o.backend.loop_huber_width,
-                        kind=EdgeKind.LOOP_CLOSURE,
-                    )
+                    e = self.backend.add_loop(i, k, closure.transform, info)
                     self.closure_edges[e] = len(self.closures) - 1
                     accepted = True
         return accepted
@@ -488,37 +590,17 @@ class _Session:
     # -- back end
 
     def _update(self, closed_loop: bool) -> None:
-        self.graph.update()
-        if closed_loop:
-            b = self.o.backend
-            self.graph.graph.optimize(
-                replace(
-                    b.incremental.solver,
-                    max_iterations=b.closure_solve_iterations,
-                    max_solve_seconds=b.closure_solve_seconds,
-                )
-            )
-        self.state.poses = self.graph.graph.poses()
+        self.state.poses = self.backend.update(closed_loop)
 
     def finish(self) -> tuple[FloatArray, list[GraphEdge]]:
-        g = self.graph.graph
-        if self.state.num_keyframes > 1:
-            self.graph.finish()
-            loops = list(self.closure_edges)
-            if loops:
-                # The final solve: the outlier mechanism (DCS, switch-off, plain re-solve).
-                g.set_edge_losses(loops, RobustKernel.NONE, 1.0)
-                s = g.optimize(
-                    replace(self.o.backend.incremental.solver, outliers=self.o.backend.final_outliers)
-                )
-                for e in s.rejected_edges:
-                    if e in self.closure_edges:
-                        ci = self.closure_edges[e]
-                        self.closures[ci] = replace(
-                            self.closures[ci],
-                            accepted=False,
-                            reason="switched off by the back end (inconsistent with the graph)",
-                        )
+        for e in self.backend.finish():
+            ci = self.closure_edges[e]
+            self.closures[ci] = replace(
+                self.closures[ci],
+                accepted=False,
+                reason="switched off by the back end (inconsistent with the graph)",
+            )
+        g = self.backend.graph.graph
         arrays = g.edges()
         edges = [
             GraphEdge(
@@ -574,4 +656,6 @@ def run_graph_slam(
         runtime_s=time.perf_counter() - t0,
         log_duration_s=log.duration_s,
         stats=dict(session.stats),
+        record_keyframe=np.asarray(session.record_keyframe, dtype=np.int64),
+        record_offsets=np.asarray(session.record_offsets, dtype=np.float64).reshape(-1, 3),
     )

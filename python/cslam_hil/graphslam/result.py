@@ -59,6 +59,11 @@ class GraphSlamResult:
     runtime_s: float  # wall time of run_graph_slam
     log_duration_s: float  # last record time - first record time
     stats: dict[str, float] = field(default_factory=dict)  # counters and timings, for summaries
+    # Every record tracked by scan matching: the keyframe it hangs from (-1: none, before
+    # the first) and its pose in that keyframe's frame, so its map pose is
+    # poses[record_keyframe] (+) record_offsets. None: the outputs interpolate by odometry.
+    record_keyframe: IntArray | None = None  # (N,)
+    record_offsets: FloatArray | None = None  # (N, 3)
 
     @property
     def num_keyframes(self) -> int:

@@ -1,0 +1,200 @@
+"""The single-session graph-SLAM pipeline on a simulated loop and on a real ACES segment."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cslam_hil.graphslam.pipeline import (
+    GraphSlamOptions,
+    ProximityCandidates,
+    SessionBackEnd,
+    SessionState,
+    run_graph_slam,
+)
+from cslam_hil.graphslam.relations import evaluate_relations, read_relations
+from cslam_hil.graphslam.result import GraphSlamResult
+from cslam_hil.graphslam.outputs import scan_poses
+from cslam_hil.graphslam.sources import LaserLog, LaserRecord, read_carmen
+
+# A 2.4 m wide corridor around a 14 m x 8 m block, with door bays and pillars so no stretch
+# is a featureless corridor.
+_WALLS = [
+    ((-1.2, -1.2), (15.2, -1.2)), ((15.2, -1.2), (15.2, 9.2)), ((15.2, 9.2), (-1.2, 9.2)),
+    ((-1.2, 9.2), (-1.2, -1.2)), ((1.2, 1.2), (12.8, 1.2)), ((12.8, 1.2), (12.8, 6.8)),
+    ((12.8, 6.8), (1.2, 6.8)), ((1.2, 6.8), (1.2, 1.2)),
+    ((4.0, -1.2), (4.0, -2.5)), ((4.0, -2.5), (5.0, -2.5)), ((5.0, -2.5), (5.0, -1.2)),
+    ((9.0, 9.2), (9.0, 10.5)), ((9.0, 10.5), (10.5, 10.5)), ((10.5, 10.5), (10.5, 9.2)),
+    ((15.2, 3.0), (14.4, 3.0)), ((14.4, 3.0), (14.4, 3.6)), ((14.4, 3.6), (15.2, 3.6)),
+    ((-1.2, 5.0), (-0.5, 5.0)), ((-0.5, 5.0), (-0.5, 5.8)), ((-0.5, 5.8), (-1.2, 5.8)),
+    ((7.0, 1.2), (7.0, 1.8)), ((7.0, 1.8), (7.6, 1.8)), ((7.6, 1.8), (7.6, 1.2)),
+]
+
+
+def _cast(pose: np.ndarray, angles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    a = np.asarray([w[0] for w in _WALLS], dtype=float)
+    e = np.asarray([w[1] for w in _WALLS], dtype=float) - a
+    d = np.column_stack([np.cos(pose[2] + angles), np.sin(pose[2] + angles)])
+    w = a - pose[:2]
+    den = d[:, None, 0] * -e[None, :, 1] + d[:, None, 1] * e[None, :, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[None, :, 0] * -e[None, :, 1] + w[None, :, 1] * e[None, :, 0]) / den
+        u = (d[:, None, 0] * w[None, :, 1] - d[:, None, 1] * w[None, :, 0]) / den
+    t = np.where((t > 0.05) & (u >= 0) & (u <= 1), t, np.inf)
+    r = t.min(axis=1)
+    return np.where(np.isfinite(r), r + rng.normal(0.0, 0.01, r.size), np.nan)
+
+
+def _loop_log(laps: float = 1.3) -> tuple[LaserLog, np.ndarray]:
+    """The robot drives the corridor's centreline; odometry has a scale and heading bias."""
+    rng = np.random.default_rng(0)
+    corners = np.array([[0, 0], [14, 0], [14, 8], [0, 8], [0, 0]], dtype=float)
+    seg = np.diff(corners, axis=0)
+    perimeter = float(np.hypot(*seg.T).sum())
+    angles = np.deg2rad(np.arange(-90.0, 90.5, 1.0))
+    truth, records = [], []
+    odo = np.zeros(3)
+    prev = None
+    step = 0.1
+    for n in range(int(laps * perimeter / step)):
+        s = (n * step) % perimeter
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*seg.T))])
+        j = int(np.searchsorted(cum, s, side="right") - 1)
+        f = (s - cum[j]) / (cum[j + 1] - cum[j])
+        xy = corners[j] + f * seg[j]
+        # The heading turns at the corners in one step (the odometry sees it as well).
+        heading = math.atan2(seg[j, 1], seg[j, 0])
+        pose = np.array([xy[0], xy[1], heading])
+        if prev is not None:
+            c, si = math.cos(prev[2]), math.sin(prev[2])
+            dx, dy = pose[0] - prev[0], pose[1] - prev[1]
+            inc = np.array([c * dx + si * dy, -si * dx + c * dy,
+                            math.atan2(math.sin(pose[2] - prev[2]), math.cos(pose[2] - prev[2]))])
+            inc = inc * np.array([1.02, 1.0, 1.0]) + np.array([0.0, 0.0, 0.001])
+            co, so = math.cos(odo[2]), math.sin(odo[2])
+            odo = np.array([odo[0] + co * inc[0] - so * inc[1], odo[1] + so * inc[0] + co * inc[1],
+                            odo[2] + inc[2]])
+        prev = pose
+        truth.append(pose)
+        records.append(
+            LaserRecord(
+                t_s=0.2 * n,
+                ranges_m=_cast(pose, angles, rng),
+                angle_min_rad=float(angles[0]),
+                angle_increment_rad=float(angles[1] - angles[0]),
+                max_range_m=30.0,
+                odom_pose=(float(odo[0]), float(odo[1]), float(odo[2])),
+            )
+        )
+    return LaserLog(records, [], Path("simulated"), "carmen"), np.asarray(truth)
+
+
+def _rms_xy(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((a[:, :2] - b[:, :2]) ** 2, axis=1))))
+
+
+def test_simulated_loop_is_closed_and_beats_odometry() -> None:
+    log, truth = _loop_log()
+    result = run_graph_slam(log)
+    kf = result.keyframe_record_index
+    assert result.num_keyframes > 50
+    accepted = result.accepted_closures
+    assert len(accepted) >= 3
+    # Loops close between the end of the first lap and its start.
+    assert all(c.to_kf - c.from_kf > 20 for c in accepted)
+    odometry_rms = _rms_xy(result.odometry_poses, truth[kf])
+    slam_rms = _rms_xy(result.poses, truth[kf])
+    assert odometry_rms > 0.5
+    assert slam_rms < 0.05
+    # Every edge has an information of its own match, not a constant.
+    infos = np.array([e.information for e in result.edges if e.kind == "odometry"])
+    assert np.unique(infos[:, 0, 0]).size > 0.9 * len(infos)
+
+
+def test_options_are_validated() -> None:
+    with pytest.raises(ValueError, match="local_map_keyframes"):
+        GraphSlamOptions(local_map_keyframes=0).validate()
+    with pytest.raises(ValueError, match="min_distance_m"):
+        from cslam_hil.core.scan_matching import KeyframeOptions
+
+        GraphSlamOptions(keyframes=KeyframeOptions(min_distance_m=0.0)).validate()
+
+
+def test_proximity_candidates_skip_recent_and_far_keyframes() -> None:
+    from cslam_hil.graphslam.pipeline import LoopOptions
+
+    st = SessionState()
+    st.travel_m = [0.0, 1.0, 2.0, 30.0, 31.0]
+    st.poses = np.array([[0, 0, 0], [1, 0, 0], [50, 0, 0], [0.5, 0.2, 0], [0.4, 0.1, 0]])
+    src = ProximityCandidates(LoopOptions(max_candidates=2, reference_keyframes=0))
+    # Keyframe 3 is recent for 4; keyframe 2 is far; 0 and 1 are near and old.
+    assert src.candidates(4, st) == [0, 1]
+
+
+@pytest.fixture(scope="module")
+def aces_segment(shared_data: Path) -> tuple[LaserLog, GraphSlamResult]:
+    log = read_carmen(shared_data / "carmen_laser_logs" / "aces.clf.bz2")
+    # The first 600 scans (about 110 s): the robot leaves the start room and comes back.
+    segment = replace(log, records=log.records[:600])
+    return segment, run_graph_slam(segment)
+
+
+def test_aces_segment_is_accurate_by_the_relations(
+    aces_segment: tuple[LaserLog, GraphSlamResult], shared_data: Path
+) -> None:
+    log, result = aces_segment
+    t, poses = scan_poses(result, log)
+    rel = read_relations(shared_data / "carmen_laser_logs" / "aces.relations")
+    inside = (rel.times_s[:, 1] <= t[-1])
+    sub = type(rel)(rel.times_s[inside], rel.motions[inside])
+    err = evaluate_relations(t, poses, sub)
+    assert err.num_matched == len(sub) > 50
+    assert err.translation_mean_m < 0.05
+    assert err.rotation_mean_deg < 1.5
+    assert result.accepted_closures
+    assert result.real_time_factor > 5.0
+
+
+def test_wrong_closures_do_not_bend_the_map(aces_segment: tuple[LaserLog, GraphSlamResult]) -> None:
+    """Replays the segment's graph with 10 % wrong loop closures (at least 3) injected."""
+    _, clean = aces_segment
+    opts = GraphSlamOptions().backend
+    rng = np.random.default_rng(7)
+    loops = [e for e in clean.edges if e.kind == "loop" and e.active]
+    k = clean.num_keyframes
+    wrong = []
+    for _ in range(max(3, math.ceil(0.1 * len(loops)))):
+        i = int(rng.integers(0, k - 30))
+        j = int(rng.integers(i + 20, k))
+        z = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi)])
+        wrong.append((i, j, z, loops[int(rng.integers(len(loops)))].information))
+    odometry = [e for e in clean.edges if e.kind == "odometry"]
+    by_to: dict[int, list[tuple[int, np.ndarray, np.ndarray, bool]]] = {}
+    for e in loops:
+        by_to.setdefault(e.to_kf, []).append((e.from_kf, e.measurement, e.information, True))
+    for i, j, z, info in wrong:
+        by_to.setdefault(j, []).append((i, z, info, False))
+    be = SessionBackEnd(opts)
+    pose = clean.odometry_poses[0]
+    be.add_keyframe(pose, None, None)
+    poses = pose.reshape(1, 3)
+    wrong_edges = set()
+    for e in odometry:
+        c, s = math.cos(poses[-1, 2]), math.sin(poses[-1, 2])
+        m = e.measurement
+        nxt = poses[-1] + np.array([c * m[0] - s * m[1], s * m[0] + c * m[1], m[2]])
+        be.add_keyframe(nxt, m, e.information)
+        closed = False
+        for i, z, info, true in by_to.get(e.to_kf, []):
+            edge = be.add_loop(i, e.to_kf, z, info)
+            if not true:
+                wrong_edges.add(edge)
+            closed = True
+        poses = be.update(closed)
+    rejected = be.finish()
+    assert wrong_edges <= rejected
+    assert _rms_xy(be.poses(), clean.poses) < 0.05
