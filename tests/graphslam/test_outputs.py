@@ -142,6 +142,20 @@ def test_scan_between_keyframes_blends_the_two_placements() -> None:
     assert p[19, 1] == pytest.approx(1.0)  # after the last keyframe: hangs from it
 
 
+def test_tracked_scans_hang_from_their_keyframe() -> None:
+    log = _room_log()
+    res = _result(log, every=10, shift=(0.0, 0.0, math.pi / 2))
+    kf = np.full(len(log.records), 1)
+    kf[:10], kf[0] = 0, -1  # record 0 before any keyframe: left out
+    offsets = np.zeros((len(log.records), 3))
+    offsets[:, 0] = 0.25
+    t, p = scan_poses(dataclasses.replace(res, record_keyframe=kf, record_offsets=offsets), log)
+    assert t.tolist() == [r.t_s for r in log.records[1:]]
+    # Keyframe 1 sits at (0, 5, 90 deg) after the shift: 0.25 m ahead is +y.
+    np.testing.assert_allclose(p[-1], (0.0, 5.25, math.pi / 2), atol=1e-9)
+    np.testing.assert_allclose(p[0], (0.0, 2.25, math.pi / 2), atol=1e-9)
+
+
 def test_room_map_walls_occupied_inside_free_outside_unknown() -> None:
     log = _room_log()
     res = _result(log, every=5)

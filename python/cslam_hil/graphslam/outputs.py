@@ -73,7 +73,10 @@ def _between_rows(a: FloatArray, b: FloatArray) -> FloatArray:
 def scan_poses(result: GraphSlamResult, log: LaserLog) -> tuple[FloatArray, FloatArray]:
     """A map-frame robot pose for every record of ``log``: times ``(N,)``, poses ``(N, 3)``.
 
-    A scan between keyframes k and k+1 is placed twice by odometry, ``x_k (+) (o_k^-1 (+)
+    When the pipeline tracked every scan (``record_keyframe``, ``record_offsets``), a scan's
+    pose is its keyframe's optimized pose composed with the matched offset, and the scans
+    before the first keyframe are left out. Otherwise a scan between keyframes k and k+1 is
+    placed twice by odometry, ``x_k (+) (o_k^-1 (+)
     o)`` and ``x_{k+1} (+) (o_{k+1}^-1 (+) o)``, and the two are blended linearly in time
     (the angle along the shorter arc): the correction the graph made at each keyframe is
     spread over the interval instead of jumping at the next keyframe. Scans before the first
