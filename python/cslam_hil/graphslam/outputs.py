@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.analysis.export import write_tum_poses
+from cslam_hil.core import se2
 from cslam_hil.graphslam.result import GraphSlamResult
 from cslam_hil.graphslam.sources import LaserLog
 
@@ -47,29 +48,6 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 
-def _wrap(a: Any) -> Any:
-    return np.arctan2(np.sin(a), np.cos(a))
-
-
-def _compose_rows(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise ``a (+) b`` of ``(N, 3)`` planar poses."""
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    return np.column_stack(
-        [
-            a[:, 0] + c * b[:, 0] - s * b[:, 1],
-            a[:, 1] + s * b[:, 0] + c * b[:, 1],
-            _wrap(a[:, 2] + b[:, 2]),
-        ]
-    )
-
-
-def _between_rows(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise ``a^-1 (+) b``."""
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    return np.column_stack([c * dx + s * dy, -s * dx + c * dy, _wrap(b[:, 2] - a[:, 2])])
-
-
 def scan_poses(result: GraphSlamResult, log: LaserLog) -> tuple[FloatArray, FloatArray]:
     """A map-frame robot pose for every record of ``log``: times ``(N,)``, poses ``(N, 3)``.
 
@@ -88,9 +66,10 @@ def scan_poses(result: GraphSlamResult, log: LaserLog) -> tuple[FloatArray, Floa
         kf = np.asarray(result.record_keyframe, dtype=np.int64)
         hung = kf >= 0
         out = np.zeros((t.size, 3))
-        out[hung] = _compose_rows(
-            np.asarray(result.poses)[kf[hung]], np.asarray(result.record_offsets)[hung]
-        )
+        if hung.any():
+            out[hung] = se2.compose(
+                np.asarray(result.poses)[kf[hung]], np.asarray(result.record_offsets)[hung]
+            )
         return t[hung], out[hung]
     odo = np.array([r.odom_pose for r in log.records], dtype=np.float64).reshape(-1, 3)
     k_t = np.asarray(result.keyframe_times_s, dtype=np.float64)
@@ -102,15 +81,16 @@ def scan_poses(result: GraphSlamResult, log: LaserLog) -> tuple[FloatArray, Floa
     lo = hi - 1
     if k_t.size == 1:
         hi = lo
-    from_lo = _compose_rows(k_pose[lo], _between_rows(k_odo[lo], odo))
-    from_hi = _compose_rows(k_pose[hi], _between_rows(k_odo[hi], odo))
+    from_lo = se2.compose(k_pose[lo], se2.between(k_odo[lo], odo))
+    from_hi = se2.compose(k_pose[hi], se2.between(k_odo[hi], odo))
     span = k_t[hi] - k_t[lo]
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.where(span > 0, (t - k_t[lo]) / span, 0.0)
     w = w.clip(0.0, 1.0)
     out = np.empty_like(from_lo)
     out[:, :2] = (1.0 - w)[:, None] * from_lo[:, :2] + w[:, None] * from_hi[:, :2]
-    out[:, 2] = _wrap(from_lo[:, 2] + w * _wrap(from_hi[:, 2] - from_lo[:, 2]))
+    turn = se2.wrap_angle(from_hi[:, 2] - from_lo[:, 2])
+    out[:, 2] = se2.wrap_angle(from_lo[:, 2] + w * turn)
     return t, out
 
 

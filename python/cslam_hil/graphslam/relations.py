@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.analysis.export import read_number_table
+from cslam_hil.core import se2
 
 __all__ = ["RelationErrors", "Relations", "evaluate_relations", "read_relations"]
 
@@ -153,11 +154,7 @@ def evaluate_relations(
         i1, ok1 = _nearest(t, relations.times_s[:, 0], tolerance_s)
         i2, ok2 = _nearest(t, relations.times_s[:, 1], tolerance_s)
         ok = ok1 & ok2
-    a, b = p[i1], p[i2]
-    # delta_12 = x_1^-1 (+) x_2, in the frame of x_1.
-    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
-    dxw, dyw = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    est = np.column_stack([c * dxw + s * dyw, -s * dxw + c * dyw, b[:, 2] - a[:, 2]])
+    est = se2.between(p[i1], p[i2])  # delta_12 = x_1^-1 (+) x_2, in the frame of x_1
     ref = relations.motions
     trans = np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1])
     dyaw = est[:, 2] - ref[:, 2]

@@ -45,6 +45,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.core import se2
+
 __all__ = [
     "LaserLog",
     "LaserRecord",
@@ -125,20 +127,15 @@ class LaserLog:
         return self.records[-1].t_s - self.records[0].t_s
 
 
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
-
-
 def _compose(a: Pose2, b: Pose2) -> Pose2:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2]))
+    x, y, th = se2.compose(a, b).tolist()
+    return (x, y, th)
 
 
 def _between(a: Pose2, b: Pose2) -> Pose2:
     """``a^-1 (+) b``: b seen from a."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    return (c * dx + s * dy, -s * dx + c * dy, _wrap(b[2] - a[2]))
+    x, y, th = se2.between(a, b).tolist()
+    return (x, y, th)
 
 
 def _no_returns_to_nan(ranges: FloatArray, max_range_m: float) -> FloatArray:
