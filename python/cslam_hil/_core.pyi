@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'OutlierOptions', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'extract_laser_features', 'extract_laser_observations', 'format_toro', 'parse_graph', 'read_graph_file', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'write_text_file']
+__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'NormalOptions', 'OutlierOptions', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'ScanMatch', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'format_toro', 'match_scan', 'parse_graph', 'point_to_line_residuals', 'read_graph_file', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'write_text_file']
 class BuildInfo:
     @property
     def ceres_has_eigen_sparse(self) -> bool:
@@ -1009,6 +1009,250 @@ class GraphFile:
         ...
 class GraphParseError(ValueError):
     pass
+class KeyframeOptions:
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def max_interval_s(self) -> float:
+        ...
+    @max_interval_s.setter
+    def max_interval_s(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_distance_m(self) -> float:
+        ...
+    @min_distance_m.setter
+    def min_distance_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_rotation_rad(self) -> float:
+        ...
+    @min_rotation_rad.setter
+    def min_rotation_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class KeyframeSelector:
+    def __init__(self, options: KeyframeOptions) -> None:
+        ...
+    def offer(self, pose: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], t_s: typing.SupportsFloat | typing.SupportsIndex) -> bool:
+        ...
+    @property
+    def num_keyframes(self) -> int:
+        ...
+class NormalOptions:
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def half_window(self) -> int:
+        ...
+    @half_window.setter
+    def half_window(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_line_rms_m(self) -> float:
+        ...
+    @max_line_rms_m.setter
+    def max_line_rms_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_neighbour_m(self) -> float:
+        ...
+    @max_neighbour_m.setter
+    def max_neighbour_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class IcpOptions:
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def convergence_m(self) -> float:
+        ...
+    @convergence_m.setter
+    def convergence_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def convergence_rad(self) -> float:
+        ...
+    @convergence_rad.setter
+    def convergence_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def correlated_points(self) -> float:
+        ...
+    @correlated_points.setter
+    def correlated_points(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def huber_m(self) -> float:
+        ...
+    @huber_m.setter
+    def huber_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def inlier_m(self) -> float:
+        ...
+    @inlier_m.setter
+    def inlier_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_correspondence_m(self) -> float:
+        ...
+    @max_correspondence_m.setter
+    def max_correspondence_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_rounds(self) -> int:
+        ...
+    @max_rounds.setter
+    def max_rounds(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_correspondence_m(self) -> float:
+        ...
+    @min_correspondence_m.setter
+    def min_correspondence_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_correspondences(self) -> int:
+        ...
+    @min_correspondences.setter
+    def min_correspondences(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def min_sigma_m(self) -> float:
+        ...
+    @min_sigma_m.setter
+    def min_sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def solver_iterations(self) -> int:
+        ...
+    @solver_iterations.setter
+    def solver_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+class CorrelativeOptions:
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def coarse_factor(self) -> int:
+        ...
+    @coarse_factor.setter
+    def coarse_factor(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def distinct_m(self) -> float:
+        ...
+    @distinct_m.setter
+    def distinct_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def distinct_rad(self) -> float:
+        ...
+    @distinct_rad.setter
+    def distinct_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_points(self) -> int:
+        ...
+    @max_points.setter
+    def max_points(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def resolution_m(self) -> float:
+        ...
+    @resolution_m.setter
+    def resolution_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def second_ratio(self) -> float:
+        ...
+    @second_ratio.setter
+    def second_ratio(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def sigma_m(self) -> float:
+        ...
+    @sigma_m.setter
+    def sigma_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def theta_step_rad(self) -> float:
+        ...
+    @theta_step_rad.setter
+    def theta_step_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def window_theta_rad(self) -> float:
+        ...
+    @window_theta_rad.setter
+    def window_theta_rad(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def window_xy_m(self) -> float:
+        ...
+    @window_xy_m.setter
+    def window_xy_m(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class ScanMatch:
+    @property
+    def correspondences(self) -> int:
+        ...
+    @property
+    def fitness(self) -> float:
+        ...
+    @property
+    def information(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]:
+        ...
+    @property
+    def inliers(self) -> int:
+        ...
+    @property
+    def ok(self) -> bool:
+        ...
+    @property
+    def pose(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def reason(self) -> str:
+        ...
+    @property
+    def rms_m(self) -> float:
+        ...
+    @property
+    def rounds(self) -> int:
+        ...
+    @property
+    def sigma_m(self) -> float:
+        ...
+class CorrelativeResult:
+    @property
+    def evaluated(self) -> int:
+        ...
+    @property
+    def pose(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def score(self) -> float:
+        ...
+    @property
+    def second_pose(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"]:
+        ...
+    @property
+    def second_score(self) -> float:
+        ...
+class PointMap:
+    def __init__(self, points: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], normals: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], cell_m: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    def __len__(self) -> int:
+        ...
+    def nearest(self, p: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], max_distance_m: typing.SupportsFloat | typing.SupportsIndex) -> int:
+        ...
 def align_constellations(local_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], global_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], options: AlignmentOptions) -> AlignmentResult:
     ...
 def build_info() -> BuildInfo:
@@ -1031,6 +1275,10 @@ def clsf_transform_local_state(origin: typing.Annotated[numpy.typing.ArrayLike, 
     """
     (o (+) local, J_out_origin, J_out_local)
     """
+def correlative_search(map_points: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], scan: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], guess: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], options: CorrelativeOptions) -> CorrelativeResult:
+    """
+    Exhaustive branch-and-bound search of scan over a window around guess.
+    """
 def extract_laser_features(ranges_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], angles_rad: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], options: LaserFeatureOptions) -> LaserFeatureSummary:
     """
     Point and corner features of one 2D scan (see cpp/include/cslam/laser_features.h).
@@ -1041,10 +1289,22 @@ def extract_laser_observations(ranges_m: typing.Annotated[numpy.typing.NDArray[n
     """
 def format_toro(graph: PoseGraph2, include_inactive: bool = False) -> str:
     ...
+def match_scan(map: PointMap, scan: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], guess: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], options: IcpOptions, prior: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., prior_information: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"] = ...) -> ScanMatch:
+    """
+    Point-to-line ICP of scan against map from guess (see scan_matching.h).
+    """
 def parse_graph(text: str, format: typing.SupportsInt | typing.SupportsIndex) -> GraphFile:
     ...
+def point_to_line_residuals(scan: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], targets: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], normals: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], pose: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]]:
+    """
+    (r (N,), J (N, 3)) point-to-line residuals and right-perturbation Jacobians.
+    """
 def read_graph_file(path: str, format: typing.SupportsInt | typing.SupportsIndex) -> GraphFile:
     ...
+def scan_normals(points: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], options: NormalOptions) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]"], numpy.typing.NDArray[numpy.bool]]:
+    """
+    (normals (N, 2), valid (N,)) of an ordered scan; see cpp/include/cslam/scan_matching.h.
+    """
 def se2_between(a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], b: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]]:
     """
     ((-) a (+) b, J_out_a, J_out_b)

@@ -1,4 +1,4 @@
-"""2D scan matching and keyframe selection from the C++ core (``cpp/include/cslam/scan_matching.h``).
+"""2D scan matching and keyframe selection from the C++ core (``scan_matching.h``).
 
 Points are ``(N, 2)`` float64 rows in metres; poses ``(x_m, y_m, theta_rad)`` of the scan's
 frame in the map's frame. Information matrices are in the pose graph's tangent order
@@ -243,7 +243,9 @@ def point_to_line_residuals(
 ) -> tuple[FloatArray, FloatArray]:
     """Residuals ``(N,)`` and right-perturbation Jacobians ``(N, 3)`` of paired points."""
     r, J = _core.point_to_line_residuals(
-        _points(scan, "scan"), _points(targets, "targets"), _points(normals, "normals"),
+        _points(scan, "scan"),
+        _points(targets, "targets"),
+        _points(normals, "normals"),
         _pose(pose, "pose"),
     )
     return np.asarray(r, dtype=np.float64), np.asarray(J, dtype=np.float64)

@@ -76,9 +76,7 @@ def _wrap(a: float) -> float:
 
 def _compose(a: FloatArray, b: FloatArray) -> FloatArray:
     c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array(
-        [a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])]
-    )
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])])
 
 
 def _between(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -261,7 +259,8 @@ class SessionState:
 class CandidateSource(Protocol):
     """Proposes earlier keyframes that may close a loop with ``keyframe`` (the newest)."""
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def candidates(self, keyframe: int, state: SessionState) -> list[int]: ...
 
@@ -332,7 +331,12 @@ class SessionBackEnd:
 
     def add_loop(self, i: int, k: int, z: FloatArray, info: FloatArray) -> int:
         e = self.graph.add_edge(
-            i, k, z, info, kernel=RobustKernel.HUBER, width=self.o.loop_huber_width,
+            i,
+            k,
+            z,
+            info,
+            kernel=RobustKernel.HUBER,
+            width=self.o.loop_huber_width,
             kind=EdgeKind.LOOP_CLOSURE,
         )
         self.loop_edges.append(e)
@@ -369,9 +373,7 @@ class SessionBackEnd:
 
 
 class _Session:
-    def __init__(
-        self, opts: GraphSlamOptions, sources: Sequence[CandidateSource] | None
-    ) -> None:
+    def __init__(self, opts: GraphSlamOptions, sources: Sequence[CandidateSource] | None) -> None:
         self.o = opts
         self.state = SessionState()
         self.selector = KeyframeSelector(opts.keyframes)
@@ -406,8 +408,9 @@ class _Session:
         t0 = time.perf_counter()
         pts = _robot_points(rec, self.o)
         normals, valid = (
-            scan_normals(pts, self.o.normals) if len(pts) >= 3 else (np.zeros_like(pts),
-                                                                   np.zeros(len(pts), bool))
+            scan_normals(pts, self.o.normals)
+            if len(pts) >= 3
+            else (np.zeros_like(pts), np.zeros(len(pts), bool))
         )
         k = st.num_keyframes
         st.points.append(pts)
@@ -555,7 +558,9 @@ class _Session:
         if correction > gate:
             return reject(
                 f"corrects the estimate by {correction:.2f} m > gate {gate:.2f} m",
-                m.pose, m.inliers, m.fitness,
+                m.pose,
+                m.inliers,
+                m.fitness,
             ), None
         if math.hypot(*(m.pose[:2] - c.pose[:2])) > lo.max_refine_shift_m:
             return reject("ICP left the correlative optimum", m.pose, m.inliers, m.fitness), None
@@ -564,11 +569,13 @@ class _Session:
                 f"fitness {m.fitness:.2f} < {lo.min_fitness}", m.pose, m.inliers, m.fitness
             ), None
         if m.inliers < lo.min_inliers:
-            return reject(f"{m.inliers} inliers < {lo.min_inliers}", m.pose, m.inliers,
-                          m.fitness), None
+            return reject(
+                f"{m.inliers} inliers < {lo.min_inliers}", m.pose, m.inliers, m.fitness
+            ), None
         if m.rms_m > lo.max_rms_m:
-            return reject(f"rms {m.rms_m:.3f} m > {lo.max_rms_m}", m.pose, m.inliers,
-                          m.fitness), None
+            return reject(
+                f"rms {m.rms_m:.3f} m > {lo.max_rms_m}", m.pose, m.inliers, m.fitness
+            ), None
         return Closure(i, k, m.pose, m.inliers, m.fitness, True, "accepted", source), m.information
 
     def _close_loops(self, k: int) -> bool:

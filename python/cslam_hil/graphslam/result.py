@@ -1,4 +1,4 @@
-"""What one single-session graph-SLAM run returns (:func:`cslam_hil.graphslam.pipeline.run_graph_slam`).
+"""What one single-session graph-SLAM run returns (``pipeline.run_graph_slam``).
 
 Poses are rows ``(x_m, y_m, theta_rad)`` of the robot (not the laser) in the map frame, which
 is the frame of the first keyframe's odometry pose. Keyframe points are the laser returns of
@@ -23,7 +23,7 @@ EdgeKindName = Literal["odometry", "loop"]
 
 @dataclass(frozen=True)
 class GraphEdge:
-    """One constraint of the final graph: ``measurement`` is the pose of ``to_kf`` in ``from_kf``."""
+    """One constraint of the final graph: ``measurement`` is ``to_kf``'s pose in ``from_kf``."""
 
     from_kf: int
     to_kf: int
