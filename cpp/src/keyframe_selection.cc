@@ -23,7 +23,8 @@ bool KeyframeSelector::Offer(const Pose2& pose, double t_s) {
   if (!take) {
     const Pose2 d = Between(last_pose_, pose);
     take = d.head<2>().norm() >= options_.min_distance_m ||
-           std::abs(d(2)) >= options_.min_rotation_rad || t_s - last_t_s_ >= options_.max_interval_s;
+           std::abs(d(2)) >= options_.min_rotation_rad ||
+           t_s - last_t_s_ >= options_.max_interval_s;
   }
   if (take) {
     last_pose_ = pose;

@@ -272,19 +272,18 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
     ceres::Problem problem(po);
     ceres::HuberLoss huber(options.huber_m);
     for (const Pair& pr : pairs) {
-      problem.AddResidualBlock(
-          new PointToLineCost(scan.row(pr.scan_index).transpose(),
-                              map.points().row(pr.map_index).transpose(),
-                              map.normals().row(pr.map_index).transpose()),
-          &huber, x);
+      problem.AddResidualBlock(new PointToLineCost(scan.row(pr.scan_index).transpose(),
+                                                   map.points().row(pr.map_index).transpose(),
+                                                   map.normals().row(pr.map_index).transpose()),
+                               &huber, x);
     }
     if (use_prior) problem.AddResidualBlock(new PriorCost(prior, prior_sqrt), nullptr, x);
     ceres::Solver::Summary summary;
     ceres::Solve(so, &problem, &summary);
     x[2] = WrapAngle(x[2]);
     const Pose2 step = Between(before, Pose2(x[0], x[1], x[2]));
-    const bool small =
-        step.head<2>().norm() < options.convergence_m && std::abs(step(2)) < options.convergence_rad;
+    const bool small = step.head<2>().norm() < options.convergence_m &&
+                       std::abs(step(2)) < options.convergence_rad;
     if (small && radius <= options.min_correspondence_m) break;
     radius = std::max(options.min_correspondence_m, 0.6 * radius);
   }

@@ -22,10 +22,9 @@ struct Segment {
 
 // A 12 m x 8 m room with a pillar and a bay, so every direction of motion is observable.
 std::vector<Segment> Room() {
-  return {{{0, 0}, {12, 0}},     {{12, 0}, {12, 8}},    {{12, 8}, {0, 8}},
-          {{0, 8}, {0, 0}},      {{4, 3}, {5, 3}},      {{5, 3}, {5, 4.5}},
-          {{5, 4.5}, {4, 4.5}},  {{4, 4.5}, {4, 3}},    {{8, 8}, {8, 6.5}},
-          {{8, 6.5}, {10, 6.5}}, {{10, 6.5}, {10, 8}}};
+  return {{{0, 0}, {12, 0}},  {{12, 0}, {12, 8}},    {{12, 8}, {0, 8}},    {{0, 8}, {0, 0}},
+          {{4, 3}, {5, 3}},   {{5, 3}, {5, 4.5}},    {{5, 4.5}, {4, 4.5}}, {{4, 4.5}, {4, 3}},
+          {{8, 8}, {8, 6.5}}, {{8, 6.5}, {10, 6.5}}, {{10, 6.5}, {10, 8}}};
 }
 
 // A long featureless corridor along x.
@@ -179,9 +178,8 @@ TEST(MatchScan, CorridorIsSoftAlongItsAxisAndThePriorFillsIt) {
   EXPECT_LT(m.information(0, 0), 1e-3 * m.information(1, 1));
   // With an odometry prior x follows the prior, and its information is mostly the prior's.
   const Matrix3 prior_info = Eigen::Vector3d(100.0, 100.0, 1000.0).asDiagonal();
-  const ScanMatch p =
-      MatchScan(MapOf(ref), scan, Pose2(0.3, 0.0, 0.0), IcpOptions{}, Pose2(0.28, 0, 0),
-                prior_info);
+  const ScanMatch p = MatchScan(MapOf(ref), scan, Pose2(0.3, 0.0, 0.0), IcpOptions{},
+                                Pose2(0.28, 0, 0), prior_info);
   ASSERT_TRUE(p.ok);
   EXPECT_NEAR(p.pose(0), 0.28, 0.01);
   EXPECT_GE(p.information(0, 0), 100.0);

@@ -8,10 +8,10 @@
 namespace cslam {
 
 struct KeyframeOptions {
-  double min_distance_m = 0.3;   // travel since the last keyframe that makes a new one (> 0)
+  double min_distance_m = 0.3;    // travel since the last keyframe that makes a new one (> 0)
   double min_rotation_rad = 0.2;  // ... or turn (> 0)
-  double max_interval_s = 10.0;  // ... or elapsed time (> 0)
-  void validate() const;         // throws std::invalid_argument naming the bad field
+  double max_interval_s = 10.0;   // ... or elapsed time (> 0)
+  void validate() const;          // throws std::invalid_argument naming the bad field
 };
 
 class KeyframeSelector {

@@ -11,8 +11,9 @@
 //    T (+) d = T Exp(d) of the pose graph: H = sum_i w_i J_i^T J_i / s^2 + Omega_p, where
 //    J_i = dr_i/dd, w_i the Huber weight and s^2 the weighted residual variance of this very
 //    match (floored by the range noise), divided by the number of points whose errors are
-//    correlated through a shared normal (IcpOptions::correlated_points). So a good match in a feature-rich room is stiff, a
-//    corridor is soft along its axis, and no edge has a constant information.
+//    correlated through a shared normal (IcpOptions::correlated_points). So a good match in a
+//    feature-rich room is stiff, a corridor is soft along its axis, and no edge has a constant
+//    information.
 //  * CorrelativeSearch: exhaustive search over a window of (x, y, theta) on a likelihood
 //    grid of the map (Olson, ICRA 2009), exact by branch and bound over two resolutions,
 //    for loop closures whose prior guess is metres off. It also reports the best score of a
@@ -36,10 +37,10 @@ struct NormalOptions {
   // The line is fitted to the neighbours within max_neighbour_m of the point, looking at most
   // half_window beams to each side: a span fixed in metres, so close walls (dense beams) get
   // as good a normal as far ones.
-  int half_window = 8;             // beams looked at on each side (>= 1)
-  double max_neighbour_m = 0.25;   // neighbours farther than this from the point are not used
-  double max_line_rms_m = 0.03;    // points whose neighbourhood is not a line get no normal
-  void validate() const;           // throws std::invalid_argument naming the bad field
+  int half_window = 8;            // beams looked at on each side (>= 1)
+  double max_neighbour_m = 0.25;  // neighbours farther than this from the point are not used
+  double max_line_rms_m = 0.03;   // points whose neighbourhood is not a line get no normal
+  void validate() const;          // throws std::invalid_argument naming the bad field
 };
 
 // Unit normals of an ordered scan (consecutive rows are consecutive beams), from a line
@@ -67,7 +68,8 @@ class PointMap {
   double cell_m_;
   double x0_ = 0.0, y0_ = 0.0;
   int nx_ = 0, ny_ = 0;
-  std::vector<int> cell_start_;  // CSR over cells: points of cell c are order_[start[c]..start[c+1])
+  std::vector<int>
+      cell_start_;  // CSR over cells: points of cell c are order_[start[c]..start[c+1])
   std::vector<int> order_;
 };
 
@@ -82,23 +84,23 @@ struct IcpOptions {
   // (and of the local map's alignment), so N residuals carry the information of fewer
   // independent ones: the information is divided by this (>= 1).
   double correlated_points = 8.0;
-  double inlier_m = 0.1;               // a point is an inlier if its residual is within this
-  int min_correspondences = 30;        // fewer: no match
-  double convergence_m = 1e-4;         // stop when a round moves less than this ...
-  double convergence_rad = 1e-5;       // ... and turns less than this
-  void validate() const;               // throws std::invalid_argument naming the bad field
+  double inlier_m = 0.1;          // a point is an inlier if its residual is within this
+  int min_correspondences = 30;   // fewer: no match
+  double convergence_m = 1e-4;    // stop when a round moves less than this ...
+  double convergence_rad = 1e-5;  // ... and turns less than this
+  void validate() const;          // throws std::invalid_argument naming the bad field
 };
 
 struct ScanMatch {
-  bool ok = false;                    // false: too few correspondences (pose = the guess)
-  std::string reason;                 // "ok" or why not
-  Pose2 pose = Pose2::Zero();         // the scan's frame in the map frame
+  bool ok = false;                        // false: too few correspondences (pose = the guess)
+  std::string reason;                     // "ok" or why not
+  Pose2 pose = Pose2::Zero();             // the scan's frame in the map frame
   Matrix3 information = Matrix3::Zero();  // of `pose`, right-perturbation tangent (see top)
-  int correspondences = 0;            // associated points in the last round
-  int inliers = 0;                    // points with |r| <= inlier_m at the result
-  double fitness = 0.0;               // inliers / scan points
-  double rms_m = 0.0;                 // RMS point-to-line residual of the inliers
-  double sigma_m = 0.0;               // residual sigma used for the information
+  int correspondences = 0;                // associated points in the last round
+  int inliers = 0;                        // points with |r| <= inlier_m at the result
+  double fitness = 0.0;                   // inliers / scan points
+  double rms_m = 0.0;                     // RMS point-to-line residual of the inliers
+  double sigma_m = 0.0;                   // residual sigma used for the information
   int rounds = 0;
 };
 
