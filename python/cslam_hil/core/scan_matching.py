@@ -9,6 +9,7 @@ directly the information of the graph edge it becomes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +47,13 @@ def _pose(value: npt.ArrayLike, name: str) -> FloatArray:
     if arr.shape != (3,):
         raise ValueError(f"{name} must have 3 entries (x_m, y_m, theta_rad), got {arr.shape}")
     return arr
+
+
+def _copy_fields(src: Any, dst: Any) -> None:
+    """Copies a mirror dataclass into its C++ struct field by field, then validates it."""
+    for name in src.__dataclass_fields__:
+        setattr(dst, name, getattr(src, name))
+    dst.validate()
 
 
 @dataclass(frozen=True)
@@ -120,9 +128,7 @@ class IcpOptions:
 
     def to_core(self) -> _core.IcpOptions:
         o = _core.IcpOptions()
-        for name in self.__dataclass_fields__:
-            setattr(o, name, getattr(self, name))
-        o.validate()
+        _copy_fields(self, o)
         return o
 
     def validate(self) -> None:
@@ -146,9 +152,7 @@ class CorrelativeOptions:
 
     def to_core(self) -> _core.CorrelativeOptions:
         o = _core.CorrelativeOptions()
-        for name in self.__dataclass_fields__:
-            setattr(o, name, getattr(self, name))
-        o.validate()
+        _copy_fields(self, o)
         return o
 
     def validate(self) -> None:

@@ -49,6 +49,8 @@ from cslam_hil.core.scan_matching import (
     match_scan,
     scan_normals,
 )
+from cslam_hil.core.se2 import between as _between
+from cslam_hil.core.se2 import compose as _compose
 from cslam_hil.graphslam.result import Closure, GraphEdge, GraphSlamResult
 from cslam_hil.graphslam.sources import LaserLog, LaserRecord
 
@@ -68,21 +70,6 @@ FloatArray = npt.NDArray[np.float64]
 
 
 # ---------------------------------------------------------------------------- SE(2) rows
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def _compose(a: FloatArray, b: FloatArray) -> FloatArray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])])
-
-
-def _between(a: FloatArray, b: FloatArray) -> FloatArray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    return np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(b[2] - a[2])])
 
 
 def _transform(pose: FloatArray, pts: FloatArray) -> FloatArray:
