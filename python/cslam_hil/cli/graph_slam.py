@@ -58,7 +58,6 @@ def _read(args: argparse.Namespace) -> LaserLog:
 def run(args: argparse.Namespace) -> int:
     from cslam_hil.cli.progress import ProgressBar
     from cslam_hil.graphslam.outputs import GridOptions
-    from cslam_hil.graphslam.pipeline import run_graph_slam
 
     grid = GridOptions(resolution_m=args.resolution)
     try:
@@ -74,6 +73,8 @@ def run(args: argparse.Namespace) -> int:
     if not log.records:
         print(f"error: {log.source}: no laser scans with odometry", file=sys.stderr)
         return 2
+    from cslam_hil.graphslam.pipeline import run_graph_slam
+
     bar = ProgressBar("graph-slam")
     try:
         result = run_graph_slam(log, None, bar.update)
@@ -94,7 +95,8 @@ def write_and_report(
         return 0
     print(
         f"{log.source.name} ({log.format}): {doc['records']} scans over "
-        f"{doc['log_duration_s']:.1f} s, {doc['line_issues']} lines skipped"
+        f"{doc['log_duration_s']:.1f} s, {doc['line_issues']} "
+        f"{'lines' if log.format == 'carmen' else 'messages'} skipped"
     )
     rejected = ", ".join(f"{n} {r}" for r, n in doc["closures_rejected_by_reason"].items())
     print(

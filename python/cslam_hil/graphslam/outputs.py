@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,7 @@ __all__ = [
     "OccupancyGrid",
     "OutputPaths",
     "occupancy_grid",
+    "reason_kind",
     "scan_poses",
     "summary",
     "write_closures_csv",
@@ -71,7 +73,10 @@ def _between_rows(a: FloatArray, b: FloatArray) -> FloatArray:
 def scan_poses(result: GraphSlamResult, log: LaserLog) -> tuple[FloatArray, FloatArray]:
     """A map-frame robot pose for every record of ``log``: times ``(N,)``, poses ``(N, 3)``.
 
-    A scan between keyframes k and k+1 is placed twice by odometry, ``x_k (+) (o_k^-1 (+)
+    When the pipeline tracked every scan (``record_keyframe``, ``record_offsets``), a scan's
+    pose is its keyframe's optimized pose composed with the matched offset, and the scans
+    before the first keyframe are left out. Otherwise a scan between keyframes k and k+1 is
+    placed twice by odometry, ``x_k (+) (o_k^-1 (+)
     o)`` and ``x_{k+1} (+) (o_{k+1}^-1 (+) o)``, and the two are blended linearly in time
     (the angle along the shorter arc): the correction the graph made at each keyframe is
     spread over the interval instead of jumping at the next keyframe. Scans before the first
@@ -171,8 +176,10 @@ class GridOptions:
     """Cell size, m."""
     log_odds_hit: float = 0.85
     """Added to a cell holding a return in a scan (p = 0.7)."""
-    log_odds_miss: float = -0.4
-    """Added to a cell a ray of the scan crosses without a return there (p = 0.4)."""
+    log_odds_miss: float = -0.1
+    """Added to a cell a ray of the scan crosses without a return there (p = 0.475). Small
+    beside a hit: in a corridor the rays of many scans graze a wall cell for each scan that
+    returns from it, and equal weights would erase the walls (ACES at 0.05 m does)."""
     log_odds_clamp: float = 5.0
     """Cells stay within +-this, so a changed place can be re-learned."""
     max_cells: int = 40_000_000
@@ -218,7 +225,7 @@ def occupancy_grid(
 
     ``laser_origins_m`` ``(K, 2)`` is where each keyframe's rays start, in the robot frame
     (the laser's mount; default the robot origin). Along each ray the cells are sampled at a
-    quarter cell; within one scan a cell is updated once, as a hit if any return of the scan
+    half cell; within one scan a cell is updated once, as a hit if any return of the scan
     falls in it, else as a miss if a ray crosses it, so that the many rays near the scanner
     do not count as many observations.
     """
@@ -250,25 +257,29 @@ def occupancy_grid(
             f"{opts.max_cells}): choose a coarser resolution"
         )
     grid = np.zeros(rows * cols, dtype=np.float32)
-    step = 0.25 * res
+    crossed = np.zeros(rows * cols, dtype=bool)  # scratch: cells one scan's rays cross
+    step = 0.5 * res
     for start, ends in world:
         if ends.shape[0] == 0:
             continue
         d = ends - start
         length = np.hypot(d[:, 0], d[:, 1])
-        n = np.maximum(np.floor(length / step).astype(np.int64), 0)
+        n = np.floor(length / step).astype(np.int64)
         ray = np.repeat(np.arange(ends.shape[0]), n)
         # Sample j of a ray at j * step from the start: the offsets of each ray's run.
         first = np.cumsum(n) - n
         j = np.arange(ray.size) - np.repeat(first, n)
         frac = (j * step) / np.where(length > 0, length, 1.0)[ray]
-        samples = start + d[ray] * frac[:, None]
-        free = _cells(samples, lo, res, cols)
-        hit = np.unique(_cells(ends, lo, res, cols))
-        free = np.setdiff1d(np.unique(free), hit, assume_unique=True)
+        free = _cells(start + d[ray] * frac[:, None], lo, res, cols)
+        hit = _cells(ends, lo, res, cols)
+        # Fancy-index += adds once per distinct cell: one update per scan, as wanted. A cell
+        # holding a return is a hit only: its miss is taken back.
+        crossed[free] = True
         grid[free] += opts.log_odds_miss
-        grid[hit] += opts.log_odds_hit
-        np.clip(grid, -opts.log_odds_clamp, opts.log_odds_clamp, out=grid)
+        grid[hit] += opts.log_odds_hit - opts.log_odds_miss * crossed[hit]
+        crossed[free] = False
+        touched = np.concatenate([free, hit])
+        grid[touched] = np.clip(grid[touched], -opts.log_odds_clamp, opts.log_odds_clamp)
     return OccupancyGrid(grid.reshape(rows, cols), (float(lo[0]), float(lo[1])), res)
 
 
@@ -277,31 +288,47 @@ def _cells(xy: FloatArray, lo: FloatArray, res: float, cols: int) -> npt.NDArray
     return ij[:, 1] * cols + ij[:, 0]
 
 
+# Occupied as ROS's map_saver reads it (p >= 0.65); free wherever the misses outweigh the
+# hits (with small misses a cell seen free a few times must show so); unknown otherwise.
+OCCUPIED_P = 0.65
+
+
 def write_map_png(path: Path, grid: OccupancyGrid) -> None:
-    """Occupied black, free white, unknown mid-grey; north (+y) up, one pixel a cell."""
+    """Occupied (``OCCUPIED_P``) black, free (net misses) white, unknown grey; +y up, one
+    pixel a cell."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import image
 
-    shade = 1.0 - grid.probability()
+    p = grid.probability()
+    shade = np.full(p.shape, 0.5)
+    shade[p >= OCCUPIED_P] = 0.0
+    shade[grid.log_odds < 0.0] = 1.0
     image.imsave(str(path), shade, cmap="gray", vmin=0.0, vmax=1.0, origin="lower")
 
 
 # ---------------------------------------------------------------------------- summary
 
 
+def reason_kind(reason: str) -> str:
+    """A rejection reason without its figures (``"fitness 0.41 < 0.55"`` -> ``"fitness"``),
+    to count rejections by kind; the closures CSV keeps the whole text."""
+    kind = re.split(r"[:\d<>=]", reason, maxsplit=1)[0].strip()
+    return kind or reason
+
+
 def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
-    """The run in figures (JSON-ready; non-finite numbers as null)."""
+    """The run in figures, JSON-ready (non-finite numbers as null)."""
     accepted = [c for c in result.closures if c.accepted]
-    rejected = Counter(c.reason for c in result.closures if not c.accepted)
+    rejected = Counter(reason_kind(c.reason) for c in result.closures if not c.accepted)
     kinds = Counter(e.kind for e in result.edges if e.active)
     doc: dict[str, Any] = {
         "log": str(log.source),
         "format": log.format,
         "records": len(log.records),
         "line_issues": len(log.issues),
-        "log_duration_s": result.log_duration_s,
+        "log_duration_s": _finite(result.log_duration_s),
         "keyframes": result.num_keyframes,
         "edges": dict(sorted(kinds.items())),
         "edges_switched_off": sum(1 for e in result.edges if not e.active),
@@ -309,23 +336,17 @@ def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
         "closures_accepted": len(accepted),
         "closures_rejected": sum(rejected.values()),
         "closures_rejected_by_reason": dict(sorted(rejected.items())),
-        "runtime_s": result.runtime_s,
-        "real_time_factor": result.real_time_factor,
-        "stats": dict(sorted(result.stats.items())),
+        "runtime_s": _finite(result.runtime_s),
+        "real_time_factor": _finite(result.real_time_factor),
+        "stats": {k: _finite(v) for k, v in sorted(result.stats.items())},
     }
-    return _clean(doc)
+    return doc
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.generic):
-        return _clean(value.item())
-    return value
+def _finite(value: float) -> float | None:
+    """JSON has no NaN or infinity: null instead."""
+    v = float(value)
+    return v if math.isfinite(v) else None
 
 
 @dataclass(frozen=True)
@@ -379,5 +400,5 @@ def write_outputs(
         "cells": list(grid.log_odds.shape),
     }
     doc["outputs"] = {k: p.name for k, p in paths.files().items()}
-    paths.summary.write_text(json.dumps(doc, indent=2) + "\n")
+    paths.summary.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     return paths, doc
