@@ -19,10 +19,12 @@ import enum
 import math
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from cslam_drivers.framing import DecoderStats, ParseError
 from cslam_hil.messages import ImuBatch, ImuSample, Message, Stamp
+from cslam_hil.messages.imu import STANDARD_GRAVITY_MPS2
 
 __all__ = [
     "FRAME_BYTES",
@@ -38,7 +40,6 @@ __all__ = [
 
 HEADER = b"\xfe\x81\xff\x55"
 FRAME_BYTES = 36
-STANDARD_GRAVITY_MPS2 = 9.80665
 
 _BODY = struct.Struct(">6fBBh")
 _CRC = struct.Struct(">I")
@@ -168,29 +169,34 @@ def _sample(v: _Values, stamp: Stamp, config: KvhConfig, missed: int) -> ImuSamp
 
 def _batch(values: list[_Values], missed: list[int], stamp: Stamp, config: KvhConfig) -> ImuBatch:
     """The good frames of one chunk as one columnar message: what ``_sample`` gives for each
-    frame (the same floats), column by column."""
-    scale = math.pi / 180.0 if config.angle_unit is AngleUnit.DEG else 1.0
-    if scale == 1.0:
-        rot = [v[0:3] for v in values]
+    frame (the same floats), column by column. The columns are the frames transposed, in
+    the unit's own units where the message takes them (g, the status byte as valid bits):
+    at a thousand frames a second, per-frame work is what counts."""
+    gx: Sequence[float]
+    gy: Sequence[float]
+    gz: Sequence[float]
+    if values:
+        gx, gy, gz, ax, ay, az, status, seq, temp = zip(*values, strict=True)
     else:
-        rot = [(v[0] * scale, v[1] * scale, v[2] * scale) for v in values]
-    accel = accel_valid = None
-    if config.accelerometers:
-        g = STANDARD_GRAVITY_MPS2
-        accel = [(v[3] * g, v[4] * g, v[5] * g) for v in values]
-        accel_valid = [v[6] >> 4 & 7 for v in values]
+        gx = gy = gz = ax = ay = az = status = seq = temp = ()
+    if config.angle_unit is AngleUnit.DEG:
+        scale = math.pi / 180.0
+        gx, gy, gz = ([v * scale for v in c] for c in (gx, gy, gz))
+    if config.temperature_hundredths or config.fahrenheit:
+        temperature = [_temperature_c(t, config) for t in temp]
+    else:
+        temperature = list(map(float, temp))
     return ImuBatch(
         host_mono_ns=stamp.host_mono_ns,
         host_utc_ns=stamp.host_utc_ns,
         delta=config.output is KvhOutput.DELTA_ANGLE,
-        rotation=rot,
-        acceleration_mps2=accel,
-        gyro_valid=[v[6] & 7 for v in values],
-        accel_valid=accel_valid,
-        status=[v[6] for v in values],
-        sequence=[v[7] for v in values],
+        rotation=(gx, gy, gz),
+        acceleration_g=(ax, ay, az) if config.accelerometers else None,
+        valid=status,  # bits 0-2 gyro, 4-6 accelerometer valid: the layout ImuBatch takes
+        status=status,
+        sequence=seq,
         missed_before=missed,
-        temperature_c=[_temperature_c(v[8], config) for v in values],
+        temperature_c=temperature,
         source="KVH",
     )
 

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from cslam_hil.messages import ImuBatch
+from cslam_hil.messages import ImuBatch, ImuSample
+from cslam_hil.messages.imu import STANDARD_GRAVITY_MPS2
 
 __all__ = [
     "batch_json",
@@ -186,29 +187,11 @@ def _bits(mask: int) -> list[bool]:
 def imu_batch_columns(batches: Sequence[ImuBatch]) -> dict[str, list[Any]]:
     """The frames of ``batches`` as the columns of their ``ImuSample`` messages (field ->
     the frames' values, lists for tuples), the reference of ``imu_batch_columns_json``."""
-    frames = [(b, i) for b in batches for i in range(len(b))]
-    none: list[Any] = [None] * len(frames)
-
-    def rows(name: str) -> list[Any]:
-        return [getattr(b, name)[i] for b, i in frames]
-
-    rot = [list(r) for r in rows("rotation")]
-    delta = bool(batches) and batches[0].delta
-    accel = batches[0].acceleration_mps2 is not None if batches else False
+    samples = [s for b in batches for s in b.samples()]
+    names = [n for n in field_names(ImuSample) if n != "sensor"]
     return {
-        "host_mono_ns": [b.host_mono_ns for b, _ in frames],
-        "host_utc_ns": [b.host_utc_ns for b, _ in frames],
-        "device_ns": [b.device_ns for b, _ in frames],
-        "angular_rate_radps": list(none) if delta else rot,
-        "delta_angle_rad": rot if delta else list(none),
-        "acceleration_mps2": [list(a) for a in rows("acceleration_mps2")] if accel else none,
-        "gyro_valid": [_bits(g) for g in rows("gyro_valid")],
-        "accel_valid": [_bits(a) for a in rows("accel_valid")] if accel else list(none),
-        "status": rows("status"),
-        "sequence": rows("sequence"),
-        "missed_before": rows("missed_before"),
-        "temperature_c": rows("temperature_c"),
-        "source": [b.source for b, _ in frames],
+        n: [list(v) if isinstance(v, tuple) else v for v in (getattr(s, n) for s in samples)]
+        for n in names
     }
 
 
@@ -223,30 +206,45 @@ def imu_batch_columns_json(batches: Sequence[ImuBatch]) -> str:
     or not. Non-finite values (a decoder normally drops such frames) take the careful
     conversion.
     """
-    rot = [r for b in batches for r in b.rotation]
-    n = len(rot)
-    accel = batches[0].acceleration_mps2 is not None if n else False
-    acc = [a for b in batches for a in (b.acceleration_mps2 or ())]
-    temp = [t for b in batches for t in b.temperature_c]
-    total = sum(r[0] + r[1] + r[2] for r in rot) + sum(a[0] + a[1] + a[2] for a in acc)
+    full = [b for b in batches if len(b)]
+    n = sum(len(b) for b in full)
+    accel = bool(full) and full[0].acceleration_g is not None
+    # Finite values (float32 from a device) cannot overflow a double sum: it is finite iff
+    # they all are.
+    total = sum([sum(c) for b in full for c in b.rotation])
+    if accel:
+        total += sum([sum(c) for b in full for c in b.acceleration_g or ()])
     if n == 0 or not math.isfinite(total):
         columns = imu_batch_columns(batches)
         return encode_json({k: [jsonable(v) for v in c] for k, c in columns.items()})
-    rot_text = ",".join([_TRIPLE % r for r in rot])
+    rot_text = ",".join([_TRIPLE % t for b in full for t in zip(*b.rotation, strict=True)])
     nulls = ",".join(["null"] * n)
+    valid = [v for b in full for v in b.valid]
     if accel:
-        accel_text = ",".join([_TRIPLE % a for a in acc])
-        accel_valid = ",".join([_BITS_JSON[m] for b in batches for m in b.accel_valid or ()])
+        g = STANDARD_GRAVITY_MPS2
+        accel_text = ",".join(
+            [
+                _TRIPLE % (x * g, y * g, z * g)
+                for b in full
+                for x, y, z in zip(*(b.acceleration_g or ((), (), ())), strict=True)
+            ]
+        )
+        accel_valid = ",".join([_BITS_JSON[v >> 4 & 7] for v in valid])
     else:
         accel_text = accel_valid = nulls
-    full = [b for b in batches if len(b)]
+    texts: dict[str | int | None, str] = {}  # a source's name or a device stamp, once
+
+    def per_frame(value: str | int | None) -> str:
+        text = texts.get(value)
+        if text is None:
+            text = texts[value] = encode_json(value)
+        return text
+
     mono = ",".join([",".join([str(b.host_mono_ns)] * len(b)) for b in full])
     utc = ",".join([",".join([str(b.host_utc_ns)] * len(b)) for b in full])
-    device = ",".join(
-        [",".join(["null" if b.device_ns is None else str(b.device_ns)] * len(b)) for b in full]
-    )
-    source = ",".join([",".join([encode_json(b.source)] * len(b)) for b in full])
-    delta = batches[0].delta
+    device = ",".join([",".join([per_frame(b.device_ns)] * len(b)) for b in full])
+    source = ",".join([",".join([per_frame(b.source)] * len(b)) for b in full])
+    delta = full[0].delta
     parts = (
         ("host_mono_ns", mono),
         ("host_utc_ns", utc),
@@ -254,12 +252,12 @@ def imu_batch_columns_json(batches: Sequence[ImuBatch]) -> str:
         ("angular_rate_radps", nulls if delta else rot_text),
         ("delta_angle_rad", rot_text if delta else nulls),
         ("acceleration_mps2", accel_text),
-        ("gyro_valid", ",".join([_BITS_JSON[m] for b in batches for m in b.gyro_valid])),
+        ("gyro_valid", ",".join([_BITS_JSON[v & 7] for v in valid])),
         ("accel_valid", accel_valid),
-        ("status", ",".join([str(s) for b in batches for s in b.status])),
-        ("sequence", ",".join([str(s) for b in batches for s in b.sequence])),
-        ("missed_before", ",".join([str(m) for b in batches for m in b.missed_before])),
-        ("temperature_c", ",".join(map(repr, temp))),
+        ("status", ",".join([str(s) for b in full for s in b.status])),
+        ("sequence", ",".join([str(s) for b in full for s in b.sequence])),
+        ("missed_before", ",".join([str(m) for b in full for m in b.missed_before])),
+        ("temperature_c", ",".join([repr(t) for b in full for t in b.temperature_c])),
         ("source", source),
     )
     return "{" + ",".join([f'"{name}":[{text}]' for name, text in parts]) + "}"
