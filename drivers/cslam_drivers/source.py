@@ -203,7 +203,8 @@ class SensorSource:
         self._recent_messages += len(messages)
         self._last_mono_ns = arrival
         self.message_count += len(messages)
-        self._trim(arrival)
+        if len(self._recent) > 1024:  # else trimmed when health() is asked
+            self._trim(arrival)
         return messages
 
     def _trim(self, now_ns: int) -> None:

@@ -54,10 +54,12 @@ class MeasurementTiming:
         """The measurement time of each of one read's ``inputs``, ``spacing_ns`` apart."""
         latency = self.latency_ns[sensor]
         n = len(inputs)
+        clock = self.clocks.get(sensor)  # None: timed by arrival (the 1 kHz FOG's case)
+        if n == 1 and clock is None:  # the common case, a read's one input
+            return [inputs[0].host_mono_ns - latency]
         out = [
             msg.host_mono_ns - latency - (n - 1 - i) * spacing_ns for i, msg in enumerate(inputs)
         ]
-        clock = self.clocks.get(sensor)  # None: timed by arrival (the 1 kHz FOG's case)
         if clock is not None:
             for i, msg in enumerate(inputs):
                 device_ns = device_stamp(msg)
