@@ -60,6 +60,36 @@ double NormalizedMinEigenvalue(const Eigen::Matrix2d& scatter) {
   return std::max(0.0, lambda_min) / trace;
 }
 
+// Total least-squares line through columns [first, last]: a point on it and its direction.
+void FitLine(const Eigen::Ref<const Eigen::Matrix2Xd>& points_m, int first, int last,
+             Eigen::Vector2d* point, Eigen::Vector2d* direction) {
+  const int m = last - first + 1;
+  *point = points_m.middleCols(first, m).rowwise().mean();
+  const Eigen::Matrix2Xd centred = points_m.middleCols(first, m).colwise() - *point;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(centred * centred.transpose());
+  *direction = eig.eigenvectors().col(1);  // largest eigenvalue
+}
+
+// The corner of the two arms of a neighbourhood: the intersection of the lines fitted to the
+// returns before and after the point. A return is where a beam happened to land, up to half
+// a beam spacing from the corner on either side; the intersection is where the corner is,
+// from any viewpoint. Falls back to the return when the arms are near parallel or the
+// intersection is not near it (a rounded surface, not a corner).
+Eigen::Vector2d CornerOfArms(const Eigen::Ref<const Eigen::Matrix2Xd>& points_m, int lo, int i,
+                             int hi, double max_shift_m) {
+  const Eigen::Vector2d p = points_m.col(i);
+  Eigen::Vector2d c1, d1, c2, d2;
+  FitLine(points_m, lo, i, &c1, &d1);
+  FitLine(points_m, i, hi, &c2, &d2);
+  const double cross = d1.x() * d2.y() - d1.y() * d2.x();
+  if (std::abs(cross) < 0.2) return p;  // arms within ~12 degrees of parallel
+  // c1 + s d1 = c2 + u d2.
+  const Eigen::Vector2d w = c2 - c1;
+  const double s = (w.x() * d2.y() - w.y() * d2.x()) / cross;
+  const Eigen::Vector2d corner = c1 + s * d1;
+  return (corner - p).norm() <= max_shift_m ? corner : p;
+}
+
 // The k smallest of `distance` over `candidates`, nearest first, ties by index (so the
 // fast and the reference paths agree exactly on ties).
 std::vector<PlaceCandidate> SmallestK(std::vector<PlaceCandidate> candidates, int k) {
@@ -103,6 +133,8 @@ ScanKeypoints ExtractScanKeypoints(const Eigen::Ref<const Eigen::Matrix2Xd>& poi
     int index;
     double curvature;
     Eigen::Vector2d centroid_offset;
+    int lo;
+    int hi;
   };
   std::vector<Candidate> candidates;
   for (int i = 0; i < n; ++i) {
@@ -130,7 +162,7 @@ ScanKeypoints ExtractScanKeypoints(const Eigen::Ref<const Eigen::Matrix2Xd>& poi
     const Eigen::Matrix2Xd centred = points_m.middleCols(lo, m).colwise() - mean;
     const double curvature = NormalizedMinEigenvalue(centred * centred.transpose());
     if (curvature < options.min_curvature) continue;
-    candidates.push_back({i, curvature, mean - p});
+    candidates.push_back({i, curvature, mean - p, lo, hi});
   }
   std::stable_sort(
       candidates.begin(), candidates.end(),
@@ -172,8 +204,11 @@ ScanKeypoints ExtractScanKeypoints(const Eigen::Ref<const Eigen::Matrix2Xd>& poi
   const double sector_width = 2.0 * kPi / sectors;
   for (int k = 0; k < num_kept; ++k) {
     const Candidate& c = kept[static_cast<size_t>(k)];
-    const Eigen::Vector2d centre = points_m.col(c.index);
-    const double orientation = std::atan2(c.centroid_offset.y(), c.centroid_offset.x());
+    const Eigen::Vector2d centre =
+        CornerOfArms(points_m, c.lo, c.index, c.hi, 0.5 * options.curvature_radius_m);
+    // The direction from the corner to the neighbourhood's centroid bisects the arms.
+    const Eigen::Vector2d offset = points_m.col(c.index) + c.centroid_offset - centre;
+    const double orientation = std::atan2(offset.y(), offset.x());
     out.positions_m.col(k) = centre;
     out.orientation_rad(k) = orientation;
     out.curvature(k) = c.curvature;

@@ -38,7 +38,7 @@ namespace cslam {
 
 struct LoopVerificationOptions {
   // Correspondences: descriptor L2 distance at most this (unit descriptors: 0..2).
-  double max_descriptor_distance = 0.7;
+  double max_descriptor_distance = 1.0;
   // Each keypoint of a keeps this many nearest keypoints of b (within the distance above).
   int matches_per_keypoint = 2;
   // A correspondence is an inlier of a transform when |a - T b| is at most this, metres.

@@ -72,8 +72,9 @@ inline World OfficeRoom() {
   AddPolygon({{9, 5}, {10.5, 5}, {10.5, 5.8}}, &world);
   AddPolygon({{2, 5.2}, {2.8, 5.5}, {2.2, 6.1}}, &world);
   // Square pillars: convex corners seen from most of the room.
-  for (const Point2& c :
-       {Point2(2.5, 2.5), Point2(8.0, 3.3), Point2(11.0, 7.5), Point2(7.5, 5.6)}) {
+  for (const Point2& c : {Point2(2.5, 2.5), Point2(8.0, 3.3), Point2(11.0, 7.5), Point2(7.5, 5.6),
+                          Point2(5.5, 1.2), Point2(10.2, 1.6), Point2(12.8, 4.6), Point2(3.6, 5.9),
+                          Point2(9.3, 7.9), Point2(1.2, 3.9)}) {
     AddPolygon({c + Point2(-0.3, -0.3), c + Point2(0.3, -0.3), c + Point2(0.3, 0.3),
                 c + Point2(-0.3, 0.3)},
                &world);
@@ -86,8 +87,8 @@ inline World OfficeRoom() {
 // pi it looks the same.
 inline World DoorCorridor(double period_m = 3.0, int doors_each_way = 8) {
   World world;
-  const double half_door = 0.4;
-  const double depth = 0.3;
+  const double half_door = 0.5;
+  const double depth = 0.6;
   for (int side = -1; side <= 1; side += 2) {
     double x = -(doors_each_way + 0.5) * period_m;
     for (int d = -doors_each_way; d <= doors_each_way; ++d) {
