@@ -12,5 +12,6 @@ void BindSe2(pybind11::module_& m);
 void BindSubmapFusion(pybind11::module_& m);
 void BindEkfSlam(pybind11::module_& m);
 void BindPoseGraph(pybind11::module_& m);
+void BindPlaceRecognition(pybind11::module_& m);
 
 }  // namespace cslam::bindings

@@ -8,4 +8,5 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindSubmapFusion(m);
   cslam::bindings::BindEkfSlam(m);
   cslam::bindings::BindPoseGraph(m);
+  cslam::bindings::BindPlaceRecognition(m);
 }
