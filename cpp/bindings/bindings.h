@@ -13,5 +13,6 @@ void BindSubmapFusion(pybind11::module_& m);
 void BindEkfSlam(pybind11::module_& m);
 void BindPoseGraph(pybind11::module_& m);
 void BindPlaceRecognition(pybind11::module_& m);
+void BindScanMatching(pybind11::module_& m);
 
 }  // namespace cslam::bindings

@@ -9,4 +9,5 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindEkfSlam(m);
   cslam::bindings::BindPoseGraph(m);
   cslam::bindings::BindPlaceRecognition(m);
+  cslam::bindings::BindScanMatching(m);
 }
