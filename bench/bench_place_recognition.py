@@ -27,7 +27,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import argparse
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -202,11 +204,11 @@ def evaluate_log(name: str, kf: Keyframes, retrieval: RetrievalOptions) -> dict[
     }
 
 
-def _best_of(f: object, repeats: int) -> float:
+def _best_of(f: Callable[[], object], repeats: int) -> float:
     best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        f()  # type: ignore[operator]
+        f()
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -236,10 +238,10 @@ def query_times(sizes: list[int]) -> list[tuple[int, float, float, float, float]
         q = hashes[n // 2] + np.float32(0.01)
         qc = contexts[7]
         reps = 20 if n <= 1000 else 5
-        hf = _best_of(lambda: hdb.query(q, 0), reps)
-        hb = _best_of(lambda: hdb.query(q, 0, brute_force=True), reps)
-        sf = _best_of(lambda: sdb.query(qc, 0), reps)
-        sb = _best_of(lambda: sdb.query(qc, 0, brute_force=True), 3 if n > 1000 else reps)
+        hf = _best_of(partial(hdb.query, q, 0), reps)
+        hb = _best_of(partial(hdb.query, q, 0, brute_force=True), reps)
+        sf = _best_of(partial(sdb.query, qc, 0), reps)
+        sb = _best_of(partial(sdb.query, qc, 0, brute_force=True), 3 if n > 1000 else reps)
         out.append((n, 1e3 * hf, 1e3 * hb, 1e3 * sf, 1e3 * sb))
     return out
 
@@ -268,7 +270,10 @@ def main() -> None:
         log = read_carmen(path)
         t0 = time.perf_counter()
         kf = keyframes_from_slam(log) if args.keyframes == "slam" else keyframes_from_odometry(log)
-        print(f"{name}: {len(kf.scans)} keyframes from {kf.source} in {time.perf_counter() - t0:.0f} s")
+        print(
+            f"{name}: {len(kf.scans)} keyframes from {kf.source} "
+            f"in {time.perf_counter() - t0:.0f} s"
+        )
         res = evaluate_log(name, kf, retrieval)
         results.append(res)
         for key in ("haloc", "scan_context"):
@@ -278,14 +283,22 @@ def main() -> None:
                 f"  {key:12s} recall@P=1 {c.recall_at_p1:.3f}  AUC {c.auc:.3f}  "
                 f"(queries with a true loop: {c.positives})"
             )
-        print(f"  keypoints per scan (median) {res['keypoints_median']:.0f}; "
-              f"keypoints + hash + context {res['extract_ms']:.2f} ms per keyframe")
-        print(f"  HALOC top-{retrieval.k} verified, inliers of true loops:  "
-              f"{_percentiles(res['true_inliers'])}")  # type: ignore[arg-type]
-        print(f"  HALOC top-{retrieval.k} verified, inliers of false pairs: "
-              f"{_percentiles(res['false_inliers'])}")  # type: ignore[arg-type]
-        print(f"  accepted with the defaults: {res['accepted_true']} true, "
-              f"{res['accepted_false']} false")
+        print(
+            f"  keypoints per scan (median) {res['keypoints_median']:.0f}; "
+            f"keypoints + hash + context {res['extract_ms']:.2f} ms per keyframe"
+        )
+        print(
+            f"  HALOC top-{retrieval.k} verified, inliers of true loops:  "
+            f"{_percentiles(res['true_inliers'])}"
+        )  # type: ignore[arg-type]
+        print(
+            f"  HALOC top-{retrieval.k} verified, inliers of false pairs: "
+            f"{_percentiles(res['false_inliers'])}"
+        )  # type: ignore[arg-type]
+        print(
+            f"  accepted with the defaults: {res['accepted_true']} true, "
+            f"{res['accepted_false']} false"
+        )
     times = query_times(args.sizes)
     print("query time, ms (best of repeats; one thread)")
     print(f"  {'keyframes':>9s} {'HALOC':>8s} {'brute':>8s} {'SC':>8s} {'SC brute':>9s}")
@@ -295,7 +308,9 @@ def main() -> None:
     print(f"figure: {args.out}")
 
 
-def _figure(results: list[dict[str, object]], times: list[tuple[int, float, float, float, float]], out: Path) -> None:
+def _figure(
+    results: list[dict[str, object]], times: list[tuple[int, float, float, float, float]], out: Path
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -317,7 +332,12 @@ def _figure(results: list[dict[str, object]], times: list[tuple[int, float, floa
         ax.legend(loc="lower left", fontsize=8)
     ax = axes[-1]
     t = np.array(times)
-    for col, label in ((1, "HALOC"), (2, "HALOC brute force"), (3, "Scan Context"), (4, "SC brute force")):
+    for col, label in (
+        (1, "HALOC"),
+        (2, "HALOC brute force"),
+        (3, "Scan Context"),
+        (4, "SC brute force"),
+    ):
         ax.loglog(t[:, 0], t[:, col], marker="o", label=label)
     ax.set_xlabel("keyframes in the database")
     ax.set_ylabel("query time, ms")

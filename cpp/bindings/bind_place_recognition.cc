@@ -146,8 +146,7 @@ void BindPlaceRecognition(py::module_& m) {
 
   py::class_<HalocDatabase>(m, "HalocDatabase")
       .def(py::init<int, const RetrievalOptions&>(), py::arg("hash_size"), py::arg("options"))
-      .def("add", &HalocDatabase::Add, py::arg("keyframe_id"), py::arg("stamp_ns"),
-           py::arg("hash"))
+      .def("add", &HalocDatabase::Add, py::arg("keyframe_id"), py::arg("stamp_ns"), py::arg("hash"))
       .def("query", &HalocDatabase::Query, py::arg("hash"), py::arg("stamp_ns"), py::arg("k") = -1,
            py::call_guard<py::gil_scoped_release>())
       .def("query_brute_force", &HalocDatabase::QueryBruteForce, py::arg("hash"),

@@ -355,16 +355,26 @@ ScanContextMatch ScanContextDistance(const ScanContext& a, const ScanContext& b,
   const Eigen::MatrixXf dots = a.cells.transpose() * b.cells;
   ScanContextMatch best;
   for (int shift = 0; shift < sectors; ++shift) {
+    // A column occupied in one context only counts as distance 1: without it, a shift that
+    // overlaps a few columns of a partial field of view (a 180-degree scanner) wins by luck.
     double sum = 0.0;
     int common = 0;
+    int either = 0;
     for (int c = 0; c < sectors; ++c) {
       const int cb = ((c - shift) % sectors + sectors) % sectors;
-      if (norm_a(c) == 0.0f || norm_b(cb) == 0.0f) continue;
-      sum += 1.0 - dots(c, cb) / (norm_a(c) * norm_b(cb));
-      ++common;
+      const bool in_a = norm_a(c) > 0.0f;
+      const bool in_b = norm_b(cb) > 0.0f;
+      if (!in_a && !in_b) continue;
+      ++either;
+      if (in_a && in_b) {
+        sum += 1.0 - dots(c, cb) / (norm_a(c) * norm_b(cb));
+        ++common;
+      } else {
+        sum += 1.0;
+      }
     }
     if (common < min_common_sectors) continue;
-    const double distance = sum / common;
+    const double distance = sum / either;
     if (distance < best.distance) {
       best.distance = distance;
       best.shift = shift <= sectors / 2 ? shift : shift - sectors;

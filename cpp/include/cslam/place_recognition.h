@@ -31,9 +31,9 @@
 //
 // Scan Context 2D (after Kim and Kim 2018): a polar grid around the sensor (rings x
 // sectors) whose cell is 1 when a return falls in it; the distance of two contexts is the
-// smallest, over column shifts (yaw), of the mean cosine distance of the sector columns
-// occupied in both. The ring key (fraction of occupied cells per ring) is rotation
-// invariant and ranks candidates before the shift search.
+// smallest, over column shifts (yaw), of the mean cosine distance over the sector columns
+// occupied in either (a column occupied in one only counts 1). The ring key (fraction of occupied
+// cells per ring) is rotation invariant and ranks candidates before the shift search.
 #pragma once
 
 #include <Eigen/Core>

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -52,7 +52,10 @@ PlaceCandidate = _core.PlaceCandidate
 HalocHasher = _core.HalocHasher
 
 
-def _to_core(options: Any, core_type: Any) -> Any:
+_CoreOptions = TypeVar("_CoreOptions")
+
+
+def _to_core(options: Any, core_type: type[_CoreOptions]) -> _CoreOptions:
     out = core_type()
     for f in dataclasses.fields(options):
         setattr(out, f.name, getattr(options, f.name))
