@@ -8,5 +8,6 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindSubmapFusion(m);
   cslam::bindings::BindEkfSlam(m);
   cslam::bindings::BindPoseGraph(m);
+  cslam::bindings::BindPlaceRecognition(m);
   cslam::bindings::BindScanMatching(m);
 }
