@@ -23,6 +23,7 @@ from cslam_drivers.captures import load_capture
 from cslam_drivers.formats import DECODERS, decoder_for
 from cslam_drivers.framing import StreamDecoder
 from cslam_hil.messages import ImuSample, Message, Stamp
+from cslam_hil.messages.decoder_options import VelodyneOptions
 
 STAMP = Stamp(host_mono_ns=3, host_utc_ns=4)
 MAX_CAPTURE_BYTES = 100_000
@@ -40,7 +41,10 @@ def _chunks(fmt: str, path: Path) -> list[bytes]:
 
 
 def _decode(fmt: str, chunks: list[bytes]) -> tuple[StreamDecoder, list[Message]]:
-    dec = decoder_for(fmt)
+    # Frame by frame: a Velodyne turn that lost a packet is a smaller cloud, not the good
+    # capture's cloud, so the packets are compared one cloud each.
+    options = VelodyneOptions(per_revolution=False) if fmt == "velodyne" else None
+    dec = decoder_for(fmt, options)
     out = [m for c in chunks for m in dec.feed(c, STAMP)]
     return dec, out + dec.flush(STAMP)
 
