@@ -11,16 +11,6 @@
 namespace cslam {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
-
-testing::Scanner FullTurn() {
-  testing::Scanner s;
-  s.first_angle_rad = -kPi;
-  s.angle_step_rad = kPi / 360;
-  s.beams = 720;
-  return s;
-}
-
 // n points in a 10 m square; b_i = T_a_b^-1 (+) a_i (+ noise), so a_i = T_a_b (+) b_i.
 struct PointPairs {
   Eigen::Matrix2Xd a;
@@ -124,7 +114,7 @@ TEST(VerifyLoop, TwoViewsOfARoomGiveTheirRelativePose) {
   const Pose2 pose_a(7.0, 2.0, 0.3);
   const Pose2 pose_b(7.8, 2.6, -0.4);
   testing::Gaussian g(1);
-  testing::Scanner scanner = FullTurn();
+  testing::Scanner scanner = testing::FullTurnScanner();
   scanner.range_sigma_m = 0.01;
   const ScanKeypoints a = ExtractScanKeypoints(testing::CastScan(room, pose_a, scanner, &g));
   const ScanKeypoints b = ExtractScanKeypoints(testing::CastScan(room, pose_b, scanner, &g));
@@ -148,10 +138,10 @@ TEST(VerifyLoop, TwoViewsOfARoomGiveTheirRelativePose) {
 
 TEST(VerifyLoop, DifferentPlacesAreRejected) {
   const testing::World room = testing::OfficeRoom();
-  const ScanKeypoints a =
-      ExtractScanKeypoints(testing::CastScan(room, Pose2(2.0, 1.5, 0.0), FullTurn()));
-  const ScanKeypoints b =
-      ExtractScanKeypoints(testing::CastScan(room, Pose2(12.8, 7.8, 2.0), FullTurn()));
+  const ScanKeypoints a = ExtractScanKeypoints(
+      testing::CastScan(room, Pose2(2.0, 1.5, 0.0), testing::FullTurnScanner()));
+  const ScanKeypoints b = ExtractScanKeypoints(
+      testing::CastScan(room, Pose2(12.8, 7.8, 2.0), testing::FullTurnScanner()));
   LoopVerificationOptions options;
   options.min_inliers = 4;
   const LoopVerificationResult r = VerifyLoop(a, b, options);
@@ -163,7 +153,7 @@ TEST(VerifyLoop, ASymmetricCorridorIsAmbiguous) {
   // Door recesses every 3 m on both walls: seen from the axis, the view shifted by a period
   // or turned by pi fits as well as the truth. Only the second-hypothesis test can tell.
   const testing::World corridor = testing::DoorCorridor();
-  testing::Scanner scanner = FullTurn();
+  testing::Scanner scanner = testing::FullTurnScanner();
   scanner.max_range_m = 10.0;
   const Pose2 pose_a(0.0, 0.0, 0.0);
   const Pose2 pose_b(0.3, 0.05, 0.1);

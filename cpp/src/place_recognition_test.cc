@@ -13,14 +13,6 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-testing::Scanner FullTurn() {
-  testing::Scanner s;
-  s.first_angle_rad = -kPi;
-  s.angle_step_rad = kPi / 360;  // 0.5 degree
-  s.beams = 720;
-  return s;
-}
-
 Eigen::Matrix2Xd Rotated(const Eigen::Matrix2Xd& points, double angle_rad) {
   return Rotation(angle_rad) * points;
 }
@@ -28,7 +20,7 @@ Eigen::Matrix2Xd Rotated(const Eigen::Matrix2Xd& points, double angle_rad) {
 TEST(ScanKeypoints, FindTheCornersOfARoomAndNotItsWalls) {
   const testing::World world = testing::OfficeRoom();
   const Pose2 pose(7.0, 2.0, 0.3);
-  const Eigen::Matrix2Xd scan = testing::CastScan(world, pose, FullTurn());
+  const Eigen::Matrix2Xd scan = testing::CastScan(world, pose, testing::FullTurnScanner());
   const ScanKeypoints kp = ExtractScanKeypoints(scan);
   ASSERT_GE(kp.positions_m.cols(), 5);
   // Every keypoint lies near a corner of the world (a segment end), not on a wall's middle.
@@ -52,14 +44,15 @@ TEST(ScanKeypoints, FindTheCornersOfARoomAndNotItsWalls) {
 TEST(ScanKeypoints, AStraightWallHasNone) {
   testing::World world;
   world.push_back({{-30, 2}, {30, 2}});
-  const Eigen::Matrix2Xd scan = testing::CastScan(world, Pose2(0, 0, 0), FullTurn());
+  const Eigen::Matrix2Xd scan =
+      testing::CastScan(world, Pose2(0, 0, 0), testing::FullTurnScanner());
   ASSERT_GT(scan.cols(), 100);
   EXPECT_EQ(ExtractScanKeypoints(scan).positions_m.cols(), 0);
 }
 
 TEST(ScanKeypoints, RotatingTheScanRotatesKeypointsAndKeepsDescriptors) {
   const Eigen::Matrix2Xd scan =
-      testing::CastScan(testing::OfficeRoom(), Pose2(3.0, 2.0, 0.0), FullTurn());
+      testing::CastScan(testing::OfficeRoom(), Pose2(3.0, 2.0, 0.0), testing::FullTurnScanner());
   const ScanKeypoints a = ExtractScanKeypoints(scan);
   const double angle = 1.1;
   const ScanKeypoints b = ExtractScanKeypoints(Rotated(scan, angle));
@@ -78,8 +71,10 @@ TEST(ScanKeypoints, ASensorTurnedInPlaceSeesTheSameDescriptors) {
   const testing::World world = testing::OfficeRoom();
   const Pose2 pose_a(3.0, 2.0, 0.0);
   const Pose2 pose_b(3.0, 2.0, 0.77);
-  const ScanKeypoints a = ExtractScanKeypoints(testing::CastScan(world, pose_a, FullTurn()));
-  const ScanKeypoints b = ExtractScanKeypoints(testing::CastScan(world, pose_b, FullTurn()));
+  const ScanKeypoints a =
+      ExtractScanKeypoints(testing::CastScan(world, pose_a, testing::FullTurnScanner()));
+  const ScanKeypoints b =
+      ExtractScanKeypoints(testing::CastScan(world, pose_b, testing::FullTurnScanner()));
   int same_corner = 0;
   int compared = 0;
   for (Eigen::Index i = 0; i < a.positions_m.cols(); ++i) {
@@ -128,7 +123,8 @@ TEST(Haloc, ProjectionsAreOrthonormalAndTheSameForTheSameSeed) {
 TEST(Haloc, HashIsRotationInvariant) {
   const testing::World room = testing::OfficeRoom();
   const HalocHasher hasher(ScanKeypointOptions().DescriptorSize());
-  const Eigen::Matrix2Xd here = testing::CastScan(room, Pose2(3.0, 2.0, 0.0), FullTurn());
+  const Eigen::Matrix2Xd here =
+      testing::CastScan(room, Pose2(3.0, 2.0, 0.0), testing::FullTurnScanner());
   const Eigen::VectorXf h = hasher.Hash(ExtractScanKeypoints(here));
   ASSERT_EQ(h.size(), HalocOptions().HashSize());
   EXPECT_GT(h.cwiseAbs().sum(), 0.0f);
@@ -143,7 +139,7 @@ TEST(Haloc, HashIsRotationInvariant) {
 
 TEST(ScanContext, ColumnShiftRecoversTheYaw) {
   const Eigen::Matrix2Xd scan =
-      testing::CastScan(testing::OfficeRoom(), Pose2(7.0, 2.0, 0.0), FullTurn());
+      testing::CastScan(testing::OfficeRoom(), Pose2(7.0, 2.0, 0.0), testing::FullTurnScanner());
   const ScanContextOptions options;
   const ScanContext a = MakeScanContext(scan, options);
   // Turning the sensor by +5 sectors (30 degrees) turns the scene by -30 degrees in it.
@@ -154,7 +150,8 @@ TEST(ScanContext, ColumnShiftRecoversTheYaw) {
   EXPECT_LT(match.distance, 0.05);
   EXPECT_LT((a.ring_key - b.ring_key).cwiseAbs().maxCoeff(), 0.05f);
   const ScanContext elsewhere = MakeScanContext(
-      testing::CastScan(testing::OfficeRoom(), Pose2(12.5, 7.5, 0.0), FullTurn()), options);
+      testing::CastScan(testing::OfficeRoom(), Pose2(12.5, 7.5, 0.0), testing::FullTurnScanner()),
+      options);
   EXPECT_GT(ScanContextDistance(a, elsewhere).distance, 3 * match.distance + 0.1);
 }
 
@@ -221,10 +218,10 @@ TEST(ScanContextDatabase, FindsTheRevisitedPlaceWithItsYaw) {
                                     {7.5, 6.0, -1.5}, {5.0, 5.5, 3.0}};
   for (size_t i = 0; i < route.size(); ++i) {
     db.Add(static_cast<int64_t>(i), 0,
-           MakeScanContext(testing::CastScan(room, route[i], FullTurn())));
+           MakeScanContext(testing::CastScan(room, route[i], testing::FullTurnScanner())));
   }
   const ScanContext query =
-      MakeScanContext(testing::CastScan(room, Pose2(7.1, 1.6, 0.5), FullTurn()));
+      MakeScanContext(testing::CastScan(room, Pose2(7.1, 1.6, 0.5), testing::FullTurnScanner()));
   const auto fast = db.Query(query, 0);
   const auto slow = db.QueryBruteForce(query, 0);
   ASSERT_FALSE(fast.empty());

@@ -36,6 +36,15 @@ struct Scanner {
   double range_sigma_m = 0.0;
 };
 
+// A 360-degree scanner at 0.5 degree steps: every wall of a room is seen from inside it.
+inline Scanner FullTurnScanner() {
+  Scanner s;
+  s.first_angle_rad = -3.14159265358979323846;
+  s.angle_step_rad = 3.14159265358979323846 / 360;
+  s.beams = 720;
+  return s;
+}
+
 // Points (2xN, sensor frame) of a scan from `pose` in `world`; range noise from `noise` when
 // range_sigma_m > 0.
 inline Eigen::Matrix2Xd CastScan(const World& world, const Pose2& pose, const Scanner& scanner,
