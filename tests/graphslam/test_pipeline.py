@@ -150,6 +150,27 @@ def test_options_are_validated() -> None:
     bad = GraphSlamOptions(keyframes=KeyframeOptions(min_distance_m=0.0))
     with pytest.raises(ValueError, match="min_distance_m"):
         bad.validate()
+    with pytest.raises(ValueError, match="retry_keyframes"):
+        GraphSlamOptions(loops=LoopOptions(retry_keyframes=0)).validate()
+
+
+def test_rejected_candidates_wait_before_they_are_verified_again() -> None:
+    log, _ = _loop_log()
+    every = run_graph_slam(log, GraphSlamOptions(loops=LoopOptions(retry_keyframes=1)))
+    spaced = run_graph_slam(log)  # the default waits retry_keyframes after a rejection
+    assert every.stats["loop_retries_skipped"] == 0
+    assert spaced.stats["loop_retries_skipped"] > 0
+    assert len(spaced.closures) < len(every.closures)
+    # No verified pair repeats a rejected region sooner than the option allows.
+    wait = LoopOptions().retry_keyframes
+    r = LoopOptions().reference_keyframes
+    rejected = [c for c in spaced.closures if not c.accepted and "switched" not in c.reason]
+    for c in spaced.closures:
+        for d in rejected:
+            if d.to_kf < c.to_kf and abs(d.from_kf - c.from_kf) <= r:
+                assert c.to_kf - d.to_kf >= wait
+    # Skipping repeats does not lose the loop.
+    assert len(spaced.accepted_closures) >= 3
 
 
 def test_proximity_candidates_skip_recent_and_far_keyframes() -> None:

@@ -143,6 +143,12 @@ class LoopOptions:
     # the candidate): drift grows with travel, a look-alike place need not respect it.
     gate_m: float = 0.5
     gate_per_m: float = 0.05
+    # A rejected candidate (and its neighbours within reference_keyframes, which see the same
+    # place) is verified again only this many keyframes later: consecutive keyframes see
+    # nearly the same scan from nearly the same pose, so a rejection mostly repeats, and the
+    # correlative search of rejected candidates was most of the pipeline's time. 1: every
+    # keyframe.
+    retry_keyframes: int = 3
     correlative: CorrelativeOptions = field(default_factory=CorrelativeOptions)
     icp: IcpOptions = field(default_factory=IcpOptions)
 
@@ -159,6 +165,8 @@ class LoopOptions:
             raise ValueError("LoopOptions.min_score and min_fitness must be in [0, 1]")
         if self.min_inliers < 3 or not self.max_rms_m > 0.0 or not self.max_refine_shift_m > 0:
             raise ValueError("LoopOptions: min_inliers >= 3, max_rms_m and shift > 0 required")
+        if self.retry_keyframes < 1:
+            raise ValueError("LoopOptions.retry_keyframes must be >= 1")
         self.correlative.validate()
         self.icp.validate()
 
@@ -375,8 +383,10 @@ class _Session:
         self.last_odo = np.zeros(3)
         self.last_pose = np.zeros(3)
         self.tracking_map: PointMap | None = None
+        self.rejected_at: dict[int, int] = {}  # candidate keyframe -> keyframe that rejected it
         self.stats: dict[str, float] = {
             "tracking_failures": 0.0,
+            "loop_retries_skipped": 0.0,
             "match_s": 0.0,
             "track_s": 0.0,
             "loop_s": 0.0,
@@ -565,6 +575,14 @@ class _Session:
             ), None
         return Closure(i, k, m.pose, m.inliers, m.fitness, True, "accepted", source), m.information
 
+    def _rejected_lately(self, i: int, k: int) -> bool:
+        """Was candidate i, or a neighbour sharing its map, rejected too few keyframes ago?"""
+        r = self.o.loops.reference_keyframes
+        retry = self.o.loops.retry_keyframes
+        return any(
+            k - self.rejected_at.get(j, -retry) < retry for j in range(i - r, i + r + 1)
+        )
+
     def _close_loops(self, k: int) -> bool:
         accepted = False
         tried: set[int] = set()
@@ -573,9 +591,14 @@ class _Session:
                 if i in tried or not 0 <= i < k:
                     continue
                 tried.add(i)
+                if self._rejected_lately(i, k):
+                    self.stats["loop_retries_skipped"] += 1
+                    continue
                 closure, info = self._verify(i, k, src.name)
                 self.closures.append(closure)
-                if info is not None:
+                if info is None:
+                    self.rejected_at[i] = k
+                else:
                     e = self.backend.add_loop(i, k, closure.transform, info)
                     self.closure_edges[e] = len(self.closures) - 1
                     accepted = True
