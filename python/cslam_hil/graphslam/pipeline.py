@@ -579,9 +579,8 @@ class _Session:
         """Was candidate i, or a neighbour sharing its map, rejected too few keyframes ago?"""
         r = self.o.loops.reference_keyframes
         retry = self.o.loops.retry_keyframes
-        return any(
-            k - self.rejected_at.get(j, -retry) < retry for j in range(i - r, i + r + 1)
-        )
+        ago = (k - self.rejected_at.get(j, -retry) for j in range(i - r, i + r + 1))
+        return any(0 < a < retry for a in ago)
 
     def _close_loops(self, k: int) -> bool:
         accepted = False
