@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.core import se2
 from cslam_hil.core.place_recognition import (
     HalocDatabase,
     HalocOptions,
@@ -69,10 +70,6 @@ class Keyframes:
     source: str
 
 
-def _wrap(a: FloatArray) -> FloatArray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def _scan(log: LaserLog, i: int) -> FloatArray:
     return np.ascontiguousarray(log.records[i].points_m().T)
 
@@ -95,7 +92,7 @@ def keyframes_from_odometry(log: LaserLog, step_m: float = 0.5, step_rad: float 
         p = rec.odom_pose
         if last is None or (
             math.hypot(p[0] - last[0], p[1] - last[1]) >= step_m
-            or abs(_wrap(np.array([p[2] - last[2]]))[0]) >= step_rad
+            or abs(float(se2.wrap_angle(p[2] - last[2]))) >= step_rad
         ):
             idx.append(i)
             last = p
@@ -113,7 +110,7 @@ def true_loops(poses: FloatArray, exclude: int) -> list[set[int]]:
     for i in range(poses.shape[0]):
         j = np.arange(max(0, i - exclude))
         d = np.hypot(poses[j, 0] - poses[i, 0], poses[j, 1] - poses[i, 1])
-        a = np.abs(_wrap(poses[j, 2] - poses[i, 2]))
+        a = np.abs(se2.wrap_angle(poses[j, 2] - poses[i, 2]))
         out.append({int(x) for x in j[(d <= TRUE_LOOP_M) & (a <= TRUE_LOOP_RAD)]})
     return out
 

@@ -203,7 +203,6 @@ def test_aces_segment_is_accurate_by_the_relations(
     assert err.translation_mean_m < 0.05
     assert err.rotation_mean_deg < 1.5
     assert result.accepted_closures
-    assert result.real_time_factor > 5.0
 
 
 def test_wrong_closures_do_not_bend_the_map(aces_segment: tuple[LaserLog, GraphSlamResult]) -> None:

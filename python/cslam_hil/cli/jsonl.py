@@ -11,10 +11,9 @@ import enum
 import math
 from typing import Any
 
+from cslam_hil.recording.json_text import field_names
+
 __all__ = ["jsonable", "message_json"]
-
-
-_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
 
 def jsonable(value: Any) -> Any:
@@ -50,11 +49,8 @@ def jsonable(value: Any) -> Any:
 def message_json(message: Any, stamps: bool = True) -> dict[str, Any]:
     """``{"type": class name, field: value, ...}`` for one message."""
     cls = type(message)
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(message))
     out: dict[str, Any] = {"type": cls.__name__}
-    for name in names:
+    for name in field_names(cls):
         if not stamps and (name == "host_mono_ns" or name == "host_utc_ns"):
             continue
         out[name] = jsonable(getattr(message, name))

@@ -66,10 +66,7 @@ class KeyframeOptions:
 
     def to_core(self) -> _core.KeyframeOptions:
         o = _core.KeyframeOptions()
-        o.min_distance_m = self.min_distance_m
-        o.min_rotation_rad = self.min_rotation_rad
-        o.max_interval_s = self.max_interval_s
-        o.validate()
+        _copy_fields(self, o)
         return o
 
     def validate(self) -> None:
@@ -100,10 +97,7 @@ class NormalOptions:
 
     def to_core(self) -> _core.NormalOptions:
         o = _core.NormalOptions()
-        o.half_window = self.half_window
-        o.max_neighbour_m = self.max_neighbour_m
-        o.max_line_rms_m = self.max_line_rms_m
-        o.validate()
+        _copy_fields(self, o)
         return o
 
     def validate(self) -> None:

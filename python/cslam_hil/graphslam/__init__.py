@@ -1,8 +1,8 @@
 """Laser graph SLAM for one session: laser logs in, keyframe pose graph and map out.
 
 ``sources`` reads CARMEN and MCAP laser logs into :class:`LaserRecord` values (one scan, the
-odometry pose at it, the laser's mount); the front end, place recognition and the back end
-build and optimize the graph from them.
+odometry pose at it, the laser's mount); ``pipeline`` builds and optimizes the keyframe graph
+from them.
 """
 
 from cslam_hil.graphslam.sources import (

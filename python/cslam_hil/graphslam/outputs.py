@@ -300,7 +300,6 @@ def reason_kind(reason: str) -> str:
 
 def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
     """The run in figures, JSON-ready (non-finite numbers as null)."""
-    accepted = [c for c in result.closures if c.accepted]
     rejected = Counter(reason_kind(c.reason) for c in result.closures if not c.accepted)
     kinds = Counter(e.kind for e in result.edges if e.active)
     doc: dict[str, Any] = {
@@ -313,7 +312,7 @@ def summary(result: GraphSlamResult, log: LaserLog) -> dict[str, Any]:
         "edges": dict(sorted(kinds.items())),
         "edges_switched_off": sum(1 for e in result.edges if not e.active),
         "closures_attempted": len(result.closures),
-        "closures_accepted": len(accepted),
+        "closures_accepted": len(result.accepted_closures),
         "closures_rejected": sum(rejected.values()),
         "closures_rejected_by_reason": dict(sorted(rejected.items())),
         "runtime_s": _finite(result.runtime_s),

@@ -296,7 +296,7 @@ class ProximityCandidates:
 
 def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
     r = rec.ranges_m
-    a = rec.angle_min_rad + rec.angle_increment_rad * np.arange(r.shape[0])
+    a = rec.angles_rad
     ok = np.isfinite(r) & (r >= opts.min_range_m) & (r <= opts.max_range_m)
     pts = np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
     return _transform(np.asarray(rec.laser_offset, dtype=np.float64), pts)

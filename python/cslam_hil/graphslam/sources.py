@@ -356,7 +356,7 @@ def _interpolate_odometry(t: FloatArray, odo_t: FloatArray, odo: FloatArray) -> 
     out = np.column_stack(
         [np.interp(t, odo_t, odo[:, 0]), np.interp(t, odo_t, odo[:, 1]), np.interp(t, odo_t, theta)]
     )
-    out[:, 2] = np.arctan2(np.sin(out[:, 2]), np.cos(out[:, 2]))
+    out[:, 2] = se2.wrap_angle(out[:, 2])
     return out
 
 

@@ -149,9 +149,6 @@ class HealthMonitor:
         self._started(now_ns)
         self.sensors[sensor].connected = True
 
-    def is_ok(self, sensor: str) -> bool:
-        return self.sensors[sensor].state is SensorState.OK
-
     def evaluate(self, now_ns: int) -> list[HealthChange]:
         """Update states from the time elapsed; returns the transitions since last call."""
         self._started(now_ns)

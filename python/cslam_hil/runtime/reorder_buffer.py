@@ -99,10 +99,6 @@ class ReorderBuffer(Generic[T]):
     def __len__(self) -> int:
         return len(self._heap)
 
-    @property
-    def last_released_ns(self) -> int | None:
-        return self._released_ns
-
     def set_live(self, sensor: str, live: bool) -> None:
         """Mark a sensor as delivering (holds others back) or silent (does not)."""
         self._require(sensor)
