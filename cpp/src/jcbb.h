@@ -30,8 +30,9 @@ class JointCompatibility {
 
 struct JcbbOptions {
   double joint_probability = 0.99;  // of the chi-square(2 p) gate on p pairings
-  // The search stops after expanding this many nodes and keeps the best hypothesis so far.
-  std::int64_t max_nodes = 1;
+  // The search stops after expanding this many nodes and keeps the best hypothesis so far
+  // (EkfSlamOptions and FusionOptions set it from their own jcbb_max_nodes).
+  std::int64_t max_nodes = 200000;
 };
 
 struct JcbbResult {

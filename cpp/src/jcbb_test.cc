@@ -24,7 +24,6 @@ class AdditiveJoint : public JointCompatibility {
   }
 
   double Push(int level, int index) override {
-    ++pushes;
     const std::pair<int, int> pairing(level, targets_[level][index]);
     double nis = stack_.empty() ? 0.0 : stack_.back().second;
     nis += costs_[level][index];
@@ -43,7 +42,6 @@ class AdditiveJoint : public JointCompatibility {
     stack_.pop_back();
   }
   size_t depth() const { return stack_.size(); }
-  int pushes = 0;
 
  private:
   const std::vector<std::vector<int>>& targets_;

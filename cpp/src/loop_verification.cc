@@ -10,13 +10,10 @@
 
 #include "cslam/feature_alignment.h"
 #include "cslam/se2.h"
+#include "validation.h"
 
 namespace cslam {
 namespace {
-
-void Require(bool ok, const std::string& message) {
-  if (!ok) throw std::invalid_argument(message);
-}
 
 struct Consensus {
   int count = 0;

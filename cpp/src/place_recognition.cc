@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "validation.h"
+
 namespace cslam {
 namespace {
 
@@ -41,10 +43,6 @@ class GaussianStream {
   double spare_ = 0.0;
   bool has_spare_ = false;
 };
-
-void Require(bool ok, const std::string& message) {
-  if (!ok) throw std::invalid_argument(message);
-}
 
 void RequireFinite(const Eigen::Ref<const Eigen::Matrix2Xd>& points_m) {
   Require(points_m.allFinite(), "scan points must be finite");

@@ -229,7 +229,7 @@ TEST(ScanContextDatabase, FindsTheRevisitedPlaceWithItsYaw) {
   EXPECT_EQ(slow.front().keyframe_id, 2);
   // The candidate is turned -0.5 rad in the query frame: -0.5 / (2 pi / 60) = 4.8 sectors.
   EXPECT_NEAR(fast.front().shift, -5, 1);
-  EXPECT_LE(fast.size(), 5u);
+  EXPECT_EQ(fast.size(), 5u);
 }
 
 }  // namespace

@@ -10,12 +10,10 @@
 #include <stdexcept>
 #include <utility>
 
+#include "validation.h"
+
 namespace cslam {
 namespace {
-
-void Require(bool ok, const char* message) {
-  if (!ok) throw std::invalid_argument(message);
-}
 
 // (-p_y, p_x): d(R(w) p)/dw at w = 0.
 Point2 Perp(const Point2& p) { return Point2(-p.y(), p.x()); }
