@@ -9,7 +9,10 @@ with the process pinned to one core and one thread for every library; reading th
 writing the outputs are timed apart. ``RTFcpu`` uses the process's CPU time instead, the
 figure to trust on a shared machine (wall time there includes other jobs' turns). The ACES
 metric is computed on the per-scan trajectory (``trajectory_scans.tum``), on the keyframes
-alone, and on the raw odometry (the floor).
+alone, and on the raw odometry (the floor). Each log's finished graph is then replayed
+through the back end with 10 % wrong loop closures injected
+(:func:`cslam_hil.graphslam.robustness.inject_wrong_closures`): the RMS position difference
+from the clean result must stay within 0.05 m, and no injected closure may stay switched on.
 Targets (issue 14): real-time factor >= 20 on ACES and intel; ACES translational error
 <= 0.044 m (the paper's graph mapping).
 """
@@ -33,6 +36,7 @@ from cslam_hil.graphslam import read_carmen
 from cslam_hil.graphslam.outputs import GridOptions, scan_poses, write_outputs
 from cslam_hil.graphslam.pipeline import run_graph_slam
 from cslam_hil.graphslam.relations import RelationErrors, evaluate_relations, read_relations
+from cslam_hil.graphslam.robustness import inject_wrong_closures
 
 DATA = Path(
     os.environ.get("CSLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
@@ -46,6 +50,8 @@ PAPER = {
 }
 RTF_TARGET = 20.0
 ACES_TARGET_M = 0.044
+WRONG_FRACTION = 0.1
+WRONG_RMS_TARGET_M = 0.05
 
 
 def _one_core() -> str:
@@ -84,6 +90,8 @@ def bench(name: str, out: Path | None) -> dict[str, Any]:
         "keyframes": result.num_keyframes,
         "closures": len(result.accepted_closures),
     }
+    injected = inject_wrong_closures(result, WRONG_FRACTION)
+    row["wrong"] = (len(injected.wrong_edges), injected.wrong_kept, injected.rms_xy_m)
     if out is not None:
         t2 = time.perf_counter()
         write_outputs(out / name, result, log, GridOptions())
@@ -104,7 +112,7 @@ def bench(name: str, out: Path | None) -> dict[str, Any]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--logs", nargs="+", default=["aces", "intel"])
+    parser.add_argument("--logs", nargs="+", default=["aces", "intel", "mit-csail"])
     parser.add_argument("--out", type=Path, help="also write each log's outputs under DIR")
     args = parser.parse_args()
     if not LOGS.is_dir():
@@ -123,6 +131,14 @@ def main() -> int:
             f"{r['log']:<10} {r['scans']:6d} {r['duration_s']:8.1f} {r['read_s']:7.2f} "
             f"{r['run_s']:7.1f} {r['cpu_s']:7.1f} {r['rtf']:6.1f} {r['rtf_cpu']:6.1f} "
             f"{r['keyframes']:6d} {r['closures']:6d}  {ok}"
+        )
+    print(f"\n{WRONG_FRACTION:.0%} wrong loop closures injected into each finished graph:")
+    for r in rows:
+        n, kept, rms = r["wrong"]
+        ok = "ok" if kept == 0 and rms <= WRONG_RMS_TARGET_M else "FAILED"
+        print(
+            f"  {r['log']:<10} {n:4d} injected, {kept} kept; RMS vs clean {rms:.4f} m "
+            f"(target <= {WRONG_RMS_TARGET_M} m): {ok}"
         )
     for r in rows:
         if "relations" not in r:

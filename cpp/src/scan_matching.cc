@@ -235,6 +235,37 @@ Eigen::VectorXd PointToLineResiduals(const Points2& scan, const Points2& targets
   return r;
 }
 
+// The pairs' residuals at `pose` with their Jacobians, and the Huber IRLS weight of each.
+struct WeightedResiduals {
+  Eigen::VectorXd r;
+  Eigen::Matrix<double, Eigen::Dynamic, 3> J;
+  Eigen::VectorXd w;
+};
+
+WeightedResiduals Residuals(const PointMap& map, const Points2& scan,
+                            const std::vector<Pair>& pairs, const Pose2& pose, double huber_m) {
+  Points2 p(pairs.size(), 2), q(pairs.size(), 2), n(pairs.size(), 2);
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    const auto row = static_cast<Eigen::Index>(k);
+    p.row(row) = scan.row(pairs[k].scan_index);
+    q.row(row) = map.points().row(pairs[k].map_index);
+    n.row(row) = map.normals().row(pairs[k].map_index);
+  }
+  WeightedResiduals out;
+  out.r = PointToLineResiduals(p, q, n, pose, &out.J);
+  // Huber's IRLS weight: the residual's share of the robust objective's curvature.
+  out.w =
+      out.r.cwiseAbs().unaryExpr([huber_m](double a) { return a <= huber_m ? 1.0 : huber_m / a; });
+  return out;
+}
+
+// The residual sigma of one point (Huber-weighted, 3 degrees of freedom taken), floored.
+double ResidualSigma(const WeightedResiduals& res, const IcpOptions& options) {
+  const double weighted_sq = res.w.dot(res.r.cwiseAbs2());
+  const double variance = weighted_sq / std::max(1.0, res.w.sum() - 3.0);
+  return std::max(options.min_sigma_m, std::sqrt(variance));
+}
+
 ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess,
                     const IcpOptions& options, const Pose2& prior,
                     const Matrix3& prior_information) {
@@ -275,7 +306,18 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
                                                    map.normals().row(pr.map_index).transpose()),
                                &huber, x);
     }
-    if (use_prior) problem.AddResidualBlock(new PriorCost(prior, prior_sqrt), nullptr, x);
+    if (use_prior) {
+      // The point residuals enter in metres, unwhitened; the prior must be weighed against
+      // them as the reported information weighs them, each point worth
+      // 1 / (sigma^2 correlated_points): so its whitened residual is scaled back into metres by
+      // sigma sqrt(correlated_points), sigma from this round's association. Without it, a
+      // prior of a few centiradians outweighs a whole scan's heading evidence, and the
+      // match follows a biased odometry.
+      const double sigma =
+          ResidualSigma(Residuals(map, scan, pairs, before, options.huber_m), options);
+      const Matrix3 scaled = prior_sqrt * (sigma * std::sqrt(options.correlated_points));
+      problem.AddResidualBlock(new PriorCost(prior, scaled), nullptr, x);
+    }
     ceres::Solver::Summary summary;
     ceres::Solve(so, &problem, &summary);
     x[2] = WrapAngle(x[2]);
@@ -295,33 +337,17 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
     out.reason = "too few correspondences";
     return out;
   }
-  Points2 p(pairs.size(), 2), q(pairs.size(), 2), n(pairs.size(), 2);
-  for (std::size_t k = 0; k < pairs.size(); ++k) {
-    const auto row = static_cast<Eigen::Index>(k);
-    p.row(row) = scan.row(pairs[k].scan_index);
-    q.row(row) = map.points().row(pairs[k].map_index);
-    n.row(row) = map.normals().row(pairs[k].map_index);
-  }
-  Eigen::Matrix<double, Eigen::Dynamic, 3> J;
-  const Eigen::VectorXd r = PointToLineResiduals(p, q, n, out.pose, &J);
+  const WeightedResiduals res = Residuals(map, scan, pairs, out.pose, options.huber_m);
   Matrix3 H = Matrix3::Zero();
-  double weighted_sq = 0.0;
-  double weight_sum = 0.0;
   double inlier_sq = 0.0;
-  for (Eigen::Index i = 0; i < r.size(); ++i) {
-    const double a = std::abs(r(i));
-    // Huber's IRLS weight: the residual's share of the robust objective's curvature.
-    const double w = a <= options.huber_m ? 1.0 : options.huber_m / a;
-    H += w * J.row(i).transpose() * J.row(i);
-    weighted_sq += w * r(i) * r(i);
-    weight_sum += w;
-    if (a <= options.inlier_m) {
+  for (Eigen::Index i = 0; i < res.r.size(); ++i) {
+    H += res.w(i) * res.J.row(i).transpose() * res.J.row(i);
+    if (std::abs(res.r(i)) <= options.inlier_m) {
       ++out.inliers;
-      inlier_sq += r(i) * r(i);
+      inlier_sq += res.r(i) * res.r(i);
     }
   }
-  const double variance = weighted_sq / std::max(1.0, weight_sum - 3.0);
-  out.sigma_m = std::max(options.min_sigma_m, std::sqrt(variance));
+  out.sigma_m = ResidualSigma(res, options);
   out.information = H / (out.sigma_m * out.sigma_m * options.correlated_points);
   if (use_prior) {
     const Matrix3 Jp = PriorTangentJacobian(prior, out.pose);

@@ -186,6 +186,30 @@ TEST(MatchScan, CorridorIsSoftAlongItsAxisAndThePriorFillsIt) {
   EXPECT_LT(p.information(0, 0) - 100.0, 1e-3 * p.information(1, 1));
 }
 
+TEST(MatchScan, APriorWeighsAsItsInformationSaysAgainstTheScan) {
+  // A biased odometry prior (3 cm, 30 mrad off, sigmas 4 cm and 20 mrad) against a noisy
+  // room scan whose own information is far tighter: the result must be the information-
+  // weighted combination, i.e. stay at the scan's answer to a small fraction of the bias.
+  std::mt19937 rng(5);
+  const auto world = Room();
+  const Pose2 ref_pose(2.0, 3.0, 0.2);
+  const Pose2 motion(0.3, 0.05, -0.02);
+  const Points2 ref = CastScan(world, ref_pose, 0.0, &rng, 1440);
+  const Points2 scan = CastScan(world, Compose(ref_pose, motion), 0.02, &rng);
+  const PointMap map = MapOf(ref);
+  const ScanMatch free = MatchScan(map, scan, motion, IcpOptions{});
+  ASSERT_TRUE(free.ok);
+  const Pose2 prior(motion(0) + 0.03, motion(1), motion(2) + 0.03);
+  const Matrix3 prior_info = Eigen::Vector3d(625.0, 625.0, 2500.0).asDiagonal();
+  const ScanMatch m = MatchScan(map, scan, prior, IcpOptions{}, prior, prior_info);
+  ASSERT_TRUE(m.ok);
+  // The scan's heading information is ~100x the prior's here: the pull is ~1 % of the bias.
+  const Matrix3 scan_info = m.information - prior_info;
+  ASSERT_GT(scan_info(2, 2), 50.0 * prior_info(2, 2));
+  EXPECT_LT(AngleError(m.pose(2), free.pose(2)), 0.1 * 0.03);
+  EXPECT_LT(std::abs(m.pose(0) - free.pose(0)), 0.2 * 0.03);
+}
+
 TEST(MatchScan, TooFewPointsIsAnOutcomeNotAnException) {
   std::mt19937 rng(4);
   const Points2 ref = CastScan(Room(), Pose2(2, 2, 0), 0.0, &rng);

@@ -15,12 +15,12 @@ from cslam_hil.graphslam.pipeline import (
     GraphSlamOptions,
     LoopOptions,
     ProximityCandidates,
-    SessionBackEnd,
     SessionState,
     run_graph_slam,
 )
 from cslam_hil.graphslam.relations import evaluate_relations, read_relations
 from cslam_hil.graphslam.result import GraphSlamResult
+from cslam_hil.graphslam.robustness import inject_wrong_closures
 from cslam_hil.graphslam.sources import LaserLog, LaserRecord, read_carmen
 
 # A 2.4 m wide corridor around a 14 m x 8 m block, with door bays and pillars so no stretch
@@ -208,39 +208,10 @@ def test_aces_segment_is_accurate_by_the_relations(
 def test_wrong_closures_do_not_bend_the_map(aces_segment: tuple[LaserLog, GraphSlamResult]) -> None:
     """Replays the segment's graph with 10 % wrong loop closures (at least 3) injected."""
     _, clean = aces_segment
-    opts = GraphSlamOptions().backend
-    rng = np.random.default_rng(7)
-    loops = [e for e in clean.edges if e.kind == "loop" and e.active]
-    k = clean.num_keyframes
-    wrong = []
-    for _ in range(max(3, math.ceil(0.1 * len(loops)))):
-        i = int(rng.integers(0, k - 30))
-        j = int(rng.integers(i + 20, k))
-        z = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-math.pi, math.pi)])
-        wrong.append((i, j, z, loops[int(rng.integers(len(loops)))].information))
-    odometry = [e for e in clean.edges if e.kind == "odometry"]
-    by_to: dict[int, list[tuple[int, np.ndarray, np.ndarray, bool]]] = {}
-    for e in loops:
-        by_to.setdefault(e.to_kf, []).append((e.from_kf, e.measurement, e.information, True))
-    for i, j, z, info in wrong:
-        by_to.setdefault(j, []).append((i, z, info, False))
-    be = SessionBackEnd(opts)
-    pose = clean.odometry_poses[0]
-    be.add_keyframe(pose, None, None)
-    poses = pose.reshape(1, 3)
-    wrong_edges = set()
-    for e in odometry:
-        c, s = math.cos(poses[-1, 2]), math.sin(poses[-1, 2])
-        m = e.measurement
-        nxt = poses[-1] + np.array([c * m[0] - s * m[1], s * m[0] + c * m[1], m[2]])
-        be.add_keyframe(nxt, m, e.information)
-        closed = False
-        for i, z, info, true in by_to.get(e.to_kf, []):
-            edge = be.add_loop(i, e.to_kf, z, info)
-            if not true:
-                wrong_edges.add(edge)
-            closed = True
-        poses = be.update(closed)
-    rejected = be.finish()
-    assert wrong_edges <= rejected
-    assert _rms_xy(be.poses(), clean.poses) < 0.05
+    r = inject_wrong_closures(clean, fraction=0.1, seed=7)
+    assert len(r.wrong_edges) >= 3
+    assert r.true_loops > 0
+    assert r.wrong_kept == 0
+    assert r.rms_xy_m < 0.05
+    # The replay itself is faithful: without injected closures it gives the clean graph back.
+    assert inject_wrong_closures(clean, fraction=0.0, at_least=0).rms_xy_m < 0.01

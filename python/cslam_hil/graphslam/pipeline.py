@@ -128,12 +128,15 @@ class LoopOptions:
     # Proximity candidates lie within search_radius_m + gate_per_m * (path length since the
     # candidate) of the current estimate, at most max_search_radius_m: the estimate drifts.
     search_radius_m: float = 3.0
-    max_search_radius_m: float = 8.0
-    max_window_m: float = 4.0  # the correlative window is the gate, at most this
+    max_search_radius_m: float = 12.0
+    max_window_m: float = 8.0  # the correlative window is the gate, at most this
     max_ambiguity_chi2: float = 9.21  # look-alike within this Mahalanobis^2 of the match: fine
     min_travel_m: float = 8.0  # ... and at least this far back along the path
     max_candidates: int = 2  # verified per keyframe and source, nearest first
     reference_keyframes: int = 4  # the candidate's neighbours on each side join its map
+    # The newest keyframe's predecessors join its scan: a 180-degree scan alone often sees
+    # too little of a place to be told from a look-alike; a few metres of travel see more.
+    query_keyframes: int = 4
     min_score: float = 0.35  # correlative score (mean likelihood) required
     min_fitness: float = 0.55  # fraction of the scan's points within inlier_m after ICP
     min_inliers: int = 60  # inlier points after ICP
@@ -159,8 +162,10 @@ class LoopOptions:
             raise ValueError("LoopOptions: max_window_m, gate_m > 0 and gate_per_m >= 0 required")
         if not self.min_travel_m >= 0.0:
             raise ValueError("LoopOptions.min_travel_m must be >= 0")
-        if self.max_candidates < 0 or self.reference_keyframes < 0:
-            raise ValueError("LoopOptions.max_candidates and reference_keyframes must be >= 0")
+        if self.max_candidates < 0 or self.reference_keyframes < 0 or self.query_keyframes < 0:
+            raise ValueError(
+                "LoopOptions.max_candidates, reference_keyframes and query_keyframes must be >= 0"
+            )
         if not (0.0 <= self.min_score <= 1.0 and 0.0 <= self.min_fitness <= 1.0):
             raise ValueError("LoopOptions.min_score and min_fitness must be in [0, 1]")
         if self.min_inliers < 3 or not self.max_rms_m > 0.0 or not self.max_refine_shift_m > 0:
@@ -182,8 +187,9 @@ class BackEndOptions:
     # long loop must be able to pull the drift in, which a redescending kernel would refuse;
     # the final solve's outlier mechanism then removes what stays inconsistent.
     loop_huber_width: float = 3.0
-    closure_solve_seconds: float = 0.1  # bound of the global solve after an accepted closure
-    closure_solve_iterations: int = 10  # ... and its LM iterations
+    # The global solve after an accepted closure is bounded by iterations, not wall time, so
+    # that a result does not depend on the machine's load.
+    closure_solve_iterations: int = 10
     final_outliers: OutlierOptions = field(
         default_factory=lambda: OutlierOptions(enabled=True, dcs_phi=5.0, reject_chi2=0.0)
     )
@@ -193,8 +199,8 @@ class BackEndOptions:
         PoseGraphOptions(outliers=self.final_outliers).to_core()
         if not self.loop_huber_width > 0.0:
             raise ValueError("BackEndOptions.loop_huber_width must be > 0")
-        if not self.closure_solve_seconds > 0.0 or self.closure_solve_iterations < 1:
-            raise ValueError("BackEndOptions: closure solve bounds must be positive")
+        if self.closure_solve_iterations < 1:
+            raise ValueError("BackEndOptions.closure_solve_iterations must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -345,7 +351,6 @@ class SessionBackEnd:
                 replace(
                     self.o.incremental.solver,
                     max_iterations=self.o.closure_solve_iterations,
-                    max_solve_seconds=self.o.closure_solve_seconds,
                 )
             )
         return self.graph.graph.poses()
@@ -517,15 +522,25 @@ class _Session:
             nrm.append(_rotate(rel[2], st.normals[j][v]))
         return np.concatenate(pts), np.concatenate(nrm)
 
+    def _query(self, k: int) -> FloatArray:
+        """The newest keyframe k's scan with its predecessors', in k's frame."""
+        st = self.state
+        first = max(0, k - self.o.loops.query_keyframes)
+        frame = st.poses[k]
+        parts = [
+            _transform(_between(frame, st.poses[j]), st.points[j]) for j in range(first, k + 1)
+        ]
+        return np.concatenate(parts)
+
     def _verify(self, i: int, k: int, source: str) -> tuple[Closure, FloatArray | None]:
         lo = self.o.loops
         st = self.state
-        scan = st.points[k]
         zero = np.zeros(3)
 
         def reject(reason: str, t: FloatArray = zero, inl: int = 0, fit: float = 0.0) -> Closure:
             return Closure(i, k, t, inl, fit, False, reason, source)
 
+        scan = self._query(k)
         if len(scan) < lo.min_inliers:
             return reject("too few points in the scan"), None
         ref_pts, ref_nrm = self._reference(i)
