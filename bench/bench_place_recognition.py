@@ -85,6 +85,22 @@ def keyframes_from_slam(log: LaserLog) -> Keyframes:
     )
 
 
+def keyframes_from_outputs(log: LaserLog, out_dir: Path) -> Keyframes:
+    """The keyframes of an earlier ``cslam-hil graph-slam`` run (its ``trajectory.tum``)."""
+    tum = np.loadtxt(out_dir / "trajectory.tum", ndmin=2)
+    times = np.array([r.t_s for r in log.records])
+    idx = [int(i) for i in np.searchsorted(times, tum[:, 0] - 1e-6)]
+    if any(abs(times[i] - t) > 1e-5 for i, t in zip(idx, tum[:, 0], strict=True)):
+        raise ValueError(f"{out_dir}: keyframe times do not match the log's scans")
+    yaw = 2.0 * np.arctan2(tum[:, 6], tum[:, 7])
+    return Keyframes(
+        poses=np.column_stack([tum[:, 1], tum[:, 2], yaw]),
+        scans=[_scan(log, i) for i in idx],
+        stamps_ns=[round(log.records[i].t_s * 1e9) for i in idx],
+        source=f"graph-slam outputs in {out_dir}",
+    )
+
+
 def keyframes_from_odometry(log: LaserLog, step_m: float = 0.5, step_rad: float = 0.3) -> Keyframes:
     idx: list[int] = []
     last: tuple[float, float, float] | None = None
@@ -254,6 +270,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--logs", nargs="+", default=["intel", "aces", "mit-csail"])
     ap.add_argument("--keyframes", choices=["slam", "odometry"], default="slam")
+    ap.add_argument(
+        "--from-outputs",
+        type=Path,
+        help="take keyframes and converged poses from DIR/LOG/trajectory.tum "
+        "(bench_graph_slam.py --out DIR) instead of running graph SLAM again",
+    )
     ap.add_argument("--out", type=Path, default=Path("bench-out/place_recognition.png"))
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000, 3000, 10000])
     args = ap.parse_args()
@@ -266,7 +288,12 @@ def main() -> None:
             continue
         log = read_carmen(path)
         t0 = time.perf_counter()
-        kf = keyframes_from_slam(log) if args.keyframes == "slam" else keyframes_from_odometry(log)
+        if args.from_outputs is not None:
+            kf = keyframes_from_outputs(log, args.from_outputs / name)
+        elif args.keyframes == "slam":
+            kf = keyframes_from_slam(log)
+        else:
+            kf = keyframes_from_odometry(log)
         print(
             f"{name}: {len(kf.scans)} keyframes from {kf.source} "
             f"in {time.perf_counter() - t0:.0f} s"
