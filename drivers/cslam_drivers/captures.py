@@ -29,7 +29,7 @@ from pathlib import Path
 
 from cslam_drivers.laser.sick import sick_capture_payloads
 from cslam_drivers.mavlink.tlog import read_tlog_capture
-from cslam_drivers.transport.capture import Capture
+from cslam_drivers.transport.capture import Capture, SkippedPart, count_skipped
 
 __all__ = [
     "CaptureOptions",
@@ -59,10 +59,54 @@ class UdpDatagram:
     payload: bytes
 
 
-def pcap_udp_payloads(path: str | Path, dst_port: int | None = None) -> list[UdpDatagram]:
+_PCAP_MAX_RECORD = 262_144  # libpcap's largest snapshot length
+_PCAP_MAX_STEP_S = 86_400  # records of one capture a day apart: one is damaged
+
+
+class _PcapRecords:
+    """The record layout of one pcap file: which 16-byte record headers are believable."""
+
+    def __init__(self, data: bytes, endian: str, tick: float) -> None:
+        self.data = data
+        self.header = struct.Struct(endian + "IIII")
+        self.snaplen = struct.unpack_from(endian + "I", data, 16)[0] or _PCAP_MAX_RECORD
+        self.frac_limit = round(1.0 / tick)  # 1e6 for microseconds, 1e9 for nanoseconds
+
+    def plausible(self, pos: int, previous_s: int | None) -> bool:
+        """A record header at ``pos`` whose record fits the file (or is its cut last one)."""
+        if pos + 16 > len(self.data):
+            return False
+        sec, frac, incl, orig = self.header.unpack_from(self.data, pos)
+        if frac >= self.frac_limit or incl > min(self.snaplen, _PCAP_MAX_RECORD) or incl > orig:
+            return False
+        return previous_s is None or abs(sec - previous_s) <= _PCAP_MAX_STEP_S
+
+    def confirmed(self, pos: int, previous_s: int | None) -> bool:
+        """A plausible header at ``pos`` followed by the end of the file or by another."""
+        if not self.plausible(pos, previous_s):
+            return False
+        sec, _, incl, _ = self.header.unpack_from(self.data, pos)
+        end = pos + 16 + incl
+        return end == len(self.data) or (end < len(self.data) and self.plausible(end, sec))
+
+    def next_record(self, pos: int, previous_s: int | None, before: int | None = None) -> int:
+        """The first confirmed record header after ``pos`` and before ``before`` (the
+        file's length if none)."""
+        end = len(self.data) - 15 if before is None else min(before, len(self.data) - 15)
+        for j in range(pos + 1, end):
+            if self.confirmed(j, previous_s):
+                return j
+        return len(self.data)
+
+
+def pcap_udp_payloads(
+    path: str | Path, dst_port: int | None = None, *, skipped: list[SkippedPart] | None = None
+) -> list[UdpDatagram]:
     """UDP datagrams over IPv4 in a classic libpcap file (Ethernet, optionally 802.1Q, or raw
     IP link type), optionally only those to ``dst_port``. Raises ValueError on a file that is
-    not a pcap; a truncated last record is dropped."""
+    not a pcap; a truncated last record is dropped. A damaged record header (a length
+    beyond the snapshot length, a time a day away from its neighbours') is stepped over to
+    the next believable one and counted in ``skipped``, so the rest of the file is read."""
     data = Path(path).read_bytes()
     if len(data) < 24 or data[:4] not in _PCAP_MAGIC:
         raise ValueError(f"{path}: not a libpcap file")
@@ -70,40 +114,61 @@ def pcap_udp_payloads(path: str | Path, dst_port: int | None = None) -> list[Udp
     linktype = struct.unpack_from(endian + "I", data, 20)[0]
     if linktype not in (_LINKTYPE_ETHERNET, _LINKTYPE_RAW):
         raise ValueError(f"{path}: unsupported link type {linktype}")
-    rec = struct.Struct(endian + "IIII")
+    records = _PcapRecords(data, endian, tick)
     out: list[UdpDatagram] = []
     pos = 24
+    previous_s: int | None = None
     while pos + 16 <= len(data):
-        sec, frac, incl, _ = rec.unpack_from(data, pos)
-        pos += 16
-        pkt = data[pos : pos + incl]
-        pos += incl
-        if len(pkt) < incl:
-            break
-        ip = 0
-        if linktype == _LINKTYPE_ETHERNET:
-            if len(pkt) < 14:
+        sec, frac, incl, _ = records.header.unpack_from(data, pos)
+        end = pos + 16 + incl
+        if not records.confirmed(pos, previous_s):
+            # Its length is wrong if a confirmed record starts inside the span it claims;
+            # else the damage is in the header after it (or the file was cut there).
+            nxt = records.next_record(pos, previous_s, before=end)
+            if not records.plausible(pos, previous_s) or nxt < len(data):
+                if nxt == len(data):
+                    nxt = records.next_record(pos, previous_s)
+                count_skipped(skipped, "bad pcap record header", nxt - pos)
+                pos = nxt
                 continue
-            ethertype = int.from_bytes(pkt[12:14], "big")
-            ip = 14
-            if ethertype == 0x8100:  # 802.1Q VLAN tag
-                ethertype = int.from_bytes(pkt[16:18], "big")
-                ip = 18
-            if ethertype != 0x0800:
-                continue
-        if len(pkt) < ip + 20 or pkt[ip] >> 4 != 4 or pkt[ip + 9] != 17:
-            continue  # not IPv4, or not UDP
-        ihl = (pkt[ip] & 0x0F) * 4
-        udp = ip + ihl
-        if len(pkt) < udp + 8:
-            continue
-        sport, dport, length = struct.unpack_from(">HHH", pkt, udp)
-        if dst_port is not None and dport != dst_port:
-            continue
-        payload = pkt[udp + 8 : udp + max(length, 8)]
-        t_ns = sec * 1_000_000_000 + round(frac * tick * 1e9)
-        out.append(UdpDatagram(t_ns, sport, dport, payload))
+            if end > len(data):
+                count_skipped(skipped, "truncated last pcap record", len(data) - pos)
+                break
+        pkt = data[pos + 16 : pos + 16 + incl]
+        pos += 16 + incl
+        previous_s = sec
+        payload = _udp_payload(pkt, linktype, dst_port)
+        if payload is not None:
+            t_ns = sec * 1_000_000_000 + round(frac * tick * 1e9)
+            out.append(UdpDatagram(t_ns, *payload))
+    if pos < len(data) < pos + 16:
+        count_skipped(skipped, "truncated last pcap record", len(data) - pos)
     return out
+
+
+def _udp_payload(pkt: bytes, linktype: int, dst_port: int | None) -> tuple[int, int, bytes] | None:
+    """(source port, destination port, payload) of a UDP/IPv4 packet, else None."""
+    ip = 0
+    if linktype == _LINKTYPE_ETHERNET:
+        if len(pkt) < 14:
+            return None
+        ethertype = int.from_bytes(pkt[12:14], "big")
+        ip = 14
+        if ethertype == 0x8100:  # 802.1Q VLAN tag
+            ethertype = int.from_bytes(pkt[16:18], "big")
+            ip = 18
+        if ethertype != 0x0800:
+            return None
+    if len(pkt) < ip + 20 or pkt[ip] >> 4 != 4 or pkt[ip + 9] != 17:
+        return None  # not IPv4, or not UDP
+    ihl = (pkt[ip] & 0x0F) * 4
+    udp = ip + ihl
+    if len(pkt) < udp + 8:
+        return None
+    sport, dport, length = struct.unpack_from(">HHH", pkt, udp)
+    if dst_port is not None and dport != dst_port:
+        return None
+    return sport, dport, pkt[udp + 8 : udp + max(length, 8)]
 
 
 # Where untimed logs of text protocols are cut: after each line (or CoLa-A telegram's ETX),
@@ -133,28 +198,47 @@ class CaptureOptions:
             raise ValueError(f"udp_port must be in 1..65535, got {self.udp_port}")
 
 
-def _kvh_text_log_frames(text: str) -> list[bytes] | None:
-    """Frames for the KVH test script's text lines, or None when ``text`` is not such a log.
+_KVH_TEXT_MODES = {"delta": 1.0, "rate": 1e-3}  # label -> degrees per printed value
 
-    Line: const, counter, sample, status ('0b1110111' or 'unknown'), 'delta (rad):' x y z,
-    'angle (deg):' x y z. The deltas are degrees whatever the label says (they sum to the
-    angle column).
-    """
+
+def _kvh_text_line(line: str) -> bytes:
+    """The frame the unit sent for one line of the test script's log; ValueError if the
+    line is not one."""
     from cslam_drivers.fog.protocol import encode_kvh
 
+    p = line.split()
+    if len(p) < 9 or p[5] != "(rad):" or p[4] not in _KVH_TEXT_MODES:
+        raise ValueError("not a KVH text log line")
+    status = 0x77 if p[3] == "unknown" else int(p[3], 2)
+    scale = _KVH_TEXT_MODES[p[4]]
+    delta_rad = tuple(math.radians(float(v) * scale) for v in p[6:9])
+    if not (0 <= status <= 0xFF and all(abs(d) < 1e6 for d in delta_rad)):
+        raise ValueError("status or angle out of range")
+    return encode_kvh(delta_rad, (0.0, 0.0, 1.0), status, int(p[1]) % 128, 30)
+
+
+def _kvh_text_log_frames(text: str, skipped: list[SkippedPart]) -> list[bytes] | None:
+    """Frames for the KVH test script's text lines, or None when ``text`` holds none.
+
+    Line: const, counter, sample, status ('0b1110111' or 'unknown'), 'delta (rad):' or
+    'rate (rad):' x y z, 'angle (deg):' x y z. The deltas are degrees whatever the label
+    says (they sum to the angle column); the rates degrees per second, each standing for
+    one millisecond (the configured 1000 Hz the script integrated them at). A line that
+    is neither is skipped and counted, and the rest of the log is kept.
+    """
     frames = []
+    bad: list[SkippedPart] = []
     for line in text.splitlines():
-        p = line.split()
-        if len(p) < 9 or p[4:6] != ["delta", "(rad):"]:
-            return None
-        status = 0x77 if p[3] == "unknown" else int(p[3], 2)
-        delta_rad = (
-            math.radians(float(p[6])),
-            math.radians(float(p[7])),
-            math.radians(float(p[8])),
-        )
-        frames.append(encode_kvh(delta_rad, (0.0, 0.0, 1.0), status, int(p[1]) % 128, 30))
-    return frames or None
+        if not line.strip():
+            continue
+        try:
+            frames.append(_kvh_text_line(line))
+        except ValueError:
+            count_skipped(bad, "bad KVH text line", len(line) + 1)
+    if not frames or len(frames) < sum(b.count for b in bad):
+        return None  # mostly not such lines: not a text log
+    skipped += bad
+    return frames
 
 
 def load_capture(fmt: str, path: str | Path, options: CaptureOptions | None = None) -> Capture:
@@ -163,28 +247,29 @@ def load_capture(fmt: str, path: str | Path, options: CaptureOptions | None = No
     o.validate()
     p = Path(path)
     suffix = p.suffix.lower()
+    skipped: list[SkippedPart] = []
     if fmt == "tlog":
         return read_tlog_capture(p)
     if fmt == "velodyne" or suffix in (".pcap", ".cap"):
         port = o.udp_port if o.udp_port is not None else (2368 if fmt == "velodyne" else None)
-        datagrams = pcap_udp_payloads(p, port)
+        datagrams = pcap_udp_payloads(p, port, skipped=skipped)
         return Capture.from_timed(
-            ((d.time_ns, d.payload) for d in datagrams), datagrams=True, utc=True
+            ((d.time_ns, d.payload) for d in datagrams), datagrams=True, utc=True, skipped=skipped
         )
     if fmt in ("cola-a", "cola-b") and suffix == ".json":
-        telegrams = sick_capture_payloads(p)
+        telegrams = sick_capture_payloads(p, skipped=skipped)
         return Capture.from_timed(
-            (round(t * 1e9), b) for t, b in sorted(telegrams, key=lambda x: x[0])
+            ((round(t * 1e9), b) for t, b in sorted(telegrams, key=lambda x: x[0])),
+            skipped=skipped,
         )
     data = p.read_bytes()
     if fmt == "kvh" and data[:1] in (b" ", b"1"):
-        try:
-            frames = _kvh_text_log_frames(data.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            frames = None
+        frames = _kvh_text_log_frames(data.decode("ascii", errors="replace"), skipped)
         if frames is not None:
             return Capture.from_timed(
-                ((i * 1_000_000, f) for i, f in enumerate(frames)), datagrams=False
+                ((i * 1_000_000, f) for i, f in enumerate(frames)),
+                datagrams=False,
+                skipped=skipped,
             )
     split = SPLIT_AFTER.get(fmt)
     return Capture.from_bytes(data, chunk_size=o.chunk_size, baud=o.baud, split_after=split)

@@ -343,3 +343,39 @@ def test_tcp_without_reconnect_ends_when_the_peer_closes() -> None:
     got, end = asyncio.run(scenario())
     assert got == data
     assert end == b""
+
+
+def test_pty_emulator_whose_reader_was_killed_idles_and_serves_the_next_reader() -> None:
+    # ``emulate --pty --repeat 0`` after its reader died: the master reports a hang-up, the
+    # writer callback fired at once and the emulator spun at 90 % of a core (on main).
+    line = b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n"
+    # 200 reads a second of 480 bytes: the pty's buffer (about 20 kB) fills in 0.2 s.
+    capture = Capture.from_timed((i * 5_000_000, line * 7) for i in range(100))
+
+    async def scenario() -> tuple[float, int, bytes, bytes]:
+        emu = PtyEmulator(capture, EmulatorOptions(rate=1.0, repeat=0), reader_settle_s=0.0)
+        await emu.start()
+        reader = os.open(emu.slave_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        play = asyncio.create_task(emu.run())
+        await asyncio.sleep(0.3)
+        first = os.read(reader, 65536)
+        os.close(reader)  # the reader is killed
+        await asyncio.sleep(0.3)  # the pty's buffer fills, then writes would fail
+        cpu0, dropped0 = time.process_time(), emu.stats.dropped_chunks
+        await asyncio.sleep(1.0)
+        cpu = time.process_time() - cpu0
+        dropped = emu.stats.dropped_chunks - dropped0
+        again = os.open(emu.slave_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        await asyncio.sleep(0.3)
+        second = os.read(again, 65536)
+        os.close(again)
+        play.cancel()
+        await asyncio.gather(play, return_exceptions=True)
+        await emu.close()
+        return cpu, dropped, first, second
+
+    cpu, dropped, first, second = asyncio.run(scenario())
+    assert first.startswith(line)
+    assert cpu < 0.15  # what pacing 200 chunks a second costs, not a spin (0.5-0.9 on main)
+    assert 150 < dropped <= 220  # the chunks due in that second went nowhere
+    assert line in second  # a new reader gets the stream again

@@ -483,6 +483,34 @@ def bottom_track_velocity(ens: Pd0Ensemble) -> DvlVelocity | None:
     )
 
 
+def _intact_at(buf: bytearray, j: int, end: int) -> bool:
+    """An ensemble with a plausible header and a matching checksum at ``buf[j]``, ending
+    at or before ``end``."""
+    if end - j < 6:
+        return False
+    _hid, _src, nbytes, _, ntypes = _HEADER.unpack_from(buf, j)
+    if ntypes == 0 or ntypes > _MAX_TYPES or nbytes < 6 + 2 * ntypes or end - j < nbytes + 2:
+        return False
+    frame = bytes(buf[j : j + nbytes])
+    try:
+        _header(frame)  # offsets in order too: random bytes rarely pass both checks
+    except ParseError:
+        return False
+    return pd0_checksum(frame, nbytes) == buf[j + nbytes] | (buf[j + nbytes + 1] << 8)
+
+
+def _intact_inside(buf: bytearray, pos: int, end: int) -> bool:
+    """An intact ensemble starting after ``pos`` and ending by ``end`` (the span the header
+    at ``pos`` claims, or the bytes there are): that header's length is not the truth."""
+    end = min(end, len(buf))
+    j = buf.find(b"\x7f\x7f", pos + 1, end)
+    while j >= 0:
+        if _intact_at(buf, j, end):
+            return True
+        j = buf.find(b"\x7f\x7f", j + 1, end)
+    return False
+
+
 class Pd0Decoder(Resyncing):
     """PD0 stream decoder. Emits each ensemble as :class:`Pd0Ensemble`, followed by a
     :class:`DvlVelocity` when it has bottom track (``velocities=False`` turns that off).
@@ -490,7 +518,12 @@ class Pd0Decoder(Resyncing):
     Resynchronization: look for ``7F 7F`` with a plausible header; accept only when the
     checksum matches (``7F 7F`` occurs inside data). A plausible header whose checksum fails
     is one error, and the search goes on from its next byte, so the next intact ensemble
-    is found however the bad one was damaged.
+    is found however the bad one was damaged. A header's length is not waited for when an
+    intact ensemble already lies inside the span it claims: a few bytes of line noise
+    that look like a header with a 64 kB length would otherwise hold every ensemble behind
+    them until 64 kB more arrived (seconds), then release them late. Such a header is a
+    "length not confirmed" error, decided by the bytes alone, so the chunking of the
+    stream does not change the outcome.
     """
 
     def __init__(self, *, velocities: bool = True) -> None:
@@ -524,7 +557,13 @@ class Pd0Decoder(Resyncing):
                 pos += 1
                 continue
             if n - pos < nbytes + 2:
-                break
+                if not _intact_inside(buf, pos, n):
+                    break
+                st.count_error("length not confirmed")
+                self._garbage = False
+                self._skip(1)
+                pos += 1
+                continue
             frame = bytes(buf[pos : pos + nbytes + 2])
             try:
                 _, offsets = _header(frame)
@@ -534,7 +573,8 @@ class Pd0Decoder(Resyncing):
                 continue
             want = frame[nbytes] | (frame[nbytes + 1] << 8)
             if pd0_checksum(frame, nbytes) != want:
-                st.count_error("checksum mismatch")
+                inside = _intact_inside(buf, pos, pos + nbytes + 2)
+                st.count_error("length not confirmed" if inside else "checksum mismatch")
                 self._garbage = False
                 self._skip(1)
                 pos += 1

@@ -30,11 +30,32 @@ TCP_PORT = 16171
 _MAX_LINE = 16_384
 
 
+def _finite(v: object, what: str) -> float:
+    """``v`` as a finite float. JSON integers are unbounded in Python: a 400-digit one
+    does not fit a float (OverflowError), and must be a bad field, not an exception."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ParseError(f"{what}: missing or not a number")
+    try:
+        f = float(v)
+    except OverflowError:
+        raise ParseError(f"{what}: out of range") from None
+    if not math.isfinite(f):
+        raise ParseError(f"{what}: not finite")
+    return f
+
+
 def _number(obj: dict[str, Any], key: str) -> float:
-    v = obj.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ParseError(f"{key}: missing or not a number")
-    return float(v)
+    return _finite(obj.get(key), key)
+
+
+def _transducer_id(t: object) -> int:
+    """The sort key of one transducer report (its beam number; 0 when absent)."""
+    if not isinstance(t, dict):
+        raise ParseError("transducer: not an object")
+    tid = t.get("id", 0)
+    if isinstance(tid, bool) or not isinstance(tid, int):
+        raise ParseError("transducer id: not an integer")
+    return tid
 
 
 def _opt_number(obj: dict[str, Any], key: str) -> float | None:
@@ -55,19 +76,14 @@ def _velocity(obj: dict[str, Any], stamp: Stamp, tracking: DvlTracking) -> DvlVe
             and all(isinstance(r, list) and len(r) == 3 for r in cov)
         ):
             raise ParseError("covariance: not a 3x3 list")
-        flat = [x for row in cov for x in row]
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in flat):
-            raise ParseError("covariance: not numbers")
-        covariance = tuple(float(x) for x in flat)
+        covariance = tuple(_finite(x, "covariance") for row in cov for x in row)
     ranges: list[float | None] = []
     beam_v: list[float | None] = []
     beam_ok: list[bool] = []
     transducers = obj.get("transducers", [])
     if not isinstance(transducers, list):
         raise ParseError("transducers: not a list")
-    for t in sorted(transducers, key=lambda t: t.get("id", 0) if isinstance(t, dict) else 0):
-        if not isinstance(t, dict):
-            raise ParseError("transducer: not an object")
+    for t in sorted(transducers, key=_transducer_id):
         ok = bool(t.get("beam_valid", False))
         dist = _number(t, "distance")
         beam_ok.append(ok)
@@ -124,7 +140,7 @@ def parse_waterlinked(line: bytes, stamp: Stamp) -> Message | None:
     Raises ParseError on malformed JSON or missing/mistyped fields."""
     try:
         obj = json.loads(line)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+    except ValueError:  # not JSON, not UTF-8, or an integer beyond Python's digit limit
         raise ParseError("not JSON") from None
     except RecursionError:
         raise ParseError("JSON nested too deeply") from None

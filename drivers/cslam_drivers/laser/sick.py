@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from cslam_drivers.framing import ParseError, Resyncing
+from cslam_drivers.transport.capture import SkippedPart, count_skipped
 from cslam_hil.messages import LaserScan, Message, Stamp
 
 __all__ = [
@@ -409,9 +410,34 @@ class _SickDecoder(Resyncing):
         return []
 
 
+def _intact_at(buf: bytearray, j: int, end: int) -> bool:
+    """A CoLa-B telegram with a matching checksum at ``buf[j]``, ending by ``end``. Its
+    payload must start as every command and answer does (``s``): ranges of 514 mm give
+    ``02 02 02 02`` inside a scan, and an 8-bit checksum alone passes one time in 256."""
+    if end - j < 10 or buf[j : j + 4] != b"\x02\x02\x02\x02" or buf[j + 8] != 0x73:
+        return False
+    length = int.from_bytes(buf[j + 4 : j + 8], "big")
+    if length == 0 or end - j < length + 9:
+        return False
+    return _xor(bytes(buf[j + 8 : j + 8 + length])) == buf[j + 8 + length]
+
+
+def _intact_inside(buf: bytearray, pos: int, end: int) -> bool:
+    """An intact telegram starting after ``pos`` and ending by ``end`` (the span the header
+    at ``pos`` claims, or the bytes there are): that header's length is not the truth."""
+    end = min(end, len(buf))
+    j = buf.find(b"\x02\x02\x02\x02", pos + 1, end)
+    while j >= 0:
+        if _intact_at(buf, j, end):
+            return True
+        j = buf.find(b"\x02\x02\x02\x02", j + 1, end)
+    return False
+
+
 class ColaBDecoder(_SickDecoder):
     """CoLa-B stream decoder: start sequence, length, XOR checksum; resync on the next
-    ``02 02 02 02`` after a bad telegram."""
+    ``02 02 02 02`` after a bad telegram. As in PD0, a length is not waited for when an
+    intact telegram already lies inside the span it claims ("length not confirmed")."""
 
     def flush(self, stamp: Stamp) -> list[Message]:
         """End of stream: an unfinished candidate may be a false start (its length was
@@ -446,10 +472,17 @@ class ColaBDecoder(_SickDecoder):
                 pos += 1
                 continue
             if n - pos < length + 9:
-                break
+                if not _intact_inside(buf, pos, n):
+                    break
+                self.stats.count_error("length not confirmed")
+                self._garbage = False
+                self._skip(1)
+                pos += 1
+                continue
             payload = bytes(buf[pos + 8 : pos + 8 + length])
             if _xor(payload) != buf[pos + 8 + length]:
-                self.stats.count_error("checksum mismatch")
+                inside = _intact_inside(buf, pos, pos + length + 9)
+                self.stats.count_error("length not confirmed" if inside else "checksum mismatch")
                 self._garbage = False
                 self._skip(1)
                 pos += 1
@@ -497,19 +530,44 @@ class ColaADecoder(_SickDecoder):
         return out
 
 
+def _capture_entry(entry: object) -> tuple[float, bytes]:
+    """One converter entry's (time, payload); ValueError when it is not such an entry."""
+    try:
+        tcp = entry["_source"]["layers"]["tcp"]  # type: ignore[index]
+        hex_text = tcp["tcp.payload"]
+        t = float(tcp["Timestamps"]["tcp.time_relative"])
+    except (KeyError, TypeError, IndexError, OverflowError) as e:
+        raise ValueError(f"not a TCP entry ({type(e).__name__})") from None
+    if not isinstance(hex_text, str) or not math.isfinite(t) or t < 0.0:
+        raise ValueError("no payload or no time")
+    return t, bytes.fromhex(hex_text.replace(":", ""))
+
+
 def sick_capture_payloads(
-    path: str | Path, *, device_only: bool = True
+    path: str | Path, *, device_only: bool = True, skipped: list[SkippedPart] | None = None
 ) -> list[tuple[float, bytes]]:
     """The TCP payloads of a SICK capture converted to JSON (sick_scan_xd's
     pcap_json_converter: ``_source.layers.tcp.{tcp.payload, Timestamps.tcp.time_relative}``),
     as (seconds since capture start, bytes). ``device_only`` keeps what the scanner sent
-    (replies ``sRA/sWA/sAN/sEA/sFA`` and events ``sSN``), dropping the host's commands."""
-    entries = json.loads(Path(path).read_text())
+    (replies ``sRA/sWA/sAN/sEA/sFA`` and events ``sSN``), dropping the host's commands.
+
+    Entries of another shape (no TCP payload, a time that is no number) are stepped over
+    and counted in ``skipped``; a file that is not a JSON list is a ValueError."""
+    try:
+        entries = json.loads(Path(path).read_bytes())
+    except RecursionError:
+        raise ValueError(f"{path}: JSON nested too deeply") from None
+    except ValueError as e:  # not JSON, or not UTF-8
+        raise ValueError(f"{path}: not a JSON capture ({e})") from None
+    if not isinstance(entries, list):
+        raise ValueError(f"{path}: not a JSON capture (a list of packets)")
     out: list[tuple[float, bytes]] = []
     for entry in entries:
-        tcp = entry["_source"]["layers"]["tcp"]
-        payload = bytes.fromhex(tcp["tcp.payload"].replace(":", ""))
-        t = float(tcp["Timestamps"]["tcp.time_relative"])
+        try:
+            t, payload = _capture_entry(entry)
+        except ValueError:
+            count_skipped(skipped, "bad capture entry")
+            continue
         if device_only and payload[:4] == b"\x02\x02\x02\x02":
             cmd = payload[8:11]
             if cmd in (b"sRN", b"sWN", b"sMN", b"sEN"):

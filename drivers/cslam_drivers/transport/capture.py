@@ -12,7 +12,7 @@ import random
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
-__all__ = ["Capture", "CaptureChunk"]
+__all__ = ["Capture", "CaptureChunk", "SkippedPart"]
 
 BITS_PER_BYTE_8N1 = 10  # start bit + 8 data bits + stop bit
 
@@ -26,18 +26,46 @@ class CaptureChunk:
 
 
 @dataclass(frozen=True, slots=True)
+class SkippedPart:
+    """Parts of a capture file its loader could not read and stepped over: ``count`` of
+    them for ``reason``, ``bytes`` long in all (0 where the file's structure has no
+    bytes to speak of, as for JSON entries)."""
+
+    reason: str
+    count: int
+    bytes: int = 0
+
+    def __str__(self) -> str:
+        size = f" ({self.bytes} bytes)" if self.bytes else ""
+        return f"skipped {self.count} x {self.reason}{size}"
+
+
+def count_skipped(into: list[SkippedPart] | None, reason: str, nbytes: int = 0) -> None:
+    """Add one skipped part for ``reason`` to ``into`` (merged with the same reason)."""
+    if into is None:
+        return
+    for i, part in enumerate(into):
+        if part.reason == reason:
+            into[i] = SkippedPart(reason, part.count + 1, part.bytes + nbytes)
+            return
+    into.append(SkippedPart(reason, 1, nbytes))
+
+
+@dataclass(frozen=True, slots=True)
 class Capture:
     """A recorded stream: its chunks in arrival order, and what their boundaries mean.
 
     ``timed`` says the offsets were recorded (else synthesized from a line rate);
     ``datagrams`` says each chunk is one packet that must be delivered whole (UDP sensors);
-    ``start_utc_ns`` is the host UTC time of the first chunk when the recording has it.
+    ``start_utc_ns`` is the host UTC time of the first chunk when the recording has it;
+    ``skipped`` what the loader had to step over in the file (the chunks are the rest).
     """
 
     chunks: tuple[CaptureChunk, ...]
     timed: bool
     datagrams: bool = False
     start_utc_ns: int | None = None
+    skipped: tuple[SkippedPart, ...] = ()
 
     def __post_init__(self) -> None:
         previous = 0
@@ -71,6 +99,7 @@ class Capture:
         *,
         datagrams: bool = False,
         utc: bool = False,
+        skipped: Iterable[SkippedPart] = (),
     ) -> Capture:
         """From (time_ns, data) pairs; with ``utc`` the times are UTC and the start is kept.
 
@@ -86,7 +115,13 @@ class Capture:
             offset = max(last, time_ns - start)
             out.append(CaptureChunk(offset, bytes(data)))
             last = offset
-        return cls(tuple(out), timed=True, datagrams=datagrams, start_utc_ns=start if utc else None)
+        return cls(
+            tuple(out),
+            timed=True,
+            datagrams=datagrams,
+            start_utc_ns=start if utc else None,
+            skipped=tuple(skipped),
+        )
 
     @classmethod
     def from_bytes(
@@ -142,4 +177,4 @@ class Capture:
                 n = rng.randint(1, max_size)
                 out.append(CaptureChunk(chunk.offset_ns, chunk.data[i : i + n]))
                 i += n
-        return Capture(tuple(out), self.timed, self.datagrams, self.start_utc_ns)
+        return Capture(tuple(out), self.timed, self.datagrams, self.start_utc_ns, self.skipped)

@@ -62,6 +62,7 @@ class EmulatorStats:
     bytes_sent: int = 0
     passes: int = 0  # complete plays of the capture
     max_late_ns: int = 0  # worst delay of a chunk behind its scheduled time
+    dropped_chunks: int = 0  # chunks due while no reader had the port open (not sent)
 
 
 class _Emulator(abc.ABC):
@@ -91,6 +92,13 @@ class _Emulator(abc.ABC):
                     else:
                         late_ns = int(-wait * 1e9)
                         self.stats.max_late_ns = max(self.stats.max_late_ns, late_ns)
+                if self.reader_gone():
+                    if rate is not None:
+                        # A device talks on whether anyone listens: what falls due while
+                        # nobody reads is lost, and the schedule goes on.
+                        self.stats.dropped_chunks += 1
+                        continue
+                    await self.reader_back()  # as fast as the reader takes it: wait
                 await self.send(chunk.data)
                 self.stats.chunks_sent += 1
                 self.stats.bytes_sent += len(chunk.data)
@@ -102,6 +110,14 @@ class _Emulator(abc.ABC):
     @abc.abstractmethod
     async def start(self) -> None:
         """Create the pty or socket, so its path or port can be handed to the reader."""
+
+    def reader_gone(self) -> bool:
+        """True when no reader is there to take bytes (a pty nobody has open)."""
+        return False
+
+    async def reader_back(self) -> None:
+        """Wait until a reader is there again (``reader_gone`` is False)."""
+        await asyncio.sleep(0)
 
     async def await_reader(self) -> None:
         """Wait for whatever must exist before bytes flow (a TCP client).
@@ -204,15 +220,22 @@ class PtyEmulator(_Emulator):
             return False
         return not any(ev & select.POLLHUP for _, ev in self._poll.poll(0))
 
-    async def await_reader(self) -> None:
-        if not self.wait_for_reader:
-            return
+    def reader_gone(self) -> bool:
+        return not self.reader_attached()
+
+    async def reader_back(self) -> None:
         loop = asyncio.get_running_loop()
         deadline = None if self.reader_timeout_s is None else loop.time() + self.reader_timeout_s
         while not self.reader_attached():
             if deadline is not None and loop.time() > deadline:
                 raise TimeoutError(f"no reader opened {self.path}")
             await asyncio.sleep(0.005)
+
+    async def await_reader(self) -> None:
+        if not self.wait_for_reader:
+            return
+        await self.reader_back()
+        loop = asyncio.get_running_loop()
         settle_until = loop.time() + self.reader_settle_s
         while not self._take_input() and loop.time() < settle_until:
             await asyncio.sleep(0.005)
@@ -242,6 +265,11 @@ class PtyEmulator(_Emulator):
                 n = os.write(self._master, view)
                 view = view[n:]
             except BlockingIOError:
+                if not self.reader_attached():
+                    # Nobody has the port open (the reader was killed): the rest is lost,
+                    # as on a line nobody listens to. The master reports a hang-up, which
+                    # would wake the writer callback below at once, again and again.
+                    return
                 # The terminal's buffer is full: the reader is slower than the replay.
                 ready: asyncio.Future[None] = loop.create_future()
 
