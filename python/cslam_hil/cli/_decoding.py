@@ -16,6 +16,7 @@ from cslam_drivers import formats
 from cslam_drivers.captures import CaptureOptions, load_capture
 from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.source import SensorSource
+from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport import (
     ByteStream,
     ReconnectPolicy,
@@ -109,10 +110,19 @@ async def _decode_live(
     return 0
 
 
+def load_reported(command: str, args: argparse.Namespace, path: str) -> Capture:
+    """The capture in ``path``, saying on stderr what its loader had to skip. ValueError
+    when nothing of a non-empty file could be read (exit code 1, not an empty success)."""
+    capture = load_capture(args.fmt, path, CaptureOptions(baud=args.baud, udp_port=args.udp_port))
+    for part in capture.skipped:
+        print(f"{command}: {path}: {part}", file=sys.stderr)
+    if not capture.chunks and capture.skipped:
+        raise ValueError(f"{path}: nothing readable as {args.fmt}")
+    return capture
+
+
 def _decode_file(decoder: StreamDecoder, args: argparse.Namespace, out: TextIO) -> int:
-    capture = load_capture(
-        args.fmt, args.source, CaptureOptions(baud=args.baud, udp_port=args.udp_port)
-    )
+    capture = load_reported("decode", args, args.source)
     start_utc = capture.start_utc_ns or 0
     # The capture's own times stand for the clock; messages keep the decoder's empty sensor.
     source = SensorSource(args.fmt, None, decoder, None, label=False)

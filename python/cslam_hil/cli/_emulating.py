@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 from cslam_drivers import formats
-from cslam_drivers.captures import CaptureOptions, load_capture
 from cslam_drivers.transport import (
     EmulatorOptions,
     EmulatorStats,
@@ -16,13 +15,12 @@ from cslam_drivers.transport import (
     TcpServerEmulator,
     UdpEmulator,
 )
+from cslam_hil.cli._decoding import load_reported
 from cslam_hil.cli.emulate import KNOWN_FORMATS
 
 
 async def _run(args: argparse.Namespace) -> EmulatorStats:
-    capture = load_capture(
-        args.fmt, args.file, CaptureOptions(baud=args.baud, udp_port=args.udp_port)
-    )
+    capture = load_reported("emulate", args, args.file)
     options = EmulatorOptions(rate=args.rate if args.rate > 0 else None, repeat=args.repeat)
     emulator: PtyEmulator | TcpServerEmulator | UdpEmulator
     if args.pty:

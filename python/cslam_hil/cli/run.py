@@ -14,6 +14,8 @@ import signal
 import sys
 from typing import Any
 
+from cslam_hil.messages import EstimateOut
+
 
 def register(subparsers: Any) -> None:
     parser = subparsers.add_parser(
@@ -26,6 +28,23 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--mcap", help="recording path (default: outputs.mcap.directory)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.set_defaults(func=run)
+
+
+class StderrStatus:
+    """The daemon's status lines (health changes, a failed recording, a restarted task) on
+    stderr, as the autopilot gets them in STATUSTEXT: an operator's terminal or journald."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def publish(self, estimate: EstimateOut) -> None:
+        pass
+
+    def status(self, severity: int, text: str, host_mono_ns: int) -> None:
+        print(f"{self.name}: {text}", file=sys.stderr, flush=True)
+
+    def tick(self, host_mono_ns: int, degraded: bool) -> None:
+        pass
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
 
     async def main() -> int:
-        daemon = Daemon(cfg, mcap_path=args.mcap)
+        daemon = Daemon(cfg, mcap_path=args.mcap, outputs=[StderrStatus(cfg.display_name)])
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, daemon.stop)

@@ -189,6 +189,9 @@ class McapOutputConfig:
     """Record at all."""
     directory: str = "logs"
     """Where recordings go; one file per run named <vehicle>_<UTC time>.mcap."""
+    spill_directory: str = ""
+    """Where the recording goes on when ``directory`` fails (a full disk): a new segment
+    <vehicle>_<UTC time>.<n>.mcap, tried after the same directory; "": none."""
     chunk_size_kib: int = 256
     """Chunks close at this size, KiB (smaller: less lost on a crash, worse compression)."""
     flush_interval_s: float = 0.5

@@ -7,6 +7,13 @@ since the last flush (the daemon calls :meth:`McapRecorder.maybe_flush` on every
 optionally fsyncs them (power loss, not only a killed process). What a crash can lose is then
 bounded by the flush interval; :mod:`cslam_hil.recording.reader` reads such a file back.
 
+A failed write (a full disk, an unplugged USB stick, EIO) never leaves the recorder: the
+file is closed where it broke (readable up to its last flush, like a crashed one), what
+comes next is counted as lost, and :meth:`McapRecorder.maybe_flush` tries every
+``retry_interval_ns`` to go on in a new segment, ``<name>.<n>.mcap``, first in the same
+directory, then in ``spill_directory``. The daemon keeps navigating meanwhile; the fault
+is in :meth:`McapRecorder.status`, which ``/health`` carries once a segment is open again.
+
 Channels are registered on first use, one per topic, with the JSON schema named in
 :mod:`cslam_hil.recording.schemas`. ``log_time`` is host UTC nanoseconds when the data was
 received or produced (the MCAP convention); ``publish_time`` the sensor's own time where
@@ -15,9 +22,11 @@ known, else the log time.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import queue
+import shutil
 import threading
 from pathlib import Path
 from typing import Any
@@ -28,6 +37,12 @@ from cslam_hil import __version__
 from cslam_hil.recording.schemas import SCHEMAS
 
 __all__ = ["McapRecorder"]
+
+_COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
 
 # One encoder for every record: json.dumps with non-default arguments builds a new
 # JSONEncoder (and its C scanner) per call; the output is the same.
@@ -47,27 +62,33 @@ class McapRecorder:
         fsync: bool = False,
         metadata: dict[str, str] | None = None,
         threaded: bool = False,
+        spill_directory: str | Path | None = None,
+        retry_interval_ns: int = 2_000_000_000,
     ) -> None:
         if flush_interval_ns <= 0:
             raise ValueError("flush_interval_ns must be > 0")
         if compression not in ("zstd", "lz4", "none"):
             raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
-        self._file = self.path.open("wb")
-        self._writer = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression={
-                "zstd": CompressionType.ZSTD,
-                "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE,
-            }[compression],
-        )
-        self._writer.start(profile="", library=f"cslam-hil {__version__}")
-        if metadata:
-            self._writer.add_metadata("cslam", dict(metadata))
+        self._chunk_size = chunk_size
+        self._compression = _COMPRESSION[compression]
+        self._metadata = dict(metadata or {})
+        self._spill_directory = Path(spill_directory) if spill_directory else None
+        self._retry_interval_ns = retry_interval_ns
+        self.segments: list[Path] = []  # every file this recording wrote, in order
+        self.fault: str | None = None  # why writing stopped; None while recording
+        self.faults = 0  # write failures so far
+        self.lost_messages = 0  # dropped while failed, plus the unflushed chunk (at most)
+        self._unflushed = 0
+        self._retry_at_ns: int | None = None
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        try:
+            self._open(self.path)
+        except OSError as exc:
+            if not self.segments:
+                raise  # the file cannot even be created: a configuration error
+            self._failed(exc)  # created on a full disk: navigate on, record when it can
         self._sequence: dict[int, int] = {}
         self._flush_interval_ns = flush_interval_ns
         self._last_flush_ns: int | None = None
@@ -88,6 +109,87 @@ class McapRecorder:
             self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
             self._thread.start()
 
+    def _open(self, path: Path) -> None:
+        """Start a file (the first, or a segment after a failure) with the header and the
+        metadata; channels and schemas are registered again on first use."""
+        self._file = path.open("wb")
+        self.path = path
+        self.segments.append(path)
+        self._writer = Writer(self._file, chunk_size=self._chunk_size, compression=self._compression)
+        self._writer.start(profile="", library=f"cslam-hil {__version__}")
+        if self._metadata:
+            self._writer.add_metadata("cslam", dict(self._metadata))
+        self._schemas = {}
+        self._channels = {}
+
+    def _failed(self, exc: OSError) -> None:
+        """Stop writing: close the file where it broke and count what is lost."""
+        self.fault = exc.strerror or str(exc)
+        self.faults += 1
+        self.lost_messages += self._unflushed
+        self._unflushed = 0
+        self._retry_at_ns = None
+        with contextlib.suppress(OSError):
+            self._file.close()  # the buffered tail cannot be written; the fd is released
+
+    def _resume(self) -> bool:
+        """Open the next segment where there is room; True when recording again."""
+        n = len(self.segments) + 1
+        first = self.segments[0]
+        stem = first.stem
+        directories = [first.parent]
+        if self._spill_directory is not None:
+            directories.append(self._spill_directory)
+        lost, fault = self.lost_messages, self.fault
+        for directory in directories:
+            path = directory / f"{stem}.{n}{first.suffix}"
+            try:
+                directory.mkdir(parents=True, exist_ok=True)
+                if shutil.disk_usage(directory).free < 2 * self._chunk_size + (64 << 10):
+                    continue  # would fail again at once
+                self._metadata["segment"] = str(n)
+                self._metadata["previous_segment"] = str(self.segments[-1])
+                self._metadata["lost_before_segment"] = f"{lost} messages ({fault})"
+                self._open(path)
+                self._file.flush()
+            except OSError:
+                if self.segments[-1] == path:
+                    self.segments.pop()
+                    self.path = self.segments[-1]
+                with contextlib.suppress(OSError):
+                    self._file.close()
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                continue
+            self.fault = None
+            return True
+        return False
+
+    def status(self) -> dict[str, object]:
+        """What ``/health`` says about the recording."""
+        return {
+            "state": "failed" if self.fault else "recording",
+            "error": self.fault,
+            "path": str(self.path),
+            "segments": len(self.segments),
+            "faults": self.faults,
+            "lost_messages": self.lost_messages,
+        }
+
+    def _add(self, cid: int, log_ns: int, data: bytes, pub_ns: int, seq: int) -> None:
+        if self.fault is not None:
+            self.lost_messages += 1
+            return
+        try:
+            self._writer.add_message(
+                channel_id=cid, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq
+            )
+        except OSError as exc:
+            self._unflushed += 1
+            self._failed(exc)
+            return
+        self._unflushed += 1
+
     def _drain(self) -> None:
         assert self._queue is not None
         while True:
@@ -99,14 +201,7 @@ class McapRecorder:
                     elif item == "stop":
                         return
                     elif isinstance(item, tuple):
-                        cid, log_ns, data, pub_ns, seq = item
-                        self._writer.add_message(
-                            channel_id=cid,
-                            log_time=log_ns,
-                            data=data,
-                            publish_time=pub_ns,
-                            sequence=seq,
-                        )
+                        self._add(*item)
             except Exception as exc:
                 self.write_errors.append(f"{type(exc).__name__}: {exc}")
 
@@ -163,9 +258,17 @@ class McapRecorder:
         message_encoding: str = "json",
     ) -> None:
         """Add one message; ``sequence`` defaults to a per-channel counter."""
+        if self.fault is not None:
+            self.lost_messages += 1
+            return
         cid = self._channels.get(topic)
         if cid is None:
-            cid = self.channel(topic, schema_name, message_encoding=message_encoding)
+            try:
+                cid = self.channel(topic, schema_name, message_encoding=message_encoding)
+            except OSError as exc:
+                self._failed(exc)
+                self.lost_messages += 1
+                return
         if sequence is None:
             sequence = self._sequence.get(cid, 0)
             self._sequence[cid] = sequence + 1
@@ -173,13 +276,7 @@ class McapRecorder:
         if self._queue is not None:
             self._queue.put((cid, log_time_ns, data, pub, sequence & 0xFFFFFFFF))
         else:
-            self._writer.add_message(
-                channel_id=cid,
-                log_time=log_time_ns,
-                data=data,
-                publish_time=pub,
-                sequence=sequence & 0xFFFFFFFF,
-            )
+            self._add(cid, log_time_ns, data, pub, sequence & 0xFFFFFFFF)
         self.messages_written += 1
 
     def write_json(
@@ -195,7 +292,16 @@ class McapRecorder:
         self.write(topic, schema_name, data, log_time_ns, publish_time_ns, sequence)
 
     def maybe_flush(self, now_mono_ns: int) -> bool:
-        """Flush when the interval has passed since the last flush; True if it flushed."""
+        """Flush when the interval has passed since the last flush; True if it flushed.
+        After a write failure: try to open the next segment every retry interval."""
+        if self.fault is not None:
+            if self._retry_at_ns is None:
+                self._retry_at_ns = now_mono_ns + self._retry_interval_ns
+            elif now_mono_ns >= self._retry_at_ns:
+                with self._lock:
+                    resumed = self._resume()
+                self._retry_at_ns = None if resumed else now_mono_ns + self._retry_interval_ns
+            return False
         if self._last_flush_ns is None:
             self._last_flush_ns = now_mono_ns
             return False
@@ -213,9 +319,16 @@ class McapRecorder:
             self._flush_now()
 
     def _flush_now(self) -> None:
-        self._writer.flush()  # type: ignore[no-untyped-call]
-        if self._fsync:
-            os.fsync(self._file.fileno())
+        if self.fault is not None:
+            return
+        try:
+            self._writer.flush()  # type: ignore[no-untyped-call]
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        except OSError as exc:
+            self._failed(exc)
+            return
+        self._unflushed = 0
         self.flushes += 1
 
     def close(self) -> None:
@@ -226,8 +339,13 @@ class McapRecorder:
         if self._queue is not None and self._thread is not None:
             self._queue.put("stop")
             self._thread.join()
-        self._writer.finish()  # type: ignore[no-untyped-call]
-        self._file.close()
+        if self.fault is not None:
+            return  # closed where it broke
+        try:
+            self._writer.finish()  # type: ignore[no-untyped-call]
+            self._file.close()
+        except OSError as exc:
+            self._failed(exc)
 
     def __enter__(self) -> McapRecorder:
         return self

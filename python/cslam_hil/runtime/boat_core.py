@@ -133,6 +133,8 @@ class BoatCore:
         self._next_publish_ns: int | None = None
         self._next_status_ns: int | None = None
         self._started = False
+        self._recording_fault: str | None = None
+        self.task_restarts: dict[str, int] = {}  # the daemon's tasks restarted after a fault
 
     @property
     def latencies_ns(self) -> dict[str, list[int]]:
@@ -259,6 +261,7 @@ class BoatCore:
                 self.stats.ticks_recorded += 1
                 rec.tick(stamp, seq)
             rec.after_tick(now)
+            self._check_recording(rec, stamp)
         return did
 
     def on_link(self, event: LinkEvent, stamp: Stamp) -> ClosedSubmap | None:
@@ -314,6 +317,10 @@ class BoatCore:
         snap = self.health.snapshot(stamp.host_mono_ns)
         for key, extra in self.health_extras.items():
             snap[key] = extra()
+        if self.recorder is not None:
+            snap["recording"] = self.recorder.mcap.status()
+        if self.task_restarts:
+            snap["task_restarts"] = dict(self.task_restarts)
         snap["reorder"] = dataclasses.asdict(self.reorder.stats)
         snap["estimator"] = self.estimator.counters.by_kind
         clocks = self.timing.status()
@@ -321,7 +328,38 @@ class BoatCore:
             snap["device_clocks"] = clocks
         return snap
 
+    def task_failed(self, task: str, exc: BaseException, stamp: Stamp) -> None:
+        """A daemon task (a sensor's reader, the tick) raised and is being restarted: said
+        on every output (STATUSTEXT, stderr), on ``/log`` and counted in ``/health``."""
+        self.task_restarts[task] = self.task_restarts.get(task, 0) + 1
+        tb = exc.__traceback__
+        where = ""
+        while tb is not None:
+            where = f" at {tb.tb_frame.f_code.co_filename.rsplit('/', 1)[-1]}:{tb.tb_lineno}"
+            tb = tb.tb_next
+        text = f"{task} restarted: {type(exc).__name__}: {exc}{where}"
+        self._log(stamp, 4, text)
+        for out in self.outputs:
+            out.status(3, text, stamp.host_mono_ns)
+
     # --- internals -------------------------------------------------------------------------
+
+    def _check_recording(self, rec: BoatRecorder, stamp: Stamp) -> None:
+        """Say when the recording fails (a full disk) and when it goes on in a new segment;
+        navigation and the autopilot's messages do not wait for it."""
+        fault = rec.mcap.fault
+        if fault == self._recording_fault:
+            return
+        self._recording_fault = fault
+        if fault is not None:
+            text, severity = f"recording failed: {fault}; navigation goes on", 3
+        else:
+            m = rec.mcap
+            text = f"recording resumed: {m.path.name}, {m.lost_messages} messages lost"
+            severity = 4
+        self._log(stamp, 4 if severity == 3 else 3, text)
+        for out in self.outputs:
+            out.status(severity, text, stamp.host_mono_ns)
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -391,7 +429,7 @@ class BoatCore:
             listener(closed)
 
     def _health_change(self, change: HealthChange, stamp: Stamp) -> None:
-        level = {2: 4, 4: 3, 6: 2}.get(change.severity, 2)  # MAV severity -> foxglove level
+        level = {2: 4, 3: 4, 4: 3, 6: 2}.get(change.severity, 2)  # MAV severity -> foxglove
         self._log(stamp, level, change.text)
         for out in self.outputs:
             out.status(change.severity, change.text, stamp.host_mono_ns)

@@ -7,16 +7,24 @@ reports transport link changes (a pty closed, a TCP peer gone) as connection eve
 the tick. Transports reconnect by themselves (drivers' transport layer). Everything the core
 does is single-threaded in the event loop, so the order of events is the order the core
 sees, the order recorded, and the order a replay feeds back.
+
+Every task is supervised: an exception nobody expected (a decoder bug, a transport that
+raised what it should have handled) is reported with the task's name on every output
+(STATUSTEXT, stderr), on ``/log`` and in ``/health``, and the task starts again after a
+pause that doubles up to ``_RESTART_MAX_S`` while it keeps failing. One sensor's fault never
+silently ends that sensor for the rest of the run, nor the tick that sends HEARTBEAT.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import gc
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING
 
 from cslam_drivers.source import SensorSource
@@ -31,6 +39,12 @@ if TYPE_CHECKING:
     from cslam_hil.runtime.boat_link import BoatLink
 
 __all__ = ["Daemon", "DaemonResult", "recording_path"]
+
+_RESTART_FIRST_S = 0.1
+_RESTART_MAX_S = 5.0
+# A task that ran this long before failing starts again at once-ish: a fault a day is not a
+# loop to slow down.
+_RESTART_RESET_S = 30.0
 
 
 def recording_path(cfg: BoatConfig, utc_ns: int) -> Path:
@@ -93,6 +107,7 @@ class Daemon:
                     **(metadata or {}),
                 },
                 threaded=False,  # a writer thread measured no better: the GIL is shared
+                spill_directory=m.spill_directory or None,
             )
         outs: list[Output] = list(outputs or [])
         self._mavlink = None
@@ -143,6 +158,26 @@ class Daemon:
                 return
             core.on_data(name, data, stamp)
 
+    async def _supervised(self, name: str, run: Callable[[], Awaitable[None]]) -> None:
+        """Run ``run()`` until it returns, restarting it after an unexpected exception."""
+        loop = asyncio.get_running_loop()
+        pause = _RESTART_FIRST_S
+        while not self.stop_event.is_set():
+            started = loop.time()
+            try:
+                await run()
+                return
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                if self.stop_event.is_set():
+                    return
+                if loop.time() - started > _RESTART_RESET_S:
+                    pause = _RESTART_FIRST_S
+                self.core.task_failed(name, exc, self.clock.now())
+            await asyncio.sleep(pause)
+            pause = min(2 * pause, _RESTART_MAX_S)
+
     async def _ticker(self) -> None:
         period = self.cfg.tick_ms / 1000.0
         while not self.stop_event.is_set():
@@ -167,11 +202,15 @@ class Daemon:
         # objects no longer walk it.
         gc.freeze()
         self._tasks = [
-            asyncio.create_task(self._reader(n, s), name=f"read-{n}")
+            asyncio.create_task(
+                self._supervised(n, functools.partial(self._reader, n, s)), name=f"read-{n}"
+            )
             for n, s in self.sources.items()
         ]
         if ticker:
-            self._tasks.append(asyncio.create_task(self._ticker(), name="tick"))
+            self._tasks.append(
+                asyncio.create_task(self._supervised("tick", self._ticker), name="tick")
+            )
         if self.link is not None:
             self._link_start = asyncio.create_task(self.link.start(), name="link-start")
 
