@@ -170,7 +170,7 @@ class McapRecorder:
         return {
             "state": "failed" if self.fault else "recording",
             "error": self.fault,
-            "path": str(self.path),
+            "file": self.path.name,
             "segments": len(self.segments),
             "faults": self.faults,
             "lost_messages": self.lost_messages,

@@ -317,7 +317,9 @@ class BoatCore:
         snap = self.health.snapshot(stamp.host_mono_ns)
         for key, extra in self.health_extras.items():
             snap[key] = extra()
-        if self.recorder is not None:
+        if self.recorder is not None and self.recorder.mcap.faults:
+            # Only after a failed write: a healthy recording adds nothing to read (and a
+            # replay's /health stays the live run's).
             snap["recording"] = self.recorder.mcap.status()
         if self.task_restarts:
             snap["task_restarts"] = dict(self.task_restarts)
