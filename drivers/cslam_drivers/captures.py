@@ -211,7 +211,8 @@ def _kvh_text_line(line: str) -> bytes:
         raise ValueError("not a KVH text log line")
     status = 0x77 if p[3] == "unknown" else int(p[3], 2)
     scale = _KVH_TEXT_MODES[p[4]]
-    delta_rad = tuple(math.radians(float(v) * scale) for v in p[6:9])
+    x, y, z = (math.radians(float(v) * scale) for v in p[6:9])
+    delta_rad = (x, y, z)
     if not (0 <= status <= 0xFF and all(abs(d) < 1e6 for d in delta_rad)):
         raise ValueError("status or angle out of range")
     return encode_kvh(delta_rad, (0.0, 0.0, 1.0), status, int(p[1]) % 128, 30)

@@ -143,5 +143,5 @@ def test_sick_json_capture_that_is_no_list_of_entries_is_a_clear_error(
 ) -> None:
     path = tmp_path / "capture.json"
     path.write_bytes(text.encode("latin-1"))
-    with pytest.raises(ValueError, match="capture.json"):
+    with pytest.raises(ValueError, match=r"capture\.json"):
         load_capture("cola-b", path)

@@ -28,7 +28,7 @@ def _frames(data: bytes, sync: bytes, decoder: type[Resyncing]) -> list[bytes]:
         starts.append(pos)
         pos = data.find(sync, pos + 1)
     cuts = [s for s in starts if _decodes(decoder, data[s:])]
-    pieces = [data[a:b] for a, b in zip(cuts, cuts[1:] + [len(data)], strict=True)]
+    pieces = [data[a:b] for a, b in zip(cuts, [*cuts[1:], len(data)], strict=True)]
     assert all(_decodes(decoder, p) for p in pieces)
     return pieces
 
@@ -41,9 +41,19 @@ def _decodes(decoder: type[Resyncing], frame: bytes) -> bool:
 
 CASES = {
     # 7F 7F, nbytes 65534, a spare byte, one data type at offset 8: eight bytes of noise.
-    "pd0": (DATA / "pd0" / "good.pd0", b"\x7f\x7f", Pd0Decoder, b"\x7f\x7f\xfe\xff\x00\x01\x08\x00"),
+    "pd0": (
+        DATA / "pd0" / "good.pd0",
+        b"\x7f\x7f",
+        Pd0Decoder,
+        b"\x7f\x7f\xfe\xff\x00\x01\x08\x00",
+    ),
     # 02 02 02 02 and a length of 1 MB (the largest the decoder believes).
-    "cola-b": (DATA / "cola-b" / "good.bin", b"\x02\x02\x02\x02", ColaBDecoder, b"\x02\x02\x02\x02\x00\x10\x00\x00"),
+    "cola-b": (
+        DATA / "cola-b" / "good.bin",
+        b"\x02\x02\x02\x02",
+        ColaBDecoder,
+        b"\x02\x02\x02\x02\x00\x10\x00\x00",
+    ),
 }
 
 
@@ -60,7 +70,7 @@ def test_frames_behind_a_false_header_come_out_when_they_arrive(fmt: str, where:
     rng = random.Random(3)
     lead = noise if where == "before" else bytes(rng.randrange(256) for _ in range(5)) + noise
     # The noise arrives with the end of frame 0, then one frame per read, 0.2 s apart.
-    reads = [frames[0] + lead] + frames[1:]
+    reads = [frames[0] + lead, *frames[1:]]
     outputs: list[list[Message]] = []
     for i, chunk in enumerate(reads):
         stamp = Stamp(host_mono_ns=i * 200_000_000, host_utc_ns=i * 200_000_000)

@@ -10,6 +10,7 @@ and nothing was said until SIGTERM.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import random
 import shutil
@@ -52,7 +53,11 @@ pytestmark = pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))
 
 
 def _config(tmp_path: Path, ports: dict[str, str], mount: Path, udp: int, spill: str) -> Path:
-    roles = {"gps": ("gps", "nmea"), "gyro": ("heading", "nmea"), "dvl": ("velocity", "waterlinked")}
+    roles = {
+        "gps": ("gps", "nmea"),
+        "gyro": ("heading", "nmea"),
+        "dvl": ("velocity", "waterlinked"),
+    }
     toml = ["vehicle_id = 3", 'name = "full"']
     for n, port in ports.items():
         role, fmt = roles[n]
@@ -164,7 +169,7 @@ def _check_navigation_went_on(got: list[tuple[float, object]], stderr: str) -> f
     """HEARTBEAT without a gap and estimates after the failure; returns its time."""
     beats = [t for t, _ in _of_type(got, "HEARTBEAT")]
     assert len(beats) >= RUN_S - 1
-    assert max(b - a for a, b in zip(beats, beats[1:], strict=False)) < 1.6
+    assert max(b - a for a, b in itertools.pairwise(beats)) < 1.6
     texts = [(t, m.text) for t, m in _of_type(got, "STATUSTEXT")]  # type: ignore[attr-defined]
     failed = [t for t, text in texts if text.startswith("recording failed")]
     assert failed, texts
@@ -181,7 +186,8 @@ def test_space_returns_and_recording_goes_on_in_a_new_segment(tmp_path: Path) ->
     failed_at = _check_navigation_went_on(got, stderr)
     texts = [(t, m.text) for t, m in _of_type(got, "STATUSTEXT")]  # type: ignore[attr-defined]
     resumed = [t for t, text in texts if text.startswith("recording resumed")]
-    assert resumed and resumed[0] > failed_at
+    assert resumed
+    assert resumed[0] > failed_at
     assert "recording resumed: full.2.mcap" in stderr
 
     # The broken first file is readable up to its last flush; the second is complete and

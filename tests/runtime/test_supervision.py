@@ -75,7 +75,9 @@ def test_a_reader_and_the_tick_that_raise_are_reported_and_restarted(tmp_path: P
     statuses = _Statuses(fail_tick=50)
 
     async def scenario() -> Daemon:
-        emus = {n: PtyEmulator(Capture.from_timed(c), EmulatorOptions()) for n, c in streams.items()}
+        emus = {
+            n: PtyEmulator(Capture.from_timed(c), EmulatorOptions()) for n, c in streams.items()
+        }
         for e in emus.values():
             await e.start()
         cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()})

@@ -496,7 +496,8 @@ def _intact_at(buf: bytearray, j: int, end: int) -> bool:
         _header(frame)  # offsets in order too: random bytes rarely pass both checks
     except ParseError:
         return False
-    return pd0_checksum(frame, nbytes) == buf[j + nbytes] | (buf[j + nbytes + 1] << 8)
+    want: int = buf[j + nbytes] | (buf[j + nbytes + 1] << 8)
+    return pd0_checksum(frame, nbytes) == want
 
 
 def _intact_inside(buf: bytearray, pos: int, end: int) -> bool:

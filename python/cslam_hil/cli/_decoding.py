@@ -16,7 +16,6 @@ from cslam_drivers import formats
 from cslam_drivers.captures import CaptureOptions, load_capture
 from cslam_drivers.framing import StreamDecoder
 from cslam_drivers.source import SensorSource
-from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport import (
     ByteStream,
     ReconnectPolicy,
@@ -26,6 +25,7 @@ from cslam_drivers.transport import (
     TcpOptions,
     UdpReceiver,
 )
+from cslam_drivers.transport.capture import Capture
 from cslam_hil.cli.jsonl import message_json
 from cslam_hil.messages import Stamp
 from cslam_hil.runtime.clock import WallClock

@@ -115,7 +115,9 @@ class McapRecorder:
         self._file = path.open("wb")
         self.path = path
         self.segments.append(path)
-        self._writer = Writer(self._file, chunk_size=self._chunk_size, compression=self._compression)
+        self._writer = Writer(
+            self._file, chunk_size=self._chunk_size, compression=self._compression
+        )
         self._writer.start(profile="", library=f"cslam-hil {__version__}")
         if self._metadata:
             self._writer.add_metadata("cslam", dict(self._metadata))

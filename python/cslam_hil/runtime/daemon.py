@@ -22,9 +22,9 @@ import contextlib
 import functools
 import gc
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Awaitable, Callable
 from typing import TYPE_CHECKING
 
 from cslam_drivers.source import SensorSource
