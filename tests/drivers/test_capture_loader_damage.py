@@ -1,18 +1,23 @@
-"""Capture files with one damaged part: the loader steps over that part, says what it skipped
+"""Capture files with one damaged part (a pcap record header, a KVH text line, SICK JSON
+entries of the wrong structure) or an unusual but valid form (the KVH rate variant, a tlog
+counted from 1970): the loader steps over that part, says what it skipped
 (``Capture.skipped``, and ``decode`` on stderr) and loads the rest. Each case used to lose
 the whole file, or all of it after the damage, with exit code 0."""
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import common
 
-from cslam_drivers.captures import load_capture, pcap_udp_payloads
+from cslam_drivers.captures import load_capture, pcap_udp_payloads, sick_capture_payloads
 from cslam_drivers.fog.protocol import KvhDecoder
+from cslam_drivers.laser.sick import encode_cola_b
 from cslam_drivers.mavlink import TlogStats, iter_tlog
 from cslam_drivers.transport.capture import SkippedPart
 from cslam_hil.cli.main import main
@@ -171,3 +176,45 @@ def test_decode_of_a_capture_with_nothing_readable_fails(
     path.write_text('[{"_source": {}}]')
     assert main(["decode", "--format", "cola-b", str(path)]) == 1
     assert "nothing readable" in capsys.readouterr().err
+
+
+def _sick_entry(t: object, payload: bytes | str) -> dict[str, Any]:
+    hex_text = payload.hex(":") if isinstance(payload, bytes) else payload
+    tcp = {"tcp.payload": hex_text, "Timestamps": {"tcp.time_relative": t}}
+    return {"_source": {"layers": {"tcp": tcp}}}
+
+
+def test_sick_json_capture_with_wrong_entries_loads_the_rest(tmp_path: Path) -> None:
+    good = [encode_cola_b(b"sSN LMDscandata " + bytes([i])) for i in range(3)]
+    entries: list[Any] = [
+        _sick_entry("0.0", good[0]),
+        {"_source": {"layers": {}}},  # KeyError before
+        {"_source": []},  # TypeError before
+        _sick_entry(10**400, good[1]),  # OverflowError before
+        _sick_entry("nan", good[1]),
+        _sick_entry("0.5", "zz:qq"),  # not hex
+        "not an object",
+        _sick_entry("1.0", good[1]),
+        _sick_entry("2.0", good[2]),
+    ]
+    text = json.dumps(entries)
+    path = tmp_path / "capture.json"
+    path.write_text(text)
+    capture = load_capture("cola-b", path)
+    assert [c.data for c in capture] == good
+    assert [(s.reason, s.count) for s in capture.skipped] == [("bad capture entry", 6)]
+    skipped: list[SkippedPart] = []
+    assert len(sick_capture_payloads(path, skipped=skipped)) == 3
+    assert tuple(skipped) == capture.skipped
+
+
+@pytest.mark.parametrize(
+    "text", ["{}", "[1, 2", "[" * 50_000 + "]" * 50_000, '{"_source": 1}', "\xff"]
+)
+def test_sick_json_capture_that_is_no_list_of_entries_is_a_clear_error(
+    tmp_path: Path, text: str
+) -> None:
+    path = tmp_path / "capture.json"
+    path.write_bytes(text.encode("latin-1"))
+    with pytest.raises(ValueError, match=r"capture\.json"):
+        load_capture("cola-b", path)

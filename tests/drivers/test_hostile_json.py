@@ -1,8 +1,7 @@
-"""JSON inputs with hostile values: every field of a Water Linked report replaced by a wrong
-type, an integer too large for a float, an infinity or a value nested too deeply, and SICK
-JSON captures of the wrong structure. The stream decoder counts such a line and goes on
-(it used to raise TypeError, OverflowError or ValueError out of ``feed``); the capture
-loader skips the bad entries, counts them and loads the rest."""
+"""Water Linked JSON lines with hostile values: every field of a report replaced by a wrong
+type, an integer too large for a float, an infinity or a value nested too deeply. The stream
+decoder counts such a line and goes on (it raised TypeError, OverflowError or ValueError out
+of ``feed`` on main, and ``decode`` printed a traceback)."""
 
 from __future__ import annotations
 
@@ -12,10 +11,8 @@ from typing import Any
 
 import pytest
 
-from cslam_drivers.captures import load_capture, sick_capture_payloads
 from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder
-from cslam_drivers.laser.sick import encode_cola_b
-from cslam_drivers.transport.capture import SkippedPart
+from cslam_hil.cli.main import main
 from cslam_hil.messages import DvlDeadReckoning, DvlVelocity, Stamp
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -105,43 +102,19 @@ def test_the_issue_lines_are_errors_by_reason() -> None:
     assert dec.stats.error_kinds == {"transducer id: not an integer": 1, "vy: out of range": 1}
 
 
-def _sick_entry(t: object, payload: bytes | str) -> dict[str, Any]:
-    hex_text = payload.hex(":") if isinstance(payload, bytes) else payload
-    tcp = {"tcp.payload": hex_text, "Timestamps": {"tcp.time_relative": t}}
-    return {"_source": {"layers": {"tcp": tcp}}}
-
-
-def test_sick_json_capture_with_wrong_entries_loads_the_rest(tmp_path: Path) -> None:
-    good = [encode_cola_b(b"sSN LMDscandata " + bytes([i])) for i in range(3)]
-    entries: list[Any] = [
-        _sick_entry("0.0", good[0]),
-        {"_source": {"layers": {}}},  # KeyError before
-        {"_source": []},  # TypeError before
-        _sick_entry(10**400, good[1]),  # OverflowError before
-        _sick_entry("nan", good[1]),
-        _sick_entry("0.5", "zz:qq"),  # not hex
-        "not an object",
-        _sick_entry("1.0", good[1]),
-        _sick_entry("2.0", good[2]),
-    ]
-    text = json.dumps(entries)
-    path = tmp_path / "capture.json"
-    path.write_text(text)
-    capture = load_capture("cola-b", path)
-    assert [c.data for c in capture] == good
-    assert [(s.reason, s.count) for s in capture.skipped] == [("bad capture entry", 6)]
-    skipped: list[SkippedPart] = []
-    assert len(sick_capture_payloads(path, skipped=skipped)) == 3
-    assert tuple(skipped) == capture.skipped
-
-
-@pytest.mark.parametrize(
-    "text", ["{}", "[1, 2", "[" * 50_000 + "]" * 50_000, '{"_source": 1}', "\xff"]
-)
-def test_sick_json_capture_that_is_no_list_of_entries_is_a_clear_error(
-    tmp_path: Path, text: str
+def test_decode_reads_on_after_the_issue_lines(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    path = tmp_path / "capture.json"
-    path.write_bytes(text.encode("latin-1"))
-    with pytest.raises(ValueError, match=r"capture\.json"):
-        load_capture("cola-b", path)
+    # ``decode`` printed a traceback on these bytes on main.
+    velocity, _ = _reports()
+    path = tmp_path / "dvl.jsonl"
+    path.write_bytes(
+        _with_hostile(velocity, ("transducers", 0, "id"), '"x"')
+        + _with_hostile(velocity, ("vy",), "1" + "0" * 400)
+        + json.dumps(velocity).encode()
+        + b"\n"
+    )
+    assert main(["decode", "--format", "waterlinked", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert len(captured.out.splitlines()) == 1
+    assert "2 errors" in captured.err

@@ -73,7 +73,8 @@ def run_emulate(args: argparse.Namespace) -> int:
         return 130
     print(
         f"emulate: sent {stats.chunks_sent} chunks, {stats.bytes_sent} bytes in {stats.passes} "
-        f"passes, worst lateness {stats.max_late_ns / 1e6:.1f} ms",
+        f"passes, worst lateness {stats.max_late_ns / 1e6:.1f} ms, "
+        f"{stats.dropped_chunks} chunks dropped while no reader had the port open",
         file=sys.stderr,
     )
     return 0

@@ -6,6 +6,11 @@ client connects) or as UDP datagrams to 127.0.0.1:PORT. Chunks keep their record
 scaled by ``--rate`` (2 = twice as fast; 0 = as fast as possible); untimed byte logs are
 timed as a serial line at ``--baud`` delivers them.
 
+A pty whose reader goes away (killed, or closed the port) is treated as a line nobody
+listens to: with a rate, what falls due meanwhile is dropped (counted in the summary) and
+the schedule goes on, so the next reader to open the port gets the stream where it is; at
+``--rate 0`` playing waits for a reader to come back.
+
 The first line on stdout says where to connect (``pty /dev/pts/7``, ``tcp 127.0.0.1:4001``,
 ``udp 127.0.0.1:2368``); a summary goes to stderr at the end.
 """
