@@ -13,12 +13,13 @@ their stamps, so a replay feeding the same chunks to the same decoder is exact.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 from cslam_hil.messages import Message, Stamp
 
-__all__ = ["DecoderStats", "ParseError", "Resyncing", "StreamDecoder"]
+__all__ = ["DecoderStats", "ParseError", "Resyncing", "StreamDecoder", "intact_frame_inside"]
 
 
 class ParseError(ValueError):
@@ -80,3 +81,23 @@ class Resyncing:
             self.stats.resyncs += 1
             self._garbage = True
         self.stats.skipped_bytes += n
+
+
+def intact_frame_inside(
+    buf: bytearray,
+    pos: int,
+    end: int,
+    sync: bytes,
+    intact_at: Callable[[bytearray, int, int], bool],
+) -> bool:
+    """Whether an intact frame (``intact_at(buf, j, end)``: its checksum holds and it ends by
+    ``end``) starts at a ``sync`` after ``pos`` and before ``end``. A candidate header at
+    ``pos`` whose claimed span (or the part of it that arrived) holds one is not a frame:
+    its length field was noise, and waiting for it would hold the intact frame back."""
+    end = min(end, len(buf))
+    j = buf.find(sync, pos + 1, end)
+    while j >= 0:
+        if intact_at(buf, j, end):
+            return True
+        j = buf.find(sync, j + 1, end)
+    return False

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import asyncio
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
+from cslam_drivers.transport.emulator import PtyEmulator
 from cslam_hil.config import parse_config
 from cslam_hil.config.schema import BoatConfig
+from cslam_hil.runtime.daemon import Daemon
 
 
 def boat_config(
@@ -43,3 +46,17 @@ def boat_config(
 
 def estimates(messages: Iterable[object]) -> list[bytes]:
     return [m.data for m in messages if getattr(m, "topic", "") == "/estimate"]  # type: ignore[attr-defined]
+
+
+async def run_on_emulators(daemon: Daemon, emus: Mapping[str, PtyEmulator], run_s: float) -> None:
+    """Run ``daemon`` for ``run_s`` while the (started) emulators play into its ports, then
+    close them."""
+    run = asyncio.create_task(daemon.run(run_s))
+    await asyncio.sleep(0.3)  # the daemon opens its ports first (opening flushes input)
+    players = [asyncio.create_task(e.run()) for e in emus.values()]
+    await run
+    for p in players:
+        p.cancel()
+    await asyncio.gather(*players, return_exceptions=True)
+    for e in emus.values():
+        await e.close()

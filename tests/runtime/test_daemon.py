@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
-from runtime_helpers import boat_config, estimates
+from runtime_helpers import boat_config, estimates, run_on_emulators
 
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
@@ -39,15 +39,7 @@ async def _run_live(
     cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
     path = tmp_path / "live.mcap"
     daemon = Daemon(cfg, mcap_path=path)
-    run = asyncio.create_task(daemon.run(run_s + 0.3))
-    await asyncio.sleep(0.3)  # the daemon opens its ports first (opening flushes input)
-    players = [asyncio.create_task(e.run()) for e in emus.values()]
-    await run
-    for p in players:
-        p.cancel()
-    await asyncio.gather(*players, return_exceptions=True)
-    for e in emus.values():
-        await e.close()
+    await run_on_emulators(daemon, emus, run_s + 0.3)
     return daemon, path
 
 

@@ -11,7 +11,7 @@ import json
 import random
 from pathlib import Path
 
-from runtime_helpers import boat_config
+from runtime_helpers import boat_config, run_on_emulators
 
 from cslam_drivers.framing import DecoderStats, StreamDecoder
 from cslam_drivers.transport.capture import Capture
@@ -84,15 +84,7 @@ def test_a_reader_and_the_tick_that_raise_are_reported_and_restarted(tmp_path: P
         daemon = Daemon(cfg, mcap_path=tmp_path / "run.mcap", outputs=[statuses])
         source = daemon.sources["dvl"]
         source.decoder = _Fragile(source.decoder)
-        run = asyncio.create_task(daemon.run(DURATION_S + 0.8))
-        await asyncio.sleep(0.3)
-        players = [asyncio.create_task(e.run()) for e in emus.values()]
-        await run
-        for p in players:
-            p.cancel()
-        await asyncio.gather(*players, return_exceptions=True)
-        for e in emus.values():
-            await e.close()
+        await run_on_emulators(daemon, emus, DURATION_S + 0.8)
         return daemon
 
     daemon = asyncio.run(scenario())

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from cslam_drivers.framing import ParseError, Resyncing
+from cslam_drivers.framing import ParseError, Resyncing, intact_frame_inside
 from cslam_hil.messages import (
     DvlFrame,
     DvlTracking,
@@ -500,18 +500,6 @@ def _intact_at(buf: bytearray, j: int, end: int) -> bool:
     return pd0_checksum(frame, nbytes) == want
 
 
-def _intact_inside(buf: bytearray, pos: int, end: int) -> bool:
-    """An intact ensemble starting after ``pos`` and ending by ``end`` (the span the header
-    at ``pos`` claims, or the bytes there are): that header's length is not the truth."""
-    end = min(end, len(buf))
-    j = buf.find(b"\x7f\x7f", pos + 1, end)
-    while j >= 0:
-        if _intact_at(buf, j, end):
-            return True
-        j = buf.find(b"\x7f\x7f", j + 1, end)
-    return False
-
-
 class Pd0Decoder(Resyncing):
     """PD0 stream decoder. Emits each ensemble as :class:`Pd0Ensemble`, followed by a
     :class:`DvlVelocity` when it has bottom track (``velocities=False`` turns that off).
@@ -558,7 +546,7 @@ class Pd0Decoder(Resyncing):
                 pos += 1
                 continue
             if n - pos < nbytes + 2:
-                if not _intact_inside(buf, pos, n):
+                if not intact_frame_inside(buf, pos, n, b"\x7f\x7f", _intact_at):
                     break
                 st.count_error("length not confirmed")
                 self._garbage = False
@@ -574,7 +562,7 @@ class Pd0Decoder(Resyncing):
                 continue
             want = frame[nbytes] | (frame[nbytes + 1] << 8)
             if pd0_checksum(frame, nbytes) != want:
-                inside = _intact_inside(buf, pos, pos + nbytes + 2)
+                inside = intact_frame_inside(buf, pos, pos + nbytes + 2, b"\x7f\x7f", _intact_at)
                 st.count_error("length not confirmed" if inside else "checksum mismatch")
                 self._garbage = False
                 self._skip(1)

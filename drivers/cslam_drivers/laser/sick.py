@@ -25,7 +25,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cslam_drivers.framing import ParseError, Resyncing
+from cslam_drivers.framing import ParseError, Resyncing, intact_frame_inside
 from cslam_drivers.transport.capture import SkippedPart, count_skipped
 from cslam_hil.messages import LaserScan, Message, Stamp
 
@@ -422,18 +422,6 @@ def _intact_at(buf: bytearray, j: int, end: int) -> bool:
     return _xor(bytes(buf[j + 8 : j + 8 + length])) == buf[j + 8 + length]
 
 
-def _intact_inside(buf: bytearray, pos: int, end: int) -> bool:
-    """An intact telegram starting after ``pos`` and ending by ``end`` (the span the header
-    at ``pos`` claims, or the bytes there are): that header's length is not the truth."""
-    end = min(end, len(buf))
-    j = buf.find(b"\x02\x02\x02\x02", pos + 1, end)
-    while j >= 0:
-        if _intact_at(buf, j, end):
-            return True
-        j = buf.find(b"\x02\x02\x02\x02", j + 1, end)
-    return False
-
-
 class ColaBDecoder(_SickDecoder):
     """CoLa-B stream decoder: start sequence, length, XOR checksum; resync on the next
     ``02 02 02 02`` after a bad telegram. As in PD0, a length is not waited for when an
@@ -472,7 +460,7 @@ class ColaBDecoder(_SickDecoder):
                 pos += 1
                 continue
             if n - pos < length + 9:
-                if not _intact_inside(buf, pos, n):
+                if not intact_frame_inside(buf, pos, n, b"\x02\x02\x02\x02", _intact_at):
                     break
                 self.stats.count_error("length not confirmed")
                 self._garbage = False
@@ -481,7 +469,9 @@ class ColaBDecoder(_SickDecoder):
                 continue
             payload = bytes(buf[pos + 8 : pos + 8 + length])
             if _xor(payload) != buf[pos + 8 + length]:
-                inside = _intact_inside(buf, pos, pos + length + 9)
+                inside = intact_frame_inside(
+                    buf, pos, pos + length + 9, b"\x02\x02\x02\x02", _intact_at
+                )
                 self.stats.count_error("length not confirmed" if inside else "checksum mismatch")
                 self._garbage = False
                 self._skip(1)
