@@ -7,12 +7,14 @@ since the last flush (the daemon calls :meth:`McapRecorder.maybe_flush` on every
 optionally fsyncs them (power loss, not only a killed process). What a crash can lose is then
 bounded by the flush interval; :mod:`cslam_hil.recording.reader` reads such a file back.
 
-A failed write (a full disk, an unplugged USB stick, EIO) never leaves the recorder: the
-file is closed where it broke (readable up to its last flush, like a crashed one), what
-comes next is counted as lost, and :meth:`McapRecorder.maybe_flush` tries every
-``retry_interval_ns`` to go on in a new segment, ``<name>.<n>.mcap``, first in the same
-directory, then in ``spill_directory``. The daemon keeps navigating meanwhile; the fault
-is in :meth:`McapRecorder.status`, which ``/health`` carries once a segment is open again.
+With ``keep_going`` (the boat daemon), a failed write (a full disk, an unplugged USB stick,
+EIO) never leaves the recorder: the file is closed where it broke (readable up to its last
+flush, like a crashed one), what comes next is counted as lost, and
+:meth:`McapRecorder.maybe_flush` tries every ``retry_interval_ns`` to go on in a new
+segment, ``<name>.<n>.mcap``, first in the same directory, then in ``spill_directory``. The
+daemon keeps navigating meanwhile; the fault is in :meth:`McapRecorder.status`, which
+``/health`` carries once a segment is open again. Without it (offline tools: a replay, the demo) the OSError is raised, as a tool that cannot
+write its output must say so.
 
 Channels are registered on first use, one per topic, with the JSON schema named in
 :mod:`cslam_hil.recording.schemas`. ``log_time`` is host UTC nanoseconds when the data was
@@ -62,6 +64,7 @@ class McapRecorder:
         fsync: bool = False,
         metadata: dict[str, str] | None = None,
         threaded: bool = False,
+        keep_going: bool = False,
         spill_directory: str | Path | None = None,
         retry_interval_ns: int = 2_000_000_000,
     ) -> None:
@@ -75,6 +78,7 @@ class McapRecorder:
         self._metadata = dict(metadata or {})
         self._spill_directory = Path(spill_directory) if spill_directory else None
         self._retry_interval_ns = retry_interval_ns
+        self._keep_going = keep_going
         self.segments: list[Path] = []  # every file this recording wrote, in order
         self.fault: str | None = None  # why writing stopped; None while recording
         self.faults = 0  # write failures so far
@@ -125,7 +129,8 @@ class McapRecorder:
         self._channels = {}
 
     def _failed(self, exc: OSError) -> None:
-        """Stop writing: close the file where it broke and count what is lost."""
+        """Stop writing: close the file where it broke and count what is lost; raise
+        ``exc`` again unless the recorder keeps going."""
         self.fault = exc.strerror or str(exc)
         self.faults += 1
         self.lost_messages += self._unflushed
@@ -133,6 +138,8 @@ class McapRecorder:
         self._retry_at_ns = None
         with contextlib.suppress(OSError):
             self._file.close()  # the buffered tail cannot be written; the fd is released
+        if not self._keep_going:
+            raise exc
 
     def _resume(self) -> bool:
         """Open the next segment where there is room; True when recording again."""

@@ -107,6 +107,7 @@ class Daemon:
                     **(metadata or {}),
                 },
                 threaded=False,  # a writer thread measured no better: the GIL is shared
+                keep_going=True,  # navigation never waits for the recording
                 spill_directory=m.spill_directory or None,
             )
         outs: list[Output] = list(outputs or [])
