@@ -110,6 +110,7 @@ def pcap_udp_payloads(path: str | Path, dst_port: int | None = None) -> list[Udp
 # as a device writes them.
 SPLIT_AFTER: dict[str, bytes] = {
     "nmea": b"\n",
+    "gpsd_json": b"\n",
     "pd6": b"\n",
     "waterlinked": b"\n",
     "cola-a": b"\x03",

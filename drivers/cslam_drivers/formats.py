@@ -36,6 +36,12 @@ def _nmea(_: NoOptions) -> StreamDecoder:
     return NmeaDecoder()
 
 
+def _gpsd_json(_: NoOptions) -> StreamDecoder:
+    from cslam_drivers.gps.gpsd_json import GpsdJsonDecoder
+
+    return GpsdJsonDecoder()
+
+
 def _waterlinked(_: NoOptions) -> StreamDecoder:
     from cslam_drivers.dvl.waterlinked import WaterLinkedDecoder
 
@@ -105,6 +111,7 @@ def _mavlink(o: MavlinkOptions) -> StreamDecoder:
 # naming a format loads only its driver).
 DECODERS: dict[str, Callable[[Any], StreamDecoder]] = {
     "nmea": _nmea,
+    "gpsd_json": _gpsd_json,  # gpsd's JSON reports (transport = "gpsd", or a capture of them)
     "pd0": _pd0,
     "pd6": _pd6,
     "waterlinked": _waterlinked,

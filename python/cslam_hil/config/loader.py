@@ -317,6 +317,7 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
         issues.append(ConfigIssue("outputs.mavlink.component_id", "must be in 0..255"))
     if not o.mavlink.heartbeat_hz > 0:
         issues.append(ConfigIssue("outputs.mavlink.heartbeat_hz", "must be > 0"))
+    _check_autopilot_and_live(cfg, issues)
 
 
 def _check_link(link: LinkProtocolConfig, p: str, issues: list[ConfigIssue]) -> None:
@@ -401,6 +402,7 @@ def parse_node_config(data: dict[str, Any], source: str = "") -> NodeConfig:
             issues.append(ConfigIssue("mcap.flush_interval_s", "must be in (0, 1]"))
         if cfg.mcap.chunk_size_kib <= 0:
             issues.append(ConfigIssue("mcap.chunk_size_kib", "must be > 0"))
+        _check_live(cfg.live, "live", issues)
     if issues or cfg is None:
         raise ConfigError(issues, source)
     return cfg
@@ -457,6 +459,74 @@ def _check_sensor(
         issues.append(ConfigIssue(f"{p}.timeout_s", "must be > 0"))
     if not s.uere_m > 0:
         issues.append(ConfigIssue(f"{p}.uere_m", "must be > 0"))
+
+
+# --- autopilot without GNSS, gpsd, the live view (issue 20) -------------------------------
+
+
+def _finite_positive(value: float) -> bool:
+    return value > 0 and math.isfinite(value)
+
+
+def _check_autopilot_and_live(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
+    m = cfg.outputs.mavlink
+    p = "outputs.mavlink"
+    o = m.origin
+    if not 1 <= o.target_system <= 255:
+        issues.append(ConfigIssue(f"{p}.origin.target_system", "must be in 1..255"))
+    if not math.isfinite(o.altitude_m):
+        issues.append(ConfigIssue(f"{p}.origin.altitude_m", "must be a finite number"))
+    for key in ("interval_s", "refresh_s"):
+        if not _finite_positive(getattr(o, key)):
+            issues.append(ConfigIssue(f"{p}.origin.{key}", "must be a finite number > 0"))
+    if _finite_positive(o.interval_s) and o.refresh_s < o.interval_s:
+        issues.append(ConfigIssue(f"{p}.origin.refresh_s", "must be >= origin.interval_s"))
+    g = m.gps_input
+    if not (_finite_positive(g.rate_hz) and g.rate_hz <= 20.0):
+        issues.append(
+            ConfigIssue(f"{p}.gps_input.rate_hz", "must be in (0, 20] (ArduPilot: 5 or 10)")
+        )
+    if not _finite_positive(g.dop_uere_m):
+        issues.append(ConfigIssue(f"{p}.gps_input.dop_uere_m", "must be a finite number > 0"))
+    for key, top in (("gps_id", 255), ("satellites_visible", 255), ("leap_seconds", 60)):
+        if not 0 <= getattr(g, key) <= top:
+            issues.append(ConfigIssue(f"{p}.gps_input.{key}", f"must be in 0..{top}"))
+    no_origin = cfg.frame.origin == "first_fix" and not any(
+        s.role == "gps" for s in cfg.sensors.values()
+    )
+    if m.enabled and m.mode == "gps_input" and no_origin:
+        issues.append(
+            ConfigIssue(
+                f"{p}.mode",
+                "gps_input needs the frame's geodetic origin: set frame.origin = "
+                '"configured" (or configure a gps sensor for the first fix)',
+            )
+        )
+    _check_live(cfg.outputs.live, "outputs.live", issues)
+    if cfg.outputs.live.enabled and not cfg.outputs.mcap.enabled:
+        issues.append(
+            ConfigIssue(
+                "outputs.live.enabled",
+                "the live view serves the recording's channels: needs outputs.mcap.enabled",
+            )
+        )
+    for name, s in cfg.sensors.items():
+        sp = f"sensors.{name}"
+        if s.transport == "gpsd" and s.format != "gpsd_json":
+            issues.append(
+                ConfigIssue(f"{sp}.format", 'must be "gpsd_json" with transport = "gpsd"')
+            )
+        if s.transport == "gpsd" and not 0 <= s.net_port < 65536:
+            issues.append(ConfigIssue(f"{sp}.net_port", "must be in 0..65535 (0: 2947)"))
+
+
+def _check_live(live: Any, p: str, issues: list[ConfigIssue]) -> None:
+    if not 1 <= live.port <= 65535:
+        issues.append(ConfigIssue(f"{p}.port", "must be in 1..65535"))
+    if not live.host:
+        issues.append(ConfigIssue(f"{p}.host", "required (0.0.0.0: every interface)"))
+    if live.backlog < 1:
+        issues.append(ConfigIssue(f"{p}.backlog", "must be >= 1"))
 
 
 # --- dump ----------------------------------------------------------------------------------

@@ -18,8 +18,11 @@ from cslam_hil.messages.decoder_options import DecoderOptions, NoOptions
 __all__ = [
     "BoatConfig",
     "FrameConfig",
+    "GpsInputConfig",
     "LinkConfig",
     "LinkProtocolConfig",
+    "LiveOutputConfig",
+    "MavlinkOriginConfig",
     "MavlinkOutputConfig",
     "McapOutputConfig",
     "MountConfig",
@@ -34,7 +37,7 @@ __all__ = [
 ]
 
 Role = Literal["gps", "heading", "yaw_rate", "velocity", "laser", "autopilot"]
-Transport = Literal["serial", "tcp", "udp", "file"]
+Transport = Literal["serial", "tcp", "udp", "file", "gpsd"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,9 +66,11 @@ class SensorConfig:
     shows them with their defaults), e.g. a KVH FOG's ``output`` ("delta_angle" or
     "rate", as the unit's =ROTFMT)."""
     transport: Transport = "serial"
-    """How the bytes arrive."""
+    """How the bytes arrive ("gpsd": the JSON reports of a gpsd daemon, format "gpsd_json",
+    at host:net_port, default 127.0.0.1:2947)."""
     port: str = ""
-    """Serial device (``/dev/ttyUSB0``, ``/dev/serial/by-id/...``) or file path."""
+    """Serial device (``/dev/ttyUSB0``, ``/dev/serial/by-id/...``) or file path; with
+    transport "gpsd", the one receiver of gpsd's to watch (empty: every device it has)."""
     baudrate: int = 115200
     """Serial line speed, bits per second (ignored by ptys)."""
     host: str = ""
@@ -205,6 +210,76 @@ class McapOutputConfig:
     person looks at in Foxglove's 3D panel (a VLP-16 turn is about 0.5 MB here)."""
 
 
+# --- autopilot without GNSS and the live view (issue 20) -----------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkOriginConfig:
+    """SET_GPS_GLOBAL_ORIGIN (and SET_HOME_POSITION) for modes odometry and vision.
+
+    ArduPilot fuses external navigation only once its EKF has an origin, and without GNSS
+    nothing else gives it one. The origin sent is the frame's (frame.origin_lat/lon_deg, or
+    the first fix), so the autopilot's local frame and ours coincide. It is sent every
+    interval_s until the autopilot's GPS_GLOBAL_ORIGIN reports it back, then every
+    refresh_s (an autopilot that rebooted has lost it; one that has an origin ignores it)."""
+
+    enabled: bool = True
+    """Send the origin (modes odometry and vision; GPS_INPUT brings its own)."""
+    altitude_m: float = 0.0
+    """Altitude of the origin above mean sea level, m (the waterline of a boat at sea)."""
+    set_home: bool = False
+    """Also send SET_HOME_POSITION there (RTL returns to the frame origin)."""
+    target_system: int = 1
+    """The autopilot's MAVLink system id (ArduPilot's SYSID_THISMAV)."""
+    interval_s: float = 1.0
+    """Resend period while the autopilot has not reported the origin back, s."""
+    refresh_s: float = 30.0
+    """Resend period once it has, s."""
+
+
+@dataclass(frozen=True, slots=True)
+class GpsInputConfig:
+    """The estimate as GPS_INPUT, with its covariance in the accuracy fields.
+
+    horiz_accuracy is the 1-sigma along the position ellipse's major axis (ArduPilot's EKF
+    takes it as the fix's standard deviation); HDOP is the horizontal DRMS over dop_uere_m;
+    altitude is the origin's (a surface craft's filter estimates no height) with the output's
+    fixed vertical variance; velocity north/east from the estimate, no vertical velocity,
+    speed accuracy not given (the filter has no velocity state), yaw in centidegrees."""
+
+    rate_hz: float = 5.0
+    """GPS_INPUT rate, Hz (ArduPilot's GPS drivers run at 5 Hz; its EKF drops fixes closer
+    than 50 ms)."""
+    gps_id: int = 0
+    """Which of the autopilot's GPS instances this is (0 = GPS1)."""
+    dop_uere_m: float = 1.0
+    """Range error the DOPs are scaled by: HDOP = horizontal DRMS / dop_uere_m, VDOP likewise.
+    1.0 makes them read as metres, so ArduPilot's HDOP gates (GPS_HDOP_GOOD) gate metres."""
+    satellites_visible: int = 0
+    """Satellite count reported; no satellite is behind the estimate (ArduPilot's EKF checks
+    it unless EK3_GPS_CHECK drops that bit)."""
+    leap_seconds: int = 18
+    """GPS - UTC, s (18 since 2017-01-01), for the GPS week and time of week."""
+
+
+@dataclass(frozen=True, slots=True)
+class LiveOutputConfig:
+    """The live view: the recording's channels over the Foxglove WebSocket protocol."""
+
+    enabled: bool = False
+    """Serve at all (Foxglove: Open connection, ws://BOAT:port)."""
+    host: str = "0.0.0.0"
+    """Address to listen on (0.0.0.0: every interface; 127.0.0.1: this machine only)."""
+    port: int = 8765
+    """TCP port (Foxglove's default is 8765)."""
+    backlog: int = 256
+    """Messages queued per client; a slow client loses its oldest ones, never stalls the
+    daemon."""
+
+
+# --- end of the issue 20 section --------------------------------------------------------
+
+
 @dataclass(frozen=True, slots=True)
 class MavlinkOutputConfig:
     """The estimate sent to the autopilot."""
@@ -215,13 +290,18 @@ class MavlinkOutputConfig:
     """pymavlink connection string (udpout:HOST:PORT, /dev/ttyACM0, tcp:HOST:PORT)."""
     baudrate: int = 921600
     """Serial speed when url is a device."""
-    mode: Literal["odometry", "vision"] = "odometry"
-    """ODOMETRY (frame LOCAL_FRD / BODY_FRD, as ArduPilot accepts) or
-    VISION_POSITION_ESTIMATE + VISION_SPEED_ESTIMATE."""
+    mode: Literal["odometry", "vision", "gps_input"] = "odometry"
+    """ODOMETRY (frame LOCAL_FRD / BODY_FRD, as ArduPilot accepts),
+    VISION_POSITION_ESTIMATE + VISION_SPEED_ESTIMATE, or GPS_INPUT (the estimate as a GNSS
+    receiver's fix, for an autopilot with GPS1_TYPE = 14; see [outputs.mavlink.gps_input])."""
     component_id: int = 197
     """Our MAVLink component id (197 = VISUAL_INERTIAL_ODOMETRY, 191 = ONBOARD_COMPUTER)."""
     heartbeat_hz: float = 1.0
     """HEARTBEAT rate, Hz."""
+    origin: MavlinkOriginConfig = field(default_factory=MavlinkOriginConfig)
+    """The autopilot's EKF origin (and home) from the boat's frame origin."""
+    gps_input: GpsInputConfig = field(default_factory=GpsInputConfig)
+    """GPS_INPUT (mode = "gps_input")."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,6 +315,8 @@ class OutputsConfig:
     """Recording."""
     mavlink: MavlinkOutputConfig = field(default_factory=MavlinkOutputConfig)
     """Autopilot output."""
+    live: LiveOutputConfig = field(default_factory=LiveOutputConfig)
+    """Live view (Foxglove WebSocket)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -333,6 +415,8 @@ class NodeConfig:
     """Fleet link."""
     mcap: McapOutputConfig = field(default_factory=McapOutputConfig)
     """Recording (fusion summaries, the global map, received sub-maps, link health)."""
+    live: LiveOutputConfig = field(default_factory=LiveOutputConfig)
+    """Live view of the recording's channels (Foxglove WebSocket)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -113,6 +113,7 @@ DecoderOptions = (
 
 DECODER_OPTIONS: dict[str, type[DecoderOptions]] = {
     "nmea": NoOptions,
+    "gpsd_json": NoOptions,
     "pd0": Pd0Options,
     "pd6": Pd6Options,
     "waterlinked": NoOptions,

@@ -28,6 +28,7 @@ from cslam_hil.runtime.clock import Clock, WallClock
 from cslam_hil.runtime.wiring import build_sources, build_transport
 
 if TYPE_CHECKING:
+    from cslam_hil.recording.live import LiveServer
     from cslam_hil.runtime.boat_link import BoatLink
 
 __all__ = ["Daemon", "DaemonResult", "recording_path"]
@@ -73,6 +74,12 @@ class Daemon:
         self.cfg = cfg
         self.clock: Clock = clock if clock is not None else WallClock()
         self.recorder: McapRecorder | None = None
+        self.live: LiveServer | None = None
+        if cfg.outputs.live.enabled:
+            from cslam_hil.recording.live import LiveServer
+
+            lv = cfg.outputs.live
+            self.live = LiveServer(lv.host, lv.port, name=cfg.display_name, backlog=lv.backlog)
         if cfg.outputs.mcap.enabled:
             path = (
                 Path(mcap_path) if mcap_path else recording_path(cfg, self.clock.now().host_utc_ns)
@@ -93,13 +100,20 @@ class Daemon:
                     **(metadata or {}),
                 },
                 threaded=False,  # a writer thread measured no better: the GIL is shared
+                mirror=self.live,
             )
         outs: list[Output] = list(outputs or [])
         self._mavlink = None
         if cfg.outputs.mavlink.enabled:
             from cslam_hil.runtime.mavlink_out import MavlinkOutput
 
-            self._mavlink = MavlinkOutput(cfg.outputs.mavlink, cfg.vehicle_id)
+            # The frame's plane is the estimator's (configured, or from the first fix).
+            self._mavlink = MavlinkOutput(
+                cfg.outputs.mavlink,
+                cfg.vehicle_id,
+                frame_origin=lambda: self.core.estimator.ltp,
+                monotonic_ns=self.clock.monotonic_ns,
+            )
             outs.append(self._mavlink)
         self.transports = transports or {
             name: build_transport(name, s) for name, s in cfg.sensors.items()
@@ -172,6 +186,8 @@ class Daemon:
         ]
         if ticker:
             self._tasks.append(asyncio.create_task(self._ticker(), name="tick"))
+        if self._mavlink is not None:
+            self._mavlink.attach(asyncio.get_running_loop())
         if self.link is not None:
             self._link_start = asyncio.create_task(self.link.start(), name="link-start")
 
@@ -191,6 +207,8 @@ class Daemon:
         self.core.finish(self.clock.now())
         if self.recorder is not None:
             self.recorder.close()
+        if self.live is not None:
+            self.live.close()
         if self._mavlink is not None:
             self._mavlink.close()
         return DaemonResult(

@@ -12,21 +12,32 @@ not estimated by a surface craft's filter and are reported with fixed variances
 (:data:`Z_VARIANCE_M2`, :data:`TILT_VARIANCE_RAD2`). ``time_usec`` is the companion's
 monotonic clock in microseconds, one consistent clock as ArduPilot's jitter correction needs.
 
+Mode ``gps_input`` sends the estimate as GPS_INPUT instead (runtime/gps_input.py: lat/lon
+through the frame's tangent plane, the covariance in the accuracy fields) at its own rate.
+
 HEARTBEAT goes out at the configured rate (MAV_TYPE_ONBOARD_CONTROLLER, autopilot INVALID,
 state ACTIVE, or CRITICAL while the estimate is degraded); STATUSTEXT on every health change.
+What comes back from the autopilot's side is read by runtime/autopilot_session.py (TIMESYNC
+answered, the origin it reports), which also sends the frame origin in modes odometry and
+vision.
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
 import socket
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_hil.config import MavlinkOutputConfig
 from cslam_hil.messages import EstimateOut
+from cslam_hil.runtime.autopilot_session import AutopilotSession
+from cslam_hil.runtime.geodesy import LocalTangentPlane
+from cslam_hil.runtime.gps_input import gps_input_fields, velocity_north_east
 
 __all__ = ["MavlinkOutput", "enu_to_ned_covariance6"]
 
@@ -67,9 +78,20 @@ def enu_to_ned_covariance6(cov3: tuple[float, ...]) -> list[float]:
 
 class MavlinkOutput:
     """Sends to ``udpout:HOST:PORT`` or a serial device; never raises on a send failure
-    (the link to the autopilot may come and go), counts it instead."""
+    (the link to the autopilot may come and go), counts it instead.
 
-    def __init__(self, cfg: MavlinkOutputConfig, system_id: int) -> None:
+    ``frame_origin``: the frame's tangent plane once known (the estimator's, configured or
+    from the first fix), for the origin messages and GPS_INPUT's latitude and longitude;
+    ``monotonic_ns``: the runtime clock, for TIMESYNC answers (None: answered with the time
+    of the last tick). :meth:`attach` starts reading what the autopilot side sends."""
+
+    def __init__(
+        self,
+        cfg: MavlinkOutputConfig,
+        system_id: int,
+        frame_origin: Callable[[], LocalTangentPlane | None] | None = None,
+        monotonic_ns: Callable[[], int] | None = None,
+    ) -> None:
         self.cfg = cfg
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=cfg.component_id)
         self._sock: socket.socket | None = None
@@ -94,6 +116,46 @@ class MavlinkOutput:
         # Frames built here rather than by pymavlink's message objects (same bytes) where
         # pymavlink would build them plainly: MAVLink 2 and (checked per frame) no signing.
         self.lean = mavlink2.WIRE_PROTOCOL_VERSION == "2.0"
+        self._frame_origin = frame_origin or (lambda: None)
+        self._monotonic_ns = monotonic_ns
+        self._last_tick_ns = 0
+        self.session = AutopilotSession(
+            cfg.origin,
+            self.mav,
+            self._send,
+            self._frame_origin,
+            announce_origin=cfg.mode != "gps_input",
+        )
+        self._gps_period_ns = int(1e9 / cfg.gps_input.rate_hz)
+        self._next_gps_ns: int | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.read_errors = 0
+
+    # --- what comes back -----------------------------------------------------------------
+
+    def attach(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Read the autopilot side's bytes in ``loop`` (a reader callback, no task): TIMESYNC
+        requests are answered as they arrive."""
+        fd = self._sock.fileno() if self._sock is not None else self._serial.fileno()
+        loop.add_reader(fd, self._readable)
+        self._loop = loop
+
+    def _readable(self) -> None:
+        now = self._monotonic_ns() if self._monotonic_ns is not None else self._last_tick_ns
+        try:
+            while True:
+                if self._sock is not None:
+                    data = self._sock.recv(65536)
+                else:
+                    data = self._serial.read(self._serial.in_waiting or 1)
+                if not data:
+                    return
+                self.session.on_bytes(data, now)
+        except BlockingIOError:
+            return
+        except OSError:
+            # ICMP port unreachable while nobody listens yet, a serial hiccup: not fatal.
+            self.read_errors += 1
 
     def _frame_v2(self, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
         """A MAVLink 2 frame as pymavlink's ``pack`` builds it (unsigned): trailing zero
@@ -136,6 +198,9 @@ class MavlinkOutput:
             self.send_errors += 1
 
     def publish(self, est: EstimateOut) -> None:
+        if self.cfg.mode == "gps_input":
+            self._publish_gps_input(est)
+            return
         e, n, psi = est.pose
         yaw_ned = math.remainder(math.pi / 2 - psi, 2 * math.pi)
         t_us = est.time_ns // 1000
@@ -196,14 +261,32 @@ class MavlinkOutput:
             self._send(
                 self.mav.vision_position_estimate_encode(t_us, n, e, 0.0, 0.0, 0.0, yaw_ned, cov)
             )
-            c, s = math.cos(psi), math.sin(psi)
-            ve, vn = c * u - s * v, s * u + c * v
+            vn, ve = velocity_north_east(est)
             self._send(self.mav.vision_speed_estimate_encode(t_us, vn, ve, 0.0))
+
+    def _publish_gps_input(self, est: EstimateOut) -> None:
+        # At gps_input.rate_hz on the measurement clock (5 % early still counts: the
+        # publications come at the pose rate with jitter), once the plane is known.
+        due = self._next_gps_ns
+        if due is not None and est.time_ns < due - self._gps_period_ns // 20:
+            return
+        plane = self._frame_origin()
+        if plane is None:
+            return
+        self._next_gps_ns = (due if due is not None else est.time_ns) + self._gps_period_ns
+        if self._next_gps_ns <= est.time_ns:  # after a gap, not a burst to catch up
+            self._next_gps_ns = est.time_ns + self._gps_period_ns
+        f = gps_input_fields(
+            est, plane, self.cfg.gps_input, self.cfg.origin.altitude_m, Z_VARIANCE_M2
+        )
+        self._send(self.mav.gps_input_encode(*f.encode_args()))
 
     def status(self, severity: int, text: str, host_mono_ns: int) -> None:
         self._send(self.mav.statustext_encode(severity, text.encode()[:50]))
 
     def tick(self, host_mono_ns: int, degraded: bool) -> None:
+        self._last_tick_ns = host_mono_ns
+        self.session.tick(host_mono_ns)
         if self._next_hb_ns is not None and host_mono_ns < self._next_hb_ns:
             return
         self._next_hb_ns = host_mono_ns + self._hb_period_ns
@@ -218,6 +301,10 @@ class MavlinkOutput:
         )
 
     def close(self) -> None:
+        if self._loop is not None and not self._loop.is_closed():
+            fd = self._sock.fileno() if self._sock is not None else self._serial.fileno()
+            self._loop.remove_reader(fd)
+            self._loop = None
         if self._sock is not None:
             self._sock.close()
         if self._serial is not None:

@@ -15,6 +15,7 @@ from cslam_drivers.formats import decoder_for
 from cslam_drivers.source import SensorSource
 from cslam_drivers.transport.base import ByteStream
 from cslam_drivers.transport.file import FileStream
+from cslam_drivers.transport.gpsd import GPSD_PORT, GpsdStream
 from cslam_drivers.transport.serial_port import SerialOptions, SerialStream
 from cslam_drivers.transport.tcp import TcpClientStream
 from cslam_drivers.transport.udp import UdpReceiver
@@ -34,6 +35,8 @@ def build_transport(name: str, s: SensorConfig) -> ByteStream:
         return TcpClientStream(s.host, s.net_port, name=name)
     if s.transport == "udp":
         return UdpReceiver(s.host or "0.0.0.0", s.net_port, name=name)
+    if s.transport == "gpsd":
+        return GpsdStream(s.host or "127.0.0.1", s.net_port or GPSD_PORT, s.port, name=name)
     return FileStream(s.port, name=name)
 
 
