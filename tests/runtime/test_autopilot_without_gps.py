@@ -268,7 +268,7 @@ def test_config_refuses_bad_autopilot_and_live_values() -> None:
                 "origin": {"target_system": 0, "interval_s": 5.0, "refresh_s": 1.0},
                 "gps_input": {"rate_hz": 50.0, "dop_uere_m": 0.0, "leap_seconds": 99},
             },
-            "live": {"port": 0, "backlog": 0},
+            "live": {"port": 70000, "backlog": 0},
         },
         "sensors": {"g": {"role": "heading", "format": "nmea", "transport": "gpsd"}},
     }

@@ -129,6 +129,13 @@ def test_live_run_tracks_the_boat_and_replays_bit_identically(tmp_path: Path) ->
         pytest.approx(0.0, abs=0.05)
     )
     assert odo.pose_covariance[0] > 0  # north variance
+    # The autopilot's EKF origin: the frame's, here the first fix, in degE7.
+    origin = got["SET_GPS_GLOBAL_ORIGIN"][0]
+    assert origin.target_system == 1
+    assert (origin.latitude, origin.longitude) == (
+        round(first_fix["lat_deg"][0] * 1e7),
+        round(first_fix["lon_deg"][0] * 1e7),
+    )
 
     # --- exact replay ----------------------------------------------------------------------
     out = tmp_path / "replayed.mcap"

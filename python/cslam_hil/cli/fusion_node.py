@@ -72,6 +72,11 @@ def run(args: argparse.Namespace) -> int:
     path = Path(args.mcap) if args.mcap else _recording_path(cfg.mcap.directory, cfg.name)
     path.parent.mkdir(parents=True, exist_ok=True)
     m = cfg.mcap
+    live = None
+    if cfg.live.enabled:
+        from cslam_hil.recording.live import LiveServer
+
+        live = LiveServer(cfg.live.host, cfg.live.port, name=cfg.name, backlog=cfg.live.backlog)
     recorder = McapRecorder(
         path,
         chunk_size=m.chunk_size_kib * 1024,
@@ -80,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         fsync=m.fsync,
         metadata={"config": dump_toml(cfg), "vehicle": cfg.name, "role": "fusion-node"},
         threaded=False,
+        mirror=live,
     )
     f = cfg.fusion
     # The boats join with their first sub-map (FusionNodeService), at its own origin.
@@ -148,6 +154,8 @@ def run(args: argparse.Namespace) -> int:
         return asyncio.run(main())
     finally:
         recorder.close()
+        if live is not None:
+            live.close()
 
 
 def _recording_path(directory: str, name: str) -> Path:

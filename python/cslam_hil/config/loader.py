@@ -521,8 +521,8 @@ def _check_autopilot_and_live(cfg: BoatConfig, issues: list[ConfigIssue]) -> Non
 
 
 def _check_live(live: Any, p: str, issues: list[ConfigIssue]) -> None:
-    if not 1 <= live.port <= 65535:
-        issues.append(ConfigIssue(f"{p}.port", "must be in 1..65535"))
+    if not 0 <= live.port <= 65535:
+        issues.append(ConfigIssue(f"{p}.port", "must be in 0..65535 (0: any free port)"))
     if not live.host:
         issues.append(ConfigIssue(f"{p}.host", "required (0.0.0.0: every interface)"))
     if live.backlog < 1:

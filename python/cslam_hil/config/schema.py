@@ -271,7 +271,7 @@ class LiveOutputConfig:
     host: str = "0.0.0.0"
     """Address to listen on (0.0.0.0: every interface; 127.0.0.1: this machine only)."""
     port: int = 8765
-    """TCP port (Foxglove's default is 8765)."""
+    """TCP port (Foxglove's default is 8765; 0: any free one, as the tests use)."""
     backlog: int = 256
     """Messages queued per client; a slow client loses its oldest ones, never stalls the
     daemon."""

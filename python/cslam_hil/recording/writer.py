@@ -20,14 +20,28 @@ import os
 import queue
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from mcap.writer import CompressionType, Writer
 
 from cslam_hil import __version__
 from cslam_hil.recording.schemas import SCHEMAS
 
-__all__ = ["McapRecorder"]
+__all__ = ["McapRecorder", "RecordMirror"]
+
+
+class RecordMirror(Protocol):
+    """Something that gets every record as it is written (the live view, recording/live.py)."""
+
+    def write(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        log_time_ns: int,
+        message_encoding: str = "json",
+    ) -> None: ...
+
 
 # One encoder for every record: json.dumps with non-default arguments builds a new
 # JSONEncoder (and its C scanner) per call; the output is the same.
@@ -47,6 +61,7 @@ class McapRecorder:
         fsync: bool = False,
         metadata: dict[str, str] | None = None,
         threaded: bool = False,
+        mirror: RecordMirror | None = None,
     ) -> None:
         if flush_interval_ns <= 0:
             raise ValueError("flush_interval_ns must be > 0")
@@ -83,6 +98,8 @@ class McapRecorder:
         self._queue: queue.SimpleQueue[tuple[int, int, bytes, int, int] | str] | None = None
         self._thread: threading.Thread | None = None
         self.write_errors: list[str] = []
+        # The live view gets each record's bytes too (one encoding, two sinks).
+        self.mirror = mirror
         if threaded:
             self._queue = queue.SimpleQueue()
             self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
@@ -181,6 +198,8 @@ class McapRecorder:
                 sequence=sequence & 0xFFFFFFFF,
             )
         self.messages_written += 1
+        if self.mirror is not None:
+            self.mirror.write(topic, schema_name, data, log_time_ns, message_encoding)
 
     def write_json(
         self,

@@ -1,0 +1,89 @@
+"""The live view: the recording's channels over the Foxglove WebSocket protocol.
+
+Foxglove opens ``ws://BOAT:8765`` during a mission and shows what the MCAP file will hold:
+the same topics, the same JSON schemas (recording/schemas.py) and the same bytes, because
+the recorder hands each record it writes to :meth:`LiveServer.write` as well (one encoding,
+two sinks). The raw sensor channels are not served: their bytes are our own binary layout,
+which Foxglove cannot show, and they are most of the volume.
+
+The protocol is foxglove-sdk's (the Foxglove company's own server, MIT, Rust under a Python
+API, abi3 wheels for x86-64 and aarch64): it runs on its own threads, sends a client only the
+channels it subscribed to, and queues at most ``backlog`` messages per client, dropping the
+oldest when a client reads too slowly, so a slow or vanished client never blocks the
+daemon's loop. Clients get no capabilities beyond subscribing: they cannot publish, call
+services or change parameters.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import foxglove
+
+from cslam_hil.recording.schemas import SCHEMAS
+
+__all__ = ["LiveServer"]
+
+
+class LiveServer:
+    """A Foxglove WebSocket server on ``host:port`` with its own context (two servers in
+    one process, as in the tests, do not share channels)."""
+
+    def __init__(self, host: str, port: int, *, name: str, backlog: int = 256) -> None:
+        self._context = foxglove.Context()
+        self._server = foxglove.start_server(
+            name=name,
+            host=host,
+            port=port,
+            context=self._context,
+            message_backlog_size=backlog,
+        )
+        self._channels: dict[str, Any] = {}
+        self.messages_logged = 0
+        self._closed = False
+
+    @property
+    def port(self) -> int:
+        """The port actually listened on (``port = 0`` picks a free one)."""
+        return int(self._server.port)
+
+    def write(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        log_time_ns: int,
+        message_encoding: str = "json",
+    ) -> None:
+        """One record as the recorder wrote it; non-JSON records (raw bytes) are skipped."""
+        if message_encoding != "json" or self._closed:
+            return
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, schema_name)
+        channel.log(data, log_time=log_time_ns)
+        self.messages_logged += 1
+
+    def _channel(self, topic: str, schema_name: str) -> Any:
+        schema = SCHEMAS.get(schema_name)
+        if schema is None:
+            raise ValueError(f"unknown schema {schema_name!r}")
+        channel = foxglove.Channel(
+            topic,
+            schema=foxglove.Schema(
+                name=schema_name,
+                encoding="jsonschema",
+                data=json.dumps(schema, separators=(",", ":")).encode(),
+            ),
+            message_encoding="json",
+            context=self._context,
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._server.stop()

@@ -1,0 +1,208 @@
+"""The live view: a running daemon's channels over the Foxglove WebSocket protocol, read by
+a real WebSocket client (subprotocol ``foxglove.sdk.v1``: serverInfo and advertise
+as JSON text, subscribe, then binary message-data frames); the same bytes as the MCAP; a
+client that stops reading or vanishes does not hold the daemon up.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import random
+import struct
+import time
+from pathlib import Path
+from typing import Any
+
+import websockets
+from runtime_helpers import boat_config
+from test_daemon import _streams
+
+from cslam_drivers.transport.capture import Capture
+from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
+from cslam_hil.recording import read_messages
+from cslam_hil.recording.live import LiveServer
+from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.sim import emulated_boat as eb
+
+SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 speaks (the Foxglove app does)
+RUN_S = 3.0
+_MESSAGE_DATA = 0x01
+
+
+async def _channels(ws: Any) -> dict[str, dict[str, Any]]:
+    """Read the server's JSON ops until the topics we want are advertised."""
+    channels: dict[str, dict[str, Any]] = {}
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        raw = await asyncio.wait_for(ws.recv(), 5.0)
+        if isinstance(raw, bytes):
+            continue
+        op = json.loads(raw)
+        if op["op"] == "advertise":
+            for ch in op["channels"]:
+                channels[ch["topic"]] = ch
+        if {"/pose", "/estimate", "/gps/gps", "/health"} <= set(channels):
+            break
+    return channels
+
+
+def _data(frame: bytes) -> tuple[int, int, bytes]:
+    assert frame[0] == _MESSAGE_DATA
+    sub, log_ns = struct.unpack_from("<IQ", frame, 1)
+    return sub, log_ns, frame[13:]
+
+
+async def _session(tmp_path: Path) -> tuple[Daemon, Path, dict[str, Any]]:
+    track = eb.BoatTrack()
+    emus = {
+        n: PtyEmulator(Capture.from_timed(c), EmulatorOptions(rate=1.0))
+        for n, c in _streams(track, RUN_S).items()
+    }
+    for e in emus.values():
+        await e.start()
+    extra = {
+        "outputs": {
+            "mcap": {"directory": str(tmp_path)},
+            "pose_rate_hz": 20.0,
+            "live": {"enabled": True, "host": "127.0.0.1", "port": 0, "backlog": 64},
+        }
+    }
+    cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
+    path = tmp_path / "live.mcap"
+    daemon = Daemon(cfg, mcap_path=path)
+    assert daemon.live is not None
+    run = asyncio.create_task(daemon.run(RUN_S + 0.3))
+    await asyncio.sleep(0.3)
+    players = [asyncio.create_task(e.run()) for e in emus.values()]
+    url = f"ws://127.0.0.1:{daemon.live.port}"
+    seen: dict[str, Any] = {"frames": {}, "stalled_subscribed": False}
+
+    async def reader() -> None:
+        async with websockets.connect(url, subprotocols=[SUBPROTOCOL]) as ws:  # type: ignore[list-item]
+            assert ws.subprotocol == SUBPROTOCOL
+            channels = await _channels(ws)
+            seen["channels"] = channels
+            wanted = ["/pose", "/estimate", "/gps/gps", "/health", "/tf"]
+            subs = [
+                {"id": i, "channelId": channels[t]["id"]}
+                for i, t in enumerate(wanted)
+                if t in channels
+            ]
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            by_sub = {s["id"]: wanted[s["id"]] for s in subs}
+            end = time.monotonic() + RUN_S - 1.0
+            while time.monotonic() < end:
+                try:
+                    raw = await asyncio.wait_for(ws.recv(), 0.5)
+                except TimeoutError:
+                    continue
+                if isinstance(raw, bytes) and raw[0] == _MESSAGE_DATA:
+                    sub, log_ns, payload = _data(raw)
+                    seen["frames"].setdefault(by_sub[sub], []).append((log_ns, payload))
+
+    async def stalled() -> None:
+        # Subscribes to everything, then never reads again: its queue fills, the server
+        # drops its oldest messages; nothing waits for it.
+        ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_queue=1)  # type: ignore[list-item]
+        channels = await _channels(ws)
+        subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        seen["stalled_subscribed"] = True
+        await asyncio.sleep(RUN_S)
+        ws.transport.abort()  # and then it vanishes without a close handshake
+
+    async def vanished() -> None:
+        ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
+        channels = await _channels(ws)
+        subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        await asyncio.sleep(0.2)
+        ws.transport.abort()
+
+    clients = await asyncio.gather(reader(), stalled(), vanished(), return_exceptions=True)
+    await run
+    for p in players:
+        p.cancel()
+    await asyncio.gather(*players, return_exceptions=True)
+    for e in emus.values():
+        await e.close()
+    for c in clients:
+        if isinstance(c, BaseException):
+            raise c
+    return daemon, path, seen
+
+
+def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path: Path) -> None:
+    daemon, path, seen = asyncio.run(_session(tmp_path))
+    channels = seen["channels"]
+    # The recording's schemas, advertised as the MCAP registers them (JSON Schema), and
+    # no raw byte channels.
+    assert channels["/pose"]["schemaName"] == "foxglove.PoseInFrame"
+    assert channels["/pose"]["encoding"] == "json"
+    assert channels["/pose"]["schemaEncoding"] == "jsonschema"
+    assert json.loads(channels["/pose"]["schema"])["title"] == "foxglove.PoseInFrame"
+    assert channels["/gps/gps"]["schemaName"] == "foxglove.LocationFix"
+    assert not [t for t in channels if t.startswith("/raw/")]
+
+    frames = seen["frames"]
+    poses = [json.loads(p) for _, p in frames["/pose"]]
+    assert len(poses) >= 20  # 20 Hz for the reading client's ~2 s
+    assert {"timestamp", "frame_id", "pose"} <= set(poses[-1])
+    assert poses[-1]["frame_id"] == "enu"
+    fixes = [json.loads(p) for _, p in frames["/gps/gps"]]
+    assert fixes
+    assert -90 <= fixes[-1]["latitude"] <= 90
+
+    # Byte for byte what the file holds, at the same log times.
+    messages, report = read_messages(path)
+    assert report.complete
+    recorded = {(m.log_time_ns, m.data) for m in messages if m.topic == "/estimate"}
+    live = frames["/estimate"]
+    assert len(live) >= 20
+    assert all((t, p) in recorded for t, p in live)
+
+    # Neither the stalled nor the vanished client held the daemon up: it published at its
+    # rate throughout (20 Hz timer plus updates) and served the reading client meanwhile.
+    assert seen["stalled_subscribed"]
+    timer_estimates = sum(1 for m in messages if m.topic == "/pose")
+    assert timer_estimates >= 0.8 * 20 * RUN_S
+    assert daemon.live is not None
+    assert daemon.live.messages_logged > 100
+
+
+def test_logging_never_waits_for_a_client_that_does_not_read() -> None:
+    # A client subscribed to a busy channel that never reads: 50 MB offered in 2 000
+    # messages of 25 kB (a lidar view's size) must leave at memory speed, the excess
+    # dropped by the server, never blocking the caller.
+    server = LiveServer("127.0.0.1", 0, name="test", backlog=16)
+    payload = json.dumps({"blob": "x" * 25_000}).encode()
+
+    async def run() -> float:
+        url = f"ws://127.0.0.1:{server.port}"
+        ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_queue=1)  # type: ignore[list-item]
+        server.write("/log", "foxglove.Log", b"{}", 0)  # advertise a channel
+        raw = ""
+        while '"advertise"' not in raw:
+            got = await asyncio.wait_for(ws.recv(), 5.0)
+            raw = got if isinstance(got, str) else ""
+        cid = json.loads(raw)["channels"][0]["id"]
+        await ws.send(
+            json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": cid}]})
+        )
+        await asyncio.sleep(0.3)
+        rng = random.Random(1)
+        t0 = time.perf_counter()
+        worst = 0.0
+        for i in range(2000):
+            t = time.perf_counter()
+            server.write("/log", "foxglove.Log", payload, i + rng.randint(0, 3))
+            worst = max(worst, time.perf_counter() - t)
+        total = time.perf_counter() - t0
+        ws.transport.abort()
+        assert total < 2.0, total
+        return worst
+
+    worst = asyncio.run(run())
+    server.close()
+    assert worst < 0.05  # no single call waited on the socket
