@@ -13,7 +13,11 @@ the outputs' send, MAVLink to a UDP socket), per sensor that triggers an immedia
 publication (GPS, heading, laser). Targets: <= 10 % of one core; latency <= 2 ms median,
 <= 10 ms p99.
 
-    .venv/bin/python bench/bench_daemon.py [--seconds 12] [--repeat 3]
+With ``--live-client`` the daemon also serves the live view (``[outputs.live]``, Foxglove
+WebSocket) and a client in another process subscribes to every channel it advertises and
+decodes every message, as Foxglove on the shore would.
+
+    .venv/bin/python bench/bench_daemon.py [--seconds 12] [--repeat 3] [--live-client]
 """
 
 from __future__ import annotations
@@ -70,6 +74,42 @@ asyncio.run(main())
 """
 
 
+# The live view's client, in its own process (its CPU is not the daemon's): subscribes to
+# every advertised channel and JSON-decodes every message; prints its count when stopped.
+_LIVE_CLIENT = r"""
+import asyncio, json, signal, sys
+import websockets
+async def main(url):
+    n = 0
+    stop = asyncio.Event()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"],
+                                  max_size=None) as ws:
+        subscribed, next_id = set(), 0
+        async def read():
+            nonlocal n, next_id
+            async for raw in ws:
+                if isinstance(raw, str):
+                    op = json.loads(raw)
+                    if op["op"] == "advertise":
+                        subs = []
+                        for ch in op["channels"]:
+                            if ch["id"] not in subscribed:
+                                subscribed.add(ch["id"])
+                                subs.append({"id": next_id, "channelId": ch["id"]})
+                                next_id += 1
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                elif raw[0] == 1:
+                    json.loads(raw[13:])
+                    n += 1
+        task = asyncio.create_task(read())
+        await stop.wait()
+        task.cancel()
+    print(n, flush=True)
+asyncio.run(main(sys.argv[1]))
+"""
+
+
 def _streams(seconds: float) -> dict[str, list[tuple[int, bytes]]]:
     from cslam_hil.sim import emulated_boat as eb
 
@@ -92,7 +132,9 @@ def _streams(seconds: float) -> dict[str, list[tuple[int, bytes]]]:
     return out
 
 
-def _config(folder: Path, names: list[str], udp_port: int, mcap_dir: Path) -> object:
+def _config(
+    folder: Path, names: list[str], udp_port: int, mcap_dir: Path, live: bool = False
+) -> object:
     roles = {
         "gps": ("gps", "nmea"),
         "gyro": ("heading", "nmea"),
@@ -116,6 +158,7 @@ def _config(folder: Path, names: list[str], udp_port: int, mcap_dir: Path) -> ob
                 "pose_rate_hz": 20.0,
                 "mcap": {"directory": str(mcap_dir)},
                 "mavlink": {"enabled": True, "url": f"udpout:127.0.0.1:{udp_port}"},
+                "live": {"enabled": live, "host": "127.0.0.1", "port": 0},
             },
             "submap": {"max_duration_s": 0.0, "max_distance_m": 0.0, "max_features": 0},
         }
@@ -174,12 +217,18 @@ async def _bare_reader(folder: Path, names: list[str], seconds: float) -> tuple[
 
 
 async def _daemon(
-    folder: Path, names: list[str], seconds: float, mcap_dir: Path
-) -> tuple[float, Daemon]:
+    folder: Path, names: list[str], seconds: float, mcap_dir: Path, live: bool
+) -> tuple[float, Daemon, int]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
-    cfg = _config(folder, names, sink.getsockname()[1], mcap_dir)
+    cfg = _config(folder, names, sink.getsockname()[1], mcap_dir, live)
     daemon = Daemon(cfg, mcap_path=mcap_dir / "bench.mcap", measure_latency=True)  # type: ignore[arg-type]
+    client = None
+    if daemon.live is not None:
+        url = f"ws://127.0.0.1:{daemon.live.port}"
+        client = subprocess.Popen(
+            [sys.executable, "-c", _LIVE_CLIENT, url], stdout=subprocess.PIPE, text=True
+        )
     run = asyncio.create_task(daemon.run(seconds + 0.5))
     await asyncio.sleep(0.2)
     (folder / "go").write_text("1")
@@ -189,7 +238,12 @@ async def _daemon(
     cpu = (time.process_time() - c0) / (time.monotonic() - w0)
     await run
     sink.close()
-    return cpu, daemon
+    received = 0
+    if client is not None:
+        client.terminate()
+        out, _ = client.communicate(timeout=10)
+        received = int(out.strip() or 0)
+    return cpu, daemon, received
 
 
 def _core_alone(log: Path, out: Path) -> tuple[float, float]:
@@ -225,10 +279,14 @@ def _core_alone(log: Path, out: Path) -> tuple[float, float]:
 
 
 def _one_run(
-    streams: dict[str, list[tuple[int, bytes]]], names: list[str], seconds: float, base: Path
-) -> tuple[float, float, Daemon, int]:
+    streams: dict[str, list[tuple[int, bytes]]],
+    names: list[str],
+    seconds: float,
+    base: Path,
+    live: bool,
+) -> tuple[float, float, Daemon, int, int]:
     """One reference run then one daemon run on fresh emulators: (ref CPU, daemon CPU,
-    the daemon, bytes the reference read)."""
+    the daemon, bytes the reference read, messages the live client decoded)."""
     ref_dir, run_dir = base / "ref", base / "run"
     for d in (ref_dir, run_dir):
         shutil.rmtree(d, ignore_errors=True)
@@ -237,9 +295,9 @@ def _one_run(
     ref_cpu, ref_bytes = asyncio.run(_bare_reader(ref_dir, names, seconds))
     _stop(emu)
     emu = _start_emulators(streams, run_dir)
-    cpu, daemon = asyncio.run(_daemon(run_dir, names, seconds, base))
+    cpu, daemon, received = asyncio.run(_daemon(run_dir, names, seconds, base, live))
     _stop(emu)
-    return ref_cpu, cpu, daemon, ref_bytes
+    return ref_cpu, cpu, daemon, ref_bytes, received
 
 
 def main() -> int:
@@ -255,13 +313,19 @@ def main() -> int:
     parser.add_argument(
         "--keep-mcap", type=Path, default=None, help="copy the last daemon run's recording here"
     )
+    parser.add_argument(
+        "--live-client",
+        action="store_true",
+        help="serve the live view with a WebSocket client subscribed to every channel",
+    )
     args = parser.parse_args()
     seconds = args.seconds
     streams = _streams(seconds + 1.0)
     names = list(streams)
     print(
         f"sensors: {', '.join(names)}  ({seconds:.0f} s at real time x {args.repeat}, ptys, "
-        f"MCAP + MAVLink on, FOG read every {READ_INTERVAL_MS:.0f} ms by both); "
+        f"MCAP + MAVLink{' + live view with a client' if args.live_client else ''} on, "
+        f"FOG read every {READ_INTERVAL_MS:.0f} ms by both); "
         f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
     )
     print(f"{'run':>4s}{'bare pty reader %':>20s}{'cslam-hil daemon %':>20s}{'ratio':>8s}")
@@ -273,11 +337,20 @@ def main() -> int:
         base = Path(tmp)
         for k in range(args.repeat):
             print(f"run {k + 1}/{args.repeat} ...", file=sys.stderr)
-            ref_cpu, cpu, daemon, ref_bytes = _one_run(streams, names, seconds, base)
+            ref_cpu, cpu, daemon, ref_bytes, received = _one_run(
+                streams, names, seconds, base, args.live_client
+            )
             ref_cpus.append(ref_cpu)
             cpus.append(cpu)
+            live_note = ""
+            if args.live_client and daemon.live is not None:
+                live_note = (
+                    f"   live: {daemon.live.messages_logged} offered, {received} decoded "
+                    "by the client"
+                )
             print(
                 f"{k + 1:4d}{100 * ref_cpu:20.1f}{100 * cpu:20.1f}{cpu / max(ref_cpu, 1e-9):7.1f}x"
+                + live_note
             )
             run_lat: list[int] = []
             for sensor, values in daemon.core.latencies_ns.items():

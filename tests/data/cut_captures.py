@@ -177,6 +177,18 @@ def dvl_text() -> None:
     write("waterlinked", "corrupt.jsonl", b"".join(reports))
 
 
+def gpsd_json() -> None:
+    """gpsd's JSON is recorded from Debian's gpsd (see SOURCE.md), not cut here. Corrupt: the
+    first TPV with a position cut after 40 bytes (its line ends there), GARBAGE before the
+    first ATT report's ``{``."""
+    lines = (HERE / "gpsd_json" / "good.jsonl").read_bytes().splitlines(keepends=True)
+    tpv = next(i for i, ln in enumerate(lines) if b'"TPV"' in ln and b'"lat"' in ln)
+    lines[tpv] = lines[tpv][:40] + b"\n"
+    att = next(i for i, ln in enumerate(lines) if b'"ATT"' in ln)
+    lines[att] = GARBAGE + lines[att]
+    write("gpsd_json", "corrupt.jsonl", b"".join(lines))
+
+
 TLOG_FIRST = 20_000  # records of small.tlog: a stretch of a dive, past the start-up
 TLOG_COUNT = 600
 
@@ -215,3 +227,4 @@ if __name__ == "__main__":
     velodyne()
     mavlink()
     dvl_text()
+    gpsd_json()

@@ -52,6 +52,7 @@ def _decode(fmt: str, chunks: list[bytes]) -> tuple[StreamDecoder, list[Message]
 # Format -> its good and corrupt capture in tests/data/<format>/.
 FILES = {
     "nmea": ("good.log", "corrupt.log"),
+    "gpsd_json": ("good.jsonl", "corrupt.jsonl"),
     "pd0": ("good.pd0", "corrupt.pd0"),
     "pd6": ("good.txt", "corrupt.txt"),
     "waterlinked": ("good.jsonl", "corrupt.jsonl"),
@@ -88,6 +89,7 @@ class Damage:
 
 DAMAGE = {
     "nmea": Damage(2, {"checksum mismatch": 1}, 2),
+    "gpsd_json": Damage(1, {"not JSON": 1}, 1),
     "pd0": Damage(1, {"checksum mismatch": 1, "truncated ensemble": 1}, 3),
     "pd6": Damage(0, {"bad number '+2x4'": 1}, 1),
     "waterlinked": Damage(1, {"not JSON": 1}, 1),

@@ -148,11 +148,13 @@ class GpsdJsonDecoder(Resyncing):
     def _line(self, line: bytes, stamp: Stamp, out: list[Message]) -> None:
         if not line:
             return
-        if not line.startswith(b"{"):
+        brace = line.find(b"{")
+        if brace < 0:
             self._skip(len(line))
             return
+        self._skip(brace)  # bytes before a report (a line joined after garbage)
         try:
-            obj = json.loads(line)
+            obj = json.loads(line[brace:])
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
             self._garbage = False
             self.stats.count_error("not JSON")
