@@ -216,9 +216,25 @@ async def _bare_reader(folder: Path, names: list[str], seconds: float) -> tuple[
     return cpu, total
 
 
+def _other_threads_cpu_s() -> float:
+    """CPU seconds of this process's threads other than the main one (the live view's
+    server threads; Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for task in Path("/proc/self/task").iterdir():
+        if int(task.name) == os.getpid():
+            continue
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # the thread ended
+        total += int(fields[11]) + int(fields[12])  # utime, stime
+    return total / tick
+
+
 async def _daemon(
     folder: Path, names: list[str], seconds: float, mcap_dir: Path, live: bool
-) -> tuple[float, Daemon, int]:
+) -> tuple[float, float, Daemon, int]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     cfg = _config(folder, names, sink.getsockname()[1], mcap_dir, live)
@@ -233,9 +249,11 @@ async def _daemon(
     await asyncio.sleep(0.2)
     (folder / "go").write_text("1")
     await asyncio.sleep(0.3)  # settle: ports open, first anchor
-    c0, w0 = time.process_time(), time.monotonic()
+    c0, w0, t0 = time.process_time(), time.monotonic(), _other_threads_cpu_s()
     await asyncio.sleep(seconds - 0.6)
-    cpu = (time.process_time() - c0) / (time.monotonic() - w0)
+    wall = time.monotonic() - w0
+    cpu = (time.process_time() - c0) / wall
+    threads = (_other_threads_cpu_s() - t0) / wall
     await run
     sink.close()
     received = 0
@@ -243,7 +261,7 @@ async def _daemon(
         client.terminate()
         out, _ = client.communicate(timeout=10)
         received = int(out.strip() or 0)
-    return cpu, daemon, received
+    return cpu, threads, daemon, received
 
 
 def _core_alone(log: Path, out: Path) -> tuple[float, float]:
@@ -284,9 +302,10 @@ def _one_run(
     seconds: float,
     base: Path,
     live: bool,
-) -> tuple[float, float, Daemon, int, int]:
-    """One reference run then one daemon run on fresh emulators: (ref CPU, daemon CPU,
-    the daemon, bytes the reference read, messages the live client decoded)."""
+) -> tuple[float, float, float, Daemon, int, int]:
+    """One reference run then one daemon run on fresh emulators: (ref CPU, daemon CPU, the
+    CPU of its threads other than the loop's, the daemon, bytes the reference read,
+    messages the live client decoded)."""
     ref_dir, run_dir = base / "ref", base / "run"
     for d in (ref_dir, run_dir):
         shutil.rmtree(d, ignore_errors=True)
@@ -295,9 +314,9 @@ def _one_run(
     ref_cpu, ref_bytes = asyncio.run(_bare_reader(ref_dir, names, seconds))
     _stop(emu)
     emu = _start_emulators(streams, run_dir)
-    cpu, daemon, received = asyncio.run(_daemon(run_dir, names, seconds, base, live))
+    cpu, threads, daemon, received = asyncio.run(_daemon(run_dir, names, seconds, base, live))
     _stop(emu)
-    return ref_cpu, cpu, daemon, ref_bytes, received
+    return ref_cpu, cpu, threads, daemon, ref_bytes, received
 
 
 def main() -> int:
@@ -337,7 +356,7 @@ def main() -> int:
         base = Path(tmp)
         for k in range(args.repeat):
             print(f"run {k + 1}/{args.repeat} ...", file=sys.stderr)
-            ref_cpu, cpu, daemon, ref_bytes, received = _one_run(
+            ref_cpu, cpu, threads, daemon, ref_bytes, received = _one_run(
                 streams, names, seconds, base, args.live_client
             )
             ref_cpus.append(ref_cpu)
@@ -345,8 +364,8 @@ def main() -> int:
             live_note = ""
             if args.live_client and daemon.live is not None:
                 live_note = (
-                    f"   live: {daemon.live.messages_logged} offered, {received} decoded "
-                    "by the client"
+                    f"   live: {daemon.live.messages_logged} served, {received} decoded by "
+                    f"the client; the server's threads {100 * threads:.1f} % of one core"
                 )
             print(
                 f"{k + 1:4d}{100 * ref_cpu:20.1f}{100 * cpu:20.1f}{cpu / max(ref_cpu, 1e-9):7.1f}x"

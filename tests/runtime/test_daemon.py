@@ -129,6 +129,8 @@ def test_live_run_tracks_the_boat_and_replays_bit_identically(tmp_path: Path) ->
         pytest.approx(0.0, abs=0.05)
     )
     assert odo.pose_covariance[0] > 0  # north variance
+    # ODOMETRY at the pose rate (20 Hz timer) at least, plus the updates' publications.
+    assert len(got["ODOMETRY"]) >= 0.8 * 20 * DURATION_S
     # The autopilot's EKF origin: the frame's, here the first fix, in degE7.
     origin = got["SET_GPS_GLOBAL_ORIGIN"][0]
     assert origin.target_system == 1

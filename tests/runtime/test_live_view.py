@@ -14,12 +14,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
 import websockets
 from runtime_helpers import boat_config
 from test_daemon import _streams
 
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
+from cslam_hil.config import ConfigError, parse_node_config
 from cslam_hil.recording import read_messages
 from cslam_hil.recording.live import LiveServer
 from cslam_hil.runtime.daemon import Daemon
@@ -65,7 +67,13 @@ async def _session(tmp_path: Path) -> tuple[Daemon, Path, dict[str, Any]]:
         "outputs": {
             "mcap": {"directory": str(tmp_path)},
             "pose_rate_hz": 20.0,
-            "live": {"enabled": True, "host": "127.0.0.1", "port": 0, "backlog": 64},
+            "live": {
+                "enabled": True,
+                "host": "127.0.0.1",
+                "port": 0,
+                "backlog": 64,
+                "max_rate_hz": 0.0,  # every record, to compare with the file's
+            },
         }
     }
     cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
@@ -169,6 +177,54 @@ def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path:
     assert timer_estimates >= 0.8 * 20 * RUN_S
     assert daemon.live is not None
     assert daemon.live.messages_logged > 100
+
+
+def test_each_topic_is_served_at_most_max_rate_hz() -> None:
+    # 100 Hz of log time on two topics for 2 s through a 10 Hz server: 20 records each
+    # reach the client, the others are counted as decimated; a clock step back is served.
+    server = LiveServer("127.0.0.1", 0, name="test", max_rate_hz=10.0)
+
+    async def run() -> dict[int, list[int]]:
+        ws = await websockets.connect(f"ws://127.0.0.1:{server.port}", subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
+        for topic in ("/a", "/b"):
+            server.write(topic, "foxglove.Log", b"{}", 0)
+        channels: dict[str, Any] = {}
+        while len(channels) < 2:
+            raw = await asyncio.wait_for(ws.recv(), 5.0)
+            if isinstance(raw, str) and json.loads(raw)["op"] == "advertise":
+                channels.update({c["topic"]: c for c in json.loads(raw)["channels"]})
+        subs = [{"id": i, "channelId": channels[t]["id"]} for i, t in enumerate(("/a", "/b"))]
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        await asyncio.sleep(0.3)
+        t0 = 100_000_000_000
+        for k in range(200):
+            for topic in ("/a", "/b"):
+                server.write(topic, "foxglove.Log", b'{"k":%d}' % k, t0 + k * 10_000_000)
+        server.write("/a", "foxglove.Log", b'{"k":-1}', t0 - 60_000_000_000)  # UTC stepped back
+        got: dict[int, list[int]] = {0: [], 1: []}
+        while sum(len(v) for v in got.values()) < 41:
+            raw = await asyncio.wait_for(ws.recv(), 5.0)
+            if isinstance(raw, bytes):
+                sub, _, payload = _data(raw)
+                got[sub].append(json.loads(payload)["k"])
+        await ws.close()
+        return got
+
+    got = asyncio.run(run())
+    server.close()
+    assert got[0] == [*range(0, 200, 10), -1]
+    assert got[1] == list(range(0, 200, 10))
+    assert server.decimated == 2 * 180
+
+
+def test_the_fusion_node_takes_a_live_table_checked_like_the_boats() -> None:
+    base = {"vehicles": {"b1": {"vehicle_id": 1}}, "link": {"require_signing": False}}
+    cfg = parse_node_config({**base, "live": {"enabled": True, "port": 8766}})
+    assert cfg.live.enabled
+    assert cfg.live.port == 8766
+    with pytest.raises(ConfigError) as info:
+        parse_node_config({**base, "live": {"enabled": True, "port": 70000, "host": ""}})
+    assert {i.path for i in info.value.issues} == {"live.port", "live.host"}
 
 
 def test_logging_never_waits_for_a_client_that_does_not_read() -> None:

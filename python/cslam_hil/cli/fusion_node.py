@@ -76,7 +76,10 @@ def run(args: argparse.Namespace) -> int:
     if cfg.live.enabled:
         from cslam_hil.recording.live import LiveServer
 
-        live = LiveServer(cfg.live.host, cfg.live.port, name=cfg.name, backlog=cfg.live.backlog)
+        lv = cfg.live
+        live = LiveServer(
+            lv.host, lv.port, name=cfg.name, backlog=lv.backlog, max_rate_hz=lv.max_rate_hz
+        )
     recorder = McapRecorder(
         path,
         chunk_size=m.chunk_size_kib * 1024,

@@ -527,6 +527,8 @@ def _check_live(live: Any, p: str, issues: list[ConfigIssue]) -> None:
         issues.append(ConfigIssue(f"{p}.host", "required (0.0.0.0: every interface)"))
     if live.backlog < 1:
         issues.append(ConfigIssue(f"{p}.backlog", "must be >= 1"))
+    if not (live.max_rate_hz >= 0 and math.isfinite(live.max_rate_hz)):
+        issues.append(ConfigIssue(f"{p}.max_rate_hz", "must be a finite number >= 0 (0: all)"))
 
 
 # --- dump ----------------------------------------------------------------------------------

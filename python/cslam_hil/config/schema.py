@@ -248,8 +248,8 @@ class GpsInputConfig:
     speed accuracy not given (the filter has no velocity state), yaw in centidegrees."""
 
     rate_hz: float = 5.0
-    """GPS_INPUT rate, Hz (ArduPilot's GPS drivers run at 5 Hz; its EKF drops fixes closer
-    than 50 ms)."""
+    """GPS_INPUT rate, Hz (5 Hz is the rate ArduPilot expects of a receiver by default,
+    GPS1_RATE_MS = 200)."""
     gps_id: int = 0
     """Which of the autopilot's GPS instances this is (0 = GPS1)."""
     dop_uere_m: float = 1.0
@@ -275,6 +275,9 @@ class LiveOutputConfig:
     backlog: int = 256
     """Messages queued per client; a slow client loses its oldest ones, never stalls the
     daemon."""
+    max_rate_hz: float = 10.0
+    """Each topic served at most this often, Hz (0: every record, as recorded); what a
+    person watches needs no more, and every message sent costs the boat's CPU."""
 
 
 # --- end of the issue 20 section --------------------------------------------------------

@@ -12,6 +12,11 @@ channels it subscribed to, and queues at most ``backlog`` messages per client, d
 oldest when a client reads too slowly, so a slow or vanished client never blocks the
 daemon's loop. Clients get no capabilities beyond subscribing: they cannot publish, call
 services or change parameters.
+
+Each topic is served at most ``max_rate_hz`` (by log time; 0: every record): a person
+watching over a radio link needs a laser scan or a pose ten times a second, not at the
+sensors' rates, and each message a client receives costs the server's threads CPU of the
+boat's computer (docs/running-on-a-boat.md gives the figures).
 """
 
 from __future__ import annotations
@@ -30,7 +35,14 @@ class LiveServer:
     """A Foxglove WebSocket server on ``host:port`` with its own context (two servers in
     one process, as in the tests, do not share channels)."""
 
-    def __init__(self, host: str, port: int, *, name: str, backlog: int = 256) -> None:
+    def __init__(
+        self, host: str, port: int, *, name: str, backlog: int = 256, max_rate_hz: float = 0.0
+    ) -> None:
+        if not max_rate_hz >= 0:
+            raise ValueError(f"max_rate_hz must be >= 0, got {max_rate_hz}")
+        self._period_ns = int(1e9 / max_rate_hz) if max_rate_hz > 0 else 0
+        self._next_ns: dict[str, int] = {}
+        self.decimated = 0
         self._context = foxglove.Context()
         self._server = foxglove.start_server(
             name=name,
@@ -59,6 +71,14 @@ class LiveServer:
         """One record as the recorder wrote it; non-JSON records (raw bytes) are skipped."""
         if message_encoding != "json" or self._closed:
             return
+        if self._period_ns:
+            due = self._next_ns.get(topic)
+            # Within one period before the due time: too soon. Further back, the clock
+            # stepped back: serve it and start over from it.
+            if due is not None and 0 < due - log_time_ns <= self._period_ns:
+                self.decimated += 1
+                return
+            self._next_ns[topic] = log_time_ns + self._period_ns
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channel(topic, schema_name)

@@ -79,7 +79,13 @@ class Daemon:
             from cslam_hil.recording.live import LiveServer
 
             lv = cfg.outputs.live
-            self.live = LiveServer(lv.host, lv.port, name=cfg.display_name, backlog=lv.backlog)
+            self.live = LiveServer(
+                lv.host,
+                lv.port,
+                name=cfg.display_name,
+                backlog=lv.backlog,
+                max_rate_hz=lv.max_rate_hz,
+            )
         if cfg.outputs.mcap.enabled:
             path = (
                 Path(mcap_path) if mcap_path else recording_path(cfg, self.clock.now().host_utc_ns)
