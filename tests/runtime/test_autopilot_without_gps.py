@@ -7,15 +7,21 @@ from __future__ import annotations
 
 import asyncio
 import datetime as dt
+import itertools
 import math
 import socket
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
+from runtime_helpers import boat_config
+from test_daemon import _streams
 
+from cslam_drivers.transport.capture import Capture
+from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.config import (
     GpsInputConfig,
     MavlinkOriginConfig,
@@ -24,9 +30,11 @@ from cslam_hil.config import (
 )
 from cslam_hil.messages import EstimateOut
 from cslam_hil.runtime.autopilot_session import wanted_frames
+from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.runtime.gps_input import gps_week_time
 from cslam_hil.runtime.mavlink_out import Z_VARIANCE_M2, MavlinkOutput
+from cslam_hil.sim import emulated_boat as eb
 
 PLANE = LocalTangentPlane(43.2951, 5.3745)  # a harbour's frame origin
 AUTOPILOT_SYS = 1
@@ -286,3 +294,78 @@ def test_config_refuses_bad_autopilot_and_live_values() -> None:
         "outputs.live.backlog",
         "sensors.g.format",  # transport gpsd needs format gpsd_json
     } <= paths
+
+
+def test_a_daemon_without_gnss_feeds_gps_input_and_answers_timesync(tmp_path: Path) -> None:
+    # Gyrocompass, FOG and DVL only, the frame origin configured: the daemon dead-reckons
+    # and hands the autopilot a "GPS" whose accuracy grows as the estimate's covariance does.
+    track = eb.BoatTrack()
+    run_s = 3.0
+    streams = {k: v for k, v in _streams(track, run_s).items() if k != "gps"}
+    ap = Autopilot()
+    extra = {
+        "frame": {
+            "origin": "configured",
+            "origin_lat_deg": track.lat0_deg,
+            "origin_lon_deg": track.lon0_deg,
+        },
+        "outputs": {
+            "mcap": {"directory": str(tmp_path)},
+            "pose_rate_hz": 20.0,
+            "mavlink": {
+                "enabled": True,
+                "url": f"udpout:127.0.0.1:{ap.port}",
+                "mode": "gps_input",
+                "origin": {"altitude_m": 0.5},
+            },
+        },
+    }
+
+    async def session() -> None:
+        emus = {
+            n: PtyEmulator(Capture.from_timed(c), EmulatorOptions(rate=1.0))
+            for n, c in streams.items()
+        }
+        for e in emus.values():
+            await e.start()
+        cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
+        daemon = Daemon(cfg, mcap_path=tmp_path / "dr.mcap")
+        run = asyncio.create_task(daemon.run(run_s + 0.3))
+        await asyncio.sleep(0.3)
+        players = [asyncio.create_task(e.run()) for e in emus.values()]
+        asked = False
+        while not run.done():
+            await asyncio.sleep(0.05)
+            ap.drain()
+            if ap.peer is not None and not asked and ap.of("GPS_INPUT"):
+                ap.send(ap.mav.timesync_encode(0, 987_654_321))  # ArduPilot's request
+                asked = True
+        await run
+        ap.drain()
+        for p in players:
+            p.cancel()
+        await asyncio.gather(*players, return_exceptions=True)
+        for e in emus.values():
+            await e.close()
+
+    asyncio.run(session())
+    ap.close()
+    msgs = ap.of("GPS_INPUT")
+    assert len(msgs) >= 0.8 * 5 * (run_s - 0.5)  # 5 Hz
+    assert not ap.of("ODOMETRY")
+    assert all(m.fix_type == 3 for m in msgs)
+    plane = track.ltp()
+    t0 = msgs[0].time_usec
+    for m in msgs:
+        e, n, _ = plane.to_enu(m.lat * 1e-7, m.lon * 1e-7)
+        te, tn, _ = track.pose((m.time_usec - t0) * 1e-6)
+        assert math.hypot(e - te, n - tn) < 2.0  # dead reckoning over 3 s
+        assert m.alt == pytest.approx(0.5)
+    # Without a position fix the covariance only grows, and the accuracy with it.
+    acc = [m.horiz_accuracy for m in msgs]
+    assert acc[-1] > acc[0]
+    assert all(b >= a - 1e-6 for a, b in itertools.pairwise(acc))
+    answers = ap.of("TIMESYNC")
+    assert len(answers) == 1
+    assert answers[0].ts1 == 987_654_321
+    assert answers[0].tc1 > 0  # the daemon's monotonic clock, ns
