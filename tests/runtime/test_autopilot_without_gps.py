@@ -17,11 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
-from runtime_helpers import boat_config
-from test_daemon import _streams
+from test_daemon import _run_live, _streams
 
-from cslam_drivers.transport.capture import Capture
-from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.config import (
     GpsInputConfig,
     MavlinkOriginConfig,
@@ -30,7 +27,7 @@ from cslam_hil.config import (
 )
 from cslam_hil.messages import EstimateOut
 from cslam_hil.runtime.autopilot_session import wanted_frames
-from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.runtime.daemon import Daemon, DaemonResult
 from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.runtime.gps_input import gps_week_time
 from cslam_hil.runtime.mavlink_out import Z_VARIANCE_M2, MavlinkOutput
@@ -321,18 +318,7 @@ def test_a_daemon_without_gnss_feeds_gps_input_and_answers_timesync(tmp_path: Pa
         },
     }
 
-    async def session() -> None:
-        emus = {
-            n: PtyEmulator(Capture.from_timed(c), EmulatorOptions(rate=1.0))
-            for n, c in streams.items()
-        }
-        for e in emus.values():
-            await e.start()
-        cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
-        daemon = Daemon(cfg, mcap_path=tmp_path / "dr.mcap")
-        run = asyncio.create_task(daemon.run(run_s + 0.3))
-        await asyncio.sleep(0.3)
-        players = [asyncio.create_task(e.run()) for e in emus.values()]
+    async def autopilot(daemon: Daemon, run: asyncio.Task[DaemonResult]) -> None:
         asked = False
         while not run.done():
             await asyncio.sleep(0.05)
@@ -342,13 +328,8 @@ def test_a_daemon_without_gnss_feeds_gps_input_and_answers_timesync(tmp_path: Pa
                 asked = True
         await run
         ap.drain()
-        for p in players:
-            p.cancel()
-        await asyncio.gather(*players, return_exceptions=True)
-        for e in emus.values():
-            await e.close()
 
-    asyncio.run(session())
+    asyncio.run(_run_live(tmp_path, streams, extra, run_s, autopilot))
     ap.close()
     msgs = ap.of("GPS_INPUT")
     assert len(msgs) >= 0.8 * 5 * (run_s - 0.5)  # 5 Hz

@@ -7,6 +7,7 @@ import json
 import math
 import random
 import socket
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from runtime_helpers import boat_config, estimates
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.recording import read_messages
-from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.runtime.daemon import Daemon, DaemonResult
 from cslam_hil.runtime.replay import replay
 from cslam_hil.sim import emulated_boat as eb
 
@@ -29,7 +30,10 @@ async def _run_live(
     streams: dict[str, list[tuple[int, bytes]]],
     extra: dict[str, object] | None = None,
     run_s: float = DURATION_S + 0.6,
+    during: Callable[[Daemon, asyncio.Task[DaemonResult]], Awaitable[None]] | None = None,
 ) -> tuple[Daemon, Path]:
+    """The daemon on emulated sensors for ``run_s``; ``during`` runs beside it once the
+    sensors play (a client of its outputs)."""
     emus = {
         name: PtyEmulator(Capture.from_timed(chunks), EmulatorOptions(rate=1.0))
         for name, chunks in streams.items()
@@ -42,6 +46,8 @@ async def _run_live(
     run = asyncio.create_task(daemon.run(run_s + 0.3))
     await asyncio.sleep(0.3)  # the daemon opens its ports first (opening flushes input)
     players = [asyncio.create_task(e.run()) for e in emus.values()]
+    if during is not None:
+        await during(daemon, run)
     await run
     for p in players:
         p.cancel()

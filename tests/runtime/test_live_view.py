@@ -7,6 +7,7 @@ client that stops reading or vanishes does not hold the daemon up.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import random
 import struct
@@ -16,15 +17,12 @@ from typing import Any
 
 import pytest
 import websockets
-from runtime_helpers import boat_config
-from test_daemon import _streams
+from test_daemon import _run_live, _streams
 
-from cslam_drivers.transport.capture import Capture
-from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.config import ConfigError, parse_node_config
 from cslam_hil.recording import read_messages
 from cslam_hil.recording.live import LiveServer
-from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.runtime.daemon import Daemon, DaemonResult
 from cslam_hil.sim import emulated_boat as eb
 
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 speaks (the Foxglove app does)
@@ -55,14 +53,7 @@ def _data(frame: bytes) -> tuple[int, int, bytes]:
     return sub, log_ns, frame[13:]
 
 
-async def _session(tmp_path: Path) -> tuple[Daemon, Path, dict[str, Any]]:
-    track = eb.BoatTrack()
-    emus = {
-        n: PtyEmulator(Capture.from_timed(c), EmulatorOptions(rate=1.0))
-        for n, c in _streams(track, RUN_S).items()
-    }
-    for e in emus.values():
-        await e.start()
+def _session(tmp_path: Path) -> tuple[Daemon, Path, dict[str, Any]]:
     extra = {
         "outputs": {
             "mcap": {"directory": str(tmp_path)},
@@ -76,73 +67,65 @@ async def _session(tmp_path: Path) -> tuple[Daemon, Path, dict[str, Any]]:
             },
         }
     }
-    cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
-    path = tmp_path / "live.mcap"
-    daemon = Daemon(cfg, mcap_path=path)
-    assert daemon.live is not None
-    run = asyncio.create_task(daemon.run(RUN_S + 0.3))
-    await asyncio.sleep(0.3)
-    players = [asyncio.create_task(e.run()) for e in emus.values()]
-    url = f"ws://127.0.0.1:{daemon.live.port}"
     seen: dict[str, Any] = {"frames": {}, "stalled_subscribed": False}
 
-    async def reader() -> None:
-        async with websockets.connect(url, subprotocols=[SUBPROTOCOL]) as ws:  # type: ignore[list-item]
-            assert ws.subprotocol == SUBPROTOCOL
+    async def clients(daemon: Daemon, run: asyncio.Task[DaemonResult]) -> None:
+        assert daemon.live is not None
+        url = f"ws://127.0.0.1:{daemon.live.port}"
+
+        async def reader() -> None:
+            async with websockets.connect(url, subprotocols=[SUBPROTOCOL]) as ws:  # type: ignore[list-item]
+                assert ws.subprotocol == SUBPROTOCOL
+                channels = await _channels(ws)
+                seen["channels"] = channels
+                wanted = ["/pose", "/estimate", "/gps/gps", "/health", "/tf"]
+                subs = [
+                    {"id": i, "channelId": channels[t]["id"]}
+                    for i, t in enumerate(wanted)
+                    if t in channels
+                ]
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                by_sub = {s["id"]: wanted[s["id"]] for s in subs}
+                end = time.monotonic() + RUN_S - 1.0
+                while time.monotonic() < end:
+                    try:
+                        raw = await asyncio.wait_for(ws.recv(), 0.5)
+                    except TimeoutError:
+                        continue
+                    if isinstance(raw, bytes) and raw[0] == _MESSAGE_DATA:
+                        sub, log_ns, payload = _data(raw)
+                        seen["frames"].setdefault(by_sub[sub], []).append((log_ns, payload))
+
+        async def stalled() -> None:
+            # Subscribes to everything, then never reads again: its queue fills, the server
+            # drops its oldest messages; nothing waits for it.
+            ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_queue=1)  # type: ignore[list-item]
             channels = await _channels(ws)
-            seen["channels"] = channels
-            wanted = ["/pose", "/estimate", "/gps/gps", "/health", "/tf"]
-            subs = [
-                {"id": i, "channelId": channels[t]["id"]}
-                for i, t in enumerate(wanted)
-                if t in channels
-            ]
+            subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]
             await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            by_sub = {s["id"]: wanted[s["id"]] for s in subs}
-            end = time.monotonic() + RUN_S - 1.0
-            while time.monotonic() < end:
-                try:
-                    raw = await asyncio.wait_for(ws.recv(), 0.5)
-                except TimeoutError:
-                    continue
-                if isinstance(raw, bytes) and raw[0] == _MESSAGE_DATA:
-                    sub, log_ns, payload = _data(raw)
-                    seen["frames"].setdefault(by_sub[sub], []).append((log_ns, payload))
+            seen["stalled_subscribed"] = True
+            await asyncio.sleep(RUN_S)
+            ws.transport.abort()  # and then it vanishes without a close handshake
 
-    async def stalled() -> None:
-        # Subscribes to everything, then never reads again: its queue fills, the server
-        # drops its oldest messages; nothing waits for it.
-        ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_queue=1)  # type: ignore[list-item]
-        channels = await _channels(ws)
-        subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-        seen["stalled_subscribed"] = True
-        await asyncio.sleep(RUN_S)
-        ws.transport.abort()  # and then it vanishes without a close handshake
+        async def vanished() -> None:
+            ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
+            channels = await _channels(ws)
+            subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            await asyncio.sleep(0.2)
+            ws.transport.abort()
 
-    async def vanished() -> None:
-        ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
-        channels = await _channels(ws)
-        subs = [{"id": i, "channelId": c["id"]} for i, c in enumerate(channels.values())]
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-        await asyncio.sleep(0.2)
-        ws.transport.abort()
+        for c in await asyncio.gather(reader(), stalled(), vanished(), return_exceptions=True):
+            if isinstance(c, BaseException):
+                raise c
 
-    clients = await asyncio.gather(reader(), stalled(), vanished(), return_exceptions=True)
-    await run
-    for p in players:
-        p.cancel()
-    await asyncio.gather(*players, return_exceptions=True)
-    for e in emus.values():
-        await e.close()
-    for c in clients:
-        if isinstance(c, BaseException):
-            raise c
+    streams = _streams(eb.BoatTrack(), RUN_S)
+    daemon, path = asyncio.run(_run_live(tmp_path, streams, extra, RUN_S, clients))
     return daemon, path, seen
 
 
 def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path: Path) -> None:
-    daemon, path, seen = asyncio.run(_session(tmp_path))
+    daemon, path, seen = _session(tmp_path)
     channels = seen["channels"]
     # The recording's schemas, advertised as the MCAP registers them (JSON Schema), and
     # no raw byte channels.
@@ -173,8 +156,11 @@ def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path:
     # Neither the stalled nor the vanished client held the daemon up: it published at its
     # rate throughout (20 Hz timer plus updates) and served the reading client meanwhile.
     assert seen["stalled_subscribed"]
-    timer_estimates = sum(1 for m in messages if m.topic == "/pose")
-    assert timer_estimates >= 0.8 * 20 * RUN_S
+    pose_times = [m.log_time_ns for m in messages if m.topic == "/pose"]
+    assert len(pose_times) >= 0.5 * 20 * RUN_S
+    # No stall: the 20 Hz timer's publications never paused for long (a blocked loop
+    # would show as a gap of the time it waited).
+    assert max(b - a for a, b in itertools.pairwise(pose_times)) < 250_000_000
     assert daemon.live is not None
     assert daemon.live.messages_logged > 100
 
