@@ -55,7 +55,10 @@ def run_check(args: argparse.Namespace) -> int:
         if cfg.link.enabled
         else ""
     )
-    print(f"{args.file}: OK: {who}; sensors: {sensors or 'none'}{link}")
+    m, lv = cfg.outputs.mavlink, cfg.outputs.live
+    autopilot = f"; autopilot: {m.mode} on {m.url}" if m.enabled else ""
+    live = f"; live view on ws://{lv.host}:{lv.port}" if lv.enabled else ""
+    print(f"{args.file}: OK: {who}; sensors: {sensors or 'none'}{link}{autopilot}{live}")
     return 0
 
 
