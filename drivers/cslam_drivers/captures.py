@@ -175,6 +175,7 @@ def _udp_payload(pkt: bytes, linktype: int, dst_port: int | None) -> tuple[int, 
 # as a device writes them.
 SPLIT_AFTER: dict[str, bytes] = {
     "nmea": b"\n",
+    "gpsd_json": b"\n",
     "pd6": b"\n",
     "waterlinked": b"\n",
     "cola-a": b"\x03",

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Iterable, Mapping
+from collections.abc import Awaitable, Callable, Iterable, Mapping
 from pathlib import Path
 
 from cslam_drivers.transport.emulator import PtyEmulator
 from cslam_hil.config import parse_config
 from cslam_hil.config.schema import BoatConfig
-from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.runtime.daemon import Daemon, DaemonResult
 
 
 def boat_config(
@@ -48,12 +48,19 @@ def estimates(messages: Iterable[object]) -> list[bytes]:
     return [m.data for m in messages if getattr(m, "topic", "") == "/estimate"]  # type: ignore[attr-defined]
 
 
-async def run_on_emulators(daemon: Daemon, emus: Mapping[str, PtyEmulator], run_s: float) -> None:
+async def run_on_emulators(
+    daemon: Daemon,
+    emus: Mapping[str, PtyEmulator],
+    run_s: float,
+    during: Callable[[Daemon, asyncio.Task[DaemonResult]], Awaitable[None]] | None = None,
+) -> None:
     """Run ``daemon`` for ``run_s`` while the (started) emulators play into its ports, then
-    close them."""
+    close them; ``during`` runs beside it once the sensors play (a client of its outputs)."""
     run = asyncio.create_task(daemon.run(run_s))
     await asyncio.sleep(0.3)  # the daemon opens its ports first (opening flushes input)
     players = [asyncio.create_task(e.run()) for e in emus.values()]
+    if during is not None:
+        await during(daemon, run)
     await run
     for p in players:
         p.cancel()

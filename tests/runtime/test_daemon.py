@@ -7,6 +7,7 @@ import json
 import math
 import random
 import socket
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from runtime_helpers import boat_config, estimates, run_on_emulators
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.recording import read_messages
-from cslam_hil.runtime.daemon import Daemon
+from cslam_hil.runtime.daemon import Daemon, DaemonResult
 from cslam_hil.runtime.replay import replay
 from cslam_hil.sim import emulated_boat as eb
 
@@ -29,7 +30,10 @@ async def _run_live(
     streams: dict[str, list[tuple[int, bytes]]],
     extra: dict[str, object] | None = None,
     run_s: float = DURATION_S + 0.6,
+    during: Callable[[Daemon, asyncio.Task[DaemonResult]], Awaitable[None]] | None = None,
 ) -> tuple[Daemon, Path]:
+    """The daemon on emulated sensors for ``run_s``; ``during`` runs beside it once the
+    sensors play (a client of its outputs)."""
     emus = {
         name: PtyEmulator(Capture.from_timed(chunks), EmulatorOptions(rate=1.0))
         for name, chunks in streams.items()
@@ -39,7 +43,7 @@ async def _run_live(
     cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()}, extra)
     path = tmp_path / "live.mcap"
     daemon = Daemon(cfg, mcap_path=path)
-    await run_on_emulators(daemon, emus, run_s + 0.3)
+    await run_on_emulators(daemon, emus, run_s + 0.3, during)
     return daemon, path
 
 
@@ -121,6 +125,15 @@ def test_live_run_tracks_the_boat_and_replays_bit_identically(tmp_path: Path) ->
         pytest.approx(0.0, abs=0.05)
     )
     assert odo.pose_covariance[0] > 0  # north variance
+    # ODOMETRY at the pose rate (20 Hz timer) at least, plus the updates' publications.
+    assert len(got["ODOMETRY"]) >= 0.8 * 20 * DURATION_S
+    # The autopilot's EKF origin: the frame's, here the first fix, in degE7.
+    origin = got["SET_GPS_GLOBAL_ORIGIN"][0]
+    assert origin.target_system == 1
+    assert (origin.latitude, origin.longitude) == (
+        round(first_fix["lat_deg"][0] * 1e7),
+        round(first_fix["lon_deg"][0] * 1e7),
+    )
 
     # --- exact replay ----------------------------------------------------------------------
     out = tmp_path / "replayed.mcap"

@@ -13,8 +13,8 @@ flush, like a crashed one), what comes next is counted as lost, and
 :meth:`McapRecorder.maybe_flush` tries every ``retry_interval_ns`` to go on in a new
 segment, ``<name>.<n>.mcap``, first in the same directory, then in ``spill_directory``. The
 daemon keeps navigating meanwhile; the fault is in :meth:`McapRecorder.status`, which
-``/health`` carries once a segment is open again. Without it (offline tools: a replay, the demo) the OSError is raised, as a tool that cannot
-write its output must say so.
+``/health`` carries once a segment is open again. Without it (offline tools: a replay, the
+demo) the OSError is raised, as a tool that cannot write its output must say so.
 
 Channels are registered on first use, one per topic, with the JSON schema named in
 :mod:`cslam_hil.recording.schemas`. ``log_time`` is host UTC nanoseconds when the data was
@@ -31,14 +31,28 @@ import queue
 import shutil
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from mcap.writer import CompressionType, Writer
 
 from cslam_hil import __version__
 from cslam_hil.recording.schemas import SCHEMAS
 
-__all__ = ["McapRecorder"]
+__all__ = ["McapRecorder", "RecordMirror"]
+
+
+class RecordMirror(Protocol):
+    """Something that gets every record as it is written (the live view, recording/live.py)."""
+
+    def write(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        log_time_ns: int,
+        message_encoding: str = "json",
+    ) -> None: ...
+
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -67,6 +81,7 @@ class McapRecorder:
         keep_going: bool = False,
         spill_directory: str | Path | None = None,
         retry_interval_ns: int = 2_000_000_000,
+        mirror: RecordMirror | None = None,
     ) -> None:
         if flush_interval_ns <= 0:
             raise ValueError("flush_interval_ns must be > 0")
@@ -108,6 +123,8 @@ class McapRecorder:
         self._queue: queue.SimpleQueue[tuple[int, int, bytes, int, int] | str] | None = None
         self._thread: threading.Thread | None = None
         self.write_errors: list[str] = []
+        # The live view gets each record's bytes too (one encoding, two sinks).
+        self.mirror = mirror
         if threaded:
             self._queue = queue.SimpleQueue()
             self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
@@ -287,6 +304,8 @@ class McapRecorder:
         else:
             self._add(cid, log_time_ns, data, pub, sequence & 0xFFFFFFFF)
         self.messages_written += 1
+        if self.mirror is not None:
+            self.mirror.write(topic, schema_name, data, log_time_ns, message_encoding)
 
     def write_json(
         self,
