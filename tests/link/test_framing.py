@@ -78,13 +78,13 @@ def test_unsigned_bad_signature_replayed_corrupt_and_foreign_frames_are_counted(
     assert rx.unpack(old, UTC) == []
     assert rx.counters.replayed == 2
     flipped = bytearray(good.pack(9, b"abc", UTC))
-    flipped[12] ^= 0x40  # a payload byte: the CRC fails
+    flipped[12] ^= 0x40  # a payload byte: checked on the raw bytes, the signature fails
     assert rx.unpack(bytes(flipped), UTC) == []
-    assert rx.counters.corrupt == 1
+    assert rx.counters.bad_signature == 2
     assert rx.unpack(good.pack(8, b"abc", UTC), UTC) == []
     assert rx.counters.not_for_us == 1
     assert rx.unpack(frame[:20], UTC) == []
-    assert rx.counters.corrupt == 2
+    assert rx.counters.corrupt == 1
     other = TunnelFraming(1, 194, payload_type=40000, key=KEY).pack(9, b"x", UTC)
     assert rx.unpack(other, UTC) == []
     assert rx.counters.not_for_us == 2

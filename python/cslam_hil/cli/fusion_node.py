@@ -64,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     from cslam_hil.core.clsf import FusionOptions
     from cslam_hil.recording import McapRecorder
+    from cslam_hil.runtime.boat_link import signing_state_path
     from cslam_hil.runtime.clock import WallClock
     from cslam_hil.runtime.fusion_node import FusionNode, FusionNodeOptions
     from cslam_hil.runtime.fusion_node_service import FusionNodeService
@@ -95,15 +96,20 @@ def run(args: argparse.Namespace) -> int:
     )
 
     async def main() -> int:
-        service = FusionNodeService(
-            node,
-            cfg.system_id,
-            cfg.link,
-            clock,
-            collect_timeout_s=f.collect_timeout_s,
-            vehicles=vehicles,
-            send_global_map=f.send_global_map,
-        )
+        try:
+            service = FusionNodeService(
+                node,
+                cfg.system_id,
+                cfg.link,
+                clock,
+                collect_timeout_s=f.collect_timeout_s,
+                vehicles=vehicles,
+                send_global_map=f.send_global_map,
+                signing_state=signing_state_path(cfg.link, cfg.system_id, path.parent),
+            )
+        except ValueError as exc:  # a damaged signing state file, named
+            print(f"{cfg.name}: {exc}", file=sys.stderr)
+            return 1
         if args.resume:
             try:
                 r = service.resume(args.resume)

@@ -24,7 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
-from cslam_hil.config.link_values import parse_udp_url, read_key_file
+from cslam_hil.config.link_values import (
+    parse_mavlink_url,
+    parse_udp_url,
+    read_key_file,
+    read_small_file,
+)
 from cslam_hil.config.schema import BoatConfig, LinkProtocolConfig, NodeConfig, SensorConfig
 from cslam_hil.messages.decoder_options import DECODER_OPTIONS, DecoderOptions
 
@@ -62,16 +67,34 @@ class ConfigError(ValueError):
         super().__init__(head + f"{len(issues)} error(s)\n" + "\n".join(f"  {i}" for i in issues))
 
 
+_MAX_CONFIG_BYTES = 1 << 20  # a boat's file is a few kB; a megabyte is not a config
+_MAX_FLOAT = 1e15
+"""No configuration value means anything beyond this (and 1e300 s overflows the ns clocks)."""
+_MAX_INT = 2**63 - 1
+
+
 def _read_toml(path: str | Path) -> dict[str, Any]:
-    """A configuration file's TOML tables; an unreadable or invalid file is a ConfigError
-    naming it."""
+    """A configuration file's TOML tables; an unreadable, binary, huge or invalid file (or
+    one nested too deeply for the parser) is a ConfigError naming it."""
     p = Path(path)
+
+    def fail(message: str) -> ConfigError:
+        return ConfigError([ConfigIssue("", message)], str(p))
+
     try:
-        return tomllib.loads(p.read_text())
+        raw = read_small_file(p, _MAX_CONFIG_BYTES, "configuration file")
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise fail(f"not UTF-8 text (a binary file?): byte {exc.start}") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([ConfigIssue("", f"not valid TOML: {exc}")], str(p)) from None
-    except OSError as exc:
-        raise ConfigError([ConfigIssue("", f"cannot read: {exc}")], str(p)) from None
+        raise fail(f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise fail("not a configuration: arrays or tables nested too deeply") from None
 
 
 def load_config(path: str | Path) -> BoatConfig:
@@ -148,9 +171,20 @@ def _convert(tp: Any, value: Any, path: str, issues: list[ConfigIssue]) -> Any:
             return value
     elif tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
-            return value
+            if abs(value) <= _MAX_INT:
+                return value
+            issues.append(ConfigIssue(path, f"{value} does not fit a 64-bit integer"))
+            return None
     elif tp is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
+            # One rule for every number of the file, so that no key is forgotten: nan and
+            # inf compare false with every bound below and then break the run.
+            if not (isinstance(value, int) or math.isfinite(value)):
+                issues.append(ConfigIssue(path, f"must be a finite number, got {value}"))
+                return None
+            if abs(value) > _MAX_FLOAT:
+                issues.append(ConfigIssue(path, f"{value:g} is out of any useful range"))
+                return None
             return float(value)
     elif tp is str and isinstance(value, str):
         return value
@@ -263,11 +297,30 @@ def _check_core_options(section: str, options: Any, issues: list[ConfigIssue]) -
             issues.append(_core_issue(section, whole))
 
 
+def _range(
+    issues: list[ConfigIssue],
+    path: str,
+    value: float,
+    lo: float,
+    hi: float,
+    *,
+    lo_open: bool = False,
+    unit: str = "",
+) -> None:
+    """``value`` in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``), else an issue saying so."""
+    if (value > lo if lo_open else value >= lo) and value <= hi:
+        return
+    left = "(" if lo_open else "["
+    issues.append(ConfigIssue(path, f"must be in {left}{lo:g}, {hi:g}]{unit}, got {value:g}"))
+
+
+_BAUD = (50, 20_000_000)  # the serial speeds a UART or a USB adapter can be set to
+
+
 def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
     if not 1 <= cfg.vehicle_id <= 255:
         issues.append(ConfigIssue("vehicle_id", f"must be in 1..255, got {cfg.vehicle_id}"))
-    if not cfg.tick_ms > 0:
-        issues.append(ConfigIssue("tick_ms", "must be > 0"))
+    _range(issues, "tick_ms", cfg.tick_ms, 0.1, 1000.0, unit=" ms")
     for name, s in cfg.sensors.items():
         _check_sensor(name, s, sorted(DECODER_OPTIONS), issues)
     _check_core_options("estimator", cfg.estimator, issues)
@@ -277,24 +330,20 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
         issues.append(ConfigIssue("frame.origin_lat_deg", "must be in [-90, 90]"))
     if f.origin == "configured" and not (-180 <= f.origin_lon_deg <= 180):
         issues.append(ConfigIssue("frame.origin_lon_deg", "must be in [-180, 180]"))
-    for key in ("max_duration_s", "max_distance_m"):
-        if getattr(cfg.submap, key) < 0:
-            issues.append(ConfigIssue(f"submap.{key}", "must be >= 0"))
-    if cfg.submap.max_features < 0:
-        issues.append(ConfigIssue("submap.max_features", "must be >= 0"))
-    if cfg.reorder.max_wait_ms < 0:
-        issues.append(ConfigIssue("reorder.max_wait_ms", "must be >= 0"))
-    if cfg.reorder.late_tolerance_ms < 0:
-        issues.append(ConfigIssue("reorder.late_tolerance_ms", "must be >= 0"))
+    _range(issues, "submap.max_duration_s", cfg.submap.max_duration_s, 0, 86400.0, unit=" s")
+    _range(issues, "submap.max_distance_m", cfg.submap.max_distance_m, 0, 1e6, unit=" m")
+    _range(issues, "submap.max_features", cfg.submap.max_features, 0, 10_000)
+    _range(issues, "reorder.max_wait_ms", cfg.reorder.max_wait_ms, 0, 10_000.0, unit=" ms")
+    _range(
+        issues, "reorder.late_tolerance_ms", cfg.reorder.late_tolerance_ms, 0, 10_000.0, unit=" ms"
+    )
     o = cfg.outputs
-    if not o.pose_rate_hz > 0:
-        issues.append(ConfigIssue("outputs.pose_rate_hz", "must be > 0"))
+    _range(issues, "outputs.pose_rate_hz", o.pose_rate_hz, 0, 1000.0, lo_open=True, unit=" Hz")
     if not 0 < o.mcap.flush_interval_s <= 1.0:
         issues.append(
             ConfigIssue("outputs.mcap.flush_interval_s", "must be in (0, 1] (at most 1 s lost)")
         )
-    if o.mcap.chunk_size_kib <= 0:
-        issues.append(ConfigIssue("outputs.mcap.chunk_size_kib", "must be > 0"))
+    _range(issues, "outputs.mcap.chunk_size_kib", o.mcap.chunk_size_kib, 1, 1 << 20)
     if not o.mcap.point_cloud_hz >= 0:
         issues.append(ConfigIssue("outputs.mcap.point_cloud_hz", "must be >= 0 (0: none)"))
     if cfg.link.enabled:
@@ -315,8 +364,13 @@ def _check_semantics(cfg: BoatConfig, issues: list[ConfigIssue]) -> None:
         )
     if not 0 <= o.mavlink.component_id <= 255:
         issues.append(ConfigIssue("outputs.mavlink.component_id", "must be in 0..255"))
-    if not o.mavlink.heartbeat_hz > 0:
-        issues.append(ConfigIssue("outputs.mavlink.heartbeat_hz", "must be > 0"))
+    _range(issues, "outputs.mavlink.heartbeat_hz", o.mavlink.heartbeat_hz, 0, 100, lo_open=True)
+    if o.mavlink.enabled:
+        try:
+            if isinstance(parse_mavlink_url(o.mavlink.url), str):
+                _range(issues, "outputs.mavlink.baudrate", o.mavlink.baudrate, *_BAUD)
+        except ValueError as exc:
+            issues.append(ConfigIssue("outputs.mavlink.url", str(exc)))
 
 
 def _check_link(link: LinkProtocolConfig, p: str, issues: list[ConfigIssue]) -> None:
@@ -338,14 +392,16 @@ def _check_link(link: LinkProtocolConfig, p: str, issues: list[ConfigIssue]) -> 
                 "required: the link is signed (or set require_signing = false on a bench link)",
             )
         )
-    for key in ("rate_bytes_per_s", "ack_timeout_s", "reassembly_timeout_s", "heartbeat_hz"):
-        value = getattr(link, key)
-        if not (value > 0 and math.isfinite(value)):
-            issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number > 0"))
+    _range(issues, f"{p}.rate_bytes_per_s", link.rate_bytes_per_s, 0, 1e9, lo_open=True)
+    for key in ("ack_timeout_s", "reassembly_timeout_s"):
+        _range(issues, f"{p}.{key}", getattr(link, key), 0, 3600.0, lo_open=True, unit=" s")
+    _range(issues, f"{p}.heartbeat_hz", link.heartbeat_hz, 0, 100.0, lo_open=True, unit=" Hz")
     if link.burst_bytes < 158:
         issues.append(ConfigIssue(f"{p}.burst_bytes", "must hold one frame: >= 158"))
-    if link.max_retries < 0:
-        issues.append(ConfigIssue(f"{p}.max_retries", "must be >= 0"))
+    _range(issues, f"{p}.burst_bytes", link.burst_bytes, 0, 1e9)
+    _range(issues, f"{p}.max_retries", link.max_retries, 0, 10_000)
+    if not 1 <= link.max_message_kib <= 7 * 1024:
+        issues.append(ConfigIssue(f"{p}.max_message_kib", "must be in 1..7168 (65535 chunks)"))
 
 
 def link_key(link: LinkProtocolConfig, p: str = "link") -> bytes | None:
@@ -390,10 +446,8 @@ def parse_node_config(data: dict[str, Any], source: str = "") -> NodeConfig:
             ids.setdefault(v.vehicle_id, name)
         f = cfg.fusion
         for key in ("period_s", "collect_timeout_s"):
-            if not (getattr(f, key) > 0 and math.isfinite(getattr(f, key))):
-                issues.append(ConfigIssue(f"fusion.{key}", "must be a finite number > 0"))
-        if not (f.first_s >= 0 and math.isfinite(f.first_s)):
-            issues.append(ConfigIssue("fusion.first_s", "must be a finite number >= 0"))
+            _range(issues, f"fusion.{key}", getattr(f, key), 0, 86400.0, lo_open=True, unit=" s")
+        _range(issues, "fusion.first_s", f.first_s, 0, 86400.0, unit=" s")
         if f.collect_timeout_s >= f.period_s:
             issues.append(ConfigIssue("fusion.collect_timeout_s", "must be < fusion.period_s"))
         _check_link(cfg.link, "link", issues)
@@ -422,21 +476,19 @@ def _check_sensor(
         issues.append(
             ConfigIssue(f"{p}.net_port", f"must be in 1..65535 with transport = {s.transport!r}")
         )
-    if s.baudrate <= 0:
-        issues.append(ConfigIssue(f"{p}.baudrate", "must be > 0"))
-    for key in (
-        "latency_ms",
-        "max_delay_ms",
-        "std",
-        "read_interval_ms",
-        "rate_hz",
-        "use_for_s",
-        "min_interval_s",
-        "correlated_std",
-        "correlation_time_s",
+    _range(issues, f"{p}.baudrate", s.baudrate, *_BAUD)
+    for key, hi in (
+        ("latency_ms", 60_000.0),
+        ("max_delay_ms", 60_000.0),
+        ("std", 1e9),
+        ("read_interval_ms", 1000.0),
+        ("rate_hz", 1e5),
+        ("use_for_s", 1e9),
+        ("min_interval_s", 3600.0),
+        ("correlated_std", 1e9),
+        ("correlation_time_s", 1e6),
     ):
-        if getattr(s, key) < 0 or not math.isfinite(getattr(s, key)):
-            issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number >= 0"))
+        _range(issues, f"{p}.{key}", getattr(s, key), 0, hi)
     # Keys that only mean something for some roles: set elsewhere they would be silently
     # without effect, which hides a mistake in the file.
     if s.min_interval_s > 0 and s.role not in ("gps", "heading", "autopilot"):
@@ -448,15 +500,12 @@ def _check_sensor(
         issues.append(ConfigIssue(f"{p}.remove_earth_rate", "only for role yaw_rate"))
     if s.use_heading and s.role != "gps":
         issues.append(ConfigIssue(f"{p}.use_heading", "only for role gps"))
-    for key in ("clock_window_s", "clock_jump_ms"):
-        if not (getattr(s, key) > 0 and math.isfinite(getattr(s, key))):
-            issues.append(ConfigIssue(f"{p}.{key}", "must be a finite number > 0"))
+    _range(issues, f"{p}.clock_window_s", s.clock_window_s, 0, 86400.0, lo_open=True)
+    _range(issues, f"{p}.clock_jump_ms", s.clock_jump_ms, 0, 3.6e6, lo_open=True)
     if s.max_delay_ms < s.latency_ms:
         issues.append(ConfigIssue(f"{p}.max_delay_ms", "must be >= latency_ms"))
-    if not s.timeout_s > 0:
-        issues.append(ConfigIssue(f"{p}.timeout_s", "must be > 0"))
-    if not s.uere_m > 0:
-        issues.append(ConfigIssue(f"{p}.uere_m", "must be > 0"))
+    _range(issues, f"{p}.timeout_s", s.timeout_s, 0, 3600.0, lo_open=True, unit=" s")
+    _range(issues, f"{p}.uere_m", s.uere_m, 0, 1e6, lo_open=True)
 
 
 # --- dump ----------------------------------------------------------------------------------

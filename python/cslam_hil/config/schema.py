@@ -266,6 +266,14 @@ class LinkProtocolConfig:
     """An incomplete incoming message with no new chunk this long is dropped, seconds."""
     heartbeat_hz: float = 1.0
     """HEARTBEAT rate on the link (routers and the fusion node learn where we are), Hz."""
+    max_message_kib: int = 256
+    """Largest message accepted from the link, KiB (a sub-map of n states is about 2 n^2
+    bytes: 256 KiB is some 175 features, against 31 kB for submap.max_features = 60);
+    longer transfers are refused at their first chunk."""
+    signing_state: str = ""
+    """File keeping every sender's last signing timestamp (and ours) across restarts, so
+    that frames captured before a restart are rejected after it; empty:
+    link-signing-<our system id>.json in the recording's directory."""
 
 
 @dataclass(frozen=True, slots=True)

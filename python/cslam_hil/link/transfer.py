@@ -89,6 +89,13 @@ class TransferOptions:
     """An incomplete incoming transfer with no new chunk this long is dropped (expired)."""
     completed_memory: int = 256
     """Completed incoming transfers remembered, to acknowledge their late duplicates."""
+    max_message_bytes: int = 256 * 1024
+    """Largest incoming message: a transfer that would be longer is refused at its first
+    chunk (``oversized``), before any of it is kept (a sub-map of ``n`` states is about
+    ``2 n^2`` bytes: 256 KiB holds some 175 features)."""
+    max_inbound_per_source: int = 4
+    """Incoming transfers reassembled at once per source system; a new one beyond this
+    drops that source's least recently heard one (``incoming_expired``)."""
 
     def validate(self) -> None:
         if not 1 <= self.chunk_data_bytes <= MAX_PAYLOAD - HEADER.size:
@@ -107,6 +114,10 @@ class TransferOptions:
             raise ValueError("max_retries must be >= 0")
         if self.completed_memory < 1:
             raise ValueError("completed_memory must be >= 1")
+        if self.max_message_bytes < 1:
+            raise ValueError("max_message_bytes must be >= 1")
+        if self.max_inbound_per_source < 1:
+            raise ValueError("max_inbound_per_source must be >= 1")
 
 
 @dataclass
@@ -137,7 +148,10 @@ class TransferCounters:
     """Acknowledgements for no transfer in flight (late, duplicated, or of expired ones)."""
     messages_delivered: int = 0
     incoming_expired: int = 0
-    """Incoming transfers dropped incomplete after reassembly_timeout_ns."""
+    """Incoming transfers dropped incomplete after reassembly_timeout_ns (or for a newer
+    one of the same source beyond max_inbound_per_source)."""
+    oversized: int = 0
+    """Chunks of incoming transfers longer than max_message_bytes (refused, not kept)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -372,14 +386,23 @@ class TransferEndpoint:
             if ask:
                 self._queue_ack(key, pass_, count)
             return []
+        data = payload[HEADER.size :]
         t = self._in.get(key)
+        # The sender's chunk size is that of every chunk but the last: a lower bound of the
+        # message's length from any other chunk (a last chunk alone is short and kept).
+        shortest = (count - 1) * len(data) + 1 if index < count - 1 else count - 1 + len(data)
+        if shortest > self.options.max_message_bytes:
+            self.counters.oversized += 1
+            if t is not None:
+                del self._in[key]
+            return []
         if t is None:
+            self._limit_inbound(source_system)
             t = self._in[key] = _Inbound(kind, count, crc)
         elif t.kind != kind:
             self.counters.corrupt += 1
             return []
         t.last_ns = now_ns
-        data = payload[HEADER.size :]
         if index in t.chunks:
             self.counters.duplicates += 1
         else:
@@ -391,6 +414,9 @@ class TransferEndpoint:
             return []
         del self._in[key]
         message = b"".join(t.chunks[i] for i in range(count))
+        if len(message) > self.options.max_message_bytes:
+            self.counters.oversized += 1  # chunks of uneven sizes: refused when complete
+            return []
         if zlib.crc32(message) != crc:
             self.counters.corrupt += 1
             self._acks.append(
@@ -406,6 +432,12 @@ class TransferEndpoint:
         self._queue_ack(key, pass_, count)
         self.counters.messages_delivered += 1
         return [Delivered(source_system, kind, message)]
+
+    def _limit_inbound(self, source: int) -> None:
+        mine = [(t.last_ns, k) for k, t in self._in.items() if k[0] == source]
+        if len(mine) >= self.options.max_inbound_per_source:
+            del self._in[min(mine)[1]]
+            self.counters.incoming_expired += 1
 
     @staticmethod
     def _next_missing(t: _Inbound) -> int:

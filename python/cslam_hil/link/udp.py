@@ -11,6 +11,15 @@ Addresses are pymavlink connection strings:
 
 Every datagram is one MAVLink frame. The timers (resends, rate budget, heartbeats) run on
 ``monotonic_ns``; ``utc_ns`` stamps signatures. Both are the caller's clocks.
+
+Routes are learnt only from frames the framing accepted (well signed, newer than their
+stream's last, not from the future), so a replayed capture cannot redirect our
+acknowledgements. Each source address that is nobody's route may send :attr:`SourceLimits.rejected_per_s`
+datagrams that yield no accepted frame (garbage, unsigned, forged, replayed), with a burst
+of :attr:`SourceLimits.burst`; beyond that its datagrams are dropped unread
+(``rate_limited``) until its budget refills, so a flood costs a dictionary look-up a
+datagram and does not starve the sockets of the boats. With ``state_path`` the signing
+timestamps are kept across restarts (:mod:`cslam_hil.link.signing_state`).
 """
 
 from __future__ import annotations
@@ -18,14 +27,17 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections.abc import Callable
+from collections import OrderedDict
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from cslam_hil.config.link_values import parse_udp_url
 from cslam_hil.link.codec import LinkMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
+from cslam_hil.link.signing_state import SigningStateFile
 
-__all__ = ["UdpLink", "UdpStats", "parse_udp_url"]
+__all__ = ["SourceLimits", "UdpLink", "UdpStats", "parse_udp_url"]
 
 
 @dataclass
@@ -34,6 +46,30 @@ class UdpStats:
     datagrams_sent: int = 0
     no_route: int = 0
     send_errors: int = 0
+    rate_limited: int = 0
+    """Datagrams dropped unread: their source address was over its budget of rejects."""
+    limited_sources: int = 0
+    """Times a source address ran out of its budget."""
+    state_saves: int = 0
+    state_save_errors: int = 0
+
+
+@dataclass(frozen=True)
+class SourceLimits:
+    """Per source address, the datagrams without an accepted frame it may send."""
+
+    rejected_per_s: float = 20.0
+    burst: float = 100.0
+    max_sources: int = 4096
+    """Addresses tracked (the least recently heard is forgotten first)."""
+
+
+class _Budget:
+    __slots__ = ("tokens", "when_ns")
+
+    def __init__(self, tokens: float, when_ns: int) -> None:
+        self.tokens = tokens
+        self.when_ns = when_ns
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -58,6 +94,9 @@ class UdpLink:
         monotonic_ns: Callable[[], int],
         utc_ns: Callable[[], int],
         poll_interval_s: float = 0.01,
+        *,
+        limits: SourceLimits | None = None,
+        state_path: str | Path | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.listen, self.host, self.port = parse_udp_url(url)
@@ -72,6 +111,13 @@ class UdpLink:
         self._wake = asyncio.Event()
         self.after_io: Callable[[], None] | None = None
         """Called after every send round and received datagram (transfer outcomes)."""
+        self.limits = limits or SourceLimits()
+        self._budgets: OrderedDict[tuple[str, int], _Budget] = OrderedDict()
+        self._route_addrs: set[tuple[str, int]] = set()
+        self.state = None if state_path is None else SigningStateFile(state_path)
+        if self.state is not None:
+            # ValueError naming the file for a damaged one: before any socket is open.
+            self.state.load(endpoint.framing)
 
     @property
     def local_port(self) -> int:
@@ -103,6 +149,9 @@ class UdpLink:
         if self._transport is not None:
             self._transport.close()
             self._transport = None
+        if self.state is not None:
+            self.state.save(self.endpoint.framing)
+            self._count_state()
 
     def send(self, target_system: int, message: LinkMessage) -> int:
         """Queue ``message``; it leaves at the next poll (within the rate budget)."""
@@ -125,8 +174,17 @@ class UdpLink:
         """Send what the endpoint has to send now."""
         if self._transport is None:
             return
-        for target, frame in self.endpoint.poll(self.monotonic_ns(), self.utc_ns()):
+        now = self.monotonic_ns()
+        for target, frame in self.endpoint.poll(now, self.utc_ns()):
             self._sendto(target, frame)
+        if self.state is not None:
+            self.state.save_if_due(self.endpoint.framing, now)
+            self._count_state()
+
+    def _count_state(self) -> None:
+        assert self.state is not None
+        self.stats.state_saves = self.state.saves
+        self.stats.state_save_errors = self.state.save_errors
 
     def _sendto(self, target: int, frame: bytes) -> None:
         assert self._transport is not None
@@ -148,14 +206,43 @@ class UdpLink:
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
         self.stats.datagrams_received += 1
-        received = self.endpoint.receive(data, self.monotonic_ns(), self.utc_ns())
-        for system in self.endpoint.last_sources:
-            self.routes[system] = addr
+        now = self.monotonic_ns()
+        # The address of a valid session (a boat, or a router carrying several) is not
+        # limited: its damaged and reordered frames are its peers' traffic, not a flood.
+        budget = None if addr in self._route_addrs else self._budget(addr, now)
+        if budget is not None and budget.tokens < 1.0:
+            self.stats.rate_limited += 1
+            return
+        received = self.endpoint.receive(data, now, self.utc_ns())
+        if budget is not None and not self.endpoint.last_sources:
+            budget.tokens -= 1.0
+            if budget.tokens < 1.0:
+                self.stats.limited_sources += 1
+        if self.endpoint.last_sources:
+            for system in self.endpoint.last_sources:
+                self.routes[system] = addr
+            self._route_addrs = set(self.routes.values())
+        if self.state is not None:
+            self.state.save_if_due(self.endpoint.framing, now)
         for r in received:
             self.on_message(r)
         if self.after_io is not None:
             self.after_io()
         self._wake.set()  # acknowledgements to send
+
+    def _budget(self, addr: tuple[str, int], now_ns: int) -> _Budget:
+        lim = self.limits
+        b = self._budgets.get(addr)
+        if b is None:
+            b = self._budgets[addr] = _Budget(lim.burst, now_ns)
+            while len(self._budgets) > lim.max_sources:
+                self._budgets.popitem(last=False)
+        else:
+            self._budgets.move_to_end(addr)
+            gained = lim.rejected_per_s * (now_ns - b.when_ns) / 1e9
+            b.tokens = min(lim.burst, b.tokens + max(gained, 0.0))
+            b.when_ns = now_ns
+        return b
 
     async def _poller(self) -> None:
         # A timer handle per round rather than wait_for (a task and a timer each time, at

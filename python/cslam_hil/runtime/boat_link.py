@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from cslam_hil.config import BoatConfig, link_key
@@ -37,7 +38,13 @@ from cslam_hil.recording.schemas import scene_update_features
 from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.clock import Clock
 
-__all__ = ["GLOBAL_MAP_TOPIC", "BoatLink", "BoatLinkStats", "transfer_options"]
+__all__ = [
+    "GLOBAL_MAP_TOPIC",
+    "BoatLink",
+    "BoatLinkStats",
+    "signing_state_path",
+    "transfer_options",
+]
 
 GLOBAL_MAP_TOPIC = "/map/global"
 
@@ -50,7 +57,17 @@ def transfer_options(link: Any) -> TransferOptions:
         ack_timeout_ns=int(link.ack_timeout_s * 1e9),
         max_retries=link.max_retries,
         reassembly_timeout_ns=int(link.reassembly_timeout_s * 1e9),
+        max_message_bytes=link.max_message_kib * 1024,
     )
+
+
+def signing_state_path(link: Any, system_id: int, recording_dir: Path) -> Path | None:
+    """Where a link config section keeps its signing timestamps (None: unsigned link)."""
+    if not link.key_file:
+        return None
+    if link.signing_state:
+        return Path(link.signing_state)
+    return recording_dir / f"link-signing-{system_id}.json"
 
 
 @dataclass
@@ -75,7 +92,14 @@ class BoatLinkStats:
 class BoatLink:
     """See the module docstring."""
 
-    def __init__(self, cfg: BoatConfig, core: BoatCore, clock: Clock, link_clock: Clock) -> None:
+    def __init__(
+        self,
+        cfg: BoatConfig,
+        core: BoatCore,
+        clock: Clock,
+        link_clock: Clock,
+        recording_dir: Path | None = None,
+    ) -> None:
         link = cfg.link
         key = link_key(link)
         self.cfg = cfg
@@ -100,6 +124,9 @@ class BoatLink:
             self._on_message,
             link_clock.monotonic_ns,
             lambda: link_clock.now().host_utc_ns,
+            state_path=signing_state_path(
+                link, cfg.vehicle_id, recording_dir or Path(cfg.outputs.mcap.directory)
+            ),
         )
         self.udp.after_io = self._after_io
         self._node = link.node_system_id

@@ -73,6 +73,7 @@ class Daemon:
         self.cfg = cfg
         self.clock: Clock = clock if clock is not None else WallClock()
         self.recorder: McapRecorder | None = None
+        recording_dir = Path(mcap_path).parent if mcap_path else Path(cfg.outputs.mcap.directory)
         if cfg.outputs.mcap.enabled:
             path = (
                 Path(mcap_path) if mcap_path else recording_path(cfg, self.clock.now().host_utc_ns)
@@ -119,7 +120,9 @@ class Daemon:
         if cfg.link.enabled:
             from cslam_hil.runtime.boat_link import BoatLink
 
-            self.link = BoatLink(cfg, self.core, self.clock, link_clock or self.clock)
+            self.link = BoatLink(
+                cfg, self.core, self.clock, link_clock or self.clock, recording_dir
+            )
         self.stop_event = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
 

@@ -28,6 +28,7 @@ import asyncio
 import contextlib
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -125,6 +126,7 @@ class FusionNodeService:
         collect_timeout_s: float = 5.0,
         vehicles: dict[str, int] | None = None,
         send_global_map: bool = True,
+        signing_state: Path | None = None,
     ) -> None:
         if not collect_timeout_s > 0:
             raise ValueError("collect_timeout_s must be > 0")
@@ -150,7 +152,12 @@ class FusionNodeService:
         )
         lc = self.link_clock
         self.udp = UdpLink(
-            self.endpoint, link.url, self._on_message, lc.monotonic_ns, lambda: lc.now().host_utc_ns
+            self.endpoint,
+            link.url,
+            self._on_message,
+            lc.monotonic_ns,
+            lambda: lc.now().host_utc_ns,
+            state_path=signing_state,
         )
         self.udp.after_io = self._after_io
         self.send_global_map = send_global_map
