@@ -129,10 +129,10 @@ def test_estimator_keys_are_validated_with_their_paths() -> None:
         parse_config(bad)
     by_path = {i.path: i.message for i in info.value.issues}
     assert by_path == {
-        "sensors.gnss.min_interval_s": "must be a finite number >= 0",
-        "sensors.gnss.correlated_std": "must be a finite number >= 0",
-        "sensors.gnss.correlation_time_s": "must be a finite number >= 0",
-        "sensors.gnss.use_for_s": "must be a finite number >= 0",
+        "sensors.gnss.min_interval_s": "must be in [0, 3600], got -1",
+        "sensors.gnss.correlated_std": "must be in [0, 1e+09], got -0.5",
+        "sensors.gnss.correlation_time_s": "must be a finite number, got inf",
+        "sensors.gnss.use_for_s": "must be in [0, 1e+09], got -2",
         "sensors.gnss.remove_earth_rate": "only for role yaw_rate",
         "sensors.dvl.min_interval_s": "only for role gps, heading or autopilot",
         "sensors.dvl.correlated_std": "only for role gps or heading",

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import signal
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cslam_hil.config import BoatConfig
 
 
 def register(subparsers: Any) -> None:
@@ -40,8 +44,15 @@ def run(args: argparse.Namespace) -> int:
         print(exc, file=sys.stderr)
         return 1
 
+    for warning in missing_ports(cfg):
+        print(f"{args.config}: warning: {warning}", file=sys.stderr, flush=True)
+
     async def main() -> int:
-        daemon = Daemon(cfg, mcap_path=args.mcap)
+        try:
+            daemon = Daemon(cfg, mcap_path=args.mcap)
+        except (OSError, ValueError) as exc:  # the autopilot's port, a signing state file
+            print(f"{args.config}: cannot start: {exc}", file=sys.stderr)
+            return 1
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, daemon.stop)
@@ -54,3 +65,18 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     return asyncio.run(main())
+
+
+def missing_ports(cfg: BoatConfig) -> list[str]:
+    """A line for every serial port or file of the configuration that does not exist now
+    (the daemon keeps trying to open them: a USB adapter may come later, but an operator
+    must see the name at start rather than only "never heard" in the health report)."""
+    out = []
+    for name, s in cfg.sensors.items():
+        if s.transport in ("serial", "file") and not os.path.exists(s.port):
+            out.append(
+                f"sensors.{name}.port: {s.port} does not exist (sensor {name!r}, "
+                f"{s.transport}; retrying while the daemon runs)"
+            )
+    return out
+

@@ -26,6 +26,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink2
 
 from cslam_hil.config import MavlinkOutputConfig
+from cslam_hil.config.link_values import parse_mavlink_url
 from cslam_hil.messages import EstimateOut
 
 __all__ = ["MavlinkOutput", "enu_to_ned_covariance6"]
@@ -75,17 +76,15 @@ class MavlinkOutput:
         self._sock: socket.socket | None = None
         self._addr: tuple[str, int] | None = None
         self._serial: Any = None
-        if cfg.url.startswith("udpout:"):
-            host, port = cfg.url[len("udpout:") :].rsplit(":", 1)
-            self._addr = (host, int(port))
+        target = parse_mavlink_url(cfg.url)
+        if isinstance(target, tuple):
+            self._addr = target
             self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             self._sock.setblocking(False)
-        elif cfg.url.startswith("/"):
+        else:
             import serial  # pyserial
 
-            self._serial = serial.Serial(cfg.url, cfg.baudrate, timeout=0, write_timeout=0)
-        else:
-            raise ValueError(f"unsupported MAVLink url {cfg.url!r} (udpout:HOST:PORT or a device)")
+            self._serial = serial.Serial(target, cfg.baudrate, timeout=0, write_timeout=0)
         self._hb_period_ns = int(1e9 / cfg.heartbeat_hz)
         self._next_hb_ns: int | None = None
         self._reset_counter = 0
