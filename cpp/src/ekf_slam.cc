@@ -4,6 +4,7 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <numeric>
 #include <stdexcept>
@@ -38,6 +39,64 @@ void RequireObservationCovariances(const std::vector<Matrix2>& R, Eigen::Index n
   for (size_t i = 0; i < R.size(); ++i) {
     RequireObservationCovariance(
         R[i], [&] { return std::string(where) + ": covariances[" + std::to_string(i) + "]"; });
+  }
+}
+
+// A number for a message: 1e300 as "1e+300", not as its 301 digits.
+std::string Num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+// Motion inputs within the physical bounds of validation.h (the caller checked finiteness).
+void RequirePlausibleMotion(double u_mps, double v_mps, double r_radps, const char* where) {
+  Require(std::abs(u_mps) <= kMaxSpeedMps && std::abs(v_mps) <= kMaxSpeedMps,
+          std::string(where) + ": velocity must be within 1e3 m/s, got (" +
+              Num(u_mps) + ", " + Num(v_mps) + ")");
+  Require(std::abs(r_radps) <= kMaxYawRateRadps,
+          std::string(where) + ": yaw rate must be within 1e3 rad/s, got " +
+              Num(r_radps));
+}
+
+// An input's stamp plus the input delay must be a representable time.
+void RequireInputTime(int64_t t_ns, int64_t delay_ns, const char* where) {
+  Require(t_ns <= std::numeric_limits<int64_t>::max() - delay_ns,
+          std::string(where) + ": t_ns + input_delay_ns overflows int64");
+}
+
+// The checks the per-event calls of Run make, made before Run changes anything. Non-finite
+// values keep their meaning (a dropout, or a measurement counted as non-finite).
+void RequirePlausibleEvent(const BatchEvents& ev, int64_t e, int64_t delay_ns) {
+  const double* v = ev.values + e * kEventValueColumns;
+  const std::string where = "EkfSlam::Run: event " + std::to_string(e);
+  const auto finite = [&](int k) {
+    for (int i = 0; i < k; ++i)
+      if (!std::isfinite(v[i])) return false;
+    return true;
+  };
+  switch (static_cast<EventKind>(ev.kind[e])) {
+    case EventKind::kVelocity:
+      if (v[2] == 0.0 && finite(2)) RequirePlausibleMotion(v[0], v[1], 0.0, where.c_str());
+      RequireInputTime(ev.t_ns[e], delay_ns, where.c_str());
+      break;
+    case EventKind::kYawRate:
+      if (v[1] == 0.0 && finite(1)) RequirePlausibleMotion(0.0, 0.0, v[0], where.c_str());
+      RequireInputTime(ev.t_ns[e], delay_ns, where.c_str());
+      break;
+    case EventKind::kOdometry:
+      if (v[2] == 0.0 && finite(2)) RequirePlausibleMotion(v[0], 0.0, v[1], where.c_str());
+      RequireInputTime(ev.t_ns[e], delay_ns, where.c_str());
+      break;
+    case EventKind::kGps:
+      Require(!(std::abs(v[0]) > kMaxPositionM) && !(std::abs(v[1]) > kMaxPositionM),
+              where + ": GPS position must be within 1e8 m of the map origin");
+      break;
+    case EventKind::kRangeBearing:
+      Require(!(std::abs(v[0]) > kMaxRangeM), where + ": range is beyond 1e6 m");
+      break;
+    default:
+      break;
   }
 }
 
@@ -366,9 +425,12 @@ void EkfSlam::PredictStep(double dt_s, const MotionInput& input_raw, double s_u2
 
 void EkfSlam::Predict(double dt_s, const Eigen::Vector2d& velocity_body_mps,
                       double yaw_rate_radps) {
-  Require(Positive(dt_s), "EkfSlam::Predict: dt_s must be > 0");
+  Require(Positive(dt_s) && dt_s <= 1e-9 * static_cast<double>(kMaxTimeSpanNs),
+          "EkfSlam::Predict: dt_s must be in (0, 86400] s, got " + Num(dt_s));
   Require(velocity_body_mps.allFinite() && std::isfinite(yaw_rate_radps),
           "EkfSlam::Predict: inputs must be finite");
+  RequirePlausibleMotion(velocity_body_mps.x(), velocity_body_mps.y(), yaw_rate_radps,
+                         "EkfSlam::Predict");
   MotionInput in;
   in.u_mps = velocity_body_mps.x();
   in.v_mps = velocity_body_mps.y();
@@ -383,6 +445,8 @@ void EkfSlam::Predict(double dt_s, const Eigen::Vector2d& velocity_body_mps,
 void EkfSlam::SetVelocity(int64_t t_ns, double u_mps, double v_mps, bool valid) {
   Require(!valid || (std::isfinite(u_mps) && std::isfinite(v_mps)),
           "EkfSlam::SetVelocity: a valid velocity must be finite");
+  if (valid) RequirePlausibleMotion(u_mps, v_mps, 0.0, "EkfSlam::SetVelocity");
+  RequireInputTime(t_ns, options_.input_delay_ns, "EkfSlam::SetVelocity");
   PendingInput p{t_ns + options_.input_delay_ns, true, u_mps, v_mps, valid};
   auto it = std::upper_bound(pending_.begin(), pending_.end(), p.effective_ns,
                              [](int64_t t, const PendingInput& q) { return t < q.effective_ns; });
@@ -391,6 +455,8 @@ void EkfSlam::SetVelocity(int64_t t_ns, double u_mps, double v_mps, bool valid) 
 
 void EkfSlam::SetYawRate(int64_t t_ns, double r_radps, bool valid) {
   Require(!valid || std::isfinite(r_radps), "EkfSlam::SetYawRate: a valid yaw rate must be finite");
+  if (valid) RequirePlausibleMotion(0.0, 0.0, r_radps, "EkfSlam::SetYawRate");
+  RequireInputTime(t_ns, options_.input_delay_ns, "EkfSlam::SetYawRate");
   PendingInput p{t_ns + options_.input_delay_ns, false, r_radps, 0.0, valid};
   auto it = std::upper_bound(pending_.begin(), pending_.end(), p.effective_ns,
                              [](int64_t t, const PendingInput& q) { return t < q.effective_ns; });
@@ -430,6 +496,9 @@ void EkfSlam::Integrate(int64_t t_ns) {
 }
 
 void EkfSlam::AdvanceTo(int64_t t_ns) {
+  Require(WithinTimeSpan(time_ns_, t_ns),
+          "EkfSlam::AdvanceTo: t_ns = " + std::to_string(t_ns) +
+              " is more than a day after the filter's time " + std::to_string(time_ns_));
   if (t_ns < time_ns_) {
     ++health_.late_events;
     t_ns = time_ns_;
@@ -569,6 +638,8 @@ UpdateResult EkfSlam::UpdateGps(const Point2& position_enu_m, const Matrix2& cov
     return res;
   }
   RequireCovariance(covariance_m2, "EkfSlam::UpdateGps: covariance_m2", Definiteness::kDefinite);
+  Require(position_enu_m.cwiseAbs().maxCoeff() <= kMaxPositionM,
+          "EkfSlam::UpdateGps: position_enu_m must be within 1e8 m of the map origin");
   Matrix23 J;
   const Point2 a(options_.gps_antenna_x_m, options_.gps_antenna_y_m);
   const Point2 g = GpsPosition(x_.head<3>(), a, &J);
@@ -889,6 +960,9 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
   std::vector<UpdateResult> results(nobs);
   std::vector<bool> finite(nobs);
   for (int i = 0; i < nobs; ++i) {
+    Require(!(std::abs(z(i, 0)) > kMaxRangeM),
+            "EkfSlam::UpdateRangeBearing: range of row " + std::to_string(i) + " (" +
+                Num(z(i, 0)) + " m) is beyond 1e6 m");
     finite[i] = z.row(i).allFinite() && z(i, 0) > 0.0;
     if (!finite[i]) {
       results[i].nis = kNaN;
@@ -1032,6 +1106,11 @@ BatchOutput EkfSlam::Run(const BatchEvents& ev) {
                 " is not an EventKind");
     Require(e == 0 || ev.t_ns[e] >= ev.t_ns[e - 1],
             "EkfSlam::Run: t_ns must be non-decreasing (event " + std::to_string(e) + ")");
+    // Checked before the first event is applied: a bad event leaves the filter untouched.
+    Require(WithinTimeSpan(e == 0 ? time_ns_ : ev.t_ns[e - 1], ev.t_ns[e]),
+            "EkfSlam::Run: event " + std::to_string(e) +
+                " is more than a day after the one before it (or the filter's time)");
+    RequirePlausibleEvent(ev, e, options_.input_delay_ns);
   }
   BatchOutput out;
   const size_t n = static_cast<size_t>(ev.n);

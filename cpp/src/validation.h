@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <cstdint>
 #include <string>
 
 namespace cslam {
@@ -16,6 +17,23 @@ void Require(bool ok, const std::string& what);
 void RequirePositive(double v, const std::string& name);
 
 inline bool Positive(double v) { return std::isfinite(v) && v > 0.0; }
+
+// What a physical input can be, generously (no boat, car or robot comes near). Beyond these a
+// value is a corrupt stream or a bug, and feeding it on would overflow the covariance to inf
+// within a few prediction steps, or integrate for centuries (one step per 0.1 s).
+inline constexpr double kMaxSpeedMps = 1e3;
+inline constexpr double kMaxYawRateRadps = 1e3;
+inline constexpr double kMaxRangeM = 1e6;
+inline constexpr double kMaxPositionM = 1e8;  // from the map origin: farther than the antipode
+inline constexpr int64_t kMaxTimeSpanNs = 86400LL * 1000000000LL;  // one day between events
+
+// Whether to_ns is at most kMaxTimeSpanNs after from_ns (true when before it), without
+// overflowing for any pair of int64 times.
+inline bool WithinTimeSpan(int64_t from_ns, int64_t to_ns) {
+  return to_ns <= from_ns ||
+         static_cast<uint64_t>(to_ns) - static_cast<uint64_t>(from_ns) <=
+             static_cast<uint64_t>(kMaxTimeSpanNs);
+}
 inline bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
 inline bool Probability(double p) { return std::isfinite(p) && p > 0.0 && p < 1.0; }
 
