@@ -99,3 +99,22 @@ def test_pgo_reports_the_bad_line(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert "line 2: VERTEX_SE2 field 4: missing number" in err
     assert main(["pgo", str(bad), "--robust", "tukey:2"]) == 2
     assert "--robust" in capsys.readouterr().err
+
+
+def test_json_report_of_an_overflowing_graph_is_strict_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An error that overflows to inf is null in the report, never ``Infinity``."""
+    graph = tmp_path / "overflow.g2o"
+    graph.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1e200 0 0\nEDGE_SE2 0 1 1 0 0 1e300 0 0 1e300 0 1e300\n"
+    )
+    main(["pgo", str(graph), "--json"])
+    out = capsys.readouterr().out
+
+    def refuse(name: str) -> None:
+        raise AssertionError(f"{name} in the JSON report")
+
+    report = json.loads(out, parse_constant=refuse)
+    assert report["initial_error"] is None
+    assert report["nodes"] == 2

@@ -10,7 +10,6 @@ as TUM trajectories (``tum/``) and g2o pose graphs (``g2o/``).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -82,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     m = result.metrics
     for t in m["truncated"]:
         print(f"warning: truncated log, analysed up to the cut: {t}", file=sys.stderr)
-    print(json.dumps({"vehicles": m["vehicles"], "fusions": m["fusions"]}, indent=2))
+    from cslam_hil.cli.jsonl import report_json
+
+    print(report_json({"vehicles": m["vehicles"], "fusions": m["fusions"]}))
     print(f"report: {result.report_path}")
     return 0

@@ -8,7 +8,6 @@ load, Ceres lacks CHOLMOD, or the solve does not reach the known optimum.
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 
@@ -52,7 +51,9 @@ def run(args: argparse.Namespace) -> int:
                 "message": check.message,
             },
         }
-        print(json.dumps(report, indent=2))
+        from cslam_hil.cli.jsonl import report_json
+
+        print(report_json(report))
         return 0 if ok else 1
 
     def line(good: bool, what: str) -> None:

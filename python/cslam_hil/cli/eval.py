@@ -20,7 +20,6 @@ to the relations' times by the nearest within the tolerance. Each prints one JSO
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from typing import Any
 
@@ -148,7 +147,9 @@ def run_mrclam(args: argparse.Namespace) -> int:
     )
     report = _clean(evaluate(dataset, robots, args.mode, settings))
     if args.json:
-        print(json.dumps(report, indent=2))
+        from cslam_hil.cli.jsonl import report_json
+
+        print(report_json(report))
         return 0
     print(f"{report['dataset']}  mode={report['mode']}  association={report['association']}")
     header = ("robot", "ATE [m]", "max [m]", "map [m]", "NEES", "acc", "rej")
@@ -180,7 +181,9 @@ def run_victoria_park(args: argparse.Namespace) -> int:
         runs["ekf"] = run_ekf(dataset, known_association=args.association == "known")
     report = _clean(evaluate_victoria_park(dataset, runs))
     if args.json:
-        print(json.dumps(report, indent=2))
+        from cslam_hil.cli.jsonl import report_json
+
+        print(report_json(report))
         return 0
     print(report["dataset"])
     for name, figures in report["methods"].items():
@@ -206,7 +209,9 @@ def run_relations(args: argparse.Namespace) -> int:
         {"trajectory": args.trajectory, "relations_file": args.relations, **errors.summary()}
     )
     if args.json:
-        print(json.dumps(report, indent=2))
+        from cslam_hil.cli.jsonl import report_json
+
+        print(report_json(report))
         return 0 if errors.num_matched else 1
     print(
         f"{report['matched']} of {report['relations']} relations matched "

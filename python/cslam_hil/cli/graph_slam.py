@@ -11,7 +11,6 @@ the summary. Exit codes: 0 done, 2 the log or the arguments are wrong.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -91,7 +90,9 @@ def write_and_report(
 
     paths, doc = write_outputs(out, result, log, grid)
     if as_json:
-        print(json.dumps({**doc, "out": str(out)}, indent=2))
+        from cslam_hil.cli.jsonl import report_json
+
+        print(report_json({**doc, "out": str(out)}))
         return 0
     print(
         f"{log.source.name} ({log.format}): {doc['records']} scans over "

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import json
 import math
 from typing import Any
 
 from cslam_hil.recording.json_text import field_names
 
-__all__ = ["jsonable", "message_json"]
+__all__ = ["jsonable", "message_json", "report_json"]
 
 
 def jsonable(value: Any) -> Any:
@@ -55,3 +56,10 @@ def message_json(message: Any, stamps: bool = True) -> dict[str, Any]:
             continue
         out[name] = jsonable(getattr(message, name))
     return out
+
+
+def report_json(report: Any) -> str:
+    """A command's ``--json`` report as strict JSON text: a non-finite number (an error
+    that diverged, a rate over no time) is ``null``, never ``Infinity`` or ``NaN``, which
+    JSON does not have and strict parsers refuse."""
+    return json.dumps(jsonable(report), indent=2, allow_nan=False)

@@ -4,14 +4,14 @@ Reads the file (SE(2) or SE(3), with or without VERTEX lines), optionally puts a
 kernel on the loop closures or runs the outlier mechanism, solves with Levenberg-Marquardt
 (Ceres, CHOLMOD) and prints the errors before and after. ``--json`` prints one JSON
 object with ``nodes``, ``edges``, ``initial_error``, ``final_error``, ``iterations``,
-``solve_seconds`` and ``termination`` among others. Exit codes: 0 solved, 1 the solver
-failed, 2 the file or the arguments are wrong.
+``solve_seconds`` and ``termination`` among others; a number that is not finite (an error
+that overflowed) is ``null``, so the output is always strict JSON. Exit codes: 0 solved,
+1 the solver failed, 2 the file or the arguments are wrong.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from typing import Any
@@ -146,7 +146,9 @@ def run(args: argparse.Namespace) -> int:
         report["out"] = args.out
 
     if args.json:
-        print(json.dumps(report, indent=2))
+        from cslam_hil.cli.jsonl import report_json
+
+        print(report_json(report))
     else:
         print(
             f"{args.file}: SE({graph.dimension}) {graph.num_nodes} nodes, {graph.num_edges} "
