@@ -1,10 +1,11 @@
 """Read cslam-hil MCAP logs into :class:`~cslam_hil.analysis.tracks.LogData`, salvaging
 truncated files.
 
-The reader walks records sequentially (``mcap.stream_reader.StreamReader``) instead of
+The reader walks records sequentially (:mod:`cslam_hil.recording.salvage`) instead of
 seeking to the summary, so a log cut short by a crash or SIGKILL still yields every complete
-message before the cut: the missing footer and the torn last record are reported as
-truncation, not as an error. A progress callback gets (bytes read, file size).
+message before the cut, and a damaged chunk costs that chunk only: the missing footer, the
+torn last record and the skipped stretches are reported as truncation, not as an error. A
+progress callback gets (bytes read, file size).
 
 Recognized content (schema name, else topic suffix), all JSON-encoded:
 
@@ -23,7 +24,6 @@ Recognized content (schema name, else topic suffix), all JSON-encoded:
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -146,36 +146,17 @@ class _Collector:
         return d
 
 
-def _records(path: Path, progress: ProgressFn | None) -> Iterable[Any]:
-    from mcap.stream_reader import StreamReader
+def _records(path: Path, progress: ProgressFn | None, errors: list[str]) -> Iterable[Any]:
+    """The readable records of ``path``; what was skipped (a torn end, a damaged chunk)
+    goes to ``errors``, one line per file."""
+    from cslam_hil.recording.salvage import SalvageReport, salvage_records
 
-    size = os.path.getsize(path)
-    with path.open("rb") as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False)
-        last = 0
-        for rec in reader.records:
-            yield rec
-            pos = f.tell()
-            if progress is not None and pos - last > (1 << 20):
-                last = pos
-                progress(pos, size)
-        if progress is not None:
-            progress(size, size)
-
-
-def _salvaged(records: Iterable[Any], errors: list[str], path: Path) -> Iterable[Any]:
-    """``records`` until the first that cannot be read: a torn record at the cut of a
-    truncated file shows up as whatever the reader or decompressor raises there."""
-    it = iter(records)
-    while True:
-        try:
-            rec = next(it)
-        except StopIteration:
-            return
-        except Exception as exc:  # any failure to decode bytes: the log ends here
-            errors.append(f"{path}: {type(exc).__name__}: {exc}")
-            return
-        yield rec
+    report = SalvageReport()
+    yield from salvage_records(path, report, progress)
+    if report.skipped:
+        parts = [str(s) for s in report.skipped]
+        more = f"; and {len(parts) - 3} more" if len(parts) > 3 else ""
+        errors.append(f"{path}: skipped " + "; ".join(parts[:3]) + more)
 
 
 def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
@@ -187,7 +168,7 @@ def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
         schemas: dict[int, str] = {}
         channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
         file_meta: dict[str, str] = {}  # this file's: vehicle and label of a daemon's log
-        for rec in _salvaged(_records(path, progress), col.data.truncated_files, path):
+        for rec in _records(path, progress, col.data.truncated_files):
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec.name
             elif isinstance(rec, Channel):

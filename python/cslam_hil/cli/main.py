@@ -29,6 +29,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.graph_slam",
     "cslam_hil.cli.demo",
     "cslam_hil.cli.analyze",
+    "cslam_hil.cli.mcap_cmd",
 )
 
 

@@ -1,9 +1,10 @@
-"""Reads cslam-hil MCAP files back, recovering what a crash left.
+"""Reads cslam-hil MCAP files back, recovering what a crash or damage left.
 
-A file closed by the recorder has a summary and is read with the ``mcap`` indexed reader. A
-file cut short (the daemon was killed, the power failed) has no footer: it is then scanned
-record by record with the ``mcap`` stream reader, every complete chunk is kept and the scan
-stops at the first truncated or corrupt record. :class:`ReadReport` says which happened.
+A file closed by the recorder has a summary and is read with the ``mcap`` indexed reader.
+A file cut short (the daemon was killed, the power failed) has no footer, and a damaged one
+(a flipped bit, zeros over a stretch) fails the indexed read: either is then scanned record
+by record (:mod:`cslam_hil.recording.salvage`), every intact chunk is kept, and
+:class:`ReadReport` says what was skipped and why.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
+
+from cslam_hil.recording.salvage import SalvageReport, salvage_records
 
 __all__ = ["ReadReport", "RecordedMessage", "read_messages", "read_metadata"]
 
@@ -37,9 +40,13 @@ class RecordedMessage:
 
 @dataclass(frozen=True, slots=True)
 class ReadReport:
-    complete: bool  # the file had its summary and footer
-    error: str | None  # why the linear scan stopped early, for a recovered file
+    complete: bool  # the file had its summary and footer, and nothing was skipped
+    error: str | None  # what was skipped, in one line, for a recovered file (None: nothing)
     messages: int
+    skipped: tuple[str, ...] = ()
+    """Every stretch of the file that yielded nothing: offset, length, reason."""
+    unknown_channel_messages: int = 0
+    """Messages dropped because their channel's definition was in a lost chunk."""
 
 
 def read_messages(
@@ -51,7 +58,7 @@ def read_messages(
         with Path(path).open("rb") as f:
             reader = make_reader(f)
             summary = reader.get_summary()
-            if summary is None:
+            if summary is None or summary.statistics is None:
                 raise McapError("no summary")
             out = [
                 RecordedMessage(
@@ -65,6 +72,16 @@ def read_messages(
                 for schema, channel, message in reader.iter_messages(log_time_order=False)
                 if wanted is None or channel.topic in wanted
             ]
+            # The indexed read trusts the message indexes: where they were damaged it
+            # silently yields fewer messages. The statistics say how many there were.
+            counts = summary.statistics.channel_message_counts
+            expected = sum(
+                n
+                for cid, n in counts.items()
+                if wanted is None or summary.channels[cid].topic in wanted
+            )
+            if len(out) != expected:
+                raise McapError(f"{len(out)} messages indexed, {expected} recorded")
         return out, ReadReport(complete=True, error=None, messages=len(out))
     except Exception:
         pass
@@ -75,30 +92,47 @@ def _scan(path: Path, wanted: set[str] | None) -> tuple[list[RecordedMessage], R
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
     out: list[RecordedMessage] = []
-    error: str | None = None
-    with path.open("rb") as f:
-        try:
-            for record in StreamReader(f, validate_crcs=True).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record.name
-                elif isinstance(record, Channel):
-                    channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
-                elif isinstance(record, Message):
-                    topic, schema_name = channels.get(record.channel_id, ("", ""))
-                    if wanted is None or topic in wanted:
-                        out.append(
-                            RecordedMessage(
-                                topic,
-                                schema_name,
-                                record.log_time,
-                                record.publish_time,
-                                record.sequence,
-                                record.data,
-                            )
-                        )
-        except Exception as exc:
-            error = f"{type(exc).__name__}: {exc}"
-    return out, ReadReport(complete=False, error=error, messages=len(out))
+    report = SalvageReport()
+    unknown = 0
+    for record in salvage_records(path, report):
+        if isinstance(record, Schema):
+            schemas[record.id] = record.name
+        elif isinstance(record, Channel):
+            channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
+        elif isinstance(record, Message):
+            known = channels.get(record.channel_id)
+            if known is None:
+                unknown += 1
+                continue
+            topic, schema_name = known
+            if wanted is None or topic in wanted:
+                out.append(
+                    RecordedMessage(
+                        topic,
+                        schema_name,
+                        record.log_time,
+                        record.publish_time,
+                        record.sequence,
+                        record.data,
+                    )
+                )
+    skipped = tuple(str(s) for s in report.skipped)
+    error = None
+    if skipped:
+        error = f"skipped {len(skipped)} damaged or missing stretch(es): " + "; ".join(skipped[:3])
+        if len(skipped) > 3:
+            error += f"; and {len(skipped) - 3} more"
+    if unknown:
+        error = (error + "; " if error else "") + (
+            f"{unknown} messages of channels defined in a lost chunk"
+        )
+    return out, ReadReport(
+        complete=False,
+        error=error,
+        messages=len(out),
+        skipped=skipped,
+        unknown_channel_messages=unknown,
+    )
 
 
 def read_metadata(path: str | Path) -> dict[str, dict[str, str]]:
