@@ -79,4 +79,3 @@ def missing_ports(cfg: BoatConfig) -> list[str]:
                 f"{s.transport}; retrying while the daemon runs)"
             )
     return out
-
