@@ -52,11 +52,10 @@ std::string Num(double v) {
 // Motion inputs within the physical bounds of validation.h (the caller checked finiteness).
 void RequirePlausibleMotion(double u_mps, double v_mps, double r_radps, const char* where) {
   Require(std::abs(u_mps) <= kMaxSpeedMps && std::abs(v_mps) <= kMaxSpeedMps,
-          std::string(where) + ": velocity must be within 1e3 m/s, got (" +
-              Num(u_mps) + ", " + Num(v_mps) + ")");
+          std::string(where) + ": velocity must be within 1e3 m/s, got (" + Num(u_mps) + ", " +
+              Num(v_mps) + ")");
   Require(std::abs(r_radps) <= kMaxYawRateRadps,
-          std::string(where) + ": yaw rate must be within 1e3 rad/s, got " +
-              Num(r_radps));
+          std::string(where) + ": yaw rate must be within 1e3 rad/s, got " + Num(r_radps));
 }
 
 // An input's stamp plus the input delay must be a representable time.
@@ -496,9 +495,9 @@ void EkfSlam::Integrate(int64_t t_ns) {
 }
 
 void EkfSlam::AdvanceTo(int64_t t_ns) {
-  Require(WithinTimeSpan(time_ns_, t_ns),
-          "EkfSlam::AdvanceTo: t_ns = " + std::to_string(t_ns) +
-              " is more than a day after the filter's time " + std::to_string(time_ns_));
+  Require(WithinTimeSpan(time_ns_, t_ns), "EkfSlam::AdvanceTo: t_ns = " + std::to_string(t_ns) +
+                                              " is more than a day after the filter's time " +
+                                              std::to_string(time_ns_));
   if (t_ns < time_ns_) {
     ++health_.late_events;
     t_ns = time_ns_;
@@ -960,9 +959,9 @@ std::vector<UpdateResult> EkfSlam::UpdateRangeBearing(const Eigen::Ref<const Obs
   std::vector<UpdateResult> results(nobs);
   std::vector<bool> finite(nobs);
   for (int i = 0; i < nobs; ++i) {
-    Require(!(std::abs(z(i, 0)) > kMaxRangeM),
-            "EkfSlam::UpdateRangeBearing: range of row " + std::to_string(i) + " (" +
-                Num(z(i, 0)) + " m) is beyond 1e6 m");
+    Require(!(std::abs(z(i, 0)) > kMaxRangeM), "EkfSlam::UpdateRangeBearing: range of row " +
+                                                   std::to_string(i) + " (" + Num(z(i, 0)) +
+                                                   " m) is beyond 1e6 m");
     finite[i] = z.row(i).allFinite() && z(i, 0) > 0.0;
     if (!finite[i]) {
       results[i].nis = kNaN;

@@ -30,9 +30,8 @@ inline constexpr int64_t kMaxTimeSpanNs = 86400LL * 1000000000LL;  // one day be
 // Whether to_ns is at most kMaxTimeSpanNs after from_ns (true when before it), without
 // overflowing for any pair of int64 times.
 inline bool WithinTimeSpan(int64_t from_ns, int64_t to_ns) {
-  return to_ns <= from_ns ||
-         static_cast<uint64_t>(to_ns) - static_cast<uint64_t>(from_ns) <=
-             static_cast<uint64_t>(kMaxTimeSpanNs);
+  return to_ns <= from_ns || static_cast<uint64_t>(to_ns) - static_cast<uint64_t>(from_ns) <=
+                                 static_cast<uint64_t>(kMaxTimeSpanNs);
 }
 inline bool NonNegative(double v) { return std::isfinite(v) && v >= 0.0; }
 inline bool Probability(double p) { return std::isfinite(p) && p > 0.0 && p < 1.0; }

@@ -163,7 +163,8 @@ def test_config_check_with_a_device_key_file_returns(
     )
     assert main(["config", "check", str(cfg)]) == 0
     err = capsys.readouterr().err
-    assert "link.key_file" in err and "/dev/zero is not a regular file" in err
+    assert "link.key_file" in err
+    assert "/dev/zero is not a regular file" in err
     assert main(["run", "--config", str(cfg), "--duration", "0.1"]) == 1
     assert "link.key_file" in capsys.readouterr().err
 
@@ -174,7 +175,7 @@ def test_run_names_a_missing_serial_port_at_start(
     cfg = _write(
         tmp_path,
         "boat.toml",
-        b'vehicle_id = 3\n[outputs.mcap]\nenabled = false\n'
+        b"vehicle_id = 3\n[outputs.mcap]\nenabled = false\n"
         b'[sensors.gnss]\nrole = "gps"\nformat = "nmea"\nport = "/dev/ttyNOPE9"\n',
     )
     assert main(["run", "--config", str(cfg), "--duration", "0.2"]) == 0
@@ -188,7 +189,7 @@ def test_run_with_an_autopilot_port_that_cannot_open_fails_cleanly(
     cfg = _write(
         tmp_path,
         "boat.toml",
-        b'vehicle_id = 3\n[outputs.mcap]\nenabled = false\n'
+        b"vehicle_id = 3\n[outputs.mcap]\nenabled = false\n"
         b'[outputs.mavlink]\nenabled = true\nurl = "/dev/ttyNOPE8"\n',
     )
     assert main(["run", "--config", str(cfg), "--duration", "0.2"]) == 1

@@ -47,7 +47,10 @@ def test_run_with_an_absurd_time_span_returns_an_error_and_changes_nothing() -> 
 @pytest.mark.parametrize(
     ("call", "match"),
     [
-        (lambda e: e.set_velocity(0, 1e300, 0.0), "velocity must be within 1e3 m/s, got \\(1e\\+300"),
+        (
+            lambda e: e.set_velocity(0, 1e300, 0.0),
+            "velocity must be within 1e3 m/s, got \\(1e\\+300",
+        ),
         (lambda e: e.set_yaw_rate(0, -1e300), "yaw rate must be within 1e3 rad/s"),
         (lambda e: e.predict(0.1, (1e300, 0.0), 0.0), "velocity must be within"),
         (lambda e: e.predict(1e300, (1.0, 0.0), 0.0), "dt_s must be in \\(0, 86400\\] s"),
@@ -59,7 +62,9 @@ def test_run_with_an_absurd_time_span_returns_an_error_and_changes_nothing() -> 
         ),
     ],
 )
-def test_absurd_inputs_are_refused_and_the_state_stays_finite(call: object, match: str | None) -> None:
+def test_absurd_inputs_are_refused_and_the_state_stays_finite(
+    call: object, match: str | None
+) -> None:
     ekf = EkfSlam()
     if match is None:
         call(ekf)  # type: ignore[operator]

@@ -10,6 +10,8 @@ import socket
 import time
 from pathlib import Path
 
+import pytest
+
 from cslam_hil.link.codec import CloseRequest
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.framing import TunnelFraming
@@ -83,7 +85,7 @@ def test_a_restarted_receiver_rejects_frames_it_accepted_before(tmp_path: Path) 
     frames = _accepting_run(before, SigningStateFile(path))
     saved = json.loads(path.read_text())
     assert saved["version"] == 1
-    assert 1 <= SigningStateFile(path).saves <= 1 or saved["streams"]  # written while running
+    assert saved["streams"]  # written while running, not at a close
     # A new process, the same state file, frames captured in the last seconds replayed.
     after = TunnelFraming(9, 191, key=KEY)
     assert SigningStateFile(path).load(after)
@@ -112,12 +114,9 @@ def test_a_restarted_sender_signs_after_its_saved_timestamp(tmp_path: Path) -> N
 def test_a_damaged_state_file_is_named(tmp_path: Path) -> None:
     path = tmp_path / "signing.json"
     path.write_text('{"version": 1, "tx": "x"}')
-    try:
+    with pytest.raises(ValueError, match="remove the file") as info:
         SigningStateFile(path).load(TunnelFraming(9, 191, key=KEY))
-    except ValueError as exc:
-        assert str(path) in str(exc) and "remove the file" in str(exc)
-    else:
-        raise AssertionError("a damaged state file was taken")
+    assert str(path) in str(info.value)
     assert not SigningStateFile(tmp_path / "none.json").load(TunnelFraming(9, 191, key=KEY))
 
 
@@ -175,7 +174,8 @@ def test_replay_to_a_restarted_node_is_not_accepted_nor_answered(tmp_path: Path)
 
     got, routes, answers = asyncio.run(node_run(captured))
     assert [r.message for r in got] == [CloseRequest(7, 8)]
-    assert 1 in routes and answers  # heard, acknowledged
+    assert 1 in routes
+    assert answers
     got, routes, answers = asyncio.run(node_run(captured))
     assert got == []
     assert routes == {}

@@ -37,9 +37,7 @@ def _chunk_offsets(path: Path) -> list[tuple[int, int]]:
     with path.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    return sorted(
-        (c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes
-    )
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
 
 
 def _indices(path: Path) -> list[int]:
@@ -71,7 +69,8 @@ def test_a_flipped_bit_costs_one_chunk(tmp_path: Path) -> None:
     assert got[-1] == N - 1
     _, report = read_messages(path)
     assert not report.complete
-    assert report.error is not None and "damaged chunk" in report.error
+    assert report.error is not None
+    assert "damaged chunk" in report.error
     assert any(f"at offset {start}" in s for s in report.skipped)
 
 
@@ -92,8 +91,10 @@ def test_zeros_over_the_middle_are_reported_and_the_rest_is_read(tmp_path: Path)
     got = _indices(path)
     _, report = read_messages(path)
     assert report.skipped, "the zeros went unreported"
-    assert any(middle - 5000 <= int(s.split("offset ")[1].split(":")[0]) <= middle + 4096
-               for s in report.skipped)
+    assert any(
+        middle - 5000 <= int(s.split("offset ")[1].split(":")[0]) <= middle + 4096
+        for s in report.skipped
+    )
     lost = N - len(got)
     assert 0 < lost < N // 4
     assert got[-1] == N - 1
@@ -116,7 +117,8 @@ def test_analyze_reads_past_a_damaged_chunk(tmp_path: Path) -> None:
     start, length = _chunk_offsets(path)[5]
     _damage(path, start + length // 2, b"\x00\x01\x02\x03")
     data = load_logs([path])
-    assert data.truncated_files and "damaged chunk" in data.truncated_files[0]
+    assert data.truncated_files
+    assert "damaged chunk" in data.truncated_files[0]
 
 
 _CHILD = r"""

@@ -46,12 +46,12 @@ from cslam_hil.config.link_values import read_key_file
 
 __all__ = [
     "DEFAULT_PAYLOAD_TYPE",
+    "MAX_AHEAD_S",
+    "STATE_SLACK_S",
     "FramingCounters",
     "Heartbeat",
     "Tunnel",
     "TunnelFraming",
-    "MAX_AHEAD_S",
-    "STATE_SLACK_S",
     "read_key_file",
     "signing_timestamp",
 ]

@@ -14,20 +14,21 @@ Every datagram is one MAVLink frame. The timers (resends, rate budget, heartbeat
 
 Routes are learnt only from frames the framing accepted (well signed, newer than their
 stream's last, not from the future), so a replayed capture cannot redirect our
-acknowledgements. Each source address that is nobody's route may send :attr:`SourceLimits.rejected_per_s`
-datagrams that yield no accepted frame (garbage, unsigned, forged, replayed), with a burst
-of :attr:`SourceLimits.burst`; beyond that its datagrams are dropped unread
-(``rate_limited``) until its budget refills, so a flood costs a dictionary look-up a
-datagram and does not starve the sockets of the boats. With ``state_path`` the signing
-timestamps are kept across restarts (:mod:`cslam_hil.link.signing_state`).
+acknowledgements. Each source address that is nobody's route may send
+:attr:`SourceLimits.rejected_per_s` datagrams that yield no accepted frame (garbage,
+unsigned, forged, replayed), with a burst of :attr:`SourceLimits.burst`; beyond that its
+datagrams are dropped unread (``rate_limited``) until its budget refills, so a flood costs
+a dictionary look-up a datagram and does not starve the sockets of the boats. With
+``state_path`` the signing timestamps are kept across restarts
+(:mod:`cslam_hil.link.signing_state`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Callable
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any

@@ -74,7 +74,7 @@ def recover_mcap(source: str | Path, target: str | Path) -> RecoverReport:
                     out_id, record.log_time, record.data, record.publish_time, record.sequence
                 )
                 messages += 1
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, dst)

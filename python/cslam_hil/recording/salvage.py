@@ -52,7 +52,7 @@ _U32 = struct.Struct("<I")
 # compression (u32 length + text), records (u64 length + bytes).
 _CHUNK_FIXED = 8 + 8 + 8 + 4
 _COMPRESSIONS = (b"", b"zstd", b"lz4")
-_READABLE = {
+_READABLE: dict[int, Any] = {
     Opcode.SCHEMA: Schema,
     Opcode.CHANNEL: Channel,
     Opcode.METADATA: Metadata,
