@@ -169,16 +169,19 @@ def test_config_check_with_a_device_key_file_returns(
     assert "link.key_file" in capsys.readouterr().err
 
 
+def _run_unrecorded(tmp_path: Path, tables: bytes) -> int:
+    """``cslam-hil run`` for 0.2 s of a boat without a recording and with ``tables``."""
+    cfg = _write(
+        tmp_path, "boat.toml", b"vehicle_id = 3\n[outputs.mcap]\nenabled = false\n" + tables
+    )
+    return main(["run", "--config", str(cfg), "--duration", "0.2"])
+
+
 def test_run_names_a_missing_serial_port_at_start(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    cfg = _write(
-        tmp_path,
-        "boat.toml",
-        b"vehicle_id = 3\n[outputs.mcap]\nenabled = false\n"
-        b'[sensors.gnss]\nrole = "gps"\nformat = "nmea"\nport = "/dev/ttyNOPE9"\n',
-    )
-    assert main(["run", "--config", str(cfg), "--duration", "0.2"]) == 0
+    gnss = b'[sensors.gnss]\nrole = "gps"\nformat = "nmea"\nport = "/dev/ttyNOPE9"\n'
+    assert _run_unrecorded(tmp_path, gnss) == 0
     err = capsys.readouterr().err
     assert "sensors.gnss.port: /dev/ttyNOPE9 does not exist" in err
 
@@ -186,11 +189,6 @@ def test_run_names_a_missing_serial_port_at_start(
 def test_run_with_an_autopilot_port_that_cannot_open_fails_cleanly(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    cfg = _write(
-        tmp_path,
-        "boat.toml",
-        b"vehicle_id = 3\n[outputs.mcap]\nenabled = false\n"
-        b'[outputs.mavlink]\nenabled = true\nurl = "/dev/ttyNOPE8"\n',
-    )
-    assert main(["run", "--config", str(cfg), "--duration", "0.2"]) == 1
+    autopilot = b'[outputs.mavlink]\nenabled = true\nurl = "/dev/ttyNOPE8"\n'
+    assert _run_unrecorded(tmp_path, autopilot) == 1
     assert "cannot start" in capsys.readouterr().err

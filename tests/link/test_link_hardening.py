@@ -137,6 +137,18 @@ def _frames_from(sender: LinkEndpoint, message: CloseRequest, utc: int) -> list[
     return [f for _, f in sender.poll(0, utc)]
 
 
+def _node(got: list[Received], **options: object) -> UdpLink:
+    """A node listening on loopback, signed, on the wall clocks."""
+    return UdpLink(
+        LinkEndpoint(250, 191, key=KEY),
+        "udpin:127.0.0.1:0",
+        got.append,
+        time.monotonic_ns,
+        time.time_ns,
+        **options,  # type: ignore[arg-type]
+    )
+
+
 def test_replay_to_a_restarted_node_is_not_accepted_nor_answered(tmp_path: Path) -> None:
     """The node accepts a boat's frames, is restarted on the same state file; the same
     frames sent from another address are neither delivered nor acknowledged."""
@@ -146,14 +158,7 @@ def test_replay_to_a_restarted_node_is_not_accepted_nor_answered(tmp_path: Path)
 
     async def node_run(frames: list[bytes]) -> tuple[list[Received], dict[int, object], bytes]:
         got: list[Received] = []
-        node = UdpLink(
-            LinkEndpoint(250, 191, key=KEY),
-            "udpin:127.0.0.1:0",
-            got.append,
-            time.monotonic_ns,
-            time.time_ns,
-            state_path=state,
-        )
+        node = _node(got, state_path=state)
         await node.start()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
@@ -185,14 +190,7 @@ def test_replay_to_a_restarted_node_is_not_accepted_nor_answered(tmp_path: Path)
 def test_a_garbage_flood_is_limited_and_a_boat_still_gets_through() -> None:
     async def scenario() -> tuple[list[Received], UdpLink, float]:
         got: list[Received] = []
-        node = UdpLink(
-            LinkEndpoint(250, 191, key=KEY),
-            "udpin:127.0.0.1:0",
-            got.append,
-            time.monotonic_ns,
-            time.time_ns,
-            limits=SourceLimits(rejected_per_s=20, burst=50),
-        )
+        node = _node(got, limits=SourceLimits(rejected_per_s=20, burst=50))
         await node.start()
         boat = UdpLink(
             LinkEndpoint(
