@@ -9,6 +9,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <map>
 #include <stdexcept>
 #include <string>
@@ -205,6 +206,20 @@ TEST(EkfSlamPredict, StaleInputCountsAsDropoutWithInflatedNoise) {
   stale.AdvanceTo(1000000000);
   EXPECT_EQ(stale.time_ns(), 2000000000);
   EXPECT_EQ(stale.health().late_events, 1);
+}
+
+TEST(EkfSlamPredict, AbsurdTimesAndInputsAreRefusedUntouched) {
+  EkfSlam ekf(EkfSlamOptions(), Pose2::Zero(), Matrix3::Identity() * 0.01, 0);
+  ekf.SetVelocity(0, 1.0, 0.0);
+  // 2^63 - 1 ns at 0.1 s a step would be 9e10 steps: refused at once, nothing changed.
+  EXPECT_THROW(ekf.AdvanceTo(std::numeric_limits<int64_t>::max()), std::invalid_argument);
+  EXPECT_EQ(ekf.time_ns(), 0);
+  EXPECT_THROW(ekf.SetVelocity(0, 1e300, 0.0), std::invalid_argument);
+  EXPECT_THROW(ekf.SetYawRate(0, -1e300), std::invalid_argument);
+  EXPECT_THROW(ekf.Predict(1e300, Eigen::Vector2d(1.0, 0.0), 0.0), std::invalid_argument);
+  ekf.AdvanceTo(1000000000);
+  EXPECT_TRUE(ekf.state().allFinite());
+  EXPECT_NEAR(ekf.pose().x(), 1.0, 1e-12);
 }
 
 // --- linear-Gaussian special case -----------------------------------------------------------

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -79,6 +80,17 @@ TEST(Require, PredicatesRejectNonFinite) {
   EXPECT_FALSE(Probability(0.0) || Probability(1.0) || Probability(nan));
   EXPECT_THROW(Require(false, "x"), std::invalid_argument);
   EXPECT_NO_THROW(Require(true, "x"));
+}
+
+TEST(Require, TimeSpansDoNotOverflow) {
+  const int64_t lo = std::numeric_limits<int64_t>::min();
+  const int64_t hi = std::numeric_limits<int64_t>::max();
+  EXPECT_TRUE(WithinTimeSpan(0, kMaxTimeSpanNs));
+  EXPECT_FALSE(WithinTimeSpan(0, kMaxTimeSpanNs + 1));
+  EXPECT_FALSE(WithinTimeSpan(0, hi));
+  EXPECT_FALSE(WithinTimeSpan(lo, hi));  // the difference does not fit int64
+  EXPECT_TRUE(WithinTimeSpan(hi, lo));   // backwards: not a span forward
+  EXPECT_TRUE(WithinTimeSpan(hi - 5, hi));
 }
 
 }  // namespace
