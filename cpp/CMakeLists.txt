@@ -6,7 +6,30 @@ list(FILTER CSLAM_CORE_SOURCES EXCLUDE REGEX ".*_test\\.cc$")
 add_library(cslam_core STATIC ${CSLAM_CORE_SOURCES})
 set_target_properties(cslam_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 target_include_directories(cslam_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(cslam_core PUBLIC Eigen3::Eigen PRIVATE Ceres::ceres)
+# CHOLMOD's supernodal factorization, most of a 3D pose-graph solve, runs in the BLAS and
+# LAPACK (dgemm, dsyrk, dtrsm, dpotrf). Debian's Ceres links ATLAS's libf77blas directly, so
+# those symbols bind to ATLAS whatever the libblas.so.3 alternative says. The dynamic loader
+# binds them to the first library of the module's breadth-first dependency list that defines
+# them: linking OpenBLAS ahead of Ceres (kept even under --as-needed) makes it that library,
+# with no LD_PRELOAD. doctor reports which library serves dgemm_ (build_info.cc).
+option(CSLAM_USE_OPENBLAS "Bind CHOLMOD's BLAS and LAPACK to OpenBLAS when installed" ON)
+set(CSLAM_BLAS_FIRST "")
+if(CSLAM_USE_OPENBLAS)
+  find_library(CSLAM_OPENBLAS_LIBRARY NAMES openblas libopenblas.so.0)
+  if(CSLAM_OPENBLAS_LIBRARY)
+    message(STATUS "cslam: CHOLMOD's BLAS/LAPACK bound to ${CSLAM_OPENBLAS_LIBRARY}")
+    set(CSLAM_BLAS_FIRST -Wl,--push-state,--no-as-needed ${CSLAM_OPENBLAS_LIBRARY}
+                         -Wl,--pop-state)
+  else()
+    message(STATUS "cslam: OpenBLAS not found (libopenblas0-pthread): CHOLMOD uses Ceres' BLAS")
+  endif()
+endif()
+# CHOLMOD itself: the pose-graph solver analyses its node graph for a fill-reducing ordering.
+find_path(CSLAM_CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CSLAM_CHOLMOD_LIBRARY NAMES cholmod REQUIRED)
+target_include_directories(cslam_core SYSTEM PRIVATE ${CSLAM_CHOLMOD_INCLUDE_DIR})
+target_link_libraries(cslam_core PUBLIC Eigen3::Eigen
+                      PRIVATE ${CSLAM_BLAS_FIRST} Ceres::ceres ${CSLAM_CHOLMOD_LIBRARY})
 target_compile_options(cslam_core PRIVATE -Wall -Wextra)
 target_compile_definitions(cslam_core PRIVATE CSLAM_VERSION="${PROJECT_VERSION}")
 # CHOLMOD runs OpenMP threads inside its factorization; the pose-graph solver sets their

@@ -14,7 +14,10 @@ void BindBuildInfo(py::module_& m) {
       .def_readonly("ceres_version", &BuildInfo::ceres_version)
       .def_readonly("ceres_has_suitesparse", &BuildInfo::ceres_has_suitesparse)
       .def_readonly("ceres_has_eigen_sparse", &BuildInfo::ceres_has_eigen_sparse)
-      .def_readonly("ceres_has_schur_specializations", &BuildInfo::ceres_has_schur_specializations);
+      .def_readonly("ceres_has_schur_specializations", &BuildInfo::ceres_has_schur_specializations)
+      .def_readonly("blas_library", &BuildInfo::blas_library)
+      .def_readonly("lapack_library", &BuildInfo::lapack_library)
+      .def_readonly("blas_vendor", &BuildInfo::blas_vendor);
   m.def("build_info", &GetBuildInfo, "Versions and capabilities the core was built with.");
 
   py::class_<SelfCheckSummary>(m, "SelfCheckSummary")

@@ -249,9 +249,31 @@ void BindPoseGraph(py::module_& m) {
             if (v < 0 || v > 1) throw std::invalid_argument("sparse_library must be 0 or 1");
             o.sparse_library = static_cast<SparseLibrary>(v);
           })
+      .def_property(
+          "ordering", [](const PoseGraphOptions& o) { return static_cast<int>(o.ordering); },
+          [](PoseGraphOptions& o, int v) {
+            if (v < 0 || v > 2) throw std::invalid_argument("ordering must be 0, 1 or 2");
+            o.ordering = static_cast<Ordering>(v);
+          })
       .def_readwrite("num_threads", &PoseGraphOptions::num_threads)
       .def_readwrite("outliers", &PoseGraphOptions::outliers)
       .def("validate", &PoseGraphOptions::validate);
+  py::class_<SolveProfile>(m, "SolveProfile")
+      .def_readonly("build_seconds", &SolveProfile::build_seconds)
+      .def_readonly("preprocess_seconds", &SolveProfile::preprocess_seconds)
+      .def_readonly("minimizer_seconds", &SolveProfile::minimizer_seconds)
+      .def_readonly("residual_seconds", &SolveProfile::residual_seconds)
+      .def_readonly("jacobian_seconds", &SolveProfile::jacobian_seconds)
+      .def_readonly("linear_solver_seconds", &SolveProfile::linear_solver_seconds)
+      .def_readonly("first_linear_solve_seconds", &SolveProfile::first_linear_solve_seconds)
+      .def_readonly("postprocess_seconds", &SolveProfile::postprocess_seconds)
+      .def_readonly("ordering_seconds", &SolveProfile::ordering_seconds)
+      .def_readonly("ordering", &SolveProfile::ordering)
+      .def_readonly("factor_nonzeros", &SolveProfile::factor_nonzeros)
+      .def_readonly("factor_flops", &SolveProfile::factor_flops)
+      .def_readonly("linear_solves", &SolveProfile::linear_solves)
+      .def_readonly("residual_evaluations", &SolveProfile::residual_evaluations)
+      .def_readonly("jacobian_evaluations", &SolveProfile::jacobian_evaluations);
   py::class_<PoseGraphSummary>(m, "PoseGraphSummary")
       .def_readonly("initial_error", &PoseGraphSummary::initial_error)
       .def_readonly("final_error", &PoseGraphSummary::final_error)
@@ -264,7 +286,8 @@ void BindPoseGraph(py::module_& m) {
           "termination", [](const PoseGraphSummary& s) { return TerminationName(s.termination); })
       .def_readonly("message", &PoseGraphSummary::message)
       .def_readonly("solve_seconds", &PoseGraphSummary::solve_seconds)
-      .def_readonly("rejected_edges", &PoseGraphSummary::rejected_edges);
+      .def_readonly("rejected_edges", &PoseGraphSummary::rejected_edges)
+      .def_readonly("profile", &PoseGraphSummary::profile);
   py::class_<IncrementalOptions>(m, "IncrementalOptions")
       .def(py::init<>())
       .def_readwrite("window_nodes", &IncrementalOptions::window_nodes)
@@ -289,6 +312,9 @@ void BindPoseGraph(py::module_& m) {
       .def_readonly("fixed_ids", &GraphFile::fixed_ids)
       .def_readonly("skipped_tags", &GraphFile::skipped_tags)
       .def_readonly("lines", &GraphFile::lines)
+      .def_property_readonly("format",
+                             [](const GraphFile& f) { return static_cast<int>(f.format); })
+      .def_readonly("format_note", &GraphFile::format_note)
       .def_property_readonly("num_vertices",
                              [](const GraphFile& f) {
                                return f.dimension == 2 ? f.se2.vertices.size()

@@ -3,8 +3,14 @@
 #include <ceres/ceres.h>
 #include <ceres/version.h>
 
+#include <dlfcn.h>
+
 #include <Eigen/Core>
 #include <algorithm>
+#include <cctype>
+#include <climits>
+#include <cstdlib>
+#include <string>
 #include <array>
 #include <cmath>
 #include <vector>
@@ -33,7 +39,33 @@ struct RelativePoseError {
   Pose2 z_;
 };
 
+// The file that defines the object at `address`, symlinks resolved; "" if unknown.
+std::string LibraryOf(const void* address) {
+  Dl_info info;
+  if (dladdr(address, &info) == 0 || info.dli_fname == nullptr) return "";
+  char resolved[PATH_MAX];
+  if (realpath(info.dli_fname, resolved) != nullptr) return resolved;
+  return info.dli_fname;
+}
+
+std::string VendorOf(const std::string& path) {
+  std::string lower = path;
+  std::transform(lower.begin(), lower.end(), lower.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  if (lower.find("openblas") != std::string::npos) return "OpenBLAS";
+  if (lower.find("atlas") != std::string::npos) return "ATLAS";
+  if (lower.find("mkl") != std::string::npos) return "MKL";
+  if (lower.find("blis") != std::string::npos) return "BLIS";
+  if (lower.find("libblas") != std::string::npos) return "reference";
+  return "unknown";
+}
+
 }  // namespace
+
+// Fortran BLAS/LAPACK entry points CHOLMOD calls; only their addresses are taken. Referring
+// to them here also binds them in the order the core links its libraries (CMakeLists.txt).
+extern "C" void dgemm_();
+extern "C" void dpotrf_();
 
 BuildInfo GetBuildInfo() {
   BuildInfo info;
@@ -51,6 +83,9 @@ BuildInfo GetBuildInfo() {
 #else
   info.ceres_has_schur_specializations = true;
 #endif
+  info.blas_library = LibraryOf(reinterpret_cast<const void*>(&dgemm_));
+  info.lapack_library = LibraryOf(reinterpret_cast<const void*>(&dpotrf_));
+  info.blas_vendor = VendorOf(info.blas_library);
   return info;
 }
 

@@ -14,7 +14,12 @@
 #include <stdexcept>
 #include <string>
 
+#include "pose_graph_ordering.h"
 #include "validation.h"
+
+// OpenBLAS's thread control, when OpenBLAS is loaded (weak: null otherwise).
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+extern "C" int openblas_get_num_threads() __attribute__((weak));
 
 namespace cslam {
 namespace {
@@ -260,6 +265,23 @@ std::unique_ptr<ceres::LossFunction> MakeLoss(const RobustLoss& loss) {
   return nullptr;
 }
 
+// The profile of two stages: times and counts add; the first linear solve is the first's.
+SolveProfile AddProfiles(const SolveProfile& a, const SolveProfile& b) {
+  SolveProfile s = a;
+  s.build_seconds += b.build_seconds;
+  s.preprocess_seconds += b.preprocess_seconds;
+  s.minimizer_seconds += b.minimizer_seconds;
+  s.residual_seconds += b.residual_seconds;
+  s.jacobian_seconds += b.jacobian_seconds;
+  s.linear_solver_seconds += b.linear_solver_seconds;
+  s.postprocess_seconds += b.postprocess_seconds;
+  s.ordering_seconds += b.ordering_seconds;
+  s.linear_solves += b.linear_solves;
+  s.residual_evaluations += b.residual_evaluations;
+  s.jacobian_evaluations += b.jacobian_evaluations;
+  return s;
+}
+
 // chi^2 quantile 0.9999 for 3 and 6 degrees of freedom.
 double DefaultRejectChi2(int dof) { return dof == 3 ? 21.1075 : 27.8563; }
 
@@ -454,6 +476,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
                                      const PoseGraphOptions& options, bool dcs_on_loop_closures,
                                      double dcs_phi, std::vector<std::size_t>* used_edges) {
   PoseGraphSummary summary;
+  const auto build_start = Clock::now();
   ceres::Problem::Options problem_options;
   problem_options.cost_function_ownership = ceres::TAKE_OWNERSHIP;
   problem_options.loss_function_ownership = ceres::TAKE_OWNERSHIP;
@@ -508,6 +531,50 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
     return summary;
   }
 
+  // Our node ordering, given to Ceres as one elimination group per node.
+  std::shared_ptr<ceres::ParameterBlockOrdering> ordering;
+  if (options.ordering != Ordering::kAmd &&
+      options.linear_solver == LinearSolver::kSparseNormalCholesky &&
+      options.sparse_library == SparseLibrary::kSuiteSparse) {
+    const auto ordering_start = Clock::now();
+    std::vector<int> slot(n, -1);
+    std::vector<std::size_t> free_nodes;
+    for (std::size_t i = 0; i < n; ++i) {
+      if (in_problem[i] != 0 && is_variable(i)) {
+        slot[i] = static_cast<int>(free_nodes.size());
+        free_nodes.push_back(i);
+      }
+    }
+    std::vector<std::pair<int, int>> pairs;
+    pairs.reserve(used_edges != nullptr ? used_edges->size() : edges_.size());
+    for (const Edge& e : edges_) {
+      if (!e.active) continue;
+      const int a = slot[index_.at(e.from_id)];
+      const int b = slot[index_.at(e.to_id)];
+      if (a >= 0 && b >= 0) pairs.emplace_back(a, b);
+    }
+    std::vector<NodeOrderingMethod> methods = {NodeOrderingMethod::kMetis,
+                                               NodeOrderingMethod::kNesdis};
+    if (options.ordering == Ordering::kAuto) methods.insert(methods.begin(), NodeOrderingMethod::kAmd);
+    const NodeOrdering node_order =
+        FillReducingOrdering(static_cast<int>(free_nodes.size()), pairs, methods);
+    ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+    for (std::size_t k = 0; k < node_order.order.size(); ++k) {
+      const std::size_t node = free_nodes[static_cast<std::size_t>(node_order.order[k])];
+      ordering->AddElementToGroup(params_.data() + node * kParams, static_cast<int>(k));
+    }
+    const int last_group = static_cast<int>(node_order.order.size());
+    for (std::size_t i = 0; i < n; ++i) {
+      if (in_problem[i] != 0 && slot[i] < 0) {
+        ordering->AddElementToGroup(params_.data() + i * kParams, last_group);
+      }
+    }
+    summary.profile.ordering = NodeOrderingName(node_order.method);
+    summary.profile.factor_nonzeros = node_order.factor_nonzeros * kDof * kDof;
+    summary.profile.factor_flops = node_order.factor_flops * kDof * kDof * kDof;
+    summary.profile.ordering_seconds = SecondsSince(ordering_start);
+  }
+
   ceres::Solver::Options so;
   so.minimizer_type = ceres::TRUST_REGION;
   so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
@@ -532,9 +599,11 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   so.initial_trust_region_radius = options.initial_trust_region_radius;
   so.max_solver_time_in_seconds = options.max_solve_seconds;
   so.num_threads = options.num_threads;
+  if (ordering) so.linear_solver_ordering = ordering;
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;
 
+  summary.profile.build_seconds = SecondsSince(build_start);
   ceres::Solver::Summary cs;
 #ifdef CSLAM_HAVE_OPENMP
   // CHOLMOD's OpenMP threads follow num_threads too: on a busy machine, idle OpenMP workers
@@ -542,10 +611,29 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   const int omp_threads_before = omp_get_max_threads();
   omp_set_num_threads(options.num_threads);
 #endif
+  // OpenBLAS keeps its own thread pool (pthread build): it follows num_threads as well.
+  const int blas_threads_before =
+      openblas_get_num_threads != nullptr ? openblas_get_num_threads() : 0;
+  if (openblas_set_num_threads != nullptr) openblas_set_num_threads(options.num_threads);
   ceres::Solve(so, &problem, &cs);
+  if (openblas_set_num_threads != nullptr) openblas_set_num_threads(blas_threads_before);
 #ifdef CSLAM_HAVE_OPENMP
   omp_set_num_threads(omp_threads_before);
 #endif
+  SolveProfile& prof = summary.profile;
+  prof.preprocess_seconds = cs.preprocessor_time_in_seconds;
+  prof.minimizer_seconds = cs.minimizer_time_in_seconds;
+  prof.residual_seconds = cs.residual_evaluation_time_in_seconds;
+  prof.jacobian_seconds = cs.jacobian_evaluation_time_in_seconds;
+  prof.linear_solver_seconds = cs.linear_solver_time_in_seconds;
+  prof.postprocess_seconds = cs.postprocessor_time_in_seconds;
+  prof.linear_solves = cs.num_linear_solves;
+  prof.residual_evaluations = cs.num_residual_evaluations;
+  prof.jacobian_evaluations = cs.num_jacobian_evaluations;
+  // Iteration 0 is the evaluation at the start; iteration 1 ran the first linear solve.
+  if (cs.iterations.size() > 1) {
+    prof.first_linear_solve_seconds = cs.iterations[1].step_solver_time_in_seconds;
+  }
   summary.initial_cost = cs.initial_cost;
   summary.final_cost = cs.final_cost;
   summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
@@ -627,6 +715,7 @@ PoseGraphSummary PoseGraph<G>::OptimizeSubset(const std::vector<std::int64_t>& v
     summary.iterations += robust.iterations;
     summary.successful_iterations += robust.successful_iterations;
     summary.stages = 2;
+    summary.profile = AddProfiles(robust.profile, summary.profile);
     if (robust.termination == Termination::kFailure) summary.termination = robust.termination;
     summary.rejected_edges = std::move(rejected);
   }

@@ -111,20 +111,74 @@ Eigen::Quaterniond ReadQuaternion(LineReader& r, std::string_view tag, int field
   return q;
 }
 
+// TORO's EDGE2 information order: I11 I12 I22 I33 I13 I23.
+Matrix3 ToroInformation(const double v[6]) {
+  Matrix3 info;
+  info << v[0], v[1], v[4], v[1], v[2], v[5], v[4], v[5], v[3];
+  return info;
+}
+
+bool PositiveDefinite(const Matrix3& m) { return Eigen::LLT<Matrix3>(m).info() == Eigen::Success; }
+
 // GTSAM's reading of six EDGE2 covariance entries: TORO order when the zero pattern is
-// 'a 0 b c 0 0', g2o order otherwise; returned as information.
-Matrix3 GtsamCovarianceToInformation(const double v[6], std::size_t line) {
+// 'a 0 b c 0 0', g2o order otherwise. False when that covariance is not positive definite.
+bool GtsamCovarianceToInformation(const double v[6], Matrix3* information) {
   Matrix3 cov;
   if (v[1] == 0.0 && v[4] == 0.0 && v[5] == 0.0) {
-    cov << v[0], v[1], v[4], v[1], v[2], v[5], v[4], v[5], v[3];
+    cov = ToroInformation(v);
   } else {
     cov << v[0], v[1], v[2], v[1], v[3], v[4], v[2], v[4], v[5];
   }
   Eigen::LLT<Matrix3> llt(cov);
-  if (llt.info() != Eigen::Success) {
-    throw GraphParseError(line, "EDGE2 covariance is not positive definite");
+  if (llt.info() != Eigen::Success) return false;
+  *information = llt.solve(Matrix3::Identity());
+  return true;
+}
+
+// The six numbers of one EDGE2 line read under kAuto, kept until the whole file is seen.
+struct RawEdge2 {
+  std::size_t edge = 0;  // index into GraphFile::se2.edges
+  std::size_t line = 0;
+  double v[6] = {};
+};
+
+// kAuto's reading of EDGE2 entries, decided on the whole file (see pose_graph_io.h).
+void ResolveEdge2(const std::vector<RawEdge2>& raw, GraphFile* file) {
+  const RawEdge2* not_toro = nullptr;
+  bool all_unit = true;
+  for (const RawEdge2& r : raw) {
+    const double* v = r.v;
+    all_unit = all_unit && v[0] == 1.0 && v[1] == 0.0 && v[2] == 1.0 && v[3] == 1.0 &&
+               v[4] == 0.0 && v[5] == 0.0;
+    if (not_toro == nullptr && !PositiveDefinite(ToroInformation(v))) not_toro = &r;
   }
-  return llt.solve(Matrix3::Identity());
+  if (not_toro == nullptr) {
+    file->format = GraphFormat::kToro;
+    file->format_note = all_unit ? "EDGE2 entries are unit matrices: read as TORO information, "
+                                   "which GTSAM's covariance reading equals"
+                                 : "EDGE2 entries read as TORO information: every edge's matrix "
+                                   "is positive definite in TORO's order (assumed, the entries "
+                                   "alone cannot rule out a GTSAM covariance file)";
+    return;
+  }
+  for (const RawEdge2& r : raw) {
+    if (!GtsamCovarianceToInformation(r.v, &file->se2.edges[r.edge].information)) {
+      throw GraphParseError(r.line,
+                            "EDGE2 entries are neither a positive-definite TORO information "
+                            "matrix nor a GTSAM covariance");
+    }
+  }
+  file->format = GraphFormat::kGtsamGraph;
+  file->format_note = "EDGE2 entries read as GTSAM covariance: line " +
+                      std::to_string(not_toro->line) +
+                      " is not positive definite as TORO information";
+}
+
+// TORO 3D / GTSAM rotation: R = Rz(yaw) Ry(pitch) Rx(roll).
+Eigen::Quaterniond RollPitchYaw(double roll, double pitch, double yaw) {
+  return Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+                            Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitY()) *
+                            Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()));
 }
 
 enum class Dialect { kNone, kG2o, kToro };
@@ -145,6 +199,7 @@ GraphFile ParseGraph(std::string_view text, GraphFormat format) {
   std::size_t dimension_line = 0;
   std::size_t line_no = 0;
   std::size_t pos = 0;
+  std::vector<RawEdge2> raw_edge2;  // kAuto: EDGE2 entries, read once the file is seen
 
   auto require_dialect = [&](Dialect d, std::string_view tag) {
     if (format == GraphFormat::kG2o && d != Dialect::kG2o) {
@@ -207,13 +262,60 @@ GraphFile ParseGraph(std::string_view text, GraphFormat format) {
       if (!toro) {
         e.information << v[0], v[1], v[2], v[1], v[3], v[4], v[2], v[4], v[5];
       } else if (format == GraphFormat::kGtsamGraph) {
-        e.information = GtsamCovarianceToInformation(v, line_no);
+        if (!GtsamCovarianceToInformation(v, &e.information)) {
+          throw GraphParseError(line_no, "EDGE2 covariance is not positive definite");
+        }
       } else {
-        // TORO: I11 I12 I22 I33 I13 I23.
-        e.information << v[0], v[1], v[4], v[1], v[2], v[5], v[4], v[5], v[3];
+        e.information = ToroInformation(v);
+        if (format == GraphFormat::kAuto) {
+          RawEdge2 raw;
+          raw.edge = file.se2.edges.size();
+          raw.line = line_no;
+          std::copy(v, v + 6, raw.v);
+          raw_edge2.push_back(raw);
+        }
       }
       e.line = line_no;
       file.se2.edges.push_back(e);
+    } else if (tag == "VERTEX3") {
+      require_dialect(Dialect::kToro, tag);
+      require_dimension(3, tag);
+      GraphRecords<Se3Group>::Vertex v;
+      v.id = r.Id(tag, 1);
+      Eigen::Vector3d t;
+      for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, 2 + k);
+      const double roll = r.Number(tag, 5);
+      const double pitch = r.Number(tag, 6);
+      const double yaw = r.Number(tag, 7);
+      r.End(tag, 7);
+      v.pose = Pose3(RollPitchYaw(roll, pitch, yaw), t);
+      v.line = line_no;
+      file.se3.vertices.push_back(v);
+    } else if (tag == "EDGE3") {
+      require_dialect(Dialect::kToro, tag);
+      require_dimension(3, tag);
+      GraphRecords<Se3Group>::Edge e;
+      e.from_id = r.Id(tag, 1);
+      e.to_id = r.Id(tag, 2);
+      Eigen::Vector3d t;
+      for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, 3 + k);
+      const double roll = r.Number(tag, 6);
+      const double pitch = r.Number(tag, 7);
+      const double yaw = r.Number(tag, 8);
+      // The file's order is (rx ry rz x y z); ours puts translation first.
+      constexpr int kOurs[6] = {3, 4, 5, 0, 1, 2};
+      int field = 9;
+      for (int row = 0; row < 6; ++row) {
+        for (int col = row; col < 6; ++col) {
+          const double x = r.Number(tag, field++);
+          e.information(kOurs[row], kOurs[col]) = x;
+          e.information(kOurs[col], kOurs[row]) = x;
+        }
+      }
+      r.End(tag, 29);
+      e.measurement = Pose3(RollPitchYaw(roll, pitch, yaw), t);
+      e.line = line_no;
+      file.se3.edges.push_back(e);
     } else if (tag == "VERTEX_SE3:QUAT") {
       require_dialect(Dialect::kG2o, tag);
       require_dimension(3, tag);
@@ -267,6 +369,11 @@ GraphFile ParseGraph(std::string_view text, GraphFormat format) {
   }
   file.lines = line_no;
   file.dimension = dimension == 0 ? 2 : dimension;
+  if (dialect == Dialect::kG2o) file.format = GraphFormat::kG2o;
+  if (dialect == Dialect::kToro) {
+    file.format = format == GraphFormat::kGtsamGraph ? GraphFormat::kGtsamGraph : GraphFormat::kToro;
+  }
+  if (!raw_edge2.empty()) ResolveEdge2(raw_edge2, &file);
   return file;
 }
 

@@ -13,6 +13,13 @@ struct BuildInfo {
   bool ceres_has_suitesparse = false;   // Ceres was built with SuiteSparse (CHOLMOD).
   bool ceres_has_eigen_sparse = false;  // Ceres can use Eigen's sparse Cholesky.
   bool ceres_has_schur_specializations = false;  // Ceres's template Schur specializations.
+  // The BLAS and LAPACK that CHOLMOD's supernodal factorization calls: the files that
+  // provide dgemm_ and dpotrf_ in the core's symbol scope (symlinks resolved), and the
+  // vendor read from the BLAS file name ("OpenBLAS", "ATLAS", "MKL", "BLIS", "reference"
+  // or "unknown").
+  std::string blas_library;
+  std::string lapack_library;
+  std::string blas_vendor;
 };
 
 BuildInfo GetBuildInfo();

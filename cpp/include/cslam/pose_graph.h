@@ -56,6 +56,15 @@ enum class SparseLibrary {
   kEigenSparse,  // Eigen's SimplicialLDLT: slower, no SuiteSparse needed
 };
 
+// Fill-reducing ordering of the nodes for the sparse Cholesky (kSparseNormalCholesky with
+// kSuiteSparse; other solvers use Ceres' own).
+enum class Ordering {
+  kAuto,              // the fewest predicted flops of AMD, METIS and CHOLMOD's nested
+                      // dissection, analysed on the node graph (the default)
+  kAmd,               // Ceres' own block approximate minimum degree
+  kNestedDissection,  // the fewer flops of METIS and CHOLMOD's nested dissection
+};
+
 struct OutlierOptions {
   bool enabled = false;      // run the explicit outlier mechanism on loop closures
   double dcs_phi = 1.0;      // DCS Phi for the first, robust solve (chi^2 units)
@@ -73,6 +82,7 @@ struct PoseGraphOptions {
   double max_solve_seconds = 1e6;             // wall-clock bound of one solve
   LinearSolver linear_solver = LinearSolver::kSparseNormalCholesky;  // see LinearSolver
   SparseLibrary sparse_library = SparseLibrary::kSuiteSparse;        // for sparse solvers
+  Ordering ordering = Ordering::kAuto;                               // see Ordering
   int num_threads = 1;      // Jacobian evaluation and CHOLMOD OpenMP threads
   OutlierOptions outliers;  // see OutlierOptions
   void validate() const;    // throws std::invalid_argument naming the bad field
@@ -87,6 +97,28 @@ enum class Termination {
 
 const char* TerminationName(Termination t);
 
+// Where one Optimize spent its time (wall seconds, summed over the stages), from Ceres'
+// Solver::Summary plus the problem construction around it. linear_solver covers forming
+// J^T J and factoring it; the first linear solve also holds CHOLMOD's symbolic analysis,
+// while the fill-reducing ordering of the parameter blocks runs in Ceres' preprocessor.
+struct SolveProfile {
+  double build_seconds = 0.0;          // building the Ceres problem from the graph
+  double preprocess_seconds = 0.0;     // Ceres' preprocessor: checks and block ordering
+  double minimizer_seconds = 0.0;      // the LM loop (includes the next four)
+  double residual_seconds = 0.0;       // cost-only evaluations (trial steps)
+  double jacobian_seconds = 0.0;       // residual + Jacobian evaluations (accepted points)
+  double linear_solver_seconds = 0.0;  // every linear solve: J^T J, factorization, solve
+  double first_linear_solve_seconds = 0.0;  // the first, with the symbolic analysis
+  double postprocess_seconds = 0.0;         // Ceres' postprocessor
+  double ordering_seconds = 0.0;            // our node ordering (in build_seconds)
+  std::string ordering = "ceres-amd";       // the ordering used: ceres-amd, amd, metis, nesdis
+  double factor_nonzeros = 0.0;  // nnz(L) predicted by the node ordering (scalar), 0 if none
+  double factor_flops = 0.0;     // flops of one factorization, likewise
+  int linear_solves = 0;
+  int residual_evaluations = 0;
+  int jacobian_evaluations = 0;
+};
+
 struct PoseGraphSummary {
   double initial_error = 0.0;  // GTSAM graph error of the active edges before
   double final_error = 0.0;    // ... and after (no robust kernel applied)
@@ -99,6 +131,7 @@ struct PoseGraphSummary {
   std::string message;                      // the solver's reason for stopping
   double solve_seconds = 0.0;               // wall time of Optimize, problem construction included
   std::vector<std::size_t> rejected_edges;  // edges the outlier mechanism switched off
+  SolveProfile profile;                     // where the time went
 };
 
 struct Se2Group {

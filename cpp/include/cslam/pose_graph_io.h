@@ -1,12 +1,21 @@
 // Pose-graph files: g2o (VERTEX_SE2, EDGE_SE2, VERTEX_SE3:QUAT, EDGE_SE3:QUAT, FIX) and TORO
-// (VERTEX2, EDGE2), read into plain records (pure parsing) and turned into a PoseGraph.
+// (VERTEX2, EDGE2, VERTEX3, EDGE3), read into plain records (pure parsing) and turned into a
+// PoseGraph.
 //
 // Information layouts (upper triangles, row by row unless said):
 //   EDGE_SE2  i j dx dy dth  I11 I12 I13 I22 I23 I33
 //   EDGE2     i j dx dy dth  I11 I12 I22 I33 I13 I23          (TORO's order)
 //   EDGE_SE3:QUAT i j x y z qx qy qz qw  21 entries, order (x y z rx ry rz)
-// GTSAM's own *.graph files use the EDGE2 tag with six COVARIANCE entries, their order
-// guessed from the zero pattern: read them with GraphFormat::kGtsamGraph.
+//   EDGE3     i j x y z roll pitch yaw  21 entries, order (rx ry rz x y z)
+// EDGE3 and VERTEX3 are read as GTSAM reads them (its sphere2500 and sphere_smallnoise
+// files): R = Rz(yaw) Ry(pitch) Rx(roll), and the 21 entries an information matrix with
+// the rotation block first, GTSAM's tangent order.
+// GTSAM's own 2D files use the EDGE2 tag with six COVARIANCE entries, their order guessed
+// from the zero pattern (GraphFormat::kGtsamGraph reads them so). Under kAuto the content
+// decides: EDGE2 entries are TORO information when every edge's matrix is positive definite
+// in TORO's order, else GTSAM covariance when every edge's is in GTSAM's reading (as
+// 'a 0 0 b 0 c', g2o-ordered variances, which TORO's order makes singular); GraphFile
+// says which reading was used and why.
 // Quaternions are stored x y z w and are normalized on reading.
 // Lines of landmark or bookkeeping tags that a pose graph has no use for (BR, EQUIV,
 // VERTEX_XY, EDGE_SE2_XY, ...) are counted and skipped; any other unknown tag is an error.
@@ -63,6 +72,10 @@ struct GraphRecords {
 
 struct GraphFile {
   int dimension = 2;  // 2: se2 holds the graph; 3: se3 does
+  // The dialect the file was read in (kG2o, kToro or kGtsamGraph; kAuto for an empty file)
+  // and, for TORO files, how the EDGE2 entries were read and why.
+  GraphFormat format = GraphFormat::kAuto;
+  std::string format_note;
   GraphRecords<Se2Group> se2;
   GraphRecords<Se3Group> se3;
   std::vector<std::int64_t> fixed_ids;              // from FIX lines

@@ -18,6 +18,9 @@ class BuildInfo:
     ceres_version: str
     ceres_has_suitesparse: bool
     ceres_has_eigen_sparse: bool
+    blas_vendor: str  # OpenBLAS, ATLAS, MKL, BLIS, reference or unknown
+    blas_library: str  # the file that serves CHOLMOD's dgemm_
+    lapack_library: str  # ... and its dpotrf_
 
 
 def build_info() -> BuildInfo:
@@ -28,6 +31,9 @@ def build_info() -> BuildInfo:
         ceres_version=info.ceres_version,
         ceres_has_suitesparse=info.ceres_has_suitesparse,
         ceres_has_eigen_sparse=info.ceres_has_eigen_sparse,
+        blas_vendor=info.blas_vendor,
+        blas_library=info.blas_library,
+        lapack_library=info.lapack_library,
     )
 
 

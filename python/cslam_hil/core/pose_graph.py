@@ -33,11 +33,13 @@ __all__ = [
     "InitMode",
     "LinearSolver",
     "LoadedGraph",
+    "Ordering",
     "OutlierOptions",
     "PoseGraph",
     "PoseGraphOptions",
     "PoseGraphSummary",
     "RobustKernel",
+    "SolveProfile",
     "SparseLibrary",
     "parse_pose_graph",
     "read_pose_graph",
@@ -79,8 +81,19 @@ class SparseLibrary(enum.IntEnum):
     EIGEN_SPARSE = 1
 
 
+class Ordering(enum.IntEnum):
+    """Fill-reducing node ordering of the sparse Cholesky (SuiteSparse only): AUTO takes the
+    fewest predicted flops of AMD, METIS and CHOLMOD's nested dissection; AMD is Ceres' own;
+    NESTED_DISSECTION the better of METIS and CHOLMOD's."""
+
+    AUTO = 0
+    AMD = 1
+    NESTED_DISSECTION = 2
+
+
 class GraphFormat(enum.IntEnum):
-    """AUTO tells g2o from TORO by the tags; GTSAM_GRAPH reads EDGE2 entries as covariance."""
+    """AUTO tells g2o from TORO by the tags, and TORO information from GTSAM's covariance
+    EDGE2 entries by their content; GTSAM_GRAPH reads EDGE2 entries as covariance."""
 
     AUTO = 0
     G2O = 1
@@ -123,6 +136,7 @@ class PoseGraphOptions:
     max_solve_seconds: float = 1e6  # wall-clock bound of one solve
     linear_solver: LinearSolver = LinearSolver.SPARSE_NORMAL_CHOLESKY
     sparse_library: SparseLibrary = SparseLibrary.SUITE_SPARSE
+    ordering: Ordering = Ordering.AUTO  # fill-reducing ordering of the sparse Cholesky
     num_threads: int = 1  # Jacobian evaluation and CHOLMOD threads
     outliers: OutlierOptions = field(default_factory=OutlierOptions)
 
@@ -136,6 +150,7 @@ class PoseGraphOptions:
         o.max_solve_seconds = self.max_solve_seconds
         o.linear_solver = int(self.linear_solver)
         o.sparse_library = int(self.sparse_library)
+        o.ordering = int(self.ordering)
         o.num_threads = self.num_threads
         out = _core.OutlierOptions()
         out.enabled = self.outliers.enabled
@@ -144,6 +159,47 @@ class PoseGraphOptions:
         o.outliers = out
         o.validate()
         return o
+
+
+@dataclass(frozen=True)
+class SolveProfile:
+    """Where one solve's wall time went (see ``cslam::SolveProfile``), seconds."""
+
+    build_seconds: float  # building the Ceres problem
+    preprocess_seconds: float  # Ceres' preprocessor, block ordering included
+    minimizer_seconds: float  # the LM loop (holds the evaluations and linear solves)
+    residual_seconds: float  # cost-only evaluations
+    jacobian_seconds: float  # residual + Jacobian evaluations
+    linear_solver_seconds: float  # J^T J, factorization and solve, all iterations
+    first_linear_solve_seconds: float  # the first one, with the symbolic analysis
+    postprocess_seconds: float
+    ordering_seconds: float  # our node ordering (part of build_seconds)
+    ordering: str  # ceres-amd | amd | metis | nesdis
+    factor_nonzeros: float  # predicted nnz(L), 0 when Ceres ordered
+    factor_flops: float  # predicted flops of one factorization, likewise
+    linear_solves: int
+    residual_evaluations: int
+    jacobian_evaluations: int
+
+    @staticmethod
+    def from_core(p: _core.SolveProfile) -> SolveProfile:
+        return SolveProfile(
+            build_seconds=p.build_seconds,
+            preprocess_seconds=p.preprocess_seconds,
+            minimizer_seconds=p.minimizer_seconds,
+            residual_seconds=p.residual_seconds,
+            jacobian_seconds=p.jacobian_seconds,
+            linear_solver_seconds=p.linear_solver_seconds,
+            first_linear_solve_seconds=p.first_linear_solve_seconds,
+            postprocess_seconds=p.postprocess_seconds,
+            ordering_seconds=p.ordering_seconds,
+            ordering=p.ordering,
+            factor_nonzeros=p.factor_nonzeros,
+            factor_flops=p.factor_flops,
+            linear_solves=p.linear_solves,
+            residual_evaluations=p.residual_evaluations,
+            jacobian_evaluations=p.jacobian_evaluations,
+        )
 
 
 @dataclass(frozen=True)
@@ -159,6 +215,7 @@ class PoseGraphSummary:
     message: str
     solve_seconds: float  # wall time, problem construction included
     rejected_edges: tuple[int, ...]  # edges switched off by the outlier mechanism
+    profile: SolveProfile  # where the time went
 
     @staticmethod
     def from_core(s: _core.PoseGraphSummary) -> PoseGraphSummary:
@@ -174,6 +231,7 @@ class PoseGraphSummary:
             message=s.message,
             solve_seconds=s.solve_seconds,
             rejected_edges=tuple(int(k) for k in s.rejected_edges),
+            profile=SolveProfile.from_core(s.profile),
         )
 
 
@@ -375,6 +433,8 @@ class LoadedGraph:
     skipped_tags: dict[str, int]  # non-pose-graph tags skipped, with their line counts
     fixed_ids: tuple[int, ...]  # from FIX lines
     repaired_edges: int  # information matrices replaced (repair_information=True)
+    format: GraphFormat  # the dialect read (AUTO only for a file without graph lines)
+    format_note: str  # TORO files: how EDGE2 entries were read and why ('' otherwise)
 
 
 def _load(file: _core.GraphFile, init: InitMode, repair: bool) -> LoadedGraph:
@@ -390,6 +450,8 @@ def _load(file: _core.GraphFile, init: InitMode, repair: bool) -> LoadedGraph:
         num_vertices=int(file.num_vertices),
         skipped_tags={str(k): int(v) for k, v in file.skipped_tags.items()},
         fixed_ids=tuple(int(i) for i in file.fixed_ids),
+        format=GraphFormat(int(file.format)),
+        format_note=str(file.format_note),
     )
 
 
