@@ -24,7 +24,7 @@ import json
 import math
 from typing import Any
 
-from cslam_hil.eval.mrclam import MODES
+from cslam_hil.eval.mrclam_modes import MODES
 
 
 def register(subparsers: Any) -> None:

@@ -15,8 +15,6 @@ already fused are not fused again when a boat resends them, and the rounds conti
 from __future__ import annotations
 
 import argparse
-import asyncio
-import signal
 import sys
 import time
 from pathlib import Path
@@ -46,6 +44,9 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import asyncio  # here, not at the top: --help stays fast
+    import signal
+
     from cslam_hil.config import ConfigError, dump_toml, link_key, load_node_config
 
     try:

@@ -14,10 +14,11 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from cslam_hil.graphslam.result import GraphSlamResult
-from cslam_hil.graphslam.sources import LaserLog
+if TYPE_CHECKING:  # imported by run() only: --help stays free of numpy and the core
+    from cslam_hil.graphslam.result import GraphSlamResult
+    from cslam_hil.graphslam.sources import LaserLog
 
 _SHOWN_ISSUES = 5
 

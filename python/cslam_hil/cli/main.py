@@ -13,7 +13,6 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from cslam_hil import __version__
 
 # Subcommand modules, in the order --help lists them.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
@@ -32,12 +31,22 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class _VersionAction(argparse.Action):
+    """--version, reading the installed version only when asked (importlib.metadata is slow
+    to import)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
+        from cslam_hil import __version__
+
+        parser.exit(message=f"cslam-hil {__version__}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cslam-hil",
         description="Collaborative SLAM runtime for autonomous surface craft.",
     )
-    parser.add_argument("--version", action="version", version=f"cslam-hil {__version__}")
+    parser.add_argument("--version", action=_VersionAction, nargs=0, help="print the version")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module_name in SUBCOMMAND_MODULES:
         importlib.import_module(module_name).register(subparsers)

@@ -9,8 +9,6 @@ after SIGKILL or a power cut the file is still readable up to the last flush.
 from __future__ import annotations
 
 import argparse
-import asyncio
-import signal
 import sys
 from typing import Any
 
@@ -29,6 +27,9 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import asyncio  # here, not at the top: --help stays fast
+    import signal
+
     from cslam_hil.config import ConfigError, link_key, load_config
     from cslam_hil.runtime.daemon import Daemon
 

@@ -175,6 +175,7 @@ class SolveProfile:
     postprocess_seconds: float
     ordering_seconds: float  # our node ordering (part of build_seconds)
     ordering: str  # ceres-amd | amd | metis | nesdis
+    ordering_candidates: str  # orderings tried with their node-level flops
     factor_nonzeros: float  # predicted nnz(L), 0 when Ceres ordered
     factor_flops: float  # predicted flops of one factorization, likewise
     linear_solves: int
@@ -194,6 +195,7 @@ class SolveProfile:
             postprocess_seconds=p.postprocess_seconds,
             ordering_seconds=p.ordering_seconds,
             ordering=p.ordering,
+            ordering_candidates=p.ordering_candidates,
             factor_nonzeros=p.factor_nonzeros,
             factor_flops=p.factor_flops,
             linear_solves=p.linear_solves,

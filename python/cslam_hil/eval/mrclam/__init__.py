@@ -21,18 +21,11 @@ import numpy as np
 
 from cslam_hil.analysis import metrics
 from cslam_hil.datasets.mrclam import MrclamDataset
+from cslam_hil.eval.mrclam_modes import MODES
 from cslam_hil.eval.types import EvalSettings, RobotRun
 
 __all__ = ["GROUNDTRUTH_MAX_GAP_NS", "MODES", "evaluate", "mode_runner", "score"]
 
-# Mode name -> implementing module (imported lazily so a mode needing the C++ filter does
-# not break dead reckoning when the core is missing).
-MODES: dict[str, str] = {
-    "deadreckoning": "cslam_hil.eval.mrclam.deadreckoning",
-    "ekf": "cslam_hil.eval.mrclam.ekf",
-    "clsf": "cslam_hil.eval.mrclam.clsf",
-    "centralized": "cslam_hil.eval.mrclam.centralized",
-}
 
 # Vicon drops out now and then (up to ~2 s in Dataset 6); estimate samples inside a longer
 # gap than this are not scored rather than compared with a straight line.
