@@ -115,6 +115,9 @@ def main() -> int:
     parser.add_argument("--graphs", nargs="*", help="substrings of graph names to run")
     parser.add_argument("--skip-slow", action="store_true", help="skip " + ", ".join(SLOW))
     parser.add_argument("--profile", nargs="*", default=[], help="graphs to profile")
+    parser.add_argument(
+        "--ours-only", action="store_true", help="time ours only (e.g. to compare BLAS builds)"
+    )
     args = parser.parse_args()
     g2o_reason = g2o_available()
     info = build_info()
@@ -146,12 +149,14 @@ def main() -> int:
         graph = read_pose_graph(path, GraphFormat.AUTO, init, repair_information=True).graph
         start = graph.poses()
         factors, values = to_gtsam(graph)
-        rounds = 1 if name in SLOW else args.repeat
+        rounds = 1 if name in SLOW and not args.ours_only else args.repeat
         samples: dict[str, list[Timed]] = {"ours": [], "lm": [], "gn": [], "g2o": []}
         summary = None
         for _ in range(rounds):
             t = timed(lambda: solve_ours(graph, start)[0])
             samples["ours"].append(t)
+            if args.ours_only:
+                continue
             samples["lm"].append(
                 timed(lambda: run_gtsam(factors, values, "lm", REL_TOL, MAX_IT)[0])
             )
@@ -165,6 +170,13 @@ def main() -> int:
             profiles.append((name, summary))
         graph.set_poses(start)
         ours, ours_cpu = median_run(samples["ours"])
+        if args.ours_only:
+            print(
+                f"{name[:26]:26s} {graph.num_nodes:6d} {graph.num_edges:6d} |"
+                f" {fmt_run(ours)} | cpu {ours_cpu * 1e3:9.1f} ms",
+                flush=True,
+            )
+            continue
         lm, lm_cpu = median_run(samples["lm"])
         gn, _ = median_run(samples["gn"])
         g2o = median_run(samples["g2o"])[0] if samples["g2o"] else None

@@ -269,6 +269,7 @@ void BindPoseGraph(py::module_& m) {
       .def_readonly("postprocess_seconds", &SolveProfile::postprocess_seconds)
       .def_readonly("ordering_seconds", &SolveProfile::ordering_seconds)
       .def_readonly("ordering", &SolveProfile::ordering)
+      .def_readonly("ordering_candidates", &SolveProfile::ordering_candidates)
       .def_readonly("factor_nonzeros", &SolveProfile::factor_nonzeros)
       .def_readonly("factor_flops", &SolveProfile::factor_flops)
       .def_readonly("linear_solves", &SolveProfile::linear_solves)

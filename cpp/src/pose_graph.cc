@@ -557,7 +557,8 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
                                                NodeOrderingMethod::kNesdis};
     if (options.ordering == Ordering::kAuto) methods.insert(methods.begin(), NodeOrderingMethod::kAmd);
     const NodeOrdering node_order =
-        FillReducingOrdering(static_cast<int>(free_nodes.size()), pairs, methods);
+        FillReducingOrdering(static_cast<int>(free_nodes.size()), pairs, methods,
+                             options.ordering == Ordering::kAuto);
     ordering = std::make_shared<ceres::ParameterBlockOrdering>();
     for (std::size_t k = 0; k < node_order.order.size(); ++k) {
       const std::size_t node = free_nodes[static_cast<std::size_t>(node_order.order[k])];
@@ -570,6 +571,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
       }
     }
     summary.profile.ordering = NodeOrderingName(node_order.method);
+    summary.profile.ordering_candidates = node_order.candidates;
     summary.profile.factor_nonzeros = node_order.factor_nonzeros * kDof * kDof;
     summary.profile.factor_flops = node_order.factor_flops * kDof * kDof * kDof;
     summary.profile.ordering_seconds = SecondsSince(ordering_start);
@@ -608,8 +610,13 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
 #ifdef CSLAM_HAVE_OPENMP
   // CHOLMOD's OpenMP threads follow num_threads too: on a busy machine, idle OpenMP workers
   // spinning beside a single-threaded solve cost more than the factorization itself.
+  // CHOLMOD's supernodal loops ask for a fixed team of 4 threads (its compile-time
+  // CHOLMOD_OMP_NUM_THREADS), which num_threads cannot bound: a single-threaded solve makes
+  // every parallel region inactive instead (one thread), measured 1/3 less CPU on sphere2500.
   const int omp_threads_before = omp_get_max_threads();
+  const int omp_levels_before = omp_get_max_active_levels();
   omp_set_num_threads(options.num_threads);
+  if (options.num_threads == 1) omp_set_max_active_levels(0);
 #endif
   // OpenBLAS keeps its own thread pool (pthread build): it follows num_threads as well.
   const int blas_threads_before =
@@ -619,6 +626,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   if (openblas_set_num_threads != nullptr) openblas_set_num_threads(blas_threads_before);
 #ifdef CSLAM_HAVE_OPENMP
   omp_set_num_threads(omp_threads_before);
+  omp_set_max_active_levels(omp_levels_before);
 #endif
   SolveProfile& prof = summary.profile;
   prof.preprocess_seconds = cs.preprocessor_time_in_seconds;

@@ -3,6 +3,7 @@
 #include <cholmod.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <limits>
 #include <stdexcept>
 
@@ -53,7 +54,8 @@ const char* NodeOrderingName(NodeOrderingMethod m) {
 }
 
 NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>& edges,
-                                  const std::vector<NodeOrderingMethod>& methods) {
+                                  const std::vector<NodeOrderingMethod>& methods,
+                                  bool skip_dissection_when_cheap) {
   if (n <= 0 || methods.empty()) throw std::invalid_argument("ordering: nothing to order");
   // Upper triangle (row <= column) of the node pattern, the diagonal included, by column.
   std::vector<std::vector<int>> rows(static_cast<std::size_t>(n));
@@ -87,6 +89,11 @@ NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>&
   NodeOrdering best;
   double best_flops = std::numeric_limits<double>::infinity();
   for (NodeOrderingMethod m : methods) {
+    if (skip_dissection_when_cheap && m != NodeOrderingMethod::kAmd &&
+        best.method == NodeOrderingMethod::kAmd && !best.order.empty() &&
+        best.factor_flops < 100.0 * static_cast<double>(n)) {
+      break;
+    }
     c->nmethods = 1;
     c->method[0].ordering = CholmodMethod(m);
     c->postorder = 1;
@@ -95,6 +102,10 @@ NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>&
       if (L != nullptr) cholmod_free_factor(&L, c);
       continue;  // e.g. METIS missing from this CHOLMOD: the other methods still count
     }
+    char text[48];
+    std::snprintf(text, sizeof(text), "%s%s:%.3g", best.candidates.empty() ? "" : " ",
+                  NodeOrderingName(m), c->fl);
+    best.candidates += text;
     if (c->fl < best_flops) {
       best_flops = c->fl;
       best.method = m;

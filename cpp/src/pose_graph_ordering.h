@@ -22,14 +22,19 @@ struct NodeOrdering {
   NodeOrderingMethod method = NodeOrderingMethod::kAmd;
   double factor_nonzeros = 0.0;  // nnz(L) of the node-level factor
   double factor_flops = 0.0;     // flops of the node-level simplicial factorization
+  std::string candidates;        // every method tried with its flops, e.g. "amd:1.2e+08 ..."
 };
 
 const char* NodeOrderingName(NodeOrderingMethod m);
 
 // Orders nodes 0..n-1 joined by `edges` (pairs of node indices, any order, repeats fine)
-// with each of `methods` and returns the ordering with the fewest predicted flops.
+// with each of `methods` and returns the ordering with the fewest predicted flops. With
+// `skip_dissection_when_cheap`, METIS and NESDIS are tried only when AMD's factorization
+// costs more than 100 node-level flops per node: below that one factorization is cheaper
+// than a nested-dissection analysis (a few microseconds per node), as on 2D trajectories.
 // Throws std::runtime_error if CHOLMOD fails.
 NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>& edges,
-                                  const std::vector<NodeOrderingMethod>& methods);
+                                  const std::vector<NodeOrderingMethod>& methods,
+                                  bool skip_dissection_when_cheap = false);
 
 }  // namespace cslam

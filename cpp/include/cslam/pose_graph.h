@@ -112,6 +112,7 @@ struct SolveProfile {
   double postprocess_seconds = 0.0;         // Ceres' postprocessor
   double ordering_seconds = 0.0;            // our node ordering (in build_seconds)
   std::string ordering = "ceres-amd";       // the ordering used: ceres-amd, amd, metis, nesdis
+  std::string ordering_candidates;          // the orderings tried with their node-level flops
   double factor_nonzeros = 0.0;  // nnz(L) predicted by the node ordering (scalar), 0 if none
   double factor_flops = 0.0;     // flops of one factorization, likewise
   int linear_solves = 0;

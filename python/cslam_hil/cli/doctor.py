@@ -1,7 +1,8 @@
 """``cslam-hil doctor``: report what the core was built with and check it works.
 
 Prints the versions of the core, Eigen and Ceres, whether Ceres has SuiteSparse
-(CHOLMOD), and solves a small pose graph with Ceres. Exits non-zero when the core does not
+(CHOLMOD), which BLAS serves CHOLMOD (OpenBLAS makes 3D pose graphs about 1.5x faster than
+Debian's ATLAS; a warning, not a failure), and solves a small pose graph with Ceres. Exits non-zero when the core does not
 load, Ceres lacks CHOLMOD, or the solve does not reach the known optimum.
 """
 
@@ -41,6 +42,9 @@ def run(args: argparse.Namespace) -> int:
             "ceres_version": info.ceres_version,
             "ceres_has_suitesparse": info.ceres_has_suitesparse,
             "ceres_has_eigen_sparse": info.ceres_has_eigen_sparse,
+            "blas_vendor": info.blas_vendor,
+            "blas_library": info.blas_library,
+            "lapack_library": info.lapack_library,
             "self_check": {
                 "converged": check.converged,
                 "initial_cost": check.initial_cost,
@@ -67,6 +71,14 @@ def run(args: argparse.Namespace) -> int:
         if info.ceres_has_suitesparse
         else "Ceres was built without SuiteSparse: sparse Cholesky falls back to Eigen",
     )
+    blas = f"BLAS {info.blas_vendor} ({info.blas_library or 'not found'})"
+    if info.blas_vendor == "OpenBLAS":
+        line(True, blas)
+    else:
+        print(
+            f"warn  {blas}: sparse Cholesky of 3D graphs is faster with OpenBLAS "
+            "(apt install libopenblas0-pthread, then make setup)"
+        )
     line(
         check.converged,
         f"pose-graph solve: {check.linear_solver}/{check.sparse_library}, "

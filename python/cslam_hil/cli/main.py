@@ -38,7 +38,8 @@ class _VersionAction(argparse.Action):
     def __call__(self, parser: argparse.ArgumentParser, *_: object) -> None:
         from cslam_hil import __version__
 
-        parser.exit(message=f"cslam-hil {__version__}\n")
+        print(f"cslam-hil {__version__}")
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
