@@ -33,6 +33,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -109,6 +110,18 @@ def solve_ours(graph: PoseGraph, start: object) -> tuple[Run, PoseGraphSummary]:
     return Run(s.solve_seconds, s.iterations, s.final_error), s
 
 
+def ours_run(graph: PoseGraph, start: object) -> Run:
+    return solve_ours(graph, start)[0]
+
+
+def gtsam_run(factors: object, values: object, method: str) -> Run:
+    return run_gtsam(factors, values, method, REL_TOL, MAX_IT)[0]
+
+
+def g2o_run(graph: PoseGraph) -> Run:
+    return run_g2o(graph, REL_TOL, MAX_IT)[0]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeat", type=int, default=3, help="interleaved rounds")
@@ -153,18 +166,13 @@ def main() -> int:
         samples: dict[str, list[Timed]] = {"ours": [], "lm": [], "gn": [], "g2o": []}
         summary = None
         for _ in range(rounds):
-            t = timed(lambda: solve_ours(graph, start)[0])
-            samples["ours"].append(t)
+            samples["ours"].append(timed(partial(ours_run, graph, start)))
             if args.ours_only:
                 continue
-            samples["lm"].append(
-                timed(lambda: run_gtsam(factors, values, "lm", REL_TOL, MAX_IT)[0])
-            )
-            samples["gn"].append(
-                timed(lambda: run_gtsam(factors, values, "gn", REL_TOL, MAX_IT)[0])
-            )
+            samples["lm"].append(timed(partial(gtsam_run, factors, values, "lm")))
+            samples["gn"].append(timed(partial(gtsam_run, factors, values, "gn")))
             if not g2o_reason:
-                samples["g2o"].append(timed(lambda: run_g2o(graph, REL_TOL, MAX_IT)[0]))
+                samples["g2o"].append(timed(partial(g2o_run, graph)))
         if any(s in name for s in args.profile):
             _, summary = solve_ours(graph, start)
             profiles.append((name, summary))

@@ -53,7 +53,10 @@ std::string VendorOf(const std::string& path) {
   std::transform(lower.begin(), lower.end(), lower.begin(),
                  [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   if (lower.find("openblas") != std::string::npos) return "OpenBLAS";
-  if (lower.find("atlas") != std::string::npos) return "ATLAS";
+  // ATLAS's Fortran interface is libf77blas, outside the atlas/ alternative directory.
+  if (lower.find("atlas") != std::string::npos || lower.find("f77blas") != std::string::npos) {
+    return "ATLAS";
+  }
   if (lower.find("mkl") != std::string::npos) return "MKL";
   if (lower.find("blis") != std::string::npos) return "BLIS";
   if (lower.find("libblas") != std::string::npos) return "reference";

@@ -84,7 +84,8 @@ def test_gtsam_2d_covariance_file_is_detected_by_its_entries(tmp_path: Path) -> 
     )
     loaded = parse_pose_graph(text)
     assert loaded.format == GraphFormat.GTSAM_GRAPH
-    assert "line 4" in loaded.format_note and "covariance" in loaded.format_note
+    assert "line 4" in loaded.format_note
+    assert "covariance" in loaded.format_note
     np.testing.assert_allclose(
         loaded.graph.edges().information[0], np.diag([100.0, 25.0, 400.0]), rtol=1e-12
     )
@@ -108,11 +109,14 @@ def test_gtsam_w20000_reads_as_covariance_like_gtsams_own_reader() -> None:
 def test_toro_information_files_stay_toro_and_say_so(shared_data: Path) -> None:
     loaded = read_pose_graph(shared_data / "pose_graphs_2d/FR079_P_toro.graph")
     assert loaded.format == GraphFormat.TORO
-    assert "TORO information" in loaded.format_note and "assumed" in loaded.format_note
+    assert "TORO information" in loaded.format_note
+    assert "assumed" in loaded.format_note
     unit = read_pose_graph(shared_data / "pose_graphs_2d/gtsam_w100.graph")
-    assert unit.format == GraphFormat.TORO and "unit" in unit.format_note
+    assert unit.format == GraphFormat.TORO
+    assert "unit" in unit.format_note
     g2o = read_pose_graph(shared_data / "pose_graphs_2d/intel.g2o")
-    assert g2o.format == GraphFormat.G2O and g2o.format_note == ""
+    assert g2o.format == GraphFormat.G2O
+    assert g2o.format_note == ""
 
 
 def test_edge2_entries_that_fit_no_reading_name_their_line() -> None:

@@ -1,9 +1,10 @@
 """``cslam-hil doctor``: report what the core was built with and check it works.
 
 Prints the versions of the core, Eigen and Ceres, whether Ceres has SuiteSparse
-(CHOLMOD), which BLAS serves CHOLMOD (OpenBLAS makes 3D pose graphs about 1.5x faster than
-Debian's ATLAS; a warning, not a failure), and solves a small pose graph with Ceres. Exits non-zero when the core does not
-load, Ceres lacks CHOLMOD, or the solve does not reach the known optimum.
+(CHOLMOD), which BLAS serves CHOLMOD (OpenBLAS solves 3D pose graphs faster than Debian's
+ATLAS; a warning, not a failure), and solves a small pose graph with Ceres. Exits non-zero
+when the core does not load, Ceres lacks CHOLMOD, or the solve does not reach the known
+optimum.
 """
 
 from __future__ import annotations

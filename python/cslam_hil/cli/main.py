@@ -13,7 +13,6 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-
 # Subcommand modules, in the order --help lists them.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "cslam_hil.cli.doctor",

@@ -1,7 +1,9 @@
 """``cslam-hil pgo FILE``: optimize a g2o or TORO pose graph and report the result.
 
-Reads the file (SE(2) or SE(3), with or without VERTEX lines), optionally puts a robust
-kernel on the loop closures or runs the outlier mechanism, solves with Levenberg-Marquardt
+Reads the file (SE(2) or SE(3), with or without VERTEX lines; g2o, TORO 2D/3D, or
+GTSAM's 2D dialect whose EDGE2 entries are covariances, told apart by their content),
+optionally puts a robust kernel on the loop closures or runs the outlier mechanism, solves
+with Levenberg-Marquardt
 (Ceres, CHOLMOD) and prints the errors before and after. ``--json`` prints one JSON
 object with ``nodes``, ``edges``, ``initial_error``, ``final_error``, ``iterations``,
 ``solve_seconds`` and ``termination`` among others. Exit codes: 0 solved, 1 the solver
@@ -11,6 +13,7 @@ failed, 2 the file or the arguments are wrong.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -28,7 +31,7 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("file", help="g2o or TORO pose-graph file")
+    parser.add_argument("file", help="g2o, TORO (2D or 3D) or GTSAM pose-graph file")
     parser.add_argument("--out", help="write the optimized graph here (.g2o, or .graph for TORO)")
     parser.add_argument(
         "--format",
@@ -124,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
         "edges": graph.num_edges,
         "loop_closures": loop_closures,
         "init": args.init if loaded.num_vertices > 0 or args.init != "file" else "odometry",
+        "format": loaded.format.name.lower(),
+        "format_note": loaded.format_note,
         "skipped_lines": loaded.skipped_tags,
         "repaired_information": loaded.repaired_edges,
         "initial_error": summary.initial_error,
@@ -135,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
         "termination": summary.termination,
         "message": summary.message,
         "rejected_loop_closures": len(summary.rejected_edges),
+        "profile": dataclasses.asdict(summary.profile),
     }
     if args.out:
         fmt = "toro" if args.out.endswith(".graph") else "g2o"
@@ -159,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
         )
         if args.reject_outliers:
             print(f"switched off {len(summary.rejected_edges)} loop closures as outliers")
+        if loaded.format_note:
+            print(loaded.format_note)
         if loaded.skipped_tags:
             print(f"skipped non-pose-graph lines: {loaded.skipped_tags}")
     return 1 if summary.termination == "failure" else 0

@@ -1,0 +1,244 @@
+"""How one batch pose-graph solve scales: time and peak memory against graph size on
+synthetic 2D and 3D grid graphs, the speed-up of 2 threads (Ceres' Jacobians and CHOLMOD's
+OpenMP loops, OpenBLAS), and the incremental optimizer's p99 per insertion.
+
+    .venv/bin/python bench/bench_pgo_scaling.py [--sizes 10000 100000 ...] [--dims 2 3]
+                                                [--incremental-max N]
+
+Graphs: a lawn-mower walk over a square grid (2D) or a stack of square grid layers (3D),
+one node per cell, an odometry edge between consecutive nodes and a loop closure from each
+node to its neighbour in the previous row (and, in 3D, in the layer below): every node has
+2 (2D) or 3 (3D) edges, like a survey pattern. Measurements are the true relative poses
+with Gaussian noise (0.02 m, 0.002 rad, seeded); the start chains the noisy odometry, so the
+solver has the drift of a real run to remove. Each (size, dimension) is solved in its own
+process, so the peak resident memory (ru_maxrss) is that solve's (graph, Ceres problem,
+factor) plus the interpreter's ~60 MB.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "2")  # the threads of a 2-thread solve (capped by it)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "2")
+
+import argparse
+import json
+import math
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from cslam_hil.core import IncrementalOptions, IncrementalPoseGraph, PoseGraph, PoseGraphOptions
+
+SIGMA_T = 0.02
+SIGMA_R = 0.002
+
+
+def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions x y z w of rotations about z."""
+    out = np.zeros((yaw.size, 4))
+    out[:, 2] = np.sin(yaw / 2)
+    out[:, 3] = np.cos(yaw / 2)
+    return out
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ax, ay, az, aw = a.T
+    bx, by, bz, bw = b.T
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
+
+
+def _qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotates rows of v by the unit quaternions q."""
+    u = q[:, :3]
+    w = q[:, 3:4]
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def _qinv(q: np.ndarray) -> np.ndarray:
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def grid(n: int, dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cells (N, 3) integer coordinates in walk order, edge from-ids, edge to-ids)."""
+    side = math.ceil(math.sqrt(n)) if dim == 2 else math.ceil(n ** (1 / 3))
+    layers = 1 if dim == 2 else side
+    cells = []
+    for layer in range(layers):
+        for row in range(side):
+            cols = range(side) if (row + layer * side) % 2 == 0 else range(side - 1, -1, -1)
+            cells.extend((c, row, layer) for c in cols)
+    xyz = np.asarray(cells[:n], dtype=np.int64)
+    index = {tuple(c): k for k, c in enumerate(xyz.tolist())}
+    frm, to = list(range(n - 1)), list(range(1, n))
+    for k, (c, r, layer) in enumerate(xyz.tolist()):
+        for nb in ((c, r - 1, layer), (c, r, layer - 1)):
+            j = index.get(nb)
+            if j is not None and j < k - 1:
+                frm.append(j)
+                to.append(k)
+    return xyz, np.asarray(frm), np.asarray(to)
+
+
+def make_graph(n: int, dim: int, seed: int = 7) -> tuple[PoseGraph, np.ndarray, np.ndarray]:
+    """The graph (nodes at the odometry start) and its (from, to) edge arrays."""
+    rng = np.random.default_rng(seed)
+    xyz, frm, to = grid(n, dim)
+    yaw = rng.uniform(-np.pi, np.pi, n)  # headings do not matter to a pose graph's shape
+    t = xyz.astype(float) * np.array([1.0, 1.0, 1.0])
+    m = frm.size
+    if dim == 2:
+        c, s = np.cos(yaw[frm]), np.sin(yaw[frm])
+        d = t[to, :2] - t[frm, :2]
+        z = np.stack(
+            [c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], yaw[to] - yaw[frm]], axis=1
+        )
+        z += rng.normal(0, 1, (m, 3)) * [SIGMA_T, SIGMA_T, SIGMA_R]
+        z[:, 2] = (z[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        info = np.diag([SIGMA_T**-2, SIGMA_T**-2, SIGMA_R**-2])
+        start = np.zeros((n, 3))
+        for k in range(1, n):  # odometry edges are the first n-1
+            a, dz = start[k - 1], z[k - 1]
+            ca, sa = math.cos(a[2]), math.sin(a[2])
+            start[k] = [
+                a[0] + ca * dz[0] - sa * dz[1],
+                a[1] + sa * dz[0] + ca * dz[1],
+                (a[2] + dz[2] + math.pi) % (2 * math.pi) - math.pi,
+            ]
+    else:
+        q = _yaw_quat(yaw)
+        qi = _qinv(q[frm])
+        dt = _qrot(qi, t[to] - t[frm]) + rng.normal(0, SIGMA_T, (m, 3))
+        dq = _qmul(qi, q[to])
+        half = rng.normal(0, SIGMA_R, (m, 3)) / 2  # small rotation noise, right-multiplied
+        noise = np.concatenate([half, np.sqrt(1 - (half**2).sum(1, keepdims=True))], axis=1)
+        dq = _qmul(dq, noise)
+        z = np.concatenate([dt, dq], axis=1)
+        info = np.diag([SIGMA_T**-2] * 3 + [SIGMA_R**-2] * 3)
+        start = np.zeros((n, 7))
+        start[0, 6] = 1.0
+        for k in range(1, n):
+            a_t, a_q = start[k - 1, :3], start[k - 1, 3:]
+            start[k, :3] = a_t + _qrot(a_q[None], dt[k - 1][None])[0]
+            qk = _qmul(a_q[None], dq[k - 1][None])[0]
+            start[k, 3:] = qk / np.linalg.norm(qk)
+    graph = PoseGraph(dim)
+    graph.add_nodes(np.arange(n), start)
+    graph.add_edges(frm, to, z, info)
+    return graph, frm, z
+
+
+def solve_one(n: int, dim: int) -> dict[str, float]:
+    """Runs in a child process: build, solve with 1 and 2 threads; peak RSS."""
+    t0 = time.perf_counter()
+    graph, _, _ = make_graph(n, dim)
+    build = time.perf_counter() - t0
+    start = graph.poses()
+    out: dict[str, float] = {"build_s": build, "nodes": n, "edges": graph.num_edges}
+    for threads in (1, 2):
+        graph.set_poses(start)
+        c0 = time.process_time()
+        s = graph.optimize(PoseGraphOptions(num_threads=threads, max_iterations=100))
+        out[f"t{threads}_s"] = s.solve_seconds
+        out[f"t{threads}_cpu_s"] = time.process_time() - c0
+        out[f"t{threads}_it"] = s.iterations
+        out[f"t{threads}_err"] = s.final_error
+        out[f"t{threads}_linear_s"] = s.profile.linear_solver_seconds
+        out["initial_err"] = s.initial_error
+        out["ordering"] = s.profile.ordering  # type: ignore[assignment]
+        out["factor_nnz"] = s.profile.factor_nonzeros
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
+
+
+def incremental_p99(n: int, dim: int) -> dict[str, float]:
+    """Streams the grid graph node by node into the incremental optimizer."""
+    graph, frm, z = make_graph(n, dim)
+    edges = graph.edges()
+    to = edges.to_ids
+    by_node: dict[int, list[int]] = {}
+    for k, j in enumerate(to.tolist()):
+        by_node.setdefault(int(j), []).append(k)
+    inc = IncrementalPoseGraph(dim, IncrementalOptions())
+    poses = graph.poses()
+    inc.add_node(0, poses[0])
+    times = []
+    for j in range(1, n):
+        t0 = time.perf_counter()
+        inc.add_node(j, poses[j])
+        for k in by_node.get(j, []):
+            inc.add_edge(int(frm[k]), j, z[k], edges.information[k])
+        inc.update()
+        times.append(time.perf_counter() - t0)
+    arr = np.asarray(times)
+    return {
+        "p50_ms": float(np.percentile(arr, 50) * 1e3),
+        "p99_ms": float(np.percentile(arr, 99) * 1e3),
+        "max_ms": float(arr.max() * 1e3),
+    }
+
+
+def child(n: int, dim: int, what: str) -> dict[str, float]:
+    cmd = [sys.executable, __file__, "--child", what, str(n), str(dim)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--sizes", nargs="*", type=int, default=[10_000, 100_000])
+    parser.add_argument("--dims", nargs="*", type=int, default=[2, 3])
+    parser.add_argument("--incremental-max", type=int, default=20_000)
+    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        what, n, dim = args.child[0], int(args.child[1]), int(args.child[2])
+        result = solve_one(n, dim) if what == "solve" else incremental_p99(n, dim)
+        print(json.dumps(result))
+        return 0
+
+    print(f"cores: {os.cpu_count()}; OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
+    print(
+        f"{'dim':>3s} {'nodes':>8s} {'edges':>8s} | {'1 thread s':>10s} {'cpu s':>7s} {'it':>3s}"
+        f" {'linear s':>8s} | {'2 threads s':>11s} {'speed-up':>8s} | {'error':>12s}"
+        f" {'start':>10s} | {'peak MB':>8s} {'nnz(L)':>8s} {'order':>6s}"
+    )
+    for dim in args.dims:
+        for n in args.sizes:
+            r = child(n, dim, "solve")
+            print(
+                f"{dim:3d} {n:8d} {int(r['edges']):8d} | {r['t1_s']:10.2f} {r['t1_cpu_s']:7.2f}"
+                f" {int(r['t1_it']):3d} {r['t1_linear_s']:8.2f} | {r['t2_s']:11.2f}"
+                f" {r['t1_s'] / r['t2_s']:8.2f} | {r['t1_err']:12.6g} {r['initial_err']:10.3g} |"
+                f" {r['peak_rss_mb']:8.0f} {r['factor_nnz']:8.3g} {r['ordering']!s:>6s}",
+                flush=True,
+            )
+    print()
+    print(f"{'incremental':>11s} {'nodes':>8s} | {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}")
+    for dim in args.dims:
+        for n in args.sizes:
+            if n > args.incremental_max:
+                continue
+            r = child(n, dim, "incremental")
+            print(
+                f"{dim:9d}D {n:8d} | {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.1f}",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
