@@ -6,8 +6,14 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'HalocDatabase', 'HalocHasher', 'HalocOptions', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'LoopVerificationOptions', 'LoopVerificationResult', 'NormalOptions', 'OutlierOptions', 'PlaceCandidate', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'RetrievalOptions', 'ScanContext', 'ScanContextDatabase', 'ScanContextOptions', 'ScanKeypointOptions', 'ScanKeypoints', 'ScanMatch', 'SelfCheckSummary', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'extract_scan_keypoints', 'format_toro', 'haloc_distance', 'make_scan_context', 'match_descriptors', 'match_scan', 'parse_graph', 'point_to_line_residuals', 'ransac_se2', 'read_graph_file', 'scan_context_distance', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'verify_loop', 'write_text_file']
+__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'HalocDatabase', 'HalocHasher', 'HalocOptions', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'LoopVerificationOptions', 'LoopVerificationResult', 'NormalOptions', 'OutlierOptions', 'PlaceCandidate', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'RetrievalOptions', 'ScanContext', 'ScanContextDatabase', 'ScanContextOptions', 'ScanKeypointOptions', 'ScanKeypoints', 'ScanMatch', 'SelfCheckSummary', 'SolveProfile', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'extract_scan_keypoints', 'format_toro', 'haloc_distance', 'make_scan_context', 'match_descriptors', 'match_scan', 'parse_graph', 'point_to_line_residuals', 'ransac_se2', 'read_graph_file', 'scan_context_distance', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'verify_loop', 'write_text_file']
 class BuildInfo:
+    @property
+    def blas_library(self) -> str:
+        ...
+    @property
+    def blas_vendor(self) -> str:
+        ...
     @property
     def ceres_has_eigen_sparse(self) -> bool:
         ...
@@ -25,6 +31,9 @@ class BuildInfo:
         ...
     @property
     def eigen_version(self) -> str:
+        ...
+    @property
+    def lapack_library(self) -> str:
         ...
 class SelfCheckSummary:
     @property
@@ -785,6 +794,12 @@ class PoseGraphOptions:
     def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     @property
+    def ordering(self) -> int:
+        ...
+    @ordering.setter
+    def ordering(self, arg1: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def parameter_tolerance(self) -> float:
         ...
     @parameter_tolerance.setter
@@ -795,6 +810,55 @@ class PoseGraphOptions:
         ...
     @sparse_library.setter
     def sparse_library(self, arg1: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+class SolveProfile:
+    @property
+    def build_seconds(self) -> float:
+        ...
+    @property
+    def factor_flops(self) -> float:
+        ...
+    @property
+    def factor_nonzeros(self) -> float:
+        ...
+    @property
+    def first_linear_solve_seconds(self) -> float:
+        ...
+    @property
+    def jacobian_evaluations(self) -> int:
+        ...
+    @property
+    def jacobian_seconds(self) -> float:
+        ...
+    @property
+    def linear_solver_seconds(self) -> float:
+        ...
+    @property
+    def linear_solves(self) -> int:
+        ...
+    @property
+    def minimizer_seconds(self) -> float:
+        ...
+    @property
+    def ordering(self) -> str:
+        ...
+    @property
+    def ordering_candidates(self) -> str:
+        ...
+    @property
+    def ordering_seconds(self) -> float:
+        ...
+    @property
+    def postprocess_seconds(self) -> float:
+        ...
+    @property
+    def preprocess_seconds(self) -> float:
+        ...
+    @property
+    def residual_evaluations(self) -> int:
+        ...
+    @property
+    def residual_seconds(self) -> float:
         ...
 class PoseGraphSummary:
     @property
@@ -814,6 +878,9 @@ class PoseGraphSummary:
         ...
     @property
     def message(self) -> str:
+        ...
+    @property
+    def profile(self) -> SolveProfile:
         ...
     @property
     def rejected_edges(self) -> list[int]:
@@ -994,6 +1061,12 @@ class GraphFile:
         ...
     @property
     def fixed_ids(self) -> list[int]:
+        ...
+    @property
+    def format(self) -> int:
+        ...
+    @property
+    def format_note(self) -> str:
         ...
     @property
     def lines(self) -> int:
