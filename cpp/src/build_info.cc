@@ -2,17 +2,16 @@
 
 #include <ceres/ceres.h>
 #include <ceres/version.h>
-
 #include <dlfcn.h>
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <climits>
+#include <cmath>
 #include <cstdlib>
 #include <string>
-#include <array>
-#include <cmath>
 #include <vector>
 
 #include "cslam/se2.h"

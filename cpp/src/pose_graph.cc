@@ -555,10 +555,10 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
     }
     std::vector<NodeOrderingMethod> methods = {NodeOrderingMethod::kMetis,
                                                NodeOrderingMethod::kNesdis};
-    if (options.ordering == Ordering::kAuto) methods.insert(methods.begin(), NodeOrderingMethod::kAmd);
-    const NodeOrdering node_order =
-        FillReducingOrdering(static_cast<int>(free_nodes.size()), pairs, methods,
-                             options.ordering == Ordering::kAuto);
+    if (options.ordering == Ordering::kAuto)
+      methods.insert(methods.begin(), NodeOrderingMethod::kAmd);
+    const NodeOrdering node_order = FillReducingOrdering(
+        static_cast<int>(free_nodes.size()), pairs, methods, options.ordering == Ordering::kAuto);
     ordering = std::make_shared<ceres::ParameterBlockOrdering>();
     for (std::size_t k = 0; k < node_order.order.size(); ++k) {
       const std::size_t node = free_nodes[static_cast<std::size_t>(node_order.order[k])];
@@ -609,10 +609,10 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   ceres::Solver::Summary cs;
 #ifdef CSLAM_HAVE_OPENMP
   // CHOLMOD's OpenMP threads follow num_threads too: on a busy machine, idle OpenMP workers
-  // spinning beside a single-threaded solve cost more than the factorization itself.
-  // CHOLMOD's supernodal loops ask for a fixed team of 4 threads (its compile-time
-  // CHOLMOD_OMP_NUM_THREADS), which num_threads cannot bound: a single-threaded solve makes
-  // every parallel region inactive instead (one thread), measured 1/3 less CPU on sphere2500.
+  // spinning beside a single-threaded solve cost more than the factorization itself. Its
+  // supernodal loops ask for a fixed team of 4 (the compile-time CHOLMOD_OMP_NUM_THREADS),
+  // which omp_set_num_threads cannot bound: a single-threaded solve makes every parallel
+  // region inactive instead (one thread): a third less CPU on sphere2500.
   const int omp_threads_before = omp_get_max_threads();
   const int omp_levels_before = omp_get_max_active_levels();
   omp_set_num_threads(options.num_threads);

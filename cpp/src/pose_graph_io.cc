@@ -181,6 +181,17 @@ Eigen::Quaterniond RollPitchYaw(double roll, double pitch, double yaw) {
                             Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitX()));
 }
 
+// x y z, then the rotation: quaternion x y z w (g2o) or roll pitch yaw (TORO 3D).
+Pose3 ReadPose3(LineReader& r, std::string_view tag, int field, bool roll_pitch_yaw) {
+  Eigen::Vector3d t;
+  for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, field + k);
+  if (!roll_pitch_yaw) return Pose3(ReadQuaternion(r, tag, field + 3), t);
+  const double roll = r.Number(tag, field + 3);
+  const double pitch = r.Number(tag, field + 4);
+  const double yaw = r.Number(tag, field + 5);
+  return Pose3(RollPitchYaw(roll, pitch, yaw), t);
+}
+
 enum class Dialect { kNone, kG2o, kToro };
 
 // Eigen vectors are not zeroed by their default constructor: identities spelled out.
@@ -277,76 +288,37 @@ GraphFile ParseGraph(std::string_view text, GraphFormat format) {
       }
       e.line = line_no;
       file.se2.edges.push_back(e);
-    } else if (tag == "VERTEX3") {
-      require_dialect(Dialect::kToro, tag);
+    } else if (tag == "VERTEX_SE3:QUAT" || tag == "VERTEX3") {
+      const bool toro = tag == "VERTEX3";
+      require_dialect(toro ? Dialect::kToro : Dialect::kG2o, tag);
       require_dimension(3, tag);
       GraphRecords<Se3Group>::Vertex v;
       v.id = r.Id(tag, 1);
-      Eigen::Vector3d t;
-      for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, 2 + k);
-      const double roll = r.Number(tag, 5);
-      const double pitch = r.Number(tag, 6);
-      const double yaw = r.Number(tag, 7);
-      r.End(tag, 7);
-      v.pose = Pose3(RollPitchYaw(roll, pitch, yaw), t);
+      v.pose = ReadPose3(r, tag, 2, toro);
+      r.End(tag, toro ? 7 : 8);
       v.line = line_no;
       file.se3.vertices.push_back(v);
-    } else if (tag == "EDGE3") {
-      require_dialect(Dialect::kToro, tag);
+    } else if (tag == "EDGE_SE3:QUAT" || tag == "EDGE3") {
+      const bool toro = tag == "EDGE3";
+      require_dialect(toro ? Dialect::kToro : Dialect::kG2o, tag);
       require_dimension(3, tag);
       GraphRecords<Se3Group>::Edge e;
       e.from_id = r.Id(tag, 1);
       e.to_id = r.Id(tag, 2);
-      Eigen::Vector3d t;
-      for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, 3 + k);
-      const double roll = r.Number(tag, 6);
-      const double pitch = r.Number(tag, 7);
-      const double yaw = r.Number(tag, 8);
-      // The file's order is (rx ry rz x y z); ours puts translation first.
-      constexpr int kOurs[6] = {3, 4, 5, 0, 1, 2};
-      int field = 9;
+      e.measurement = ReadPose3(r, tag, 3, toro);
+      // g2o's order is ours, (x y z rx ry rz); EDGE3's (rx ry rz x y z) puts rotation first.
+      static constexpr int kG2oOrder[6] = {0, 1, 2, 3, 4, 5};
+      static constexpr int kToroOrder[6] = {3, 4, 5, 0, 1, 2};
+      const int* ours = toro ? kToroOrder : kG2oOrder;
+      int field = toro ? 9 : 10;
       for (int row = 0; row < 6; ++row) {
         for (int col = row; col < 6; ++col) {
           const double x = r.Number(tag, field++);
-          e.information(kOurs[row], kOurs[col]) = x;
-          e.information(kOurs[col], kOurs[row]) = x;
+          e.information(ours[row], ours[col]) = x;
+          e.information(ours[col], ours[row]) = x;
         }
       }
-      r.End(tag, 29);
-      e.measurement = Pose3(RollPitchYaw(roll, pitch, yaw), t);
-      e.line = line_no;
-      file.se3.edges.push_back(e);
-    } else if (tag == "VERTEX_SE3:QUAT") {
-      require_dialect(Dialect::kG2o, tag);
-      require_dimension(3, tag);
-      GraphRecords<Se3Group>::Vertex v;
-      v.id = r.Id(tag, 1);
-      Eigen::Vector3d t;
-      for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, 2 + k);
-      const Eigen::Quaterniond q = ReadQuaternion(r, tag, 5);
-      r.End(tag, 8);
-      v.pose = Pose3(q, t);
-      v.line = line_no;
-      file.se3.vertices.push_back(v);
-    } else if (tag == "EDGE_SE3:QUAT") {
-      require_dialect(Dialect::kG2o, tag);
-      require_dimension(3, tag);
-      GraphRecords<Se3Group>::Edge e;
-      e.from_id = r.Id(tag, 1);
-      e.to_id = r.Id(tag, 2);
-      Eigen::Vector3d t;
-      for (int k = 0; k < 3; ++k) t(k) = r.Number(tag, 3 + k);
-      const Eigen::Quaterniond q = ReadQuaternion(r, tag, 6);
-      int field = 10;
-      for (int row = 0; row < 6; ++row) {
-        for (int col = row; col < 6; ++col) {
-          const double x = r.Number(tag, field++);
-          e.information(row, col) = x;
-          e.information(col, row) = x;
-        }
-      }
-      r.End(tag, 30);
-      e.measurement = Pose3(q, t);
+      r.End(tag, field - 1);
       e.line = line_no;
       file.se3.edges.push_back(e);
     } else if (tag == "FIX") {
@@ -371,7 +343,8 @@ GraphFile ParseGraph(std::string_view text, GraphFormat format) {
   file.dimension = dimension == 0 ? 2 : dimension;
   if (dialect == Dialect::kG2o) file.format = GraphFormat::kG2o;
   if (dialect == Dialect::kToro) {
-    file.format = format == GraphFormat::kGtsamGraph ? GraphFormat::kGtsamGraph : GraphFormat::kToro;
+    file.format =
+        format == GraphFormat::kGtsamGraph ? GraphFormat::kGtsamGraph : GraphFormat::kToro;
   }
   if (!raw_edge2.empty()) ResolveEdge2(raw_edge2, &file);
   return file;

@@ -73,9 +73,8 @@ NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>&
 
   Common common;
   cholmod_common* c = common.get();
-  cholmod_sparse* A = cholmod_allocate_sparse(static_cast<std::size_t>(n),
-                                              static_cast<std::size_t>(n), nnz, 1, 1, 1,
-                                              CHOLMOD_PATTERN, c);
+  cholmod_sparse* A = cholmod_allocate_sparse(
+      static_cast<std::size_t>(n), static_cast<std::size_t>(n), nnz, 1, 1, 1, CHOLMOD_PATTERN, c);
   if (A == nullptr) throw std::runtime_error("ordering: CHOLMOD could not allocate");
   int* colp = static_cast<int*>(A->p);
   int* rowi = static_cast<int*>(A->i);

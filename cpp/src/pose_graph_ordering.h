@@ -18,7 +18,7 @@ namespace cslam {
 enum class NodeOrderingMethod { kAmd, kMetis, kNesdis };
 
 struct NodeOrdering {
-  std::vector<int> order;        // order[k] = the node eliminated k-th
+  std::vector<int> order;  // order[k] = the node eliminated k-th
   NodeOrderingMethod method = NodeOrderingMethod::kAmd;
   double factor_nonzeros = 0.0;  // nnz(L) of the node-level factor
   double factor_flops = 0.0;     // flops of the node-level simplicial factorization

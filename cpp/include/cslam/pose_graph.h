@@ -102,12 +102,12 @@ const char* TerminationName(Termination t);
 // J^T J and factoring it; the first linear solve also holds CHOLMOD's symbolic analysis,
 // while the fill-reducing ordering of the parameter blocks runs in Ceres' preprocessor.
 struct SolveProfile {
-  double build_seconds = 0.0;          // building the Ceres problem from the graph
-  double preprocess_seconds = 0.0;     // Ceres' preprocessor: checks and block ordering
-  double minimizer_seconds = 0.0;      // the LM loop (includes the next four)
-  double residual_seconds = 0.0;       // cost-only evaluations (trial steps)
-  double jacobian_seconds = 0.0;       // residual + Jacobian evaluations (accepted points)
-  double linear_solver_seconds = 0.0;  // every linear solve: J^T J, factorization, solve
+  double build_seconds = 0.0;               // building the Ceres problem from the graph
+  double preprocess_seconds = 0.0;          // Ceres' preprocessor: checks and block ordering
+  double minimizer_seconds = 0.0;           // the LM loop (includes the next four)
+  double residual_seconds = 0.0;            // cost-only evaluations (trial steps)
+  double jacobian_seconds = 0.0;            // residual + Jacobian evaluations (accepted points)
+  double linear_solver_seconds = 0.0;       // every linear solve: J^T J, factorization, solve
   double first_linear_solve_seconds = 0.0;  // the first, with the symbolic analysis
   double postprocess_seconds = 0.0;         // Ceres' postprocessor
   double ordering_seconds = 0.0;            // our node ordering (in build_seconds)
