@@ -131,8 +131,11 @@ def main() -> int:
     parser.add_argument(
         "--ours-only", action="store_true", help="time ours only (e.g. to compare BLAS builds)"
     )
+    parser.add_argument(
+        "--no-g2o", action="store_true", help="leave g2o out (it takes minutes on sphere2500)"
+    )
     args = parser.parse_args()
-    g2o_reason = g2o_available()
+    g2o_reason = "left out (--no-g2o)" if args.no_g2o else g2o_available()
     info = build_info()
 
     header = (
