@@ -9,16 +9,13 @@ after SIGKILL or a power cut the file is still readable up to the last flush.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import os
-import signal
 import sys
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from cslam_hil.config import BoatConfig
-
-from cslam_hil.messages import EstimateOut
+    from cslam_hil.messages import EstimateOut
 
 
 def register(subparsers: Any) -> None:
@@ -52,6 +49,9 @@ class StderrStatus:
 
 
 def run(args: argparse.Namespace) -> int:
+    import asyncio  # here, not at the top: --help stays fast
+    import signal
+
     from cslam_hil.config import ConfigError, link_key, load_config
     from cslam_hil.runtime.daemon import Daemon
 
