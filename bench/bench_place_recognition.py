@@ -259,7 +259,8 @@ def query_times(sizes: list[int]) -> list[tuple[int, float, float, float, float]
     return out
 
 
-def _percentiles(x: npt.NDArray[np.int64]) -> str:
+def _percentiles(values: object) -> str:
+    x = np.asarray(values, dtype=np.int64)
     if x.size == 0:
         return "none"
     p = np.percentile(x, [50, 90, 99, 100])
@@ -314,11 +315,11 @@ def main() -> None:
         print(
             f"  HALOC top-{retrieval.k} verified, inliers of true loops:  "
             f"{_percentiles(res['true_inliers'])}"
-        )  # type: ignore[arg-type]
+        )
         print(
             f"  HALOC top-{retrieval.k} verified, inliers of false pairs: "
             f"{_percentiles(res['false_inliers'])}"
-        )  # type: ignore[arg-type]
+        )
         print(
             f"  accepted with the defaults: {res['accepted_true']} true, "
             f"{res['accepted_false']} false"

@@ -51,6 +51,7 @@ from cslam_hil.core.scan_matching import (
 )
 from cslam_hil.core.se2 import between as _between
 from cslam_hil.core.se2 import compose as _compose
+from cslam_hil.core.se2 import transform_point
 from cslam_hil.graphslam.result import Closure, GraphEdge, GraphSlamResult
 from cslam_hil.graphslam.sources import LaserLog, LaserRecord
 
@@ -69,20 +70,9 @@ __all__ = [
 FloatArray = npt.NDArray[np.float64]
 
 
-# ---------------------------------------------------------------------------- SE(2) rows
-
-
-def _transform(pose: FloatArray, pts: FloatArray) -> FloatArray:
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    out = np.empty_like(pts)
-    out[:, 0] = pose[0] + c * pts[:, 0] - s * pts[:, 1]
-    out[:, 1] = pose[1] + s * pts[:, 0] + c * pts[:, 1]
-    return out
-
-
 def _rotate(theta: float, v: FloatArray) -> FloatArray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.column_stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]])
+    """Directions (normals) turned by ``theta``: a transform without translation."""
+    return transform_point((0.0, 0.0, theta), v)
 
 
 # ---------------------------------------------------------------------------- options
@@ -305,7 +295,7 @@ def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
     a = rec.angles_rad
     ok = np.isfinite(r) & (r >= opts.min_range_m) & (r <= opts.max_range_m)
     pts = np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
-    return _transform(np.asarray(rec.laser_offset, dtype=np.float64), pts)
+    return transform_point(np.asarray(rec.laser_offset, dtype=np.float64), pts)
 
 
 class SessionBackEnd:
@@ -485,7 +475,7 @@ class _Session:
         pts, nrm = [], []
         for j in range(lo, k):
             v = st.valid[j]
-            pts.append(_transform(st.poses[j], st.points[j][v]))
+            pts.append(transform_point(st.poses[j], st.points[j][v]))
             nrm.append(_rotate(st.poses[j, 2], st.normals[j][v]))
         if not pts:
             return None
@@ -518,7 +508,7 @@ class _Session:
         for j in range(max(0, i - r), min(st.num_keyframes - 1, i + r + 1)):
             rel = _between(st.poses[i], st.poses[j])
             v = st.valid[j]
-            pts.append(_transform(rel, st.points[j][v]))
+            pts.append(transform_point(rel, st.points[j][v]))
             nrm.append(_rotate(rel[2], st.normals[j][v]))
         return np.concatenate(pts), np.concatenate(nrm)
 
@@ -528,7 +518,7 @@ class _Session:
         first = max(0, k - self.o.loops.query_keyframes)
         frame = st.poses[k]
         parts = [
-            _transform(_between(frame, st.poses[j]), st.points[j]) for j in range(first, k + 1)
+            transform_point(_between(frame, st.poses[j]), st.points[j]) for j in range(first, k + 1)
         ]
         return np.concatenate(parts)
 
