@@ -57,9 +57,13 @@ test: setup lint stubs-check test-cpp test-py
 test-cpp: setup
 	ctest --test-dir $(BUILD_DIR) --output-on-failure --no-tests=error -j2
 
-# pytest exits 5 when it collected nothing; make treats that like any failure.
+# The CPU-bound tests first, spread over every core (a file's tests stay on one worker,
+# so its module fixtures are computed once); then the wall-clock ones (marked realtime by
+# tests/conftest.py) one at a time, so no other test competes with their rates and
+# timeouts. pytest exits 5 when it collected nothing; make treats that like any failure.
 test-py: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -m "not realtime" -n auto --dist loadfile
+	$(PY) -m pytest -m realtime
 
 # --- quality ----------------------------------------------------------------------------
 

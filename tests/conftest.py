@@ -39,3 +39,17 @@ def shared_data() -> Path:
 @pytest.fixture(scope="session")
 def test_data() -> Path:
     return TEST_DATA
+
+
+# Tests in these folders run processes, ptys and sockets against the wall clock (rates,
+# timeouts, "at most the last second lost"). `make test` runs them one at a time after the
+# rest, which is CPU-bound and runs on every core (pytest-xdist).
+REALTIME_DIRS = ("cli", "config", "drivers", "faults", "link", "recording", "runtime")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    tests_dir = REPO_ROOT / "tests"
+    for item in items:
+        relative = item.path.relative_to(tests_dir)
+        if relative.parts[0] in REALTIME_DIRS:
+            item.add_marker(pytest.mark.realtime)

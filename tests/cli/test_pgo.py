@@ -10,6 +10,9 @@ import pytest
 from cslam_hil.cli.main import main
 from cslam_hil.core import read_pose_graph
 
+# Every shared graph but the two largest 3D ones (cubicle, torus3D: same g2o SE(3) reader
+# as the others, tens of seconds each); tests/core/test_pose_graph.py solves those two to
+# GTSAM's final error.
 FILES = [
     "pose_graphs_2d/CSAIL.g2o",
     "pose_graphs_2d/CSAIL_P_toro.graph",
@@ -25,7 +28,6 @@ FILES = [
     "pose_graphs_2d/input_MITb_g2o.g2o",
     "pose_graphs_2d/intel.g2o",
     "pose_graphs_2d/manhattan.g2o",
-    "pose_graphs_3d/cubicle.g2o",
     "pose_graphs_3d/gtsam_pose3example-grid.txt",
     "pose_graphs_3d/gtsam_pose3example.txt",
     "pose_graphs_3d/kitti_00.g2o",
@@ -33,7 +35,6 @@ FILES = [
     "pose_graphs_3d/kitti_05.g2o",
     "pose_graphs_3d/smallGrid3D.g2o",
     "pose_graphs_3d/tinyGrid3D.g2o",
-    "pose_graphs_3d/torus3D.g2o",
 ]
 
 
@@ -44,15 +45,11 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, dict[str,
 
 
 @pytest.mark.parametrize("name", FILES)
-def test_pgo_json_report_on_every_shared_graph(
+def test_pgo_json_report_on_the_shared_graphs(
     shared_data: Path, capsys: pytest.CaptureFixture[str], name: str
 ) -> None:
     path = shared_data / name
     extra = ["--init", "spanning-tree"] if "INTEL" in name else []
-    if "cubicle" in name:
-        extra = ["--repair-information"]
-    if "torus" in name:  # from its file guess LM crawls (see test_pose_graph.py)
-        extra = ["--max-iterations", "20"]
     code, report = _run(capsys, str(path), *extra)
     assert code == 0
     loaded = read_pose_graph(path, repair_information=True)
