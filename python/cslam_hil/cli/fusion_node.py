@@ -4,7 +4,9 @@ Listens on the fleet link (MAVLink 2 TUNNEL frames, signed), and at every fusion
 each configured boat to close its sub-map, fuses the sub-maps that come (CLSF, into the
 global map), and sends each boat its fused origin and (``fusion.send_global_map``) the
 global map. Records the fusion summaries, the global map, every received sub-map and the
-link's health to MCAP. Stops cleanly on SIGINT or SIGTERM. Check the file with
+link's health to MCAP; a recording that fails (a full disk) is said on stderr and the node
+fuses on, recording again in a new segment when space returns (or in
+``mcap.spill_directory``). Stops cleanly on SIGINT or SIGTERM. Check the file with
 ``cslam-hil fusion-node --config node.toml --check``.
 
 ``--resume OLD.mcap`` takes over from another node's recording (a killed node's too): the
@@ -90,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
         fsync=m.fsync,
         metadata={"config": dump_toml(cfg), "vehicle": cfg.name, "role": "fusion-node"},
         threaded=False,
+        keep_going=True,  # the boats' origins never wait for the recording
+        spill_directory=m.spill_directory or None,
         mirror=live,
     )
     f = cfg.fusion
@@ -116,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
                 vehicles=vehicles,
                 send_global_map=f.send_global_map,
                 signing_state=signing_state_path(cfg.link, cfg.system_id, path.parent),
+                status=lambda text: print(f"{cfg.name}: {text}", file=sys.stderr, flush=True),
+                name=cfg.name,
             )
         except ValueError as exc:  # a damaged signing state file, named
             print(f"{cfg.name}: {exc}", file=sys.stderr)

@@ -21,6 +21,12 @@ datagrams are dropped unread (``rate_limited``) until its budget refills, so a f
 a dictionary look-up a datagram and does not starve the sockets of the boats. With
 ``state_path`` the signing timestamps are kept across restarts
 (:mod:`cslam_hil.link.signing_state`).
+
+The poller task and the handling of each received datagram are supervised
+(:mod:`cslam_hil.supervision`): an exception nobody expected (in the endpoint, in the
+owner's ``on_message`` or ``after_io``) is counted in ``task_failures`` and handed to the
+owner's ``on_failure`` with the task's name, "link-poll" or "link-receive"; the poller
+starts again, the next datagram is handled as usual. It never silently ends the link.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from cslam_hil.config.link_values import parse_udp_url
 from cslam_hil.link.codec import LinkMessage
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.signing_state import SigningStateFile
+from cslam_hil.supervision import FailureHandler, Supervisor
 
 __all__ = ["SourceLimits", "UdpLink", "UdpStats", "parse_udp_url"]
 
@@ -53,6 +60,8 @@ class UdpStats:
     """Times a source address ran out of its budget."""
     state_saves: int = 0
     state_save_errors: int = 0
+    task_failures: int = 0
+    """Unexpected exceptions in the poller or a datagram's handling (each reported)."""
 
 
 @dataclass(frozen=True)
@@ -78,7 +87,8 @@ class _Protocol(asyncio.DatagramProtocol):
         self.owner = owner
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
-        self.owner._on_datagram(data, (str(addr[0]), int(addr[1])))
+        owner, source = self.owner, (str(addr[0]), int(addr[1]))
+        owner.supervisor.call("link-receive", owner._on_datagram, data, source)
 
     def error_received(self, exc: Exception) -> None:
         self.owner.stats.send_errors += 1  # ICMP port unreachable: the peer is not up yet
@@ -98,6 +108,7 @@ class UdpLink:
         *,
         limits: SourceLimits | None = None,
         state_path: str | Path | None = None,
+        on_failure: FailureHandler | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.listen, self.host, self.port = parse_udp_url(url)
@@ -116,6 +127,9 @@ class UdpLink:
         self._budgets: OrderedDict[tuple[str, int], _Budget] = OrderedDict()
         self._route_addrs: set[tuple[str, int]] = set()
         self.state = None if state_path is None else SigningStateFile(state_path)
+        self._on_failure = on_failure
+        self.supervisor = Supervisor(self._failed, stopped=lambda: self._closing)
+        self._closing = False
         if self.state is not None:
             # ValueError naming the file for a damaged one: before any socket is open.
             self.state.load(endpoint.framing)
@@ -139,9 +153,16 @@ class UdpLink:
                 lambda: _Protocol(self), local_addr=("0.0.0.0", 0)
             )
         self._transport = transport
-        self._task = asyncio.create_task(self._poller(), name="link-poll")
+        self._closing = False
+        self._task = self.supervisor.spawn("link-poll", self._poller)
+
+    def _failed(self, name: str, exc: Exception) -> None:
+        self.stats.task_failures += 1
+        if self._on_failure is not None:
+            self._on_failure(name, exc)
 
     async def close(self) -> None:
+        self._closing = True
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):

@@ -48,8 +48,10 @@ from cslam_hil.recording import McapRecorder
 from cslam_hil.recording.boat_recorder import BoatRecorder
 from cslam_hil.runtime.estimator import Applied, VehicleEstimator, slice_cloud
 from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
+from cslam_hil.runtime.recording_watch import RecordingWatch
 from cslam_hil.runtime.reorder_buffer import ReorderBuffer, ReorderOptions
 from cslam_hil.runtime.timing import LatencyMeter, MeasurementTiming
+from cslam_hil.supervision import failure_text
 
 __all__ = ["BoatCore", "CoreStats", "Output"]
 
@@ -101,7 +103,9 @@ class BoatCore:
         self.cfg = cfg
         self.sources = dict(sources)
         self.recorder: BoatRecorder | None = None
+        self._recording_watch: RecordingWatch | None = None
         if recorder is not None:
+            self._recording_watch = RecordingWatch(recorder, "navigation goes on")
             m = cfg.outputs.mcap
             self.recorder = BoatRecorder(
                 recorder,
@@ -133,7 +137,6 @@ class BoatCore:
         self._next_publish_ns: int | None = None
         self._next_status_ns: int | None = None
         self._started = False
-        self._recording_fault: str | None = None
         self.task_restarts: dict[str, int] = {}  # the daemon's tasks restarted after a fault
 
     @property
@@ -261,7 +264,7 @@ class BoatCore:
                 self.stats.ticks_recorded += 1
                 rec.tick(stamp, seq)
             rec.after_tick(now)
-            self._check_recording(rec, stamp)
+            self._check_recording(stamp)
         return did
 
     def on_link(self, event: LinkEvent, stamp: Stamp) -> ClosedSubmap | None:
@@ -317,10 +320,9 @@ class BoatCore:
         snap = self.health.snapshot(stamp.host_mono_ns)
         for key, extra in self.health_extras.items():
             snap[key] = extra()
-        if self.recorder is not None and self.recorder.mcap.faults:
-            # Only after a failed write: a healthy recording adds nothing to read (and a
-            # replay's /health stays the live run's).
-            snap["recording"] = self.recorder.mcap.status()
+        recording = self._recording_watch.health() if self._recording_watch else None
+        if recording is not None:
+            snap["recording"] = recording
         if self.task_restarts:
             snap["task_restarts"] = dict(self.task_restarts)
         snap["reorder"] = dataclasses.asdict(self.reorder.stats)
@@ -334,31 +336,20 @@ class BoatCore:
         """A daemon task (a sensor's reader, the tick) raised and is being restarted: said
         on every output (STATUSTEXT, stderr), on ``/log`` and counted in ``/health``."""
         self.task_restarts[task] = self.task_restarts.get(task, 0) + 1
-        tb = exc.__traceback__
-        where = ""
-        while tb is not None:
-            where = f" at {tb.tb_frame.f_code.co_filename.rsplit('/', 1)[-1]}:{tb.tb_lineno}"
-            tb = tb.tb_next
-        text = f"{task} restarted: {type(exc).__name__}: {exc}{where}"
+        text = failure_text(task, exc)
         self._log(stamp, 4, text)
         for out in self.outputs:
             out.status(3, text, stamp.host_mono_ns)
 
     # --- internals -------------------------------------------------------------------------
 
-    def _check_recording(self, rec: BoatRecorder, stamp: Stamp) -> None:
+    def _check_recording(self, stamp: Stamp) -> None:
         """Say when the recording fails (a full disk) and when it goes on in a new segment;
         navigation and the autopilot's messages do not wait for it."""
-        fault = rec.mcap.fault
-        if fault == self._recording_fault:
+        change = self._recording_watch.change() if self._recording_watch else None
+        if change is None:
             return
-        self._recording_fault = fault
-        if fault is not None:
-            text, severity = f"recording failed: {fault}; navigation goes on", 3
-        else:
-            m = rec.mcap
-            text = f"recording resumed: {m.path.name}, {m.lost_messages} messages lost"
-            severity = 4
+        severity, text = change
         self._log(stamp, 4 if severity == 3 else 3, text)
         for out in self.outputs:
             out.status(severity, text, stamp.host_mono_ns)

@@ -17,7 +17,9 @@ ellipse) as a plain record, not a link event: it never enters the filter, so ``c
 replay`` must not see it as an input (the ``/estimate`` of a replay stays bit-identical,
 and a replay has no node to hear it from; the recording keeps what the boat was shown).
 
-The link's counters go into ``/health`` under ``link``.
+The link's counters go into ``/health`` under ``link``. Its tasks are supervised: a fault
+in them is the core's :meth:`~cslam_hil.runtime.boat_core.BoatCore.task_failed`, said and
+counted as a sensor reader's is, and the link goes on.
 """
 
 from __future__ import annotations
@@ -127,6 +129,7 @@ class BoatLink:
             state_path=signing_state_path(
                 link, cfg.vehicle_id, recording_dir or Path(cfg.outputs.mcap.directory)
             ),
+            on_failure=lambda task, exc: core.task_failed(task, exc, clock.now()),
         )
         self.udp.after_io = self._after_io
         self._node = link.node_system_id

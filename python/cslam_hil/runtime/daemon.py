@@ -11,8 +11,13 @@ sees, the order recorded, and the order a replay feeds back.
 Every task is supervised: an exception nobody expected (a decoder bug, a transport that
 raised what it should have handled) is reported with the task's name on every output
 (STATUSTEXT, stderr), on ``/log`` and in ``/health``, and the task starts again after a
-pause that doubles up to ``_RESTART_MAX_S`` while it keeps failing. One sensor's fault never
-silently ends that sensor for the rest of the run, nor the tick that sends HEARTBEAT.
+pause that doubles while it keeps failing (cslam_hil/supervision.py, shared with the fleet
+link's tasks, which report the same way). One sensor's fault never silently ends that
+sensor for the rest of the run, nor the tick that sends HEARTBEAT.
+
+A link lost and back between two ticks (a USB adapter reset, a pty re-created at once) is
+still a disconnection: the tick compares the transport's disconnect counter too, so
+``/health`` counts it and the recording has its close and open events.
 """
 
 from __future__ import annotations
@@ -22,7 +27,6 @@ import contextlib
 import functools
 import gc
 import time
-from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -34,19 +38,13 @@ from cslam_hil.recording import McapRecorder
 from cslam_hil.runtime.boat_core import BoatCore, Output
 from cslam_hil.runtime.clock import Clock, WallClock
 from cslam_hil.runtime.wiring import build_sources, build_transport
+from cslam_hil.supervision import Supervisor
 
 if TYPE_CHECKING:
     from cslam_hil.recording.live import LiveServer
     from cslam_hil.runtime.boat_link import BoatLink
 
 __all__ = ["Daemon", "DaemonResult", "recording_path"]
-
-_RESTART_FIRST_S = 0.1
-_RESTART_MAX_S = 5.0
-# A task that ran this long before failing starts again at once-ish: a fault a day is not a
-# loop to slow down.
-_RESTART_RESET_S = 30.0
-
 
 def recording_path(cfg: BoatConfig, utc_ns: int) -> Path:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(utc_ns / 1e9))
@@ -150,6 +148,9 @@ class Daemon:
             latency_clock=self.clock.monotonic_ns if measure_latency else None,
         )
         self._connected = dict.fromkeys(self.transports, False)
+        self._disconnects = dict.fromkeys(self.transports, 0)
+        self.stop_event = asyncio.Event()
+        self.supervisor = Supervisor(self._task_failed, stopped=self.stop_event.is_set)
         # The fleet link (cfg.link.enabled); its timers run on link_clock (default: ours).
         self.link: BoatLink | None = None
         self._link_start: asyncio.Task[None] | None = None
@@ -159,7 +160,6 @@ class Daemon:
             self.link = BoatLink(
                 cfg, self.core, self.clock, link_clock or self.clock, recording_dir
             )
-        self.stop_event = asyncio.Event()
         self._tasks: list[asyncio.Task[None]] = []
 
     async def _reader(self, name: str, source: SensorSource) -> None:
@@ -182,25 +182,8 @@ class Daemon:
                 return
             core.on_data(name, data, stamp)
 
-    async def _supervised(self, name: str, run: Callable[[], Awaitable[None]]) -> None:
-        """Run ``run()`` until it returns, restarting it after an unexpected exception."""
-        loop = asyncio.get_running_loop()
-        pause = _RESTART_FIRST_S
-        while not self.stop_event.is_set():
-            started = loop.time()
-            try:
-                await run()
-                return
-            except asyncio.CancelledError:
-                raise
-            except Exception as exc:
-                if self.stop_event.is_set():
-                    return
-                if loop.time() - started > _RESTART_RESET_S:
-                    pause = _RESTART_FIRST_S
-                self.core.task_failed(name, exc, self.clock.now())
-            await asyncio.sleep(pause)
-            pause = min(2 * pause, _RESTART_MAX_S)
+    def _task_failed(self, name: str, exc: Exception) -> None:
+        self.core.task_failed(name, exc, self.clock.now())
 
     async def _ticker(self) -> None:
         period = self.cfg.tick_ms / 1000.0
@@ -213,6 +196,12 @@ class Daemon:
             stamp = self.clock.now()
             for name, t in self.transports.items():
                 up = t.stats.connected
+                lost = t.stats.disconnects
+                if lost != self._disconnects[name]:
+                    self._disconnects[name] = lost
+                    if self._connected[name] and up:  # lost and back since the last tick
+                        self.core.on_connection(name, False, stamp)
+                        self._connected[name] = False
                 if up != self._connected[name]:
                     self._connected[name] = up
                     self.core.on_connection(name, up, stamp)
@@ -225,16 +214,15 @@ class Daemon:
         # of the collector's sight, the full collections triggered by the loop's short-lived
         # objects no longer walk it.
         gc.freeze()
+        sup = self.supervisor
         self._tasks = [
             asyncio.create_task(
-                self._supervised(n, functools.partial(self._reader, n, s)), name=f"read-{n}"
+                sup.run(n, functools.partial(self._reader, n, s)), name=f"read-{n}"
             )
             for n, s in self.sources.items()
         ]
         if ticker:
-            self._tasks.append(
-                asyncio.create_task(self._supervised("tick", self._ticker), name="tick")
-            )
+            self._tasks.append(sup.spawn("tick", self._ticker))
         if self._mavlink is not None:
             self._mavlink.attach(asyncio.get_running_loop())
         if self.link is not None:

@@ -20,6 +20,14 @@ round.
 Every received sub-map is recorded (``/link/submap``, the decoded float32 values as
 float64, with the round it answers) beside the node's fusion records, so a node taking over
 can rebuild the global map from the log; ``/health`` carries the link's counters.
+
+The node goes on when its recording fails (a full disk: the recorder keeps going, see
+recording/writer.py): it fuses and answers the boats, says so on its status sink (stderr)
+and on ``/log``, and ``/health`` carries the recording's state once a segment is open
+again (runtime/recording_watch.py, the boat daemon's wording). Its work is supervised
+(cslam_hil/supervision.py, as the daemon's): an exception in the fusion loop, the link's
+poller or a datagram's handling is said with the task's name on the status sink and
+``/log``, counted in ``/health`` (``task_restarts``), and the work goes on.
 """
 
 from __future__ import annotations
@@ -27,6 +35,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,10 +48,13 @@ from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMe
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.udp import UdpLink
 from cslam_hil.messages import ClosedSubmap, OriginEvent
+from cslam_hil.recording.schemas import log_message
 from cslam_hil.runtime.boat_link import transfer_options
 from cslam_hil.runtime.clock import Clock
 from cslam_hil.runtime.fusion_node import FusionNode
 from cslam_hil.runtime.node_log import SUBMAP_TOPIC, read_node_log
+from cslam_hil.runtime.recording_watch import RecordingWatch
+from cslam_hil.supervision import Supervisor, failure_text
 
 __all__ = ["FusionNodeService", "NodeStats", "ResumeReport"]
 
@@ -114,7 +127,9 @@ class FusionNodeService:
     ``vehicles`` (name -> vehicle id, default: the node's) are the boats asked for sub-maps;
     those the node does not know yet join it with their first sub-map's own origin
     (:meth:`FusionNode.add_vehicle`), so a node started after the boats fuses them right.
-    ``send_global_map``: after each fusion, send the boats the global map."""
+    ``send_global_map``: after each fusion, send the boats the global map. ``status``
+    gets the lines an operator must read (a failed recording, a restarted task), besides
+    ``/log``; ``name`` names the node on them."""
 
     def __init__(
         self,
@@ -127,6 +142,8 @@ class FusionNodeService:
         vehicles: dict[str, int] | None = None,
         send_global_map: bool = True,
         signing_state: Path | None = None,
+        status: Callable[[str], None] | None = None,
+        name: str = "fusion-node",
     ) -> None:
         if not collect_timeout_s > 0:
             raise ValueError("collect_timeout_s must be > 0")
@@ -150,6 +167,13 @@ class FusionNodeService:
             first_transfer=(self.link_clock.now().host_utc_ns // 1_000_000) & 0xFFFF,
             heartbeat_period_ns=int(1e9 / link.heartbeat_hz),
         )
+        self.name = name
+        self.status = status
+        self.task_restarts: dict[str, int] = {}
+        self._closing = False
+        self.supervisor = Supervisor(self._task_failed, stopped=lambda: self._closing)
+        rec = node.recorder
+        self._recording_watch = None if rec is None else RecordingWatch(rec, "fusion goes on")
         lc = self.link_clock
         self.udp = UdpLink(
             self.endpoint,
@@ -158,6 +182,7 @@ class FusionNodeService:
             lc.monotonic_ns,
             lambda: lc.now().host_utc_ns,
             state_path=signing_state,
+            on_failure=self._task_failed,
         )
         self.udp.after_io = self._after_io
         self.send_global_map = send_global_map
@@ -168,6 +193,7 @@ class FusionNodeService:
         self._answered: dict[str, int] = dict.fromkeys(fleet, 0)
         self._arrived = asyncio.Event()
         self._next_health_ns: int | None = None
+        self._start_ns: int | None = None
 
     def resume(self, path: str) -> ResumeReport:
         """Take over from the node log ``path``: re-fuse its sub-maps in the same fusions and
@@ -247,9 +273,11 @@ class FusionNodeService:
         )
 
     async def start(self) -> None:
+        self._closing = False
         await self.udp.start()
 
     async def close(self) -> None:
+        self._closing = True
         await self.udp.close()
 
     def health(self) -> dict[str, Any]:
@@ -389,20 +417,53 @@ class FusionNodeService:
         ):
             return
         self._next_health_ns = now.host_mono_ns + _HEALTH_PERIOD_NS
-        rec.write_json("/health", "cslam.Health", {"link": self.health()}, now.host_utc_ns)
+        snap: dict[str, Any] = {"link": self.health()}
+        recording = self._recording_watch.health() if self._recording_watch else None
+        if recording is not None:
+            snap["recording"] = recording
+        if self.task_restarts:
+            snap["task_restarts"] = dict(self.task_restarts)
+        rec.write_json("/health", "cslam.Health", snap, now.host_utc_ns)
+
+    def _say(self, level: int, text: str) -> None:
+        """A line for the operator: on the status sink and ``/log`` (foxglove level)."""
+        if self.status is not None:
+            self.status(text)
+        rec = self.node.recorder
+        if rec is not None:
+            utc = self.clock.now().host_utc_ns
+            rec.write_json("/log", "foxglove.Log", log_message(utc, level, text, self.name), utc)
+
+    def _task_failed(self, task: str, exc: Exception) -> None:
+        self.task_restarts[task] = self.task_restarts.get(task, 0) + 1
+        self._say(4, failure_text(task, exc))
+
+    def check_recording(self) -> None:
+        """Say when the recording failed or resumed (in a new segment)."""
+        change = self._recording_watch.change() if self._recording_watch else None
+        if change is not None:
+            severity, text = change
+            self._say(4 if severity == 3 else 3, text)
 
     async def run(self, stop: asyncio.Event, duration_s: float | None = None) -> None:
-        """Fuse on the node's schedule (``FusionNode.due``) until ``stop`` or ``duration_s``."""
-        start_ns = self.clock.monotonic_ns()
-        end_ns = None if duration_s is None else start_ns + int(duration_s * 1e9)
+        """Fuse on the node's schedule (``FusionNode.due``) until ``stop`` or ``duration_s``;
+        the loop is supervised (a fault in a round is said, and the schedule goes on)."""
+        if self._start_ns is None:
+            self._start_ns = self.clock.monotonic_ns()
+        end_ns = None if duration_s is None else self._start_ns + int(duration_s * 1e9)
+        await self.supervisor.run("fusion", functools.partial(self._loop, stop, end_ns))
+
+    async def _loop(self, stop: asyncio.Event, end_ns: int | None) -> None:
+        assert self._start_ns is not None
         while not stop.is_set():
             now = self.clock.monotonic_ns()
             if end_ns is not None and now >= end_ns:
                 return
-            if self.node.due(now - start_ns):
+            if self.node.due(now - self._start_ns):
                 await self.fusion_round()
             self.record_health()
             if self.node.recorder is not None:
                 self.node.recorder.maybe_flush(now)
+                self.check_recording()
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), timeout=0.05)

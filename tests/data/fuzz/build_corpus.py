@@ -1,0 +1,135 @@
+"""Write the fuzzers' seed corpus, tests/data/fuzz/<protocol>/, from the committed captures.
+
+Run by hand (``.venv/bin/python tests/data/fuzz/build_corpus.py``) when a capture or a
+regression input is to change; the files it writes are committed, and the fuzzers of
+``bench/`` start from them (see README.md here). Per protocol: the first frames of the
+good capture that decode alone, one by one (cut where the frame's sync pattern starts), a longer stretch of it, a stretch of the corrupt capture, and the inputs that found
+the bugs of issue 17, minimized by hand to the bytes that mattered.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE.parent
+sys.path.insert(0, str(DATA.parent / "drivers"))
+
+from frames import PROTOCOLS, STAMP  # noqa: E402
+
+from cslam_drivers.captures import pcap_udp_payloads  # noqa: E402
+from cslam_drivers.mavlink import MavlinkFramer  # noqa: E402
+
+FRAMES = 3  # single frames per protocol
+STRETCH = 2048  # bytes of the multi-frame stretches
+
+# protocol -> (capture folder, good file, corrupt file, sync pattern; b"\n": a line format)
+CAPTURES = {
+    "nmea": ("nmea", "good.log", "corrupt.log", b"\n"),
+    "pd0": ("pd0", "good.pd0", "corrupt.pd0", b"\x7f\x7f"),
+    "pd6": ("pd6", "good.txt", "corrupt.txt", b"\n"),
+    "waterlinked": ("waterlinked", "good.jsonl", "corrupt.jsonl", b"\n"),
+    "kvh": ("kvh", "good.bin", "corrupt.bin", b"\xfe\x81\xff\x55"),
+    "cola-b": ("cola-b", "good.bin", "corrupt.bin", b"\x02\x02\x02\x02"),
+    "cola-a": ("cola-a", "good.txt", "corrupt.txt", b"\x02"),
+    "mavlink": ("mavlink", "good.bin", "corrupt.bin", b""),  # frames by the framer
+    "velodyne": ("velodyne", "good.pcap", "", b""),  # frames are the UDP payloads
+}
+
+
+def _decoder(proto: str):  # type: ignore[no-untyped-def]
+    return next(p for p in PROTOCOLS if p.name == proto).decoder()
+
+
+def _decodes_alone(proto: str, piece: bytes) -> bool:
+    dec = _decoder(proto)
+    out = dec.feed(piece, STAMP) + dec.flush(STAMP)
+    return bool(out) and dec.stats.errors == 0
+
+
+def _frames(proto: str, data: bytes, sync: bytes) -> list[bytes]:
+    if proto == "mavlink":
+        return [f.raw for f in MavlinkFramer().feed(data)]
+    if sync == b"\n":
+        return [ln + b"\n" for ln in data.split(b"\n") if ln.strip()]
+    starts = []
+    pos = data.find(sync)
+    while pos >= 0:
+        starts.append(pos)
+        pos = data.find(sync, pos + 1)
+    cuts = [s for s in starts if _decodes_alone(proto, data[s:])]
+    return [data[a:b] for a, b in zip(cuts, [*cuts[1:], len(data)], strict=True)]
+
+
+def _waterlinked_bugs() -> dict[str, bytes]:
+    """Issue 17 item 2: a transducer id that is a string, 400 digits in ``vy``, nesting past
+    the JSON parser's recursion limit (each raised out of ``feed``)."""
+    lines = (DATA / "waterlinked" / "good.jsonl").read_text().splitlines()
+    velocity = json.loads(lines[0])
+    bad_id = json.loads(lines[0])
+    bad_id["transducers"][0]["id"] = "x"
+    text = json.dumps(velocity)
+    return {
+        "bug-transducer-id-string": json.dumps(bad_id).encode() + b"\n",
+        "bug-vy-400-digits": text.replace(
+            f'"vy": {json.dumps(velocity["vy"])}', '"vy": 1' + "0" * 400
+        ).encode()
+        + b"\n",
+        "bug-deep-nesting": b'{"type": "velocity", "vx": ' + b"[" * 5000 + b"]" * 5000 + b"}\n",
+    }
+
+
+def _stale_length_bugs(proto: str, good_frame: bytes) -> dict[str, bytes]:
+    """Issue 17 item 6: a false header with a huge length (line noise) before a good frame,
+    which silenced the sensor until that length had arrived."""
+    if proto == "pd0":
+        return {"bug-false-length-header": b"\x7f\x7f\xfe\xff\x00\x01\x08\x00" + good_frame}
+    if proto == "cola-b":
+        return {"bug-false-length-header": b"\x02\x02\x02\x02\x00\x10\x00\x00" + good_frame}
+    return {}
+
+
+def build() -> dict[str, dict[str, bytes]]:
+    corpus: dict[str, dict[str, bytes]] = {}
+    for proto, (folder, good, corrupt, sync) in CAPTURES.items():
+        entries: dict[str, bytes] = {}
+        if proto == "velodyne":
+            frames = [d.payload for d in pcap_udp_payloads(DATA / folder / good)]
+        else:
+            frames = _frames(proto, (DATA / folder / good).read_bytes(), sync)
+        frames = [f for f in frames if _decodes_alone(proto, f)]
+        assert len(frames) >= FRAMES, proto
+        for k, frame in enumerate(frames[:FRAMES]):
+            entries[f"{folder}-{good}-frame{k}"] = frame
+        if proto != "velodyne":
+            entries[f"{folder}-{good}-stretch"] = (DATA / folder / good).read_bytes()[:STRETCH]
+            entries[f"{folder}-{corrupt}-stretch"] = (DATA / folder / corrupt).read_bytes()[
+                :STRETCH
+            ]
+        if proto == "waterlinked":
+            entries.update(_waterlinked_bugs())
+        entries.update(_stale_length_bugs(proto, frames[0]))
+        corpus[proto] = entries
+    return corpus
+
+
+def main() -> int:
+    corpus = build()
+    total = 0
+    for proto, entries in corpus.items():
+        folder = HERE / proto
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir()
+        for name, data in entries.items():
+            (folder / name).write_bytes(data)
+            total += len(data)
+        print(f"{proto}: {len(entries)} entries, {sum(map(len, entries.values()))} B")
+    print(f"total {total} B")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
