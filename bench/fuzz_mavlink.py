@@ -1,12 +1,14 @@
 """Fuzz the MAVLink parser and stream decoder: 100 000+ random and mutated inputs.
 
-Every input is either random bytes or a valid frame (packed by pymavlink) with bit flips,
-replaced, inserted or dropped bytes, or truncation, alone or between good frames. The pure
+Every input is either random bytes or a valid frame (packed by pymavlink, or an entry of
+the committed seed corpus tests/data/fuzz/mavlink/: real frames, stretches of the good and
+corrupt test captures) with bit flips, replaced, inserted or dropped bytes, or truncation,
+alone or between good frames; the corpus entries also run unmutated, first. The pure
 parser may only raise ParseError; the stream decoder may never raise, and the good frame
 that follows each bad input must be decoded (resynchronization within one frame), except when
 the bad input plus the good frame's first bytes are themselves a valid frame ("swallowed").
 
-    .venv/bin/python bench/fuzz_mavlink.py [N] [SEED]
+    .venv/bin/python bench/fuzz_mavlink.py [N] [SEED] [CORPUS_DIR]
 """
 
 from __future__ import annotations
@@ -14,11 +16,14 @@ from __future__ import annotations
 import random
 import sys
 import time
+from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
 from cslam_drivers.framing import ParseError
 from cslam_drivers.mavlink import MavlinkFramer, parse_mavlink
+
+CORPUS = Path(__file__).resolve().parents[1] / "tests" / "data" / "fuzz" / "mavlink"
 
 
 def good_frame(rng: random.Random, mav: apm.MAVLink) -> bytes:
@@ -51,18 +56,23 @@ def mutate(rng: random.Random, data: bytes) -> bytes:
 def main() -> int:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 100_000
     rng = random.Random(int(sys.argv[2]) if len(sys.argv) > 2 else 1)
+    folder = Path(sys.argv[3]) if len(sys.argv) > 3 else CORPUS
+    corpus = [p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()]
     mav = apm.MAVLink(None, srcSystem=1, srcComponent=1)
     parse_errors = parsed = delayed = 0
     framer = MavlinkFramer()
     feeds: list[tuple[bytes, bytes]] = []  # (bad input, good marker frame after it)
     decoded: list[list[bytes]] = []  # frames each feed produced
     t0 = time.perf_counter()
-    for _ in range(n):
-        bad = (
-            rng.randbytes(rng.randint(0, 300))
-            if rng.random() < 0.3
-            else mutate(rng, good_frame(rng, mav))
-        )
+    for k in range(n):
+        if k < len(corpus):
+            bad = corpus[k]
+        elif rng.random() < 0.3:
+            bad = rng.randbytes(rng.randint(0, 300))
+        elif corpus and rng.random() < 0.3:
+            bad = mutate(rng, rng.choice(corpus))
+        else:
+            bad = mutate(rng, good_frame(rng, mav))
         try:
             parse_mavlink(bad)
             parsed += 1  # a mutation that kept a valid frame (e.g. truncation to nothing new)
@@ -99,6 +109,7 @@ def main() -> int:
         f"{n:>8} {parse_errors:>10} {parsed:>5} {lost:>5} {swallowed:>9} {delayed:>7} "
         f"{n / dt:>8.0f}"
     )
+    print(f"seed corpus: {len(corpus)} entries from {folder}")
     s = framer.stats
     print(f"decoder: {s.frames} frames, {s.errors} errors {s.error_kinds}, {s.resyncs} resyncs")
     # "delayed": a bad input ended in a false frame start claiming more bytes than were

@@ -3,8 +3,9 @@
 The long runs (100 000 inputs a target) are ``bench/fuzz_parsers.py`` and
 ``bench/fuzz_mavlink.py``; here each runs as a separate process, as a user would run it, and
 must exit 0: no parser raised anything but ParseError, no stream decoder raised, whole and
-chunked feeds agreed, and every good MAVLink frame after a bad input was decoded. The seed
-corpus is the valid frames of ``tests/drivers/frames.py``.
+chunked feeds agreed, and every good MAVLink frame after a bad input was decoded. The
+fuzzers start from the committed seed corpus, ``tests/data/fuzz/`` (and valid frames of
+``tests/drivers/frames.py``); each must have read its protocol's entries.
 """
 
 from __future__ import annotations
@@ -28,9 +29,11 @@ def test_every_parser_survives_a_fixed_fuzz_budget() -> None:
     rows = [ln.split() for ln in r.stdout.splitlines() if ln.rstrip().endswith(" s")]
     assert len(rows) >= 9  # one row a protocol: a target that silently ran nothing fails
     assert all(row[1] == "ok" and row[2] == "200" for row in rows), r.stdout
+    assert all(row[5] == "seeds" and int(row[4]) >= 3 for row in rows), r.stdout
 
 
 def test_mavlink_decoder_resynchronizes_within_a_frame_under_fuzzing() -> None:
     r = _run(str(BENCH / "fuzz_mavlink.py"), "5000", "20261220")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "5000" in r.stdout
+    assert "seed corpus: 5 entries" in r.stdout

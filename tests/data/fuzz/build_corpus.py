@@ -2,9 +2,10 @@
 
 Run by hand (``.venv/bin/python tests/data/fuzz/build_corpus.py``) when a capture or a
 regression input is to change; the files it writes are committed, and the fuzzers of
-``bench/`` start from them (see README.md here). Per protocol: the first frames of the
-good capture that decode alone, one by one (cut where the frame's sync pattern starts), a longer stretch of it, a stretch of the corrupt capture, and the inputs that found
-the bugs of issue 17, minimized by hand to the bytes that mattered.
+``bench/`` start from them (see README.md here). Per protocol: the first frames of the good
+capture that decode alone, one by one (cut where the frame's sync pattern starts), a
+stretch of whole frames from its start, as many bytes of the corrupt capture, and the
+inputs that found the bugs of issue 17, minimized by hand to the bytes that mattered.
 """
 
 from __future__ import annotations
@@ -100,15 +101,21 @@ def build() -> dict[str, dict[str, bytes]]:
             frames = [d.payload for d in pcap_udp_payloads(DATA / folder / good)]
         else:
             frames = _frames(proto, (DATA / folder / good).read_bytes(), sync)
+        if proto != "velodyne":
+            # Whole frames from the start, at least STRETCH bytes (or all of them).
+            stretch = b""
+            for frame in frames:
+                if len(stretch) >= STRETCH:
+                    break
+                stretch += frame
+            entries[f"{folder}-{good}-stretch"] = stretch
+            entries[f"{folder}-{corrupt}-stretch"] = (DATA / folder / corrupt).read_bytes()[
+                : len(stretch)
+            ]
         frames = [f for f in frames if _decodes_alone(proto, f)]
         assert len(frames) >= FRAMES, proto
         for k, frame in enumerate(frames[:FRAMES]):
             entries[f"{folder}-{good}-frame{k}"] = frame
-        if proto != "velodyne":
-            entries[f"{folder}-{good}-stretch"] = (DATA / folder / good).read_bytes()[:STRETCH]
-            entries[f"{folder}-{corrupt}-stretch"] = (DATA / folder / corrupt).read_bytes()[
-                :STRETCH
-            ]
         if proto == "waterlinked":
             entries.update(_waterlinked_bugs())
         entries.update(_stale_length_bugs(proto, frames[0]))
