@@ -1,10 +1,12 @@
-"""``cslam-hil run`` with its MCAP directory on a real, tiny, full filesystem (a tmpfs mounted
-in a private mount namespace, ``unshare``): the daemon keeps sending HEARTBEAT and estimates
-to the autopilot, says that the recording failed (STATUSTEXT, stderr, then ``/health``) and
-goes on recording in a new segment when space returns, or in the spill directory.
+"""``cslam-hil run`` and ``cslam-hil fusion-node`` with their MCAP directory on a real, tiny,
+full filesystem (a tmpfs mounted in a private mount namespace, ``unshare``): the daemon keeps
+sending HEARTBEAT and estimates to the autopilot, the node keeps fusing and sending origins
+to the boat; both say that the recording failed (the daemon on STATUSTEXT, both on stderr,
+then ``/log`` and ``/health``) and go on recording in a new segment when space returns, or
+in the spill directory.
 
-On main the first failed write ended the tick task: HEARTBEAT and estimates stopped for good
-and nothing was said until SIGTERM.
+On main the daemon's first failed write ended its tick task (HEARTBEAT and estimates
+stopped for good, nothing was said until SIGTERM); the node's ended it or its recording.
 """
 
 from __future__ import annotations
@@ -13,19 +15,20 @@ import asyncio
 import itertools
 import json
 import random
-import shutil
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from faults_helpers import free_udp_port, namespaces_unavailable, on_a_full_disk
 from pymavlink.dialects.v20 import common as mavlink2
+from runtime_helpers import boat_config, run_on_emulators
 
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
+from cslam_hil.config.schema import BoatConfig
 from cslam_hil.recording import read_messages
+from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.sim import emulated_boat as eb
 
 RUN_S = 4.5
@@ -33,22 +36,7 @@ TMPFS_KIB = 512
 FREE_KIB = 40  # beside the ballast: the metadata (24 kB: the configuration) and a few chunks
 
 
-def _namespaces_work() -> str | None:
-    """Why a tmpfs cannot be mounted in a private namespace here, or None."""
-    if shutil.which("unshare") is None:
-        return "no unshare(1)"
-    probe = subprocess.run(
-        ["unshare", "-rm", "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt"],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    if probe.returncode != 0:
-        return f"cannot mount a tmpfs in a user namespace: {probe.stderr.strip()}"
-    return None
-
-
-_WHY_NOT = _namespaces_work()
+_WHY_NOT = namespaces_unavailable()
 pytestmark = pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))
 
 
@@ -112,27 +100,11 @@ def _run_on_a_full_disk(
         cfg = _config(
             tmp_path, {n: e.path for n, e in emus.items()}, mount, listener.getsockname()[1], spill
         )
-        script = "\n".join(
-            [
-                f"mount -t tmpfs -o size={TMPFS_KIB}k tmpfs {mount} || exit 90",
-                f"dd if=/dev/zero of={mount}/ballast bs=1k count={TMPFS_KIB - FREE_KIB} "
-                "status=none || exit 91",
-                # Space returns once the test saw the daemon say the recording failed.
-                f"(while [ ! -e {trigger} ]; do sleep 0.05; done; rm {mount}/ballast) "
-                "</dev/null >/dev/null 2>&1 &"
-                if free_space
-                else "true &",
-                "waiter=$!",
-                f"{sys.executable} -m cslam_hil.cli.main run --config {cfg} "
-                f"--mcap {mount}/full.mcap --duration {RUN_S}",
-                "code=$?",
-                "kill $waiter 2>/dev/null",
-                f"cp {mount}/*.mcap {kept}/ 2>/dev/null",
-                "exit $code",
-            ]
-        )
+        command = f"run --config {cfg} --mcap {mount}/full.mcap --duration {RUN_S}"
+        trig = trigger if free_space else None
         proc = await asyncio.create_subprocess_exec(
-            "unshare", "-rm", "sh", "-c", script, stderr=asyncio.subprocess.PIPE
+            *on_a_full_disk(mount, TMPFS_KIB, FREE_KIB, trig, kept, command),
+            stderr=asyncio.subprocess.PIPE,
         )
         players = [asyncio.create_task(e.run()) for e in emus.values()]
         err = asyncio.create_task(proc.stderr.read())  # type: ignore[union-attr]
@@ -216,3 +188,138 @@ def test_a_disk_that_stays_full_spills_to_the_second_directory(tmp_path: Path) -
     assert report.complete
     assert sum(m.topic == "/estimate" for m in messages) > 10
     assert "recording resumed: full.2.mcap" in stderr
+
+
+# --- the fusion node ---------------------------------------------------------------------
+
+NODE_S = 7.0
+NODE_FREE_KIB = 24
+KEY = bytes(range(1, 33))
+
+
+def _node_toml(port: int, key_file: Path, mount: Path) -> str:
+    return f"""
+system_id = 250
+name = "shore"
+
+[vehicles.testboat]
+vehicle_id = 7
+
+[fusion]
+period_s = 1.0
+first_s = 1.0
+collect_timeout_s = 0.5
+
+[link]
+url = "udpin:127.0.0.1:{port}"
+key_file = "{key_file}"
+ack_timeout_s = 0.2
+rate_bytes_per_s = 100000.0
+
+[mcap]
+directory = "{mount}"
+chunk_size_kib = 8
+flush_interval_s = 0.2
+compression = "none"
+"""
+
+
+def _linked_boat(tmp_path: Path, ports: dict[str, str], port: int, key_file: Path) -> BoatConfig:
+    return boat_config(
+        tmp_path,
+        ports,
+        {
+            # Sub-maps close by policy too (every 0.7 s), between the node's requests.
+            "submap": {"max_duration_s": 0.7, "max_distance_m": 0.0, "max_features": 0},
+            "link": {
+                "enabled": True,
+                "url": f"udpout:127.0.0.1:{port}",
+                "key_file": str(key_file),
+                "ack_timeout_s": 0.2,
+                "rate_bytes_per_s": 100000.0,
+            },
+        },
+    )
+
+
+def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_returns(
+    tmp_path: Path,
+) -> None:
+    """``cslam-hil fusion-node`` with its recording on a full tmpfs and a live boat: the
+    node says the recording failed, keeps fusing and sending origins (the boat applies
+    them), and records again in a new segment once space returns. On main the node's
+    recorder raised ENOSPC: out of the node's loop, which ended the node with a traceback,
+    or, in this run, out of a received sub-map's handling, after which the recording was
+    over for good without a word (the file cut at its last write, exit code 0)."""
+    key_file = tmp_path / "fleet.key"
+    key_file.write_bytes(KEY)
+    port = free_udp_port()
+    mount, kept, trigger = tmp_path / "mnt", tmp_path / "kept", tmp_path / "free-the-space"
+    mount.mkdir()
+    kept.mkdir()
+    node_cfg = tmp_path / "node.toml"
+    node_cfg.write_text(_node_toml(port, key_file, mount))
+    track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
+    streams = {
+        "gps": eb.gps_stream(track, NODE_S + 2, rng=random.Random(6)),
+        "gyro": eb.heading_stream(track, NODE_S + 2),
+        "dvl": eb.dvl_stream(track, NODE_S + 2),
+    }
+    lines: list[str] = []
+    origins_at_failure: list[int] = []
+
+    async def scenario() -> tuple[int, Daemon]:
+        command = (
+            f"fusion-node --config {node_cfg} --mcap {mount}/node.mcap --duration {NODE_S}"
+        )
+        node = await asyncio.create_subprocess_exec(
+            *on_a_full_disk(mount, TMPFS_KIB, NODE_FREE_KIB, trigger, kept, command),
+            stderr=asyncio.subprocess.PIPE,
+        )
+        assert node.stderr is not None
+        started = await asyncio.wait_for(node.stderr.readline(), timeout=60.0)
+        assert b"fusing testboat every 1.0 s" in started, started
+        emus = {
+            n: PtyEmulator(Capture.from_timed(c), EmulatorOptions()) for n, c in streams.items()
+        }
+        for e in emus.values():
+            await e.start()
+        cfg = _linked_boat(tmp_path, {n: e.path for n, e in emus.items()}, port, key_file)
+        daemon = Daemon(cfg, mcap_path=tmp_path / "boat.mcap")
+
+        async def read_node_stderr(_: Daemon, __: object) -> None:
+            assert node.stderr is not None
+            while line := (await node.stderr.readline()).decode():
+                lines.append(line)
+                if "recording failed" in line and daemon.link is not None:
+                    s = daemon.link.stats
+                    origins_at_failure.append(s.origins_applied + s.origins_stale)
+                    trigger.touch()
+
+        reader = asyncio.create_task(read_node_stderr(daemon, None))
+        await run_on_emulators(daemon, emus, NODE_S - 0.5)
+        code = await asyncio.wait_for(node.wait(), timeout=30.0)
+        await reader
+        return code, daemon
+
+    code, daemon = asyncio.run(scenario())
+    stderr = "".join(lines)
+    assert code == 0, stderr
+    assert "shore: recording failed: No space left on device; fusion goes on" in stderr
+    assert "shore: recording resumed: node.2.mcap" in stderr
+    # The boat got origins after the node's recording failed: the node fused on.
+    assert daemon.link is not None
+    s = daemon.link.stats
+    assert origins_at_failure
+    assert s.origins_applied + s.origins_stale >= origins_at_failure[0] + 2, s
+    first, first_report = read_messages(kept / "node.mcap")
+    assert not first_report.complete
+    assert any(m.topic == "/link/submap" for m in first)
+    second, second_report = read_messages(kept / "node.2.mcap")
+    assert second_report.complete
+    assert any(m.topic == "/fusion/summary" for m in second)
+    logs = [json.loads(m.data)["message"] for m in second if m.topic == "/log"]
+    assert any(t.startswith("recording resumed: node.2.mcap") for t in logs), logs
+    rec = [json.loads(m.data) for m in second if m.topic == "/health"][-1]["recording"]
+    assert (rec["state"], rec["segments"], rec["faults"]) == ("recording", 2, 1)
+    assert rec["lost_messages"] > 0
