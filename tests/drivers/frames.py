@@ -361,3 +361,42 @@ PROTOCOLS = [
     Protocol("velodyne", velodyne_packet, lambda b: parse_velodyne(b, STAMP), VelodyneDecoder),
     Protocol("mavlink", mavlink_frame, parse_mavlink, MavlinkDecoder),
 ]
+
+
+# Where a frame of each protocol starts in a stream (b"\n": one frame a line; MAVLink: cut
+# by its framer, see cut_frames).
+SYNC = {
+    "nmea": b"\n",
+    "pd0": b"\x7f\x7f",
+    "pd6": b":SA,",  # a burst of lines, attitude first
+    "waterlinked": b"\n",
+    "gpsd_json": b"\n",
+    "kvh": b"\xfe\x81\xff\x55",
+    "cola-b": b"\x02\x02\x02\x02",
+    "cola-a": b"\x02",
+}
+
+
+def cut_frames(name: str, data: bytes, decoder: Callable[[], StreamDecoder]) -> list[bytes]:
+    """A capture of protocol ``name`` cut into consecutive pieces, each starting where a
+    frame does (its sync pattern, where the rest decodes; MAVLink: the frames the framer
+    finds, with what lies between them dropped); lines keep their end."""
+    if name == "mavlink":
+        from cslam_drivers.mavlink import MavlinkFramer
+
+        return [f.raw for f in MavlinkFramer().feed(data)]
+    sync = SYNC[name]
+    if sync == b"\n":
+        return [ln + b"\n" for ln in data.split(b"\n") if ln.strip()]
+
+    def decodes(piece: bytes) -> bool:
+        d = decoder()
+        return bool(d.feed(piece, STAMP) + d.flush(STAMP)) and d.stats.errors == 0
+
+    starts = []
+    pos = data.find(sync)
+    while pos >= 0:
+        starts.append(pos)
+        pos = data.find(sync, pos + 1)
+    cuts = [s for s in starts if decodes(data[s:])]
+    return [data[a:b] for a, b in zip(cuts, [*cuts[1:], len(data)], strict=True)]

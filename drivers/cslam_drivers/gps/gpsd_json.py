@@ -94,9 +94,15 @@ def _num(obj: dict[str, Any], key: str) -> float | None:
     v = obj.get(key)
     if v is None:
         return None
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ParseError(f"{key}: not a number")
-    return float(v)
+    try:
+        f = float(v)  # an integer of 400 digits is valid JSON and no float
+    except OverflowError:
+        raise ParseError(f"{key}: out of range") from None
+    if not math.isfinite(f):
+        raise ParseError(f"{key}: not a number")
+    return f
 
 
 def _int(obj: dict[str, Any], key: str) -> int | None:
@@ -155,7 +161,7 @@ class GpsdJsonDecoder(Resyncing):
         self._skip(brace)  # bytes before a report (a line joined after garbage)
         try:
             obj = json.loads(line[brace:])
-        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
+        except (ValueError, RecursionError):  # not JSON, not UTF-8, too many digits or levels
             self._garbage = False
             self.stats.count_error("not JSON")
             return

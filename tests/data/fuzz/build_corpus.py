@@ -19,25 +19,24 @@ HERE = Path(__file__).resolve().parent
 DATA = HERE.parent
 sys.path.insert(0, str(DATA.parent / "drivers"))
 
-from frames import PROTOCOLS, STAMP  # noqa: E402
+from frames import PROTOCOLS, STAMP, cut_frames  # noqa: E402
 
 from cslam_drivers.captures import pcap_udp_payloads  # noqa: E402
-from cslam_drivers.mavlink import MavlinkFramer  # noqa: E402
 
-FRAMES = 3  # single frames per protocol
+FRAMES = 3  # single frames per protocol (at most)
 STRETCH = 2048  # bytes of the multi-frame stretches
 
-# protocol -> (capture folder, good file, corrupt file, sync pattern; b"\n": a line format)
+# protocol -> (capture folder, good file, corrupt file)
 CAPTURES = {
-    "nmea": ("nmea", "good.log", "corrupt.log", b"\n"),
-    "pd0": ("pd0", "good.pd0", "corrupt.pd0", b"\x7f\x7f"),
-    "pd6": ("pd6", "good.txt", "corrupt.txt", b"\n"),
-    "waterlinked": ("waterlinked", "good.jsonl", "corrupt.jsonl", b"\n"),
-    "kvh": ("kvh", "good.bin", "corrupt.bin", b"\xfe\x81\xff\x55"),
-    "cola-b": ("cola-b", "good.bin", "corrupt.bin", b"\x02\x02\x02\x02"),
-    "cola-a": ("cola-a", "good.txt", "corrupt.txt", b"\x02"),
-    "mavlink": ("mavlink", "good.bin", "corrupt.bin", b""),  # frames by the framer
-    "velodyne": ("velodyne", "good.pcap", "", b""),  # frames are the UDP payloads
+    "nmea": ("nmea", "good.log", "corrupt.log"),
+    "pd0": ("pd0", "good.pd0", "corrupt.pd0"),
+    "pd6": ("pd6", "good.txt", "corrupt.txt"),
+    "waterlinked": ("waterlinked", "good.jsonl", "corrupt.jsonl"),
+    "kvh": ("kvh", "good.bin", "corrupt.bin"),
+    "cola-b": ("cola-b", "good.bin", "corrupt.bin"),
+    "cola-a": ("cola-a", "good.txt", "corrupt.txt"),
+    "mavlink": ("mavlink", "good.bin", "corrupt.bin"),
+    "velodyne": ("velodyne", "good.pcap", ""),  # frames are the UDP payloads
 }
 
 
@@ -49,20 +48,6 @@ def _decodes_alone(proto: str, piece: bytes) -> bool:
     dec = _decoder(proto)
     out = dec.feed(piece, STAMP) + dec.flush(STAMP)
     return bool(out) and dec.stats.errors == 0
-
-
-def _frames(proto: str, data: bytes, sync: bytes) -> list[bytes]:
-    if proto == "mavlink":
-        return [f.raw for f in MavlinkFramer().feed(data)]
-    if sync == b"\n":
-        return [ln + b"\n" for ln in data.split(b"\n") if ln.strip()]
-    starts = []
-    pos = data.find(sync)
-    while pos >= 0:
-        starts.append(pos)
-        pos = data.find(sync, pos + 1)
-    cuts = [s for s in starts if _decodes_alone(proto, data[s:])]
-    return [data[a:b] for a, b in zip(cuts, [*cuts[1:], len(data)], strict=True)]
 
 
 def _waterlinked_bugs() -> dict[str, bytes]:
@@ -95,12 +80,13 @@ def _stale_length_bugs(proto: str, good_frame: bytes) -> dict[str, bytes]:
 
 def build() -> dict[str, dict[str, bytes]]:
     corpus: dict[str, dict[str, bytes]] = {}
-    for proto, (folder, good, corrupt, sync) in CAPTURES.items():
+    for proto, (folder, good, corrupt) in CAPTURES.items():
         entries: dict[str, bytes] = {}
         if proto == "velodyne":
             frames = [d.payload for d in pcap_udp_payloads(DATA / folder / good)]
         else:
-            frames = _frames(proto, (DATA / folder / good).read_bytes(), sync)
+            decoder = next(p for p in PROTOCOLS if p.name == proto).decoder
+            frames = cut_frames(proto, (DATA / folder / good).read_bytes(), decoder)
         if proto != "velodyne":
             # Whole frames from the start, at least STRETCH bytes (or all of them).
             stretch = b""
@@ -113,7 +99,7 @@ def build() -> dict[str, dict[str, bytes]]:
                 : len(stretch)
             ]
         frames = [f for f in frames if _decodes_alone(proto, f)]
-        assert len(frames) >= FRAMES, proto
+        assert frames, proto
         for k, frame in enumerate(frames[:FRAMES]):
             entries[f"{folder}-{good}-frame{k}"] = frame
         if proto == "waterlinked":
