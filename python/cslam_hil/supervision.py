@@ -94,9 +94,7 @@ class Supervisor:
         """:meth:`run` as a task named ``name``."""
         return asyncio.create_task(self.run(name, work), name=name)
 
-    def call(
-        self, name: str, fn: Callable[_P, None], *args: _P.args, **kwargs: _P.kwargs
-    ) -> None:
+    def call(self, name: str, fn: Callable[_P, None], *args: _P.args, **kwargs: _P.kwargs) -> None:
         """``fn(*args, **kwargs)``, an exception reported under ``name`` instead of raised."""
         try:
             fn(*args, **kwargs)

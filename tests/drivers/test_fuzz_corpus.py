@@ -4,6 +4,7 @@ protocol's parser and stream decoder, whole and in chunks. An entry that found a
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import pytest
@@ -32,10 +33,8 @@ def test_every_fuzzed_protocol_has_a_small_corpus() -> None:
 )
 def test_a_corpus_entry_passes_its_decoder_without_raising(proto: Protocol, path: Path) -> None:
     data = path.read_bytes()
-    try:
+    with contextlib.suppress(ParseError):
         proto.parse(data)
-    except ParseError:
-        pass
     whole = proto.decoder()
     out = whole.feed(data, STAMP) + whole.flush(STAMP)
     split = proto.decoder()

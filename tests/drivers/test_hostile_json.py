@@ -17,6 +17,7 @@ from cslam_hil.messages import DvlDeadReckoning, DvlVelocity, Stamp
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 STAMP = Stamp(host_mono_ns=1, host_utc_ns=2)
+pytestmark = pytest.mark.faults  # part of the fault suite (tests/faults/conftest.py)
 
 # As JSON text: what json.loads makes of them is what the decoder must survive.
 HOSTILE = [

@@ -18,8 +18,10 @@ from pathlib import Path
 import pytest
 
 DEFAULT_SEED = 20261220
-# The daemon tests' helpers (boat_config, run_on_emulators) are shared, not copied.
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "runtime"))
+# The helpers of the daemon tests (boat_config, run_on_emulators) and of the driver tests
+# (frames: frame cutting, the fuzzed protocols) are shared, not copied.
+for _helpers in ("runtime", "drivers"):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / _helpers))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -30,7 +30,8 @@ def on_a_full_disk(
     """``unshare`` arguments that run the shell ``command`` (a ``cslam-hil`` command line)
     with a tmpfs of ``size_kib`` mounted at ``mount``, all but ``free_kib`` taken by a
     ballast file. The ballast goes once ``trigger`` exists (never when it is None); at the
-    end the ``.mcap`` files are copied to ``kept`` (the tmpfs goes with the namespace)."""
+    end the ``.mcap`` files are copied to ``kept`` (the tmpfs goes with the namespace).
+    SIGTERM to the process is passed on to the command, which stops cleanly."""
     script = "\n".join(
         [
             f"mount -t tmpfs -o size={size_kib}k tmpfs {mount} || exit 90",
@@ -41,8 +42,13 @@ def on_a_full_disk(
             if trigger is not None
             else "true &",
             "waiter=$!",
-            f"{sys.executable} -m cslam_hil.cli.main {command}",
+            f"{sys.executable} -m cslam_hil.cli.main {command} &",
+            "pid=$!",
+            "trap 'kill -TERM $pid' TERM",
+            "wait $pid",
             "code=$?",
+            # A wait cut short by the trap: the command's own exit code comes now.
+            "if [ $code -gt 128 ]; then wait $pid; code=$?; fi",
             "kill $waiter 2>/dev/null",
             f"cp {mount}/*.mcap {kept}/ 2>/dev/null",
             "exit $code",

@@ -15,9 +15,11 @@ import asyncio
 import itertools
 import json
 import random
+import signal
 import socket
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from faults_helpers import free_udp_port, namespaces_unavailable, on_a_full_disk
@@ -192,7 +194,7 @@ def test_a_disk_that_stays_full_spills_to_the_second_directory(tmp_path: Path) -
 
 # --- the fusion node ---------------------------------------------------------------------
 
-NODE_S = 7.0
+NODE_MAX_S = 40.0  # the boat's longest run: it stops once the node did what it must
 NODE_FREE_KIB = 24
 KEY = bytes(range(1, 33))
 
@@ -261,17 +263,15 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
     node_cfg.write_text(_node_toml(port, key_file, mount))
     track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
     streams = {
-        "gps": eb.gps_stream(track, NODE_S + 2, rng=random.Random(6)),
-        "gyro": eb.heading_stream(track, NODE_S + 2),
-        "dvl": eb.dvl_stream(track, NODE_S + 2),
+        "gps": eb.gps_stream(track, NODE_MAX_S, rng=random.Random(6)),
+        "gyro": eb.heading_stream(track, NODE_MAX_S),
+        "dvl": eb.dvl_stream(track, NODE_MAX_S),
     }
     lines: list[str] = []
-    origins_at_failure: list[int] = []
+    origins_at: dict[str, int] = {}  # the boat's origins when the node said ...
 
     async def scenario() -> tuple[int, Daemon]:
-        command = (
-            f"fusion-node --config {node_cfg} --mcap {mount}/node.mcap --duration {NODE_S}"
-        )
+        command = f"fusion-node --config {node_cfg} --mcap {mount}/node.mcap"
         node = await asyncio.create_subprocess_exec(
             *on_a_full_disk(mount, TMPFS_KIB, NODE_FREE_KIB, trigger, kept, command),
             stderr=asyncio.subprocess.PIPE,
@@ -287,17 +287,35 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
         cfg = _linked_boat(tmp_path, {n: e.path for n, e in emus.items()}, port, key_file)
         daemon = Daemon(cfg, mcap_path=tmp_path / "boat.mcap")
 
-        async def read_node_stderr(_: Daemon, __: object) -> None:
+        def origins() -> int:
+            assert daemon.link is not None
+            return daemon.link.stats.origins_applied + daemon.link.stats.origins_stale
+
+        async def read_node_stderr() -> None:
             assert node.stderr is not None
             while line := (await node.stderr.readline()).decode():
                 lines.append(line)
-                if "recording failed" in line and daemon.link is not None:
-                    s = daemon.link.stats
-                    origins_at_failure.append(s.origins_applied + s.origins_stale)
+                for said in ("recording failed", "recording resumed"):
+                    if said in line:
+                        origins_at.setdefault(said, origins())
+                if "recording failed" in line:
                     trigger.touch()
 
-        reader = asyncio.create_task(read_node_stderr(daemon, None))
-        await run_on_emulators(daemon, emus, NODE_S - 0.5)
+        async def until_fused_after_the_resume(daemon: Daemon, run: asyncio.Task[Any]) -> None:
+            # The boat runs until it got two origins after the failure and one after the
+            # resume (a fusion recorded in the new segment), then both stop.
+            while not run.done() and not (
+                "recording resumed" in origins_at
+                and origins() >= origins_at["recording failed"] + 2
+                and origins() > origins_at["recording resumed"]
+            ):
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(0.3)  # the fusion's records reach the node's file
+            daemon.stop()
+
+        reader = asyncio.create_task(read_node_stderr())
+        await run_on_emulators(daemon, emus, NODE_MAX_S, during=until_fused_after_the_resume)
+        node.send_signal(signal.SIGTERM)
         code = await asyncio.wait_for(node.wait(), timeout=30.0)
         await reader
         return code, daemon
@@ -310,8 +328,7 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
     # The boat got origins after the node's recording failed: the node fused on.
     assert daemon.link is not None
     s = daemon.link.stats
-    assert origins_at_failure
-    assert s.origins_applied + s.origins_stale >= origins_at_failure[0] + 2, s
+    assert s.origins_applied + s.origins_stale >= origins_at["recording failed"] + 2, s
     first, first_report = read_messages(kept / "node.mcap")
     assert not first_report.complete
     assert any(m.topic == "/link/submap" for m in first)
@@ -319,7 +336,7 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
     assert second_report.complete
     assert any(m.topic == "/fusion/summary" for m in second)
     logs = [json.loads(m.data)["message"] for m in second if m.topic == "/log"]
-    assert any(t.startswith("recording resumed: node.2.mcap") for t in logs), logs
+    assert any(t.startswith("recording resumed: node.2.mcap") for t in logs), (logs, stderr)
     rec = [json.loads(m.data) for m in second if m.topic == "/health"][-1]["recording"]
     assert (rec["state"], rec["segments"], rec["faults"]) == ("recording", 2, 1)
     assert rec["lost_messages"] > 0

@@ -8,25 +8,22 @@ included. (The formats' own tests check the values; the fuzzers check random mut
 from __future__ import annotations
 
 import random
-import sys
 from pathlib import Path
 
 import pytest
+from frames import STAMP, cut_frames, is_subsequence
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "drivers"))
-
-from frames import STAMP, cut_frames, is_subsequence  # noqa: E402
-
-from cslam_drivers.captures import pcap_udp_payloads  # noqa: E402
-from cslam_drivers.dvl.pd0 import encode_pd0  # noqa: E402
-from cslam_drivers.fog.protocol import HEADER as KVH_HEADER  # noqa: E402
-from cslam_drivers.formats import decoder_for  # noqa: E402
-from cslam_drivers.gps.protocol import encode_nmea  # noqa: E402
-from cslam_drivers.laser.sick import encode_cola_b  # noqa: E402
-from cslam_hil.messages import Message  # noqa: E402
+from cslam_drivers.captures import pcap_udp_payloads
+from cslam_drivers.dvl.pd0 import encode_pd0
+from cslam_drivers.fog.protocol import HEADER as KVH_HEADER
+from cslam_drivers.formats import decoder_for
+from cslam_drivers.gps.protocol import encode_nmea
+from cslam_drivers.laser.sick import encode_cola_b
+from cslam_hil.messages import Message
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 CORPUS = DATA / "fuzz"
+
 
 def _over_long_sentence(body: str) -> bytes:
     """A sentence with a right checksum, longer than NMEA allows (encode_nmea refuses)."""
@@ -164,4 +161,3 @@ def test_hostile_velodyne_datagrams_between_real_packets(fault_rng: random.Rando
     got = [m for p in stream for m in dec.feed(p, STAMP)] + dec.flush(STAMP)
     assert len(got) >= len(clean) - 1  # a turn split by a hostile packet may end early
     assert dec.stats.errors + dec.stats.skipped_bytes > 0
-

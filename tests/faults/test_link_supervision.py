@@ -196,6 +196,6 @@ def test_a_fusion_round_that_raises_is_reported_and_the_node_fuses_on(tmp_path: 
     assert report.complete
     logs = [json.loads(m.data) for m in messages if m.topic == "/log"]
     assert [(m["message"], m["name"]) for m in logs] == [(lines[0], "shore")]
-    assert [json.loads(m.data) for m in messages if m.topic == "/health"][-1][
-        "task_restarts"
-    ] == {"fusion": 1}
+    assert [json.loads(m.data) for m in messages if m.topic == "/health"][-1]["task_restarts"] == {
+        "fusion": 1
+    }

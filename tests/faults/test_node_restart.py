@@ -27,8 +27,7 @@ from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.sim import emulated_boat as eb
 
 KEY = bytes(range(7, 39))
-BOAT_S = 9.0
-KILL_AFTER_S = 3.0  # of the boat's run: after the node's first fusions
+BOAT_MAX_S = 40.0  # the boat's longest run: it stops once both nodes did what they must
 
 
 class _Tap(asyncio.DatagramProtocol):
@@ -101,9 +100,9 @@ def test_a_killed_node_resumed_under_replay_and_flood(
     first, second = logs / "first.mcap", logs / "second.mcap"
     track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
     streams = {
-        "gps": eb.gps_stream(track, BOAT_S + 2, rng=random.Random(10)),
-        "gyro": eb.heading_stream(track, BOAT_S + 2),
-        "dvl": eb.dvl_stream(track, BOAT_S + 2),
+        "gps": eb.gps_stream(track, BOAT_MAX_S, rng=random.Random(10)),
+        "gyro": eb.heading_stream(track, BOAT_MAX_S),
+        "dvl": eb.dvl_stream(track, BOAT_MAX_S),
     }
     attacker_heard: list[bytes] = []
     flood = [fault_rng.randbytes(fault_rng.randint(1, 300)) for _ in range(1500)]
@@ -154,9 +153,7 @@ def test_a_killed_node_resumed_under_replay_and_flood(
         proc_a = await node("--mcap", str(first))
         loop = asyncio.get_running_loop()
         tap = _Tap(port)
-        relay, _ = await loop.create_datagram_endpoint(
-            lambda: tap, local_addr=("127.0.0.1", 0)
-        )
+        relay, _ = await loop.create_datagram_endpoint(lambda: tap, local_addr=("127.0.0.1", 0))
         relay_port = relay.get_extra_info("sockname")[1]
         emus = {
             n: PtyEmulator(Capture.from_timed(c), EmulatorOptions()) for n, c in streams.items()
@@ -180,23 +177,32 @@ def test_a_killed_node_resumed_under_replay_and_flood(
         daemon = Daemon(cfg, mcap_path=tmp_path / "boat.mcap")
         b_err: list[bytes] = []
 
-        async def restart(_: Daemon, __: object) -> None:
-            await asyncio.sleep(KILL_AFTER_S)
+        def origins() -> int:
+            assert daemon.link is not None
+            return daemon.link.stats.origins_applied + daemon.link.stats.origins_stale
+
+        async def until(origin_count: int, run: asyncio.Task[Any]) -> None:
+            while origins() < origin_count and not run.done():
+                await asyncio.sleep(0.05)
+
+        async def restart(_: Daemon, run: asyncio.Task[Any]) -> None:
+            await until(2, run)  # the first node fused twice
             os.kill(proc_a.pid, signal.SIGKILL)
             # What the first node got (frames sent while no node listens are not replays:
             # a signature cannot tell them from late ones).
             captured = list(tap.from_boat)
             await proc_a.wait()
-            duration = BOAT_S - KILL_AFTER_S - 1.0
-            proc_b = await node(
-                "--mcap", str(second), "--resume", str(first), "--duration", str(duration)
-            )
+            proc_b = await node("--mcap", str(second), "--resume", str(first))
+            resumed_at = origins()
             await attack(captured)
+            await until(resumed_at + 3, run)  # the new node answered the boat three times
+            daemon.stop()
+            proc_b.send_signal(signal.SIGTERM)
             assert proc_b.stderr is not None
             b_err.append(await proc_b.stderr.read())
             b_err.append(str(await proc_b.wait()).encode())
 
-        await run_on_emulators(daemon, emus, BOAT_S, during=restart)
+        await run_on_emulators(daemon, emus, BOAT_MAX_S, during=restart)
         relay.close()
         return daemon, b_err[0].decode(), int(b_err[1])
 

@@ -28,7 +28,11 @@ STREAM_S = 40.0  # longer than the test: the sensors talk on whether anyone list
 
 
 def _config(tmp_path: Path, ports: dict[str, str]) -> Path:
-    roles = {"gps": ("gps", "nmea"), "gyro": ("heading", "nmea"), "dvl": ("velocity", "waterlinked")}
+    roles = {
+        "gps": ("gps", "nmea"),
+        "gyro": ("heading", "nmea"),
+        "dvl": ("velocity", "waterlinked"),
+    }
     toml = ["vehicle_id = 4", 'name = "killed"']
     for n, port in ports.items():
         role, fmt = roles[n]

@@ -90,9 +90,7 @@ def test_sensors_unplugged_and_plugged_back_are_reported_and_reopened(tmp_path: 
 
     def raw_events(sensor: str) -> list[tuple[str, int]]:
         return [
-            (decode_raw(m.data)[0], m.log_time_ns)
-            for m in messages
-            if m.topic == f"/raw/{sensor}"
+            (decode_raw(m.data)[0], m.log_time_ns) for m in messages if m.topic == f"/raw/{sensor}"
         ]
 
     # Each port closed once and opened again, and its data came after it reopened.

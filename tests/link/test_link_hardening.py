@@ -22,6 +22,7 @@ from cslam_hil.link.udp import SourceLimits, UdpLink
 KEY = bytes(range(32))
 UTC = 1_790_000_000 * 10**9
 S = 10**9
+pytestmark = pytest.mark.faults  # part of the fault suite (tests/faults/conftest.py)
 
 
 def test_random_datagrams_count_as_garbage_and_cost_microseconds() -> None:

@@ -11,6 +11,7 @@ import json
 import random
 from pathlib import Path
 
+import pytest
 from runtime_helpers import boat_config, run_on_emulators
 
 from cslam_drivers.framing import DecoderStats, StreamDecoder
@@ -24,6 +25,7 @@ from cslam_hil.sim import emulated_boat as eb
 
 DURATION_S = 3.0
 BOOM = b"BOOM\n"
+pytestmark = pytest.mark.faults  # part of the fault suite (tests/faults/conftest.py)
 
 
 class _Fragile:

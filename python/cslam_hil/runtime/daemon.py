@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 
 __all__ = ["Daemon", "DaemonResult", "recording_path"]
 
+
 def recording_path(cfg: BoatConfig, utc_ns: int) -> Path:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(utc_ns / 1e9))
     return Path(cfg.outputs.mcap.directory) / f"{cfg.display_name}_{stamp}.mcap"
@@ -216,9 +217,7 @@ class Daemon:
         gc.freeze()
         sup = self.supervisor
         self._tasks = [
-            asyncio.create_task(
-                sup.run(n, functools.partial(self._reader, n, s)), name=f"read-{n}"
-            )
+            asyncio.create_task(sup.run(n, functools.partial(self._reader, n, s)), name=f"read-{n}")
             for n, s in self.sources.items()
         ]
         if ticker:
