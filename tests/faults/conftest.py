@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 
 DEFAULT_SEED = 20261220
-# The helpers of the daemon tests (boat_config, run_on_emulators) and of the driver tests
-# (frames: frame cutting, the fuzzed protocols) are shared, not copied.
-for _helpers in ("runtime", "drivers"):
+# The helpers of the daemon tests (boat_config, run_on_emulators), the driver tests (frames:
+# frame cutting, the fuzzed protocols) and the link tests (node_toml) are shared, not copied.
+for _helpers in ("runtime", "drivers", "link"):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / _helpers))
 
 

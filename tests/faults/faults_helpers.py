@@ -61,3 +61,17 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+_ROLES = {"gps": ("gps", "nmea"), "gyro": ("heading", "nmea"), "dvl": ("velocity", "waterlinked")}
+
+
+def boat_toml(path: Path, ports: dict[str, str], vehicle: int, name: str, *sections: str) -> Path:
+    """Write a boat configuration for ``cslam-hil run`` (a process) to ``path``: the sensors
+    gps, gyro, dvl on ``ports``, then ``sections`` (TOML lines), and return ``path``."""
+    toml = [f"vehicle_id = {vehicle}", f'name = "{name}"']
+    for n, port in ports.items():
+        role, fmt = _ROLES[n]
+        toml += [f"[sensors.{n}]", f'role = "{role}"', f'format = "{fmt}"', f'port = "{port}"']
+    path.write_text("\n".join([*toml, *sections]) + "\n")
+    return path

@@ -22,7 +22,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from faults_helpers import free_udp_port, namespaces_unavailable, on_a_full_disk
+from faults_helpers import (
+    boat_toml,
+    free_udp_port,
+    namespaces_unavailable,
+    on_a_full_disk,
+)
+from link_helpers import node_toml
 from pymavlink.dialects.v20 import common as mavlink2
 from runtime_helpers import boat_config, run_on_emulators
 
@@ -43,16 +49,11 @@ pytestmark = pytest.mark.skipif(_WHY_NOT is not None, reason=str(_WHY_NOT))
 
 
 def _config(tmp_path: Path, ports: dict[str, str], mount: Path, udp: int, spill: str) -> Path:
-    roles = {
-        "gps": ("gps", "nmea"),
-        "gyro": ("heading", "nmea"),
-        "dvl": ("velocity", "waterlinked"),
-    }
-    toml = ["vehicle_id = 3", 'name = "full"']
-    for n, port in ports.items():
-        role, fmt = roles[n]
-        toml += [f"[sensors.{n}]", f'role = "{role}"', f'format = "{fmt}"', f'port = "{port}"']
-    toml += [
+    return boat_toml(
+        tmp_path / "boat.toml",
+        ports,
+        3,
+        "full",
         "[outputs]",
         "pose_rate_hz = 10.0",
         "[outputs.mcap]",
@@ -64,10 +65,7 @@ def _config(tmp_path: Path, ports: dict[str, str], mount: Path, udp: int, spill:
         "enabled = true",
         f'url = "udpout:127.0.0.1:{udp}"',
         'mode = "odometry"',
-    ]
-    path = tmp_path / "boat.toml"
-    path.write_text("\n".join(toml) + "\n")
-    return path
+    )
 
 
 def _run_on_a_full_disk(
@@ -199,33 +197,6 @@ NODE_FREE_KIB = 24
 KEY = bytes(range(1, 33))
 
 
-def _node_toml(port: int, key_file: Path, mount: Path) -> str:
-    return f"""
-system_id = 250
-name = "shore"
-
-[vehicles.testboat]
-vehicle_id = 7
-
-[fusion]
-period_s = 1.0
-first_s = 1.0
-collect_timeout_s = 0.5
-
-[link]
-url = "udpin:127.0.0.1:{port}"
-key_file = "{key_file}"
-ack_timeout_s = 0.2
-rate_bytes_per_s = 100000.0
-
-[mcap]
-directory = "{mount}"
-chunk_size_kib = 8
-flush_interval_s = 0.2
-compression = "none"
-"""
-
-
 def _linked_boat(tmp_path: Path, ports: dict[str, str], port: int, key_file: Path) -> BoatConfig:
     return boat_config(
         tmp_path,
@@ -260,7 +231,16 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
     mount.mkdir()
     kept.mkdir()
     node_cfg = tmp_path / "node.toml"
-    node_cfg.write_text(_node_toml(port, key_file, mount))
+    node_cfg.write_text(
+        node_toml(
+            port,
+            key_file,
+            mount,
+            "chunk_size_kib = 8",
+            "flush_interval_s = 0.2",
+            'compression = "none"',
+        )
+    )
     track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
     streams = {
         "gps": eb.gps_stream(track, NODE_MAX_S, rng=random.Random(6)),

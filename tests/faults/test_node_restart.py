@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from faults_helpers import free_udp_port
+from link_helpers import node_toml
 from runtime_helpers import boat_config, run_on_emulators
 
 from cslam_drivers.transport.capture import Capture
@@ -54,31 +55,6 @@ class _Tap(asyncio.DatagramProtocol):
         self.transport.sendto(data, self.node)
 
 
-def _node_toml(port: int, key_file: Path, logs: Path) -> str:
-    return f"""
-system_id = 250
-name = "shore"
-
-[vehicles.testboat]
-vehicle_id = 7
-
-[fusion]
-period_s = 1.0
-first_s = 1.0
-collect_timeout_s = 0.5
-
-[link]
-url = "udpin:127.0.0.1:{port}"
-key_file = "{key_file}"
-ack_timeout_s = 0.2
-rate_bytes_per_s = 100000.0
-
-[mcap]
-directory = "{logs}"
-flush_interval_s = 0.2
-"""
-
-
 def _fused_sequences(mcap: Path) -> list[int]:
     return [
         s
@@ -96,7 +72,7 @@ def test_a_killed_node_resumed_under_replay_and_flood(
     logs = tmp_path / "node"
     logs.mkdir()
     cfg_path = tmp_path / "node.toml"
-    cfg_path.write_text(_node_toml(port, key_file, logs))
+    cfg_path.write_text(node_toml(port, key_file, logs, "flush_interval_s = 0.2"))
     first, second = logs / "first.mcap", logs / "second.mcap"
     track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
     streams = {

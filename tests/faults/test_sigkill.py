@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from faults_helpers import boat_toml
 from mcap.reader import make_reader
 
 from cslam_drivers.transport.capture import Capture
@@ -25,22 +26,6 @@ from cslam_hil.sim import emulated_boat as eb
 KILLS = 3
 LAST_RUN_S = 1.5
 STREAM_S = 40.0  # longer than the test: the sensors talk on whether anyone listens
-
-
-def _config(tmp_path: Path, ports: dict[str, str]) -> Path:
-    roles = {
-        "gps": ("gps", "nmea"),
-        "gyro": ("heading", "nmea"),
-        "dvl": ("velocity", "waterlinked"),
-    }
-    toml = ["vehicle_id = 4", 'name = "killed"']
-    for n, port in ports.items():
-        role, fmt = roles[n]
-        toml += [f"[sensors.{n}]", f'role = "{role}"', f'format = "{fmt}"', f'port = "{port}"']
-    toml += ["[outputs]", "pose_rate_hz = 10.0", "[outputs.mcap]", f'directory = "{tmp_path}"']
-    path = tmp_path / "boat.toml"
-    path.write_text("\n".join(toml) + "\n")
-    return path
 
 
 def _official(path: Path) -> list[tuple[str, int]]:
@@ -83,7 +68,14 @@ def test_sigkill_at_random_instants_loses_at_most_the_last_second(
         }
         for e in emus.values():
             await e.start()
-        cfg = _config(tmp_path, {n: e.path for n, e in emus.items()})
+        cfg = boat_toml(
+            tmp_path / "boat.toml",
+            {n: e.path for n, e in emus.items()},
+            4,
+            "killed",
+            "[outputs]\npose_rate_hz = 10.0",
+            f'[outputs.mcap]\ndirectory = "{tmp_path}"',
+        )
         players = [asyncio.create_task(e.run()) for e in emus.values()]
 
         async def daemon(mcap: Path, *extra: str) -> asyncio.subprocess.Process:

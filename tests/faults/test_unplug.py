@@ -15,8 +15,9 @@ import asyncio
 import json
 import random
 from pathlib import Path
+from typing import Any
 
-from runtime_helpers import boat_config
+from runtime_helpers import boat_config, run_on_emulators
 
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
@@ -47,26 +48,14 @@ def test_sensors_unplugged_and_plugged_back_are_reported_and_reopened(tmp_path: 
     def emulator(stream: list[tuple[int, bytes]], link: Path | None = None) -> PtyEmulator:
         return PtyEmulator(Capture.from_timed(stream), EmulatorOptions(), link_path=link)
 
-    async def scenario() -> Daemon:
-        emus = {
-            "gps": emulator(gps),
-            "gyro": emulator(gyro, links["gyro"]),
-            "dvl": emulator(dvl, links["dvl"]),
-        }
-        for e in emus.values():
-            await e.start()
-        cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()})
-        daemon = Daemon(cfg, mcap_path=path)
-        run = asyncio.create_task(daemon.run(RUN_S))
-        await asyncio.sleep(0.3)  # the daemon opens its ports
+    async def unplug_and_replug(daemon: Daemon, run: asyncio.Task[Any]) -> None:
         loop = asyncio.get_running_loop()
-        t0 = loop.time()
-        players = [asyncio.create_task(e.run()) for e in emus.values()]
+        t0 = loop.time()  # the sensors started playing
         await asyncio.sleep(GYRO_SWAP_S - (loop.time() - t0))
         await emus["gyro"].close()  # hung up, and a new pty behind the same link at once
         emus["gyro2"] = emulator(_tail(gyro, GYRO_SWAP_S), links["gyro"])
         await emus["gyro2"].start()
-        players.append(asyncio.create_task(emus["gyro2"].run()))
+        players = [asyncio.create_task(emus["gyro2"].run())]
         await asyncio.sleep(DVL_OUT_S - (loop.time() - t0))
         await emus["dvl"].close()  # unplugged: the link dangles
         await asyncio.sleep(DVL_BACK_S - (loop.time() - t0))
@@ -77,7 +66,20 @@ def test_sensors_unplugged_and_plugged_back_are_reported_and_reopened(tmp_path: 
         for p in players:
             p.cancel()
         await asyncio.gather(*players, return_exceptions=True)
+
+    emus = {
+        "gps": emulator(gps),
+        "gyro": emulator(gyro, links["gyro"]),
+        "dvl": emulator(dvl, links["dvl"]),
+    }
+
+    async def scenario() -> Daemon:
         for e in emus.values():
+            await e.start()
+        cfg = boat_config(tmp_path, {n: e.path for n, e in emus.items()})
+        daemon = Daemon(cfg, mcap_path=path)
+        await run_on_emulators(daemon, dict(emus), RUN_S, during=unplug_and_replug)
+        for e in emus.values():  # the ones plugged in on the way too
             await e.close()
         return daemon
 

@@ -49,3 +49,20 @@ def offline_service(node: FusionNode, vehicles: dict[str, int] | None = None) ->
     return FusionNodeService(
         node, 250, link, clock, vehicles=vehicles if vehicles is not None else NODE_FLEET
     )
+
+
+def node_toml(port: int, key_file: Path, directory: Path, *mcap: str, first_s: float = 1.0) -> str:
+    """A fusion node configuration: boat ``testboat`` (vehicle 7), a fusion every second
+    from ``first_s``, the signed link listening on 127.0.0.1:``port``, recording to
+    ``directory`` (plus the ``mcap`` lines)."""
+    return "\n".join(
+        [
+            'system_id = 250\nname = "shore"',
+            "[vehicles.testboat]\nvehicle_id = 7",
+            f"[fusion]\nperiod_s = 1.0\nfirst_s = {first_s}\ncollect_timeout_s = 0.5",
+            f'[link]\nurl = "udpin:127.0.0.1:{port}"\nkey_file = "{key_file}"',
+            "ack_timeout_s = 0.2\nrate_bytes_per_s = 100000.0",
+            f'[mcap]\ndirectory = "{directory}"',
+            *mcap,
+        ]
+    )

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from link_helpers import node_toml
 
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
@@ -60,34 +61,10 @@ def _boat_config(tmp_path: Path, ports: dict[str, str], link: dict[str, object])
     )
 
 
-def _node_toml(port: int, key_file: Path, logs: Path) -> str:
-    return f"""
-system_id = 250
-name = "shore"
-
-[vehicles.testboat]
-vehicle_id = 7
-
-[fusion]
-period_s = 1.0
-first_s = 2.5
-collect_timeout_s = 0.5
-
-[link]
-url = "udpin:127.0.0.1:{port}"
-key_file = "{key_file}"
-ack_timeout_s = 0.2
-rate_bytes_per_s = 100000.0
-
-[mcap]
-directory = "{logs}"
-"""
-
-
 def test_fusion_node_process_and_a_live_boat(tmp_path: Path, key_file: Path) -> None:
     port = _free_udp_port()
     node_cfg = tmp_path / "node.toml"
-    node_cfg.write_text(_node_toml(port, key_file, tmp_path))
+    node_cfg.write_text(node_toml(port, key_file, tmp_path, first_s=2.5))
     assert main(["fusion-node", "--config", str(node_cfg), "--check"]) == 0
     node_mcap = tmp_path / "node.mcap"
     track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
@@ -224,7 +201,7 @@ def test_node_key_file_is_checked(tmp_path: Path, capsys: pytest.CaptureFixture[
     key = tmp_path / "short.key"
     key.write_bytes(b"0123")
     path = tmp_path / "node.toml"
-    path.write_text(_node_toml(14600, key, tmp_path))
+    path.write_text(node_toml(14600, key, tmp_path))
     assert main(["fusion-node", "--config", str(path), "--check"]) == 1
     assert "link.key_file: key file" in capsys.readouterr().err
     assert main(["fusion-node", "--config", str(path), "--dump"]) == 1
