@@ -1,7 +1,8 @@
-"""The fleet link's tasks and the fusion node's loop are supervised like the daemon's stream
-tasks (cslam_hil/supervision.py): an exception nobody expected, in the link's poller, in a
-received datagram's handling or in a fusion round, is reported with the task's name (the
-daemon's outputs, ``/log``, ``/health``; the node's status lines), and the work goes on.
+"""The fleet link's tasks, the fusion node's loop and the daemon's reading of the autopilot
+are supervised like the daemon's stream tasks (cslam_hil/supervision.py): an exception
+nobody expected, in the link's poller, in a received datagram's handling, in a fusion round
+or in handling the autopilot's bytes, is reported with the task's name (the daemon's
+outputs, ``/log``, ``/health``; the node's status lines), and the work goes on.
 
 On main the poller task died unseen (nothing was sent again: no heartbeat, no resend, no
 ACK), a datagram's exception reached only asyncio's exception handler (a traceback on
@@ -199,3 +200,56 @@ def test_a_fusion_round_that_raises_is_reported_and_the_node_fuses_on(tmp_path: 
     assert [json.loads(m.data) for m in messages if m.topic == "/health"][-1]["task_restarts"] == {
         "fusion": 1
     }
+
+
+def test_a_fault_in_handling_the_autopilots_bytes_is_reported(tmp_path: Path) -> None:
+    """The autopilot's side of the MAVLink output (TIMESYNC requests) is read in a reader
+    callback; an exception there is reported as "autopilot-receive" and the next bytes are
+    handled (on main it reached only asyncio's exception handler)."""
+    track = eb.BoatTrack()
+    statuses = _Statuses()
+    autopilot = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    autopilot.bind(("127.0.0.1", 0))
+    handled: list[bytes] = []
+
+    async def talk(daemon: Daemon, run: object) -> None:
+        out = daemon._mavlink
+        assert out is not None
+        assert out._sock is not None
+        session = out.session
+
+        def on_bytes(data: bytes, now_ns: int) -> None:
+            handled.append(data)
+            session.__class__.on_bytes(session, data, now_ns)
+
+        session.on_bytes = _fails_once(on_bytes, 1, RuntimeError("autopilot bug"))  # type: ignore[method-assign]
+        port = out._sock.getsockname()[1]
+        for k in range(3):
+            autopilot.sendto(b"\xfd\x00junk%d" % k, ("127.0.0.1", port))
+            await asyncio.sleep(0.2)
+
+    async def scenario() -> Daemon:
+        emu = PtyEmulator(Capture.from_timed(eb.gps_stream(track, 2.0)), EmulatorOptions())
+        await emu.start()
+        cfg = boat_config(
+            tmp_path,
+            {"gps": emu.path},
+            {
+                "outputs": {
+                    "mcap": {"directory": str(tmp_path)},
+                    "mavlink": {
+                        "enabled": True,
+                        "url": f"udpout:127.0.0.1:{autopilot.getsockname()[1]}",
+                    },
+                }
+            },
+        )
+        daemon = Daemon(cfg, mcap_path=tmp_path / "run.mcap", outputs=[statuses])
+        await run_on_emulators(daemon, {"gps": emu}, 1.2, during=talk)
+        return daemon
+
+    daemon = asyncio.run(scenario())
+    autopilot.close()
+    assert daemon.core.task_restarts == {"autopilot-receive": 1}
+    assert any(t.startswith("autopilot-receive restarted: RuntimeError") for t in statuses.texts)
+    assert len(handled) == 2  # the two datagrams after the fault were handled

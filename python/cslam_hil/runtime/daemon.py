@@ -223,7 +223,7 @@ class Daemon:
         if ticker:
             self._tasks.append(sup.spawn("tick", self._ticker))
         if self._mavlink is not None:
-            self._mavlink.attach(asyncio.get_running_loop())
+            self._mavlink.attach(asyncio.get_running_loop(), sup)
         if self.link is not None:
             self._link_start = asyncio.create_task(self.link.start(), name="link-start")
 

@@ -39,6 +39,7 @@ from cslam_hil.messages import EstimateOut
 from cslam_hil.runtime.autopilot_session import AutopilotSession
 from cslam_hil.runtime.geodesy import LocalTangentPlane
 from cslam_hil.runtime.gps_input import gps_input_fields, velocity_north_east
+from cslam_hil.supervision import Supervisor
 
 __all__ = ["MavlinkOutput", "enu_to_ned_covariance6"]
 
@@ -132,11 +133,15 @@ class MavlinkOutput:
 
     # --- what comes back -----------------------------------------------------------------
 
-    def attach(self, loop: asyncio.AbstractEventLoop) -> None:
+    def attach(self, loop: asyncio.AbstractEventLoop, supervisor: Supervisor | None = None) -> None:
         """Read the autopilot side's bytes in ``loop`` (a reader callback, no task): TIMESYNC
-        requests are answered as they arrive."""
+        requests are answered as they arrive. With ``supervisor``, an exception in handling
+        them is reported as "autopilot-receive" (cslam_hil/supervision.py), not lost."""
         fd = self._sock.fileno() if self._sock is not None else self._serial.fileno()
-        loop.add_reader(fd, self._readable)
+        if supervisor is None:
+            loop.add_reader(fd, self._readable)
+        else:
+            loop.add_reader(fd, supervisor.call, "autopilot-receive", self._readable)
         self._loop = loop
 
     def _readable(self) -> None:
