@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import random
 import shutil
 import socket
 import subprocess
 import sys
 from pathlib import Path
+
+from cslam_hil.sim import emulated_boat as eb
 
 
 def namespaces_unavailable() -> str | None:
@@ -75,3 +78,15 @@ def boat_toml(path: Path, ports: dict[str, str], vehicle: int, name: str, *secti
         toml += [f"[sensors.{n}]", f'role = "{role}"', f'format = "{fmt}"', f'port = "{port}"']
     path.write_text("\n".join([*toml, *sections]) + "\n")
     return path
+
+
+def sensor_streams(
+    duration_s: float, seed: int, track: eb.BoatTrack | None = None
+) -> dict[str, list[tuple[int, bytes]]]:
+    """The timed bytes of the boat's gps (noise seeded), gyro and dvl along ``track``."""
+    track = track or eb.BoatTrack()
+    return {
+        "gps": eb.gps_stream(track, duration_s, rng=random.Random(seed)),
+        "gyro": eb.heading_stream(track, duration_s),
+        "dvl": eb.dvl_stream(track, duration_s),
+    }

@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import itertools
 import json
-import random
 import signal
 import socket
 import time
@@ -27,6 +26,7 @@ from faults_helpers import (
     free_udp_port,
     namespaces_unavailable,
     on_a_full_disk,
+    sensor_streams,
 )
 from link_helpers import node_toml
 from pymavlink.dialects.v20 import common as mavlink2
@@ -74,12 +74,7 @@ def _run_on_a_full_disk(
     """The daemon as a process whose MCAP directory is a full tmpfs (space freed once it
     said the recording failed, or never); returns its exit code, stderr, the MAVLink
     messages it sent with their arrival times, and where its segments were copied to."""
-    track = eb.BoatTrack()
-    streams = {
-        "gps": eb.gps_stream(track, RUN_S, rng=random.Random(5)),
-        "gyro": eb.heading_stream(track, RUN_S),
-        "dvl": eb.dvl_stream(track, RUN_S),
-    }
+    streams = sensor_streams(RUN_S, 5)
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", 0))
     listener.setblocking(False)
@@ -241,12 +236,7 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
             'compression = "none"',
         )
     )
-    track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
-    streams = {
-        "gps": eb.gps_stream(track, NODE_MAX_S, rng=random.Random(6)),
-        "gyro": eb.heading_stream(track, NODE_MAX_S),
-        "dvl": eb.dvl_stream(track, NODE_MAX_S),
-    }
+    streams = sensor_streams(NODE_MAX_S, 6, eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05))
     lines: list[str] = []
     origins_at: dict[str, int] = {}  # the boat's origins when the node said ...
 

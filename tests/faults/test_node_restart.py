@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from faults_helpers import free_udp_port
+from faults_helpers import free_udp_port, sensor_streams
 from link_helpers import node_toml
 from runtime_helpers import boat_config, run_on_emulators
 
@@ -74,12 +74,7 @@ def test_a_killed_node_resumed_under_replay_and_flood(
     cfg_path = tmp_path / "node.toml"
     cfg_path.write_text(node_toml(port, key_file, logs, "flush_interval_s = 0.2"))
     first, second = logs / "first.mcap", logs / "second.mcap"
-    track = eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05)
-    streams = {
-        "gps": eb.gps_stream(track, BOAT_MAX_S, rng=random.Random(10)),
-        "gyro": eb.heading_stream(track, BOAT_MAX_S),
-        "dvl": eb.dvl_stream(track, BOAT_MAX_S),
-    }
+    streams = sensor_streams(BOAT_MAX_S, 10, eb.BoatTrack(speed_mps=1.0, yaw_rate_radps=0.05))
     attacker_heard: list[bytes] = []
     flood = [fault_rng.randbytes(fault_rng.randint(1, 300)) for _ in range(1500)]
 

@@ -14,14 +14,13 @@ import sys
 import time
 from pathlib import Path
 
-from faults_helpers import boat_toml
+from faults_helpers import boat_toml, sensor_streams
 from mcap.reader import make_reader
 
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.cli.main import main
 from cslam_hil.recording import read_messages
-from cslam_hil.sim import emulated_boat as eb
 
 KILLS = 3
 LAST_RUN_S = 1.5
@@ -53,12 +52,7 @@ async def _started(mcap: Path, proc: asyncio.subprocess.Process) -> None:
 def test_sigkill_at_random_instants_loses_at_most_the_last_second(
     tmp_path: Path, fault_rng: random.Random
 ) -> None:
-    track = eb.BoatTrack()
-    streams = {
-        "gps": eb.gps_stream(track, STREAM_S, rng=random.Random(9)),
-        "gyro": eb.heading_stream(track, STREAM_S),
-        "dvl": eb.dvl_stream(track, STREAM_S),
-    }
+    streams = sensor_streams(STREAM_S, 9)
     killed: list[tuple[Path, int, float]] = []  # recording, UTC of the kill, after (s)
 
     async def scenario() -> int:
