@@ -2,7 +2,7 @@
 
   cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf \\
       [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
-      [--recover-after-gated-scans N] --json
+      [--recover-after-gated-scans N] [--figures DIR] --json
   cslam-hil eval victoria-park DIR [--association unknown|known] --json
   cslam-hil eval relations TRAJECTORY RELATIONS [--tolerance-s S] [--json]
 
@@ -73,6 +73,12 @@ def register(subparsers: Any) -> None:
         help="inflate the pose covariance after N consecutive scans with every sighting "
         "gated (a lost pose); 0 runs the plain filter (default: 5)",
     )
+    mrclam.add_argument(
+        "--figures",
+        metavar="DIR",
+        help="write each robot's consistency figure (error against its own 3 sigma, NIS "
+        "over time against its bounds) into DIR",
+    )
     mrclam.add_argument("--json", action="store_true", help="print one JSON object")
     mrclam.set_defaults(func=run_mrclam)
 
@@ -128,7 +134,7 @@ def _clean(value: Any) -> Any:
 
 def run_mrclam(args: argparse.Namespace) -> int:
     from cslam_hil.datasets.mrclam import load_mrclam
-    from cslam_hil.eval.mrclam import evaluate
+    from cslam_hil.eval.mrclam import evaluate_with_diagnoses
     from cslam_hil.eval.types import EvalSettings
 
     robots = _robots(args.robots)
@@ -145,7 +151,17 @@ def run_mrclam(args: argparse.Namespace) -> int:
         robot_sightings=args.robot_sightings,
         recover_after_gated_scans=args.recover_after_gated_scans,
     )
-    report = _clean(evaluate(dataset, robots, args.mode, settings))
+    raw, diagnoses = evaluate_with_diagnoses(dataset, robots, args.mode, settings)
+    report = _clean(raw)
+    if args.figures:
+        from pathlib import Path
+
+        from cslam_hil.eval.diagnostics_figures import write_diagnosis_figures
+
+        title = f"{Path(args.dir).name} {args.mode}"
+        report["figures"] = [
+            str(p) for p in write_diagnosis_figures(diagnoses, Path(args.figures), title)
+        ]
     if args.json:
         from cslam_hil.cli.jsonl import report_json
 
@@ -162,6 +178,18 @@ def run_mrclam(args: argparse.Namespace) -> int:
             f"{f['updates_accepted']:6d} {f['updates_rejected']:6d}"
         )
     print(f"team ATE RMSE: {report['team_ate_rmse_m']:.3f} m")
+    for robot, f in report["robots"].items():
+        if f.get("share_within_3_sigma") is not None:
+            first = f["first_sustained_beyond_3_sigma_s"]
+            since = "never" if first is None else f"from {first:.1f} s"
+            print(
+                f"robot {robot}: {100 * f['share_within_3_sigma']:.0f} % within 3 sigma, "
+                f"beyond it for 5 s {since}; NIS windows above/below bounds "
+                f"{f.get('nis_windows_above_bound', '-')}/{f.get('nis_windows_below_bound', '-')}"
+                f" of {f.get('nis_windows', '-')}"
+            )
+    for path in report.get("figures", []):
+        print(f"figure: {path}")
     return 0
 
 

@@ -89,6 +89,19 @@ class EvalSettings:
     recover_after_gated_scans: int = 5
 
 
+@dataclass(frozen=True)
+class UpdateLog:
+    """Every measurement update a filter tried: its time, the subject it was associated
+    with (-1 when none), its NIS (NaN when no innovation was formed, e.g. a feature's
+    initialization), whether it was applied, and the measurement's degrees of freedom."""
+
+    t_ns: IntArray
+    subject: IntArray
+    nis: FloatArray
+    accepted: npt.NDArray[np.bool_]
+    dof: int = 2
+
+
 @dataclass
 class RobotRun:
     """One robot's output from a mode: poses at ``t_ns`` (N, 3), their covariances when the
@@ -103,3 +116,5 @@ class RobotRun:
     updates_rejected: int
     runtime_s: float
     extra: dict[str, Any] = field(default_factory=dict)
+    #: Every update the mode tried, for the consistency diagnostics (modes with a filter).
+    updates: UpdateLog | None = None

@@ -15,16 +15,26 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
 from cslam_hil.analysis import metrics
 from cslam_hil.datasets.mrclam import MrclamDataset
+from cslam_hil.eval import diagnostics
 from cslam_hil.eval.mrclam_modes import MODES
 from cslam_hil.eval.types import EvalSettings, RobotRun
 
-__all__ = ["GROUNDTRUTH_MAX_GAP_NS", "MODES", "evaluate", "mode_runner", "score"]
+__all__ = [
+    "GROUNDTRUTH_MAX_GAP_NS",
+    "MODES",
+    "Diagnosis",
+    "evaluate",
+    "evaluate_with_diagnoses",
+    "mode_runner",
+    "score",
+]
 
 
 # Vicon drops out now and then (up to ~2 s in Dataset 6); estimate samples inside a longer
@@ -46,12 +56,24 @@ def mode_runner(mode: str) -> ModeRunner:
     return runner
 
 
+@dataclass(frozen=True)
+class Diagnosis:
+    """One robot's consistency over time (``None`` where its mode has no covariance or
+    no update log)."""
+
+    t0_ns: int
+    consistency: diagnostics.Consistency | None
+    nis: diagnostics.NisWindows | None
+
+
 def score(
     dataset: MrclamDataset, runs: dict[int, RobotRun]
-) -> tuple[dict[str, dict[str, Any]], float]:
-    """Per-robot figures and the team ATE (RMS of all robots' position errors pooled)."""
+) -> tuple[dict[str, dict[str, Any]], float, dict[str, Diagnosis]]:
+    """Per-robot figures, the team ATE (RMS of all robots' position errors pooled) and
+    each robot's diagnosis."""
     landmarks_truth = dataset.landmark_scoring_positions()
     figures: dict[str, dict[str, Any]] = {}
+    diagnoses: dict[str, Diagnosis] = {}
     pooled = []
     for robot in sorted(runs):
         run = runs[robot]
@@ -65,12 +87,21 @@ def score(
         )
         pooled.append(result.error_norm_m)
         nees = float("nan")
+        diagnosis: dict[str, Any] = {}
+        t0_ns = int(run.t_ns[0])
+        consistency = nis = None
         if run.pose_covariance is not None:
             scored = np.isin(run.t_ns, result.t_ns)
             cov = run.pose_covariance[scored]
             definite = np.linalg.det(cov) > 0.0
             error = np.column_stack((result.error_xy_m, result.error_heading_rad))
             nees = metrics.mean_nees(error[definite], cov[definite])
+            consistency = diagnostics.consistency(result.t_ns, result.error_xy_m, cov[:, :2, :2])
+            diagnosis |= consistency.summary(t0_ns)
+        if run.updates is not None:
+            nis = diagnostics.nis_windows(run.updates, t0_ns)
+            diagnosis |= nis.summary()
+            diagnosis["updates_by_landmark"] = diagnostics.updates_by_subject(run.updates)
         lm_rmse, lm_count = (
             metrics.landmark_rmse(run.landmarks_xy, landmarks_truth)
             if run.landmarks_xy is not None
@@ -86,18 +117,27 @@ def score(
             "updates_rejected": run.updates_rejected,
             "runtime_s": run.runtime_s,
             "scored_samples": result.count,
+            **diagnosis,
             **run.extra,
         }
-    return figures, metrics.pooled_rmse(pooled)
+        diagnoses[str(robot)] = Diagnosis(t0_ns, consistency, nis)
+    return figures, metrics.pooled_rmse(pooled), diagnoses
 
 
 def evaluate(
     dataset: MrclamDataset, robots: Sequence[int], mode: str, settings: EvalSettings
 ) -> dict[str, Any]:
     """Run ``mode`` and return the report the ``eval mrclam`` command prints."""
+    return evaluate_with_diagnoses(dataset, robots, mode, settings)[0]
+
+
+def evaluate_with_diagnoses(
+    dataset: MrclamDataset, robots: Sequence[int], mode: str, settings: EvalSettings
+) -> tuple[dict[str, Any], dict[str, Diagnosis]]:
+    """``evaluate``'s report and each robot's diagnosis over time (for figures)."""
     runs = mode_runner(mode)(dataset, robots, settings)
-    figures, team = score(dataset, runs)
-    return {
+    figures, team, diagnoses = score(dataset, runs)
+    report = {
         "dataset": str(dataset.path),
         "layout": dataset.layout,
         "mode": mode,
@@ -115,6 +155,7 @@ def evaluate(
         "landmark_label_swap_for_scoring": dataset.landmark_label_swap,
         "groundtruth_max_gap_s": GROUNDTRUTH_MAX_GAP_NS * 1e-9,
     }
+    return report, diagnoses
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -28,7 +28,7 @@ import numpy.typing as npt
 from cslam_hil.datasets.mrclam import MrclamDataset
 from cslam_hil.eval.mrclam.clsf import sightings
 from cslam_hil.eval.mrclam.start import start_state
-from cslam_hil.eval.types import EvalSettings, RobotRun
+from cslam_hil.eval.types import EvalSettings, RobotRun, UpdateLog
 from cslam_hil.eval.unicycle import integrate_unicycle, propagate_unicycle_covariance
 
 __all__ = ["GATE_PROBABILITY", "SIGHTING_GATE_PROBABILITY", "JointEkf", "run"]
@@ -56,6 +56,8 @@ class JointEkf:
             self.x[i : i + 3] = pose
             self.p[i : i + 3, i : i + 3] = cov0
         self.landmark: dict[int, int] = {}
+        #: NIS of the last update tried (NaN when none was formed).
+        self.last_nis = float("nan")
 
     def predict(self, r: int, pose_end: FloatArray, pose_start: FloatArray, q: FloatArray) -> None:
         """Applies one composed motion of robot r: ``x_r <- pose_end``, ``P <- F P F^T + Q``."""
@@ -73,6 +75,7 @@ class JointEkf:
         self, r: int, m_index: int, z: FloatArray, r_cov: FloatArray, gate: float
     ) -> bool:
         """Range-bearing of the point at state index m_index from robot r's pose."""
+        self.last_nis = float("nan")
         i = self.row[r]
         px, py, psi = self.x[i : i + 3]
         dx, dy = self.x[m_index] - px, self.x[m_index + 1] - py
@@ -90,7 +93,8 @@ class JointEkf:
         pht = self.p[:, idx] @ h.T
         s = h @ pht[idx] + r_cov
         s_inv = np.linalg.inv(s)
-        if float(nu @ s_inv @ nu) > gate:
+        self.last_nis = float(nu @ s_inv @ nu)
+        if self.last_nis > gate:
             return False
         k = pht @ s_inv
         self.x += k @ nu
@@ -104,6 +108,7 @@ class JointEkf:
     ) -> bool:
         if label in self.landmark:
             return self._point_update(r, self.landmark[label], z, r_cov, gate)
+        self.last_nis = float("nan")
         i = self.row[r]
         px, py, psi = self.x[i : i + 3]
         rng, b = z
@@ -165,6 +170,7 @@ def run(
     accepted = dict.fromkeys(robots, 0)
     rejected = dict.fromkeys(robots, 0)
     sight_ok = 0
+    tried: dict[int, list[tuple[int, int, float, bool]]] = {r: [] for r in robots}
     sight_rejected = 0
 
     def advance(r: int, t_ns: int) -> None:
@@ -197,6 +203,7 @@ def run(
         if kind == 0:
             advance(r, t)
             ok = ekf.update_landmark(r, other, z, r_cov, gate)
+            tried[r].append((t, other, ekf.last_nis, ok))
             accepted[r] += ok
             rejected[r] += not ok
         else:
@@ -226,5 +233,11 @@ def run(
                 "sightings_accepted": sight_ok,
                 "sightings_rejected": sight_rejected,
             },
+            updates=UpdateLog(
+                np.array([u[0] for u in tried[r]], dtype=np.int64),
+                np.array([u[1] for u in tried[r]], dtype=np.int64),
+                np.array([u[2] for u in tried[r]], dtype=np.float64),
+                np.array([u[3] for u in tried[r]], dtype=bool),
+            ),
         )
     return out

@@ -34,7 +34,7 @@ import numpy.typing as npt
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
 from cslam_hil.eval.mrclam.ekf import ekf_options
 from cslam_hil.eval.mrclam.events import robot_events
-from cslam_hil.eval.types import EvalSettings, RobotRun
+from cslam_hil.eval.types import EvalSettings, RobotRun, UpdateLog
 
 __all__ = ["DEFAULT_FUSE_EVERY_S", "SIGHTING_LABEL_BASE", "global_poses", "run"]
 
@@ -164,6 +164,7 @@ def run(
     rec_cov: dict[int, list[FloatArray]] = {r: [start_cov[None]] for r in robots}
     accepted = dict.fromkeys(robots, 0)
     rejected = dict.fromkeys(robots, 0)
+    tried: dict[int, list[_Tried]] = {r: [] for r in robots}
     n_fusions = 0
     sighting_count = 0  # sightings applied (observer's filter accepted the feature)
     sighting_serial = 0
@@ -191,8 +192,11 @@ def run(
                 rec_t[r].append(res.t_ns)
                 rec_pose[r].append(pose)
                 rec_cov[r].append(cov)
-            codes = res.outcome[inp.kind[sl] == int(EventKind.RANGE_BEARING)]
-            ok = int(np.sum((codes == 0) | (codes == 1)))
+            rb = inp.kind[sl] == int(EventKind.RANGE_BEARING)
+            codes = res.outcome[rb]
+            applied = (codes == 0) | (codes == 1)
+            tried[r].append((inp.t_ns[sl][rb], inp.feature_id[sl][rb], res.nis[rb], applied))
+            ok = int(np.sum(applied))
             accepted[r] += ok
             rejected[r] += int(codes.size) - ok
         if t_ns > ekf[r].time_ns and t_ns >= inp.t0_ns:
@@ -257,6 +261,7 @@ def run(
                 "sightings_applied": sighting_count,
                 "fusion_pairs_refused": pairs_refused,
             },
+            updates=_update_log(tried[r]),
         )
     return out
 
@@ -281,3 +286,16 @@ def _clone_position(ekf: object, label: int) -> None:
     ids = np.concatenate((ekf.feature_ids, [label]))
     confirmed = np.concatenate((ekf.feature_confirmed, [True]))
     ekf.set_state(x_new, p_new, ids, confirmed)
+
+
+# One robot's range-bearing events of one run() call: times, subjects, NIS, applied.
+_Tried = tuple[IntArray, IntArray, FloatArray, npt.NDArray[np.bool_]]
+
+
+def _update_log(tried: list[_Tried]) -> UpdateLog | None:
+    if not tried:
+        return None
+    t, subject, nis, applied = (np.concatenate([c[k] for c in tried]) for k in range(4))
+    return UpdateLog(
+        t.astype(np.int64), subject.astype(np.int64), nis.astype(np.float64), applied.astype(bool)
+    )

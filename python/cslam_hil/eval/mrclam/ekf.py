@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
 from cslam_hil.eval.mrclam.events import robot_events
-from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun
+from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun, UpdateLog
 
 __all__ = [
     "ODOMETRY_DELAY_S",
@@ -210,6 +210,9 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         extra["odometry_scale"] = {"speed": float(scale[0]), "yaw_rate": float(scale[1])}
     if settings.recover_after_gated_scans:
         extra["recoveries"] = recoveries
+    rb = kind == int(EventKind.RANGE_BEARING)
+    applied = np.isin(outcome[rb], [reasons.index("accepted"), reasons.index("initialized")])
+    updates = UpdateLog(ev.t_ns[rb], ev.feature_id[rb].astype(np.int64), nis[rb], applied)
     t_ns = np.concatenate(([ev.t0_ns], rec_t))
     pose = np.vstack((ev.pose0, rec_pose))
     cov = np.concatenate((np.diag(np.square(_START_SD))[None], rec_cov))
@@ -222,6 +225,7 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         updates_rejected=int(rejected),
         runtime_s=runtime,
         extra=extra,
+        updates=updates,
     )
     if landmarks is None:
         run_result.extra["_features_xy"] = positions[confirmed]
