@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
-from cslam_hil.eval.mrclam.ekf import ekf_options
+from cslam_hil.eval.mrclam.ekf import LostPoseRecovery, ekf_options
 from cslam_hil.eval.mrclam.events import robot_events
 from cslam_hil.eval.types import EvalSettings, RobotRun, UpdateLog
 
@@ -143,6 +143,9 @@ def run(
         )
     )
     ekf: dict[int, EkfSlam] = {}
+    # The lost-pose recovery of the single-robot mode, in every sub-map filter: a robot whose
+    # commanded motion was not executed must not be fused with a heading it cannot correct.
+    recovery = {r: LostPoseRecovery(settings.recover_after_gated_scans) for r in robots}
     for r in robots:
         clsf.add_vehicle(r, inputs[r].pose0, start_cov)
         ekf[r] = EkfSlam(options, time_ns=inputs[r].t0_ns)
@@ -178,24 +181,20 @@ def run(
         end = int(np.searchsorted(inp.t_ns, t_ns, side="left"))
         if end > inp.cursor:
             sl = slice(inp.cursor, end)
-            res = ekf[r].run(
-                inp.t_ns[sl],
-                inp.kind[sl],
-                inp.values[sl],
-                feature_id=inp.feature_id[sl],
-                record=(EventKind.ODOMETRY,),
+            outcome, nis, t_rec, local_pose, local_cov = recovery[r].run(
+                ekf[r], inp.t_ns[sl], inp.kind[sl], inp.values[sl], inp.feature_id[sl]
             )
             inp.cursor = end
-            if res.t_ns.size:
+            if t_rec.size:
                 o, po = clsf.origin(r)
-                pose, cov = global_poses(o, po, res.poses, res.pose_covariances)
-                rec_t[r].append(res.t_ns)
+                pose, cov = global_poses(o, po, local_pose, local_cov)
+                rec_t[r].append(t_rec)
                 rec_pose[r].append(pose)
                 rec_cov[r].append(cov)
             rb = inp.kind[sl] == int(EventKind.RANGE_BEARING)
-            codes = res.outcome[rb]
+            codes = outcome[rb]
             applied = (codes == 0) | (codes == 1)
-            tried[r].append((inp.t_ns[sl][rb], inp.feature_id[sl][rb], res.nis[rb], applied))
+            tried[r].append((inp.t_ns[sl][rb], inp.feature_id[sl][rb], nis[rb], applied))
             ok = int(np.sum(applied))
             accepted[r] += ok
             rejected[r] += int(codes.size) - ok
@@ -260,6 +259,7 @@ def run(
                 "robot_sightings": settings.robot_sightings,
                 "sightings_applied": sighting_count,
                 "fusion_pairs_refused": pairs_refused,
+                "recoveries": recovery[r].recoveries,
             },
             updates=_update_log(tried[r]),
         )

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import replace
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -89,76 +89,88 @@ def _reasons() -> tuple[str, ...]:
     return tuple(RunResult.REASONS)
 
 
-# Pose-covariance inflation of a recovery (see _run_events).
+# Pose-covariance inflation of a recovery (see LostPoseRecovery).
 RECOVERY_POSITION_SD_M = 0.2
 RECOVERY_HEADING_SD_RAD = 0.2
 
 
-def _run_events(
-    ekf: EkfSlam,
-    t_ns: IntArray,
-    kind: IntArray,
-    values: FloatArray,
-    feature_id: IntArray,
-    recover_after_gated_scans: int,
-) -> tuple[npt.NDArray[np.int8], FloatArray, IntArray, FloatArray, FloatArray, int]:
-    """Run the events: in one batch call, or (with ``recover_after_gated_scans`` > 0) scan
+@dataclass
+class LostPoseRecovery:
+    """Runs a filter's events in one batch call, or (with ``after_gated_scans`` > 0) scan
     by scan, adding ``diag(0.2 m, 0.2 m, 0.2 rad)^2`` to the pose covariance after that many
-    consecutive scans whose every sighting was gated.
+    consecutive scans whose every sighting was gated. The count carries over from one call
+    to the next, so a caller may feed the events in pieces (CLSF between fusions).
 
     Why: commanded odometry is sometimes not executed (a robot blocked, or turning at a
     fifth of the commanded rate for seconds); the heading then leaves the covariance's reach
     and every later sighting fails the gate, from which a gated filter never returns by
     itself. Outliers are ~3 % and isolated, so several fully gated scans in a row signal a
     lost pose. The addition is PSD and keeps the cross-covariances.
-
-    Returns per event (outcome, NIS), the recorded rows (t, pose, covariance) and the
-    number of recoveries.
     """
-    from cslam_hil.core.ekf import EventKind
 
-    record = (EventKind.ODOMETRY,)
-    if recover_after_gated_scans <= 0:
-        r = ekf.run(t_ns, kind, values, feature_id=feature_id, record=record)
-        return r.outcome, r.nis, r.t_ns, r.poses, r.pose_covariances, 0
-    rb = int(EventKind.RANGE_BEARING)
-    gated = _reasons().index("gated")
-    is_rb = kind == rb
-    last_of_scan = is_rb & ~(np.roll(is_rb, -1) & (np.roll(t_ns, -1) == t_ns))
-    last_of_scan[-1] = True
-    outcome = np.full(t_ns.shape[0], -1, dtype=np.int8)
-    nis = np.full(t_ns.shape[0], np.nan)
-    rows: list[tuple[IntArray, FloatArray, FloatArray]] = []
-    inflation = np.diag(
-        [RECOVERY_POSITION_SD_M**2, RECOVERY_POSITION_SD_M**2, RECOVERY_HEADING_SD_RAD**2]
-    )
-    start, streak, recoveries = 0, 0, 0
-    for end in np.flatnonzero(last_of_scan) + 1:
-        chunk = slice(start, int(end))
-        r = ekf.run(
-            t_ns[chunk], kind[chunk], values[chunk], feature_id=feature_id[chunk], record=record
+    after_gated_scans: int
+    streak: int = 0
+    recoveries: int = 0
+
+    def run(
+        self,
+        ekf: EkfSlam,
+        t_ns: IntArray,
+        kind: npt.NDArray[np.signedinteger[Any]],
+        values: FloatArray,
+        feature_id: IntArray,
+    ) -> tuple[npt.NDArray[np.int8], FloatArray, IntArray, FloatArray, FloatArray]:
+        """Per event (outcome, NIS) and the recorded rows (t, pose, covariance)."""
+        from cslam_hil.core.ekf import EventKind
+
+        record = (EventKind.ODOMETRY,)
+        if self.after_gated_scans <= 0:
+            r = ekf.run(t_ns, kind, values, feature_id=feature_id, record=record)
+            return r.outcome, r.nis, r.t_ns, r.poses, r.pose_covariances
+        rb = int(EventKind.RANGE_BEARING)
+        gated = _reasons().index("gated")
+        is_rb = kind == rb
+        last_of_scan = is_rb & ~(np.roll(is_rb, -1) & (np.roll(t_ns, -1) == t_ns))
+        if last_of_scan.size:
+            last_of_scan[-1] = True
+        outcome = np.full(t_ns.shape[0], -1, dtype=np.int8)
+        nis = np.full(t_ns.shape[0], np.nan)
+        rows: list[tuple[IntArray, FloatArray, FloatArray]] = []
+        inflation = np.diag(
+            [RECOVERY_POSITION_SD_M**2, RECOVERY_POSITION_SD_M**2, RECOVERY_HEADING_SD_RAD**2]
         )
-        outcome[chunk] = r.outcome
-        nis[chunk] = r.nis
-        rows.append((r.t_ns, r.poses, r.pose_covariances))
-        scan = r.outcome[is_rb[chunk]]
-        if scan.size:
-            streak = streak + 1 if bool(np.all(scan == gated)) else 0
-        if streak >= recover_after_gated_scans:
-            P = ekf.covariance
-            P[:3, :3] += inflation
-            ekf.set_state(ekf.state, P, ekf.feature_ids, ekf.feature_confirmed)
-            streak = 0
-            recoveries += 1
-        start = int(end)
-    return (
-        outcome,
-        nis,
-        np.concatenate([row[0] for row in rows]),
-        np.concatenate([row[1] for row in rows]),
-        np.concatenate([row[2] for row in rows]),
-        recoveries,
-    )
+        start = 0
+        for end in np.flatnonzero(last_of_scan) + 1:
+            chunk = slice(start, int(end))
+            r = ekf.run(
+                t_ns[chunk],
+                kind[chunk],
+                values[chunk],
+                feature_id=feature_id[chunk],
+                record=record,
+            )
+            outcome[chunk] = r.outcome
+            nis[chunk] = r.nis
+            rows.append((r.t_ns, r.poses, r.pose_covariances))
+            scan = r.outcome[is_rb[chunk]]
+            if scan.size:
+                self.streak = self.streak + 1 if bool(np.all(scan == gated)) else 0
+            if self.streak >= self.after_gated_scans:
+                P = ekf.covariance
+                P[:3, :3] += inflation
+                ekf.set_state(ekf.state, P, ekf.feature_ids, ekf.feature_confirmed)
+                self.streak = 0
+                self.recoveries += 1
+            start = int(end)
+        if not rows:
+            return outcome, nis, np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3, 3))
+        return (
+            outcome,
+            nis,
+            np.concatenate([row[0] for row in rows]),
+            np.concatenate([row[1] for row in rows]),
+            np.concatenate([row[2] for row in rows]),
+        )
 
 
 def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
@@ -180,9 +192,11 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
             np.array([[ev.held_command[0], ev.held_command[1], 0, 0, 0]]),
             record=(),
         )
-    outcome, nis, rec_t, rec_pose, rec_cov, recoveries = _run_events(
-        ekf, ev.t_ns, kind, ev.values, ev.feature_id, settings.recover_after_gated_scans
+    recovery = LostPoseRecovery(settings.recover_after_gated_scans)
+    outcome, nis, rec_t, rec_pose, rec_cov = recovery.run(
+        ekf, ev.t_ns, kind, ev.values, ev.feature_id
     )
+    recoveries = recovery.recoveries
     runtime = time.perf_counter() - started
     reasons = _reasons()
     codes = outcome[kind == int(EventKind.RANGE_BEARING)]
