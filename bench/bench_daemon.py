@@ -15,7 +15,8 @@ publication (GPS, heading, laser). Targets: <= 10 % of one core; latency <= 2 ms
 
 With ``--live-client`` the daemon also serves the live view (``[outputs.live]``, Foxglove
 WebSocket) and a client in another process subscribes to every channel it advertises and
-decodes every message, as Foxglove on the shore would.
+decodes every message (protobuf views from their advertised schemas, JSON records), as
+Foxglove on the shore would.
 
     .venv/bin/python bench/bench_daemon.py [--seconds 12] [--repeat 3] [--live-client]
 """
@@ -75,19 +76,29 @@ asyncio.run(main())
 
 
 # The live view's client, in its own process (its CPU is not the daemon's): subscribes to
-# every advertised channel and JSON-decodes every message; prints its count when stopped.
+# every advertised channel and decodes every message as Foxglove would, from the advertised
+# schema (protobuf for the Foxglove views, JSON for ours); prints its count when stopped.
 _LIVE_CLIENT = r"""
-import asyncio, json, signal, sys
+import asyncio, base64, json, signal, struct, sys
 import websockets
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory
+factory = DecoderFactory()
+def decoder(ch):
+    if ch["encoding"] == "json":
+        return json.loads
+    schema = Schema(id=ch["id"], name=ch["schemaName"], encoding=ch["schemaEncoding"],
+                    data=base64.b64decode(ch["schema"]))
+    return factory.decoder_for(ch["encoding"], schema)
 async def main(url):
     n = 0
     stop = asyncio.Event()
     asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
     async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"],
                                   max_size=None) as ws:
-        subscribed, next_id = set(), 0
+        subscribed, decoders = set(), {}
         async def read():
-            nonlocal n, next_id
+            nonlocal n
             async for raw in ws:
                 if isinstance(raw, str):
                     op = json.loads(raw)
@@ -96,11 +107,13 @@ async def main(url):
                         for ch in op["channels"]:
                             if ch["id"] not in subscribed:
                                 subscribed.add(ch["id"])
-                                subs.append({"id": next_id, "channelId": ch["id"]})
-                                next_id += 1
+                                sub = len(decoders)
+                                decoders[sub] = decoder(ch)
+                                subs.append({"id": sub, "channelId": ch["id"]})
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                 elif raw[0] == 1:
-                    json.loads(raw[13:])
+                    (sub,) = struct.unpack_from("<I", raw, 1)
+                    decoders[sub](raw[13:])
                     n += 1
         task = asyncio.create_task(read())
         await stop.wait()

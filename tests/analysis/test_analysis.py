@@ -14,6 +14,7 @@ from cslam_hil.analysis.export import write_g2o, write_tum
 from cslam_hil.analysis.mcap_load import load_logs
 from cslam_hil.analysis.scoring import align_2d
 from cslam_hil.analysis.tracks import Track, cov_norm_m2
+from cslam_hil.recording.schemas import location_fix
 from cslam_hil.recording.writer import McapRecorder
 
 T0 = 1_781_514_000 * 10**9
@@ -60,15 +61,10 @@ def _write_log(path: Path, n: int = 600, cut: bool = False) -> None:
             from cslam_hil.runtime.geodesy import LocalTangentPlane
 
             lat, lon, _ = LocalTangentPlane(39.56, 2.63).to_geodetic(xy[k, 0], xy[k, 1])
-            rec.write_json(
+            rec.write_view(
                 "/boat1/gps/fix",
                 "foxglove.LocationFix",
-                {
-                    "latitude": lat,
-                    "longitude": lon,
-                    "altitude": 0.0,
-                    "position_covariance": [0.25, 0, 0, 0, 0.25, 0, 0, 0, 1.0],
-                },
+                location_fix(utc, "fix", lat, lon, 0.0, 0.5, 0.5, 1.0),
                 utc,
             )
         if k % 100 == 50:

@@ -210,18 +210,18 @@ def test_boats_record_the_global_map_outside_their_filter(fleets: Fleets) -> Non
         h = udp.link_health[name]
         assert h["global_maps_received"] >= 4
         records = read_messages(mcap, ["/map/global", "/link/in"])[0]
-        scenes = [m.json() for m in records if m.topic == "/map/global"]
+        scenes = [m.decoded() for m in records if m.topic == "/map/global"]
         assert len(scenes) == h["global_maps_received"]
-        assert h["global_map_round"] == int(scenes[-1]["entities"][0]["metadata"][0]["value"])
+        assert h["global_map_round"] == int(scenes[-1].entities[0].metadata[0].value)
         for scene in scenes:
-            (entity,) = scene["entities"]
-            meta = {kv["key"]: kv["value"] for kv in entity["metadata"]}
+            (entity,) = scene.entities
+            meta = {kv.key: kv.value for kv in entity.metadata}
             feats = by_time[int(meta["fusion_utc_ns"])]
-            assert len(entity["spheres"]) == len(feats) > 0
-            assert len(entity["lines"]) == len(feats)  # a 2-sigma ellipse each
-            for sphere, f in zip(entity["spheres"], feats, strict=True):
-                p = sphere["pose"]["position"]
-                assert [p["x"], p["y"]] == [
+            assert len(entity.spheres) == len(feats) > 0
+            assert len(entity.lines) == len(feats)  # a 2-sigma ellipse each
+            for sphere, f in zip(entity.spheres, feats, strict=True):
+                p = sphere.pose.position
+                assert [p.x, p.y] == [
                     float(np.float32(f["x_m"])),
                     float(np.float32(f["y_m"])),
                 ]

@@ -74,7 +74,7 @@ def test_closed_file_is_complete_and_indexed(tmp_path: Path) -> None:
     path = tmp_path / "closed.mcap"
     with McapRecorder(path) as rec:
         for i in range(10):
-            rec.write_json("/pose", "foxglove.PoseInFrame", {"i": i}, log_time_ns=1000 + i)
+            rec.write_json("/pose", "cslam.Message", {"i": i}, log_time_ns=1000 + i)
             rec.write(
                 "/raw/gps",
                 "",
@@ -86,7 +86,7 @@ def test_closed_file_is_complete_and_indexed(tmp_path: Path) -> None:
     messages, report = read_messages(path, topics=["/pose"])
     assert report.complete
     assert [m.json()["i"] for m in messages] == list(range(10))
-    assert {m.schema_name for m in messages} == {"foxglove.PoseInFrame"}
+    assert {m.schema_name for m in messages} == {"cslam.Message"}
     raw, _ = read_messages(path, topics=["/raw/gps"])
     assert [m.publish_time_ns for m in raw] == [5] * 10
     assert [m.sequence for m in raw] == list(range(10))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import base64
-import json
 from pathlib import Path
 
 import numpy as np
@@ -69,16 +67,16 @@ def test_point_cloud_view_holds_the_turns_points_at_the_configured_rate(
     for view, turn in zip(views, expected, strict=True):
         assert view.schema_name == "foxglove.PointCloud"
         assert view.log_time_ns == turn.host_utc_ns
-        msg = json.loads(view.data)
-        assert msg["frame_id"] == "lidar"
-        assert msg["point_stride"] == 16
-        assert [(f["name"], f["offset"], f["type"]) for f in msg["fields"]] == [
+        msg = view.decoded()  # protobuf, against the schema the file holds
+        assert msg.frame_id == "lidar"
+        assert msg.point_stride == 16
+        assert [(f.name, f.offset, f.type) for f in msg.fields] == [
             ("x", 0, 7),
             ("y", 4, 7),
             ("z", 8, 7),
             ("intensity", 12, 7),
         ]
-        pts = np.frombuffer(base64.b64decode(msg["data"]), dtype="<f4").reshape(-1, 4)
+        pts = np.frombuffer(msg.data, dtype="<f4").reshape(-1, 4)
         want = np.column_stack([turn.x_m, turn.y_m, turn.z_m, turn.intensity]).astype("<f4")
         assert pts.shape[0] == len(turn) > 1000
         assert np.array_equal(pts, want)

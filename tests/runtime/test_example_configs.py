@@ -265,16 +265,16 @@ def test_example_config_runs_logs_and_replays(
     for name, sc in sensors.items():
         if sc["role"] != "laser":
             assert topics[f"/sensors/{name}"] > 0, name
-    scans = [json.loads(m.data) for m in live if m.topic == f"/laser/{case.laser}"]
+    scans = [m.decoded() for m in live if m.topic == f"/laser/{case.laser}"]
     assert len(scans) > 10
     if case.laser_format == "cola-b":
         # LMS511: 190 degrees at 1/6 degree.
-        assert {len(s["ranges"]) for s in scans} == {1141}
+        assert {len(s.ranges) for s in scans} == {1141}
     else:
         # The slice: 900 bins of 0.4 degrees around the sensor, some with returns.
-        assert {len(s["ranges"]) for s in scans} == {900}
-        assert all(any(r is not None for r in s["ranges"]) for s in scans)
-        assert scans[0]["start_angle"] == pytest.approx(-math.pi)
+        assert {len(s.ranges) for s in scans} == {900}
+        assert all(any(math.isfinite(r) for r in s.ranges) for s in scans)
+        assert scans[0].start_angle == pytest.approx(-math.pi)
 
     # Health: every sensor decoded messages without errors and is OK at the end.
     health = [json.loads(m.data) for m in live if m.topic == "/health"]
@@ -282,7 +282,7 @@ def test_example_config_runs_logs_and_replays(
     last = health[-1]
     print(f"{example}: health {json.dumps(last['sensors'])}")
     print(f"{example}: estimator {json.dumps(last['estimator'])}")
-    print(f"{example}: log {[json.loads(m.data)['message'] for m in live if m.topic == '/log']}")
+    print(f"{example}: log {[m.decoded().message for m in live if m.topic == '/log']}")
     for s in last["sensors"]:
         assert s["messages"] > 0, s
         assert s["parse_errors"] == 0, s

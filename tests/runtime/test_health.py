@@ -94,7 +94,7 @@ def test_gps_outage_garbage_duplicates_and_reordering(tmp_path: Path) -> None:
     assert not at(1.2)["degraded"]
     assert at(3.3)["degraded"]
     assert not at(4.8)["degraded"]
-    logs = [m.json()["message"] for m in messages if m.topic == "/log"]
+    logs = [m.decoded().message for m in messages if m.topic == "/log"]
     assert any("DEGRADED" in t and "gps" in t and "dead reckoning" in t for t in logs)
     assert any(t == "gps OK" for t in logs)
 
@@ -189,7 +189,7 @@ def test_unplugged_and_replugged_gps_port(tmp_path: Path) -> None:
     events = [decode_raw(m.data)[0] for m in messages if m.topic == "/raw/gps"]
     assert "close" in events
     assert events.index("close") < len(events) - 1 - events[::-1].index("open")
-    logs = [m.json()["message"] for m in messages if m.topic == "/log"]
+    logs = [m.decoded().message for m in messages if m.topic == "/log"]
     assert "gps disconnected" in logs
     assert any("DEGRADED" in t and "gps disconnected" in t for t in logs)
     assert logs.index("gps disconnected") < len(logs) - 1 - logs[::-1].index("gps OK")

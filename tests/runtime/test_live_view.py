@@ -7,16 +7,21 @@ client that stops reading or vanishes does not hold the daemon up.
 from __future__ import annotations
 
 import asyncio
+import base64
 import itertools
 import json
 import random
 import struct
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import foxglove.messages as fm
 import pytest
 import websockets
+from mcap.records import Schema
+from mcap_protobuf.decoder import DecoderFactory
 from test_daemon import _run_live, _streams
 
 from cslam_hil.config import ConfigError, parse_node_config
@@ -45,6 +50,20 @@ async def _channels(ws: Any) -> dict[str, dict[str, Any]]:
         if {"/pose", "/estimate", "/gps/gps", "/health"} <= set(channels):
             break
     return channels
+
+
+def _decoder(channel: dict[str, Any]) -> Callable[[bytes], Any]:
+    """The protobuf decoder of an advertised channel (its schema is a base64
+    FileDescriptorSet), by the ``mcap`` project's decoder."""
+    schema = Schema(
+        id=1,
+        name=channel["schemaName"],
+        encoding=channel["schemaEncoding"],
+        data=base64.b64decode(channel["schema"]),
+    )
+    decoder = DecoderFactory().decoder_for(channel["encoding"], schema)
+    assert decoder is not None
+    return decoder
 
 
 def _data(frame: bytes) -> tuple[int, int, bytes]:
@@ -127,31 +146,39 @@ def _session(tmp_path: Path) -> tuple[Daemon, Path, dict[str, Any]]:
 def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path: Path) -> None:
     daemon, path, seen = _session(tmp_path)
     channels = seen["channels"]
-    # The recording's schemas, advertised as the MCAP registers them (JSON Schema), and
-    # no raw byte channels.
-    assert channels["/pose"]["schemaName"] == "foxglove.PoseInFrame"
-    assert channels["/pose"]["encoding"] == "json"
-    assert channels["/pose"]["schemaEncoding"] == "jsonschema"
-    assert json.loads(channels["/pose"]["schema"])["title"] == "foxglove.PoseInFrame"
+    # The recording's schemas, advertised as the MCAP registers them (the official
+    # Foxglove protobuf descriptors for the views, our JSON Schema for ours), and no raw
+    # byte channels.
+    pose_ch = channels["/pose"]
+    assert pose_ch["schemaName"] == "foxglove.PoseInFrame"
+    assert pose_ch["encoding"] == "protobuf"
+    assert pose_ch["schemaEncoding"] == "protobuf"
+    assert base64.b64decode(pose_ch["schema"]) == bytes(fm.PoseInFrame.get_schema().data)
     assert channels["/gps/gps"]["schemaName"] == "foxglove.LocationFix"
+    assert channels["/estimate"]["encoding"] == "json"
+    assert channels["/estimate"]["schemaEncoding"] == "jsonschema"
     assert not [t for t in channels if t.startswith("/raw/")]
 
+    # Decoded as Foxglove decodes them: from the advertised schema alone.
     frames = seen["frames"]
-    poses = [json.loads(p) for _, p in frames["/pose"]]
+    poses = [_decoder(pose_ch)(p) for _, p in frames["/pose"]]
     assert len(poses) >= 20  # 20 Hz for the reading client's ~2 s
-    assert {"timestamp", "frame_id", "pose"} <= set(poses[-1])
-    assert poses[-1]["frame_id"] == "enu"
-    fixes = [json.loads(p) for _, p in frames["/gps/gps"]]
+    assert poses[-1].frame_id == "enu"
+    assert poses[-1].timestamp.seconds > 1_600_000_000
+    assert abs(poses[-1].pose.orientation.w) <= 1.0
+    fixes = [_decoder(channels["/gps/gps"])(p) for _, p in frames["/gps/gps"]]
     assert fixes
-    assert -90 <= fixes[-1]["latitude"] <= 90
+    assert -90 <= fixes[-1].latitude <= 90
+    assert fixes[-1].latitude != 0.0
 
     # Byte for byte what the file holds, at the same log times.
     messages, report = read_messages(path)
     assert report.complete
-    recorded = {(m.log_time_ns, m.data) for m in messages if m.topic == "/estimate"}
-    live = frames["/estimate"]
-    assert len(live) >= 20
-    assert all((t, p) in recorded for t, p in live)
+    for topic in ("/estimate", "/pose"):
+        recorded = {(m.log_time_ns, m.data) for m in messages if m.topic == topic}
+        live = frames[topic]
+        assert len(live) >= 20
+        assert all((t, p) in recorded for t, p in live)
 
     # Neither the stalled nor the vanished client held the daemon up: it published at its
     # rate throughout (20 Hz timer plus updates) and served the reading client meanwhile.
@@ -173,7 +200,7 @@ def test_each_topic_is_served_at_most_max_rate_hz() -> None:
     async def run() -> dict[int, list[int]]:
         ws = await websockets.connect(f"ws://127.0.0.1:{server.port}", subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
         for topic in ("/a", "/b"):
-            server.write(topic, "foxglove.Log", b"{}", 0)
+            server.write(topic, "cslam.Message", b"{}", 0)
         channels: dict[str, Any] = {}
         while len(channels) < 2:
             raw = await asyncio.wait_for(ws.recv(), 5.0)
@@ -185,8 +212,8 @@ def test_each_topic_is_served_at_most_max_rate_hz() -> None:
         t0 = 100_000_000_000
         for k in range(200):
             for topic in ("/a", "/b"):
-                server.write(topic, "foxglove.Log", b'{"k":%d}' % k, t0 + k * 10_000_000)
-        server.write("/a", "foxglove.Log", b'{"k":-1}', t0 - 60_000_000_000)  # UTC stepped back
+                server.write(topic, "cslam.Message", b'{"k":%d}' % k, t0 + k * 10_000_000)
+        server.write("/a", "cslam.Message", b'{"k":-1}', t0 - 60_000_000_000)  # UTC stepped back
         got: dict[int, list[int]] = {0: [], 1: []}
         while sum(len(v) for v in got.values()) < 41:
             raw = await asyncio.wait_for(ws.recv(), 5.0)
@@ -223,7 +250,7 @@ def test_logging_never_waits_for_a_client_that_does_not_read() -> None:
     async def run() -> float:
         url = f"ws://127.0.0.1:{server.port}"
         ws = await websockets.connect(url, subprotocols=[SUBPROTOCOL], max_queue=1)  # type: ignore[list-item]
-        server.write("/log", "foxglove.Log", b"{}", 0)  # advertise a channel
+        server.write("/log", "cslam.Message", b"{}", 0)  # advertise a channel
         raw = ""
         while '"advertise"' not in raw:
             got = await asyncio.wait_for(ws.recv(), 5.0)
@@ -238,7 +265,7 @@ def test_logging_never_waits_for_a_client_that_does_not_read() -> None:
         worst = 0.0
         for i in range(2000):
             t = time.perf_counter()
-            server.write("/log", "foxglove.Log", payload, i + rng.randint(0, 3))
+            server.write("/log", "cslam.Message", payload, i + rng.randint(0, 3))
             worst = max(worst, time.perf_counter() - t)
         total = time.perf_counter() - t0
         ws.transport.abort()

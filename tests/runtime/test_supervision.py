@@ -103,7 +103,7 @@ def test_a_reader_and_the_tick_that_raise_are_reported_and_restarted(tmp_path: P
 
     messages, report = read_messages(tmp_path / "run.mcap")
     assert report.complete
-    logs = [json.loads(m.data)["message"] for m in messages if m.topic == "/log"]
+    logs = [m.decoded().message for m in messages if m.topic == "/log"]
     assert dvl_text in logs
     health = [json.loads(m.data) for m in messages if m.topic == "/health"]
     assert health[-1]["task_restarts"] == {"dvl": 1, "tick": 1}

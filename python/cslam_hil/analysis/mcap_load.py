@@ -7,15 +7,16 @@ message before the cut, and a damaged chunk costs that chunk only: the missing f
 torn last record and the skipped stretches are reported as truncation, not as an error. A
 progress callback gets (bytes read, file size).
 
-Recognized content (schema name, else topic suffix), all JSON-encoded:
+Recognized content (schema name, else topic suffix), JSON-encoded but for the Foxglove views:
 
 - ``cslam.VehicleEstimate`` (topics ``/<vehicle>/estimate``, ``/<vehicle>/estimate/<label>``):
   ``vehicle``, ``label`` ("clsf", "single", ...), ``x_m``, ``y_m``, ``yaw_rad``,
   ``P_xy_m2`` (2x2) or ``covariance`` (3x3 row-major over x, y, yaw).
 - ``foxglove.PoseInFrame`` with a sibling covariance is not enough for the figures; poses
   without covariance are read with zero covariance.
-- ``foxglove.LocationFix`` (GNSS fixes): converted to ENU with the log's origin
-  (metadata ``cslam`` ``origin_lat_deg``/``origin_lon_deg``, else the first fix).
+- ``foxglove.LocationFix`` (GNSS fixes; protobuf, decoded against the file's schema, or
+  the JSON of older recordings): converted to ENU with the log's origin (metadata ``cslam``
+  ``origin_lat_deg``/``origin_lon_deg``, else the first fix).
 - ``cslam.GlobalMap``: ``features`` [{``x_m``, ``y_m``, ``P_xy_m2``}].
 - ``cslam.FusionSummary``: one per fusion (its log time is the fusion time).
 - metadata ``cslam``: vehicle, origin, ``gps_withheld_after_ns``.
@@ -23,14 +24,15 @@ Recognized content (schema name, else topic suffix), all JSON-encoded:
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.records import Schema
 
 from cslam_hil.analysis.tracks import FeatureMap, FixSeries, LogData, Track
+from cslam_hil.recording.view_decoder import decode_record
 
 __all__ = ["ProgressFn", "load_logs"]
 
@@ -161,18 +163,18 @@ def _records(path: Path, progress: ProgressFn | None, errors: list[str]) -> Iter
 
 def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
     """Read every log in ``paths`` into one :class:`LogData`."""
-    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.records import Channel, Message, Metadata
 
     col = _Collector()
     for path in paths:
-        schemas: dict[int, str] = {}
-        channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, tuple[str, Schema | None, str]] = {}  # id -> topic, schema, encoding
         file_meta: dict[str, str] = {}  # this file's: vehicle and label of a daemon's log
         for rec in _records(path, progress, col.data.truncated_files):
             if isinstance(rec, Schema):
-                schemas[rec.id] = rec.name
+                schemas[rec.id] = rec
             elif isinstance(rec, Channel):
-                channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+                channels[rec.id] = (rec.topic, schemas.get(rec.schema_id), rec.message_encoding)
             elif isinstance(rec, Metadata) and rec.name == "cslam":
                 file_meta.update(rec.metadata)
                 col.data.metadata.update(
@@ -186,7 +188,7 @@ def load_logs(paths: list[Path], progress: ProgressFn | None = None) -> LogData:
                 ch = channels.get(rec.channel_id)
                 if ch is None:
                     continue
-                _dispatch(col, ch[0], ch[1], rec.log_time, rec.data, file_meta)
+                _dispatch(col, ch[0], ch[1], ch[2], rec.log_time, rec.data, file_meta)
     return col.finish()
 
 
@@ -197,15 +199,31 @@ def _label_from_topic(topic: str) -> str:
     return "estimate"
 
 
+def _is_document(doc: object) -> bool:
+    return isinstance(doc, dict)
+
+
+def _fix_document(fix: Any) -> dict[str, Any]:
+    """A protobuf ``foxglove.LocationFix`` as the fields of its JSON form that are read."""
+    return {
+        "latitude": fix.latitude,
+        "longitude": fix.longitude,
+        "position_covariance": list(fix.position_covariance),
+        "timestamp": {"sec": fix.timestamp.seconds, "nsec": fix.timestamp.nanos},
+    }
+
+
 def _dispatch(
     col: _Collector,
     topic: str,
-    schema: str,
+    schema_record: Schema | None,
+    message_encoding: str,
     log_time: int,
     data: bytes,
     file_meta: dict[str, str] | None = None,
 ) -> None:
     meta = file_meta or {}
+    schema = schema_record.name if schema_record is not None else ""
     kind: str | None = {
         "cslam.VehicleEstimate": "estimate",
         "cslam.Estimate": "core_estimate",
@@ -217,9 +235,14 @@ def _dispatch(
         kind = {"/fusion/map": "map", "/fusion/summary": "fusion"}.get(topic)
     if kind is None:
         return
+    doc: Any
     try:
-        doc = json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+        doc = decode_record(schema_record, message_encoding, data)
+    except (UnicodeDecodeError, ValueError):  # JSONDecodeError is a ValueError
+        return
+    if message_encoding == "protobuf":  # the views since they are Foxglove's own messages
+        doc = _fix_document(doc) if kind == "fix" else None
+    if not _is_document(doc):
         return
     col.data.messages_read += 1
     if kind == "estimate":

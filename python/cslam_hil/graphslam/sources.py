@@ -40,7 +40,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -512,14 +512,15 @@ def open_laser_log(path: str | Path, fmt: LogFormat = "auto") -> LaserLog:
 def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
     """The laser scans of a cslam-hil daemon's MCAP log, with its estimate at each scan.
 
-    Scans are the ``foxglove.LaserScan`` views on ``/laser/<sensor>`` (``null`` ranges are
-    no-returns); the pose is the daemon's ``/estimate`` ``pose_global`` interpolated at the
-    scan's arrival time on the UTC scale (``time_utc_ns``), so the graph is seeded by what the
-    boat itself estimated. The mount and the maximum range come from the configuration the
-    daemon recorded in the ``cslam`` metadata (``sensors.<sensor>.mount``,
-    ``laser_features.max_range_m``); without it the mount is zero and the range unlimited.
-    ``sensor`` picks one laser when the log has several (ValueError names them). Issues
-    carry the message's index in the file (1-based) as their line number. A file cut short
+    Scans are the ``foxglove.LaserScan`` views on ``/laser/<sensor>`` (NaN ranges, ``null``
+    in the JSON of older recordings, are no-returns); the pose is the daemon's
+    ``/estimate`` ``pose_global`` interpolated at the scan's arrival time on the UTC scale
+    (``time_utc_ns``), so the graph is seeded by what the boat itself estimated. The mount
+    and the maximum range come from the configuration the daemon recorded in the ``cslam``
+    metadata (``sensors.<sensor>.mount``, ``laser_features.max_range_m``); without it the
+    mount is zero and the range unlimited. ``sensor`` picks one laser when the log has
+    several (ValueError names them). Issues carry the message's index in the file (1-based)
+    as their line number. A file cut short
     keeps every message before the cut.
     """
     import tomllib
@@ -569,7 +570,7 @@ def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
                 est_t.append(int(doc.get("time_utc_ns", m.log_time_ns)))
                 est_pose.append(_pose([str(v) for v in pose[:3]], "pose_global"))
             elif m.topic == wanted:
-                scans.append((index, m.log_time_ns, *_scan_view(m.json())))
+                scans.append((index, m.log_time_ns, *_scan_view(m.decoded())))
             else:
                 unused[m.topic] += 1
         except (ValueError, KeyError, TypeError, IndexError) as exc:
@@ -611,14 +612,19 @@ def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
     return LaserLog(records, issues, p, "mcap", dict(unused))
 
 
-def _scan_view(doc: dict[str, object]) -> tuple[FloatArray, float, float]:
-    """A ``foxglove.LaserScan`` JSON view as ``(ranges, start angle, step)``."""
-    raw = doc["ranges"]
-    if not isinstance(raw, list):
-        raise ValueError("ranges is not a list")
-    ranges = np.array([np.nan if v is None else float(v) for v in raw], dtype=np.float64)
-    start = float(doc["start_angle"])  # type: ignore[arg-type]
-    end = float(doc["end_angle"])  # type: ignore[arg-type]
+def _scan_view(view: Any) -> tuple[FloatArray, float, float]:
+    """A ``foxglove.LaserScan`` view as ``(ranges, start angle, step)``: the protobuf
+    message (no-returns NaN), or the JSON document of older recordings (no-returns
+    ``null``)."""
+    if isinstance(view, dict):
+        raw = view["ranges"]
+        if not isinstance(raw, list):
+            raise ValueError("ranges is not a list")
+        ranges = np.array([np.nan if v is None else float(v) for v in raw], dtype=np.float64)
+        start, end = float(view["start_angle"]), float(view["end_angle"])
+    else:
+        ranges = np.array(view.ranges, dtype=np.float64)
+        start, end = float(view.start_angle), float(view.end_angle)
     if not (math.isfinite(start) and math.isfinite(end)):
         raise ValueError("start or end angle is not finite")
     n = ranges.shape[0]

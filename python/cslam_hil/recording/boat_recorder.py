@@ -37,10 +37,10 @@ from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.json_text import (
     batch_json,
     encode_json,
+    estimate_json,
     field_names,
     imu_batch_columns_json,
     jsonable,
-    ranges_json_text,
 )
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.recording.writer import McapRecorder
@@ -153,7 +153,7 @@ class BoatRecorder:
         self._next_cloud_ns[sensor] = cloud.host_mono_ns + int(1e9 / rate)
         xyzi = np.column_stack([cloud.x_m, cloud.y_m, cloud.z_m, cloud.intensity])
         pub_ns = cloud.device_ns if cloud.device_ns is not None else cloud.host_utc_ns
-        self.mcap.write_json(
+        self.mcap.write_view(
             f"/cloud/{sensor}",
             "foxglove.PointCloud",
             fx.point_cloud(cloud.host_utc_ns, sensor, xyzi),
@@ -167,35 +167,18 @@ class BoatRecorder:
         """A publication: on ``/estimate`` always; the timer's (no trigger) also on the
         Foxglove views ``/pose`` and ``/tf``, which are for a person looking at the run."""
         log_ns = est.host_utc_ns
-        self.mcap.write_json(
-            "/estimate",
-            "cslam.Estimate",
-            {
-                "time_ns": est.time_ns,
-                "time_utc_ns": est.time_utc_ns,
-                "submap": est.submap,
-                # Tuples are JSON arrays (the encoder writes them as lists).
-                "pose_local": est.pose_local,
-                "covariance_local": est.covariance_local,
-                "pose_global": est.pose,
-                "covariance_pose": est.covariance,
-                "origin": est.origin,
-                "num_features": est.num_features,
-                "velocity_body_mps": est.velocity_body_mps,
-                "degraded": est.degraded,
-                "trigger": est.trigger_sensor,
-            },
-            log_time_ns=log_ns,
+        self.mcap.write(
+            "/estimate", "cslam.Estimate", estimate_json(est).encode(), log_time_ns=log_ns
         )
         if est.trigger_sensor:
             return
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/pose",
             "foxglove.PoseInFrame",
             fx.pose_in_frame(log_ns, _FRAME, *est.pose),
             log_time_ns=log_ns,
         )
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/tf",
             "foxglove.FrameTransform",
             fx.frame_transform(log_ns, _FRAME, "base_link", *est.pose),
@@ -206,7 +189,7 @@ class BoatRecorder:
         self, stamp: Stamp, submap: int, features: list[tuple[float, float, list[list[float]]]]
     ) -> None:
         """The current sub-map's features in the plane, with their covariance ellipses."""
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/map",
             "foxglove.SceneUpdate",
             fx.scene_update_features(stamp.host_utc_ns, _FRAME, f"submap{submap}", features),
@@ -220,7 +203,7 @@ class BoatRecorder:
 
     def log(self, stamp: Stamp, level: int, text: str) -> None:
         """A ``foxglove.Log`` line (level 1 debug .. 5 fatal)."""
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/log",
             "foxglove.Log",
             fx.log_message(stamp.host_utc_ns, level, text, self.name),
@@ -245,13 +228,13 @@ class BoatRecorder:
 
     def _view(self, sensor: str, msg: Message) -> None:
         # Scans are recorded as their Foxglove views (which hold the decoded ranges); a
-        # second JSON copy of 500-1 000 numbers per scan would double the cost.
+        # second copy of 500-1 000 numbers per scan would double the cost.
         log_ns = msg.host_utc_ns
         pub_ns = msg.device_ns if msg.device_ns is not None else log_ns
         if self.record_decoded and not isinstance(msg, LaserScan):
             self._batch(sensor, msg)
         if isinstance(msg, GpsFix) and msg.lat_deg is not None and msg.lon_deg is not None:
-            self.mcap.write_json(
+            self.mcap.write_view(
                 f"/gps/{sensor}",
                 "foxglove.LocationFix",
                 fx.location_fix(
@@ -268,22 +251,12 @@ class BoatRecorder:
                 publish_time_ns=pub_ns,
             )
         elif isinstance(msg, LaserScan):
-            n = int(msg.ranges_m.shape[0])
-            head = encode_json(
-                {
-                    "timestamp": fx.time_json(log_ns),
-                    "frame_id": sensor,
-                    "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
-                    "start_angle": msg.angle_start_rad,
-                    "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
-                }
-            )
-            # The ranges are spliced in as text (see ranges_json_text): same JSON object.
-            text = f'{head[:-1]},"ranges":{ranges_json_text(msg.ranges_m)},"intensities":[]}}'
-            self.mcap.write(
+            self.mcap.write_view(
                 f"/laser/{sensor}",
                 "foxglove.LaserScan",
-                text.encode(),
+                fx.laser_scan(
+                    log_ns, sensor, msg.angle_start_rad, msg.angle_increment_rad, msg.ranges_m
+                ),
                 log_time_ns=log_ns,
                 publish_time_ns=pub_ns,
             )

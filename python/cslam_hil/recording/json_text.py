@@ -2,8 +2,8 @@
 
 ``jsonable`` is the careful conversion (NaN -> null, arrays -> lists, enums -> values,
 dataclasses -> objects); the other functions write the same text as ``json`` would of that
-conversion, faster: ``ranges_json_text`` for a scanner's ranges, ``batch_json`` for a
-batch of decoded messages, ``imu_batch_columns_json`` for the frames of a high-rate IMU.
+conversion, faster: ``batch_json`` for a batch of decoded messages,
+``imu_batch_columns_json`` for the frames of a high-rate IMU.
 """
 
 from __future__ import annotations
@@ -17,17 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from cslam_hil.messages import ImuBatch, ImuSample
+from cslam_hil.messages import EstimateOut, ImuBatch, ImuSample
 from cslam_hil.messages.imu import STANDARD_GRAVITY_MPS2
 
 __all__ = [
     "batch_json",
     "encode_json",
+    "estimate_json",
     "field_names",
     "imu_batch_columns",
     "imu_batch_columns_json",
     "jsonable",
-    "ranges_json_text",
 ]
 
 encode_json = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
@@ -52,91 +52,6 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     return str(value)
-
-
-def _ranges_json(ranges: Any) -> list[float | None]:
-    # Millimetres are the scanners' resolution; short decimals also encode much faster.
-    a = np.round(np.asarray(ranges, dtype=np.float64), 4)
-    out: list[float | None] = a.tolist()
-    if not np.isfinite(a).all():
-        out = [v if v - v == 0.0 else None for v in a.tolist()]
-    return out
-
-
-_SPACE, _COMMA, _DOT, _ZERO = 32, 44, 46, 48
-_MAX_TENTHS_MM = 10**15  # 100 km: beyond it (or negative) the general path
-
-
-def ranges_json_text(ranges: Any) -> str:
-    """``_ranges_json(ranges)`` as JSON text, built with array operations.
-
-    The numbers are written as fixed-width decimals with four places (``"  5.1230"``,
-    JSON allows the padding), which parse to exactly the floats ``_ranges_json`` gives
-    (``round(r * 1e4) / 1e4`` is the double nearest the decimal); non-finite ranges are
-    ``null``. Encoding a 541-beam scan this way costs a few percent of ``json``'s
-    shortest-repr conversion of every float, the largest single cost of a 25 Hz scanner.
-    Negative, negative-zero and huge values take the general path.
-    """
-    a = np.asarray(ranges, dtype=np.float64).reshape(-1)
-    n = a.shape[0]
-    finite = np.isfinite(a)
-    q = np.rint(np.where(finite, a, 0.0) * 1e4)
-    if n == 0 or np.signbit(a[finite]).any() or q.max() >= _MAX_TENTHS_MM:
-        return json.dumps(_ranges_json(a), separators=(",", ":"), allow_nan=False)
-    qi = q.astype(np.int64)
-    whole, tenths_mm = np.divmod(qi, 10_000)
-    top = int(whole.max())
-    if top >= 10_000:
-        return _ranges_text_digits(qi, finite)
-    # Ranges below 10 km: "  12." and "3456," looked up as text for the integer part and
-    # the four places, one copy per beam and field (a structured array of two strings).
-    digits = len(str(top))
-    width = digits + 5
-    rows = np.empty(n, dtype=[("whole", f"S{digits + 1}"), ("places", "S5")])
-    rows["whole"] = _whole_table(digits)[whole]
-    rows["places"] = _PLACES[tenths_mm]
-    if not finite.all():
-        text = rows.view(np.uint8).reshape(n, width + 1)
-        text[~finite, :width] = np.frombuffer(b"null".rjust(width), dtype=np.uint8)
-    return "[" + rows.tobytes()[:-1].decode("ascii") + "]"
-
-
-_PLACES = np.array([f"{i:04d},".encode() for i in range(10_000)], dtype="S5")
-_WHOLE: dict[int, Any] = {}
-
-
-def _whole_table(digits: int) -> Any:
-    """``"  0."`` .. ``"999."`` for ``digits`` 3: integer parts right-aligned, with the dot."""
-    table = _WHOLE.get(digits)
-    if table is None:
-        table = _WHOLE[digits] = np.array(
-            [f"{i:{digits}d}.".encode() for i in range(10**digits)], dtype=f"S{digits + 1}"
-        )
-    return table
-
-
-def _ranges_text_digits(qi: Any, finite: Any) -> str:
-    """``ranges_json_text`` for ranges in tenths of a millimetre ``qi`` (>= 0), digit by
-    digit: the general path, for ranges of 10 km and more (and the reference of the
-    table lookups in tests)."""
-    n = qi.shape[0]
-    digits = len(str(int(qi.max()) // 10_000))
-    width = max(digits + 5, 4)  # "null" fits
-    # Every digit at once: qi // 10^p % 10 for the integer digits then the four places.
-    powers = 10 ** np.arange(digits + 3, -1, -1, dtype=np.int64)
-    d = (qi[:, None] // powers % 10).astype(np.uint8) + np.uint8(_ZERO)
-    # Leading zeros of the integer part blank; the units digit always shown.
-    shown = qi[:, None] >= np.where(powers > 10_000, powers, 0)[:digits]
-    d[:, :digits][~shown] = _SPACE
-    buf = np.full((n, width + 1), _SPACE, dtype=np.uint8)
-    lead = width - (digits + 5)
-    buf[:, lead : lead + digits] = d[:, :digits]
-    buf[:, lead + digits] = _DOT
-    buf[:, lead + digits + 1 : width] = d[:, digits:]
-    buf[:, width] = _COMMA
-    if not finite.all():
-        buf[~finite, :width] = np.frombuffer(b"null".rjust(width), dtype=np.uint8)
-    return "[" + buf.reshape(-1)[:-1].tobytes().decode("ascii") + "]"
 
 
 def field_names(cls: type) -> tuple[str, ...]:
@@ -261,3 +176,61 @@ def imu_batch_columns_json(batches: Sequence[ImuBatch]) -> str:
         ("source", source),
     )
     return "{" + ",".join([f'"{name}":[{text}]' for name, text in parts]) + "}"
+
+
+_FLOAT_REPR = float.__repr__  # what the encoder writes for a float (a numpy float64 too)
+
+
+def _floats(values: Sequence[float]) -> str:
+    return "[" + ",".join(map(_FLOAT_REPR, values)) + "]"
+
+
+def estimate_json(est: EstimateOut) -> str:
+    """The ``/estimate`` record of a publication: the text ``encode_json`` gives for its
+    object (same keys, same order, same digits), formatted directly. Written 60 times a
+    second or more (every update of GNSS, heading and laser, and the pose timer), where the
+    encoder's walk of forty floats in nested tuples was a visible share of the daemon's
+    CPU. A non-finite value takes the encoder, which refuses it as it always did."""
+    floats = (
+        *est.pose_local,
+        *est.covariance_local,
+        *est.pose,
+        *est.covariance,
+        *est.origin,
+        *est.velocity_body_mps,
+    )
+    try:
+        finite = math.isfinite(math.fsum(floats))
+    except (OverflowError, ValueError):  # a sum past 1e308, or infinities of both signs
+        finite = False
+    if not finite:
+        return encode_json(_estimate_object(est))
+    return (
+        f'{{"time_ns":{int(est.time_ns)},"time_utc_ns":{int(est.time_utc_ns)},'
+        f'"submap":{int(est.submap)},"pose_local":{_floats(est.pose_local)},'
+        f'"covariance_local":{_floats(est.covariance_local)},'
+        f'"pose_global":{_floats(est.pose)},"covariance_pose":{_floats(est.covariance)},'
+        f'"origin":{_floats(est.origin)},"num_features":{int(est.num_features)},'
+        f'"velocity_body_mps":{_floats(est.velocity_body_mps)},'
+        f'"degraded":{"true" if est.degraded else "false"},'
+        f'"trigger":{encode_json(est.trigger_sensor)}}}'
+    )
+
+
+def _estimate_object(est: EstimateOut) -> dict[str, Any]:
+    """The ``/estimate`` object (the reference of :func:`estimate_json`)."""
+    return {
+        "time_ns": est.time_ns,
+        "time_utc_ns": est.time_utc_ns,
+        "submap": est.submap,
+        # Tuples are JSON arrays (the encoder writes them as lists).
+        "pose_local": est.pose_local,
+        "covariance_local": est.covariance_local,
+        "pose_global": est.pose,
+        "covariance_pose": est.covariance,
+        "origin": est.origin,
+        "num_features": est.num_features,
+        "velocity_body_mps": est.velocity_body_mps,
+        "degraded": est.degraded,
+        "trigger": est.trigger_sensor,
+    }

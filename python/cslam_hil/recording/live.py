@@ -1,10 +1,11 @@
 """The live view: the recording's channels over the Foxglove WebSocket protocol.
 
 Foxglove opens ``ws://BOAT:8765`` during a mission and shows what the MCAP file will hold:
-the same topics, the same JSON schemas (recording/schemas.py) and the same bytes, because
-the recorder hands each record it writes to :meth:`LiveServer.write` as well (one encoding,
-two sinks). The raw sensor channels are not served: their bytes are our own binary layout,
-which Foxglove cannot show, and they are most of the volume.
+the same topics, the same schemas (recording/schemas.py: the official Foxglove protobuf
+messages for the views, our JSON schemas for ours) and the same bytes, because the recorder
+hands each record it writes to :meth:`LiveServer.write` as well (one encoding, two sinks).
+The raw sensor channels are not served: their bytes are our own binary layout, which
+Foxglove cannot show, and they are most of the volume.
 
 The protocol is foxglove-sdk's (the Foxglove company's own server, MIT, Rust under a Python
 API, abi3 wheels for x86-64 and aarch64): it runs on its own threads, sends a client only the
@@ -21,14 +22,15 @@ boat's computer (docs/running-on-a-boat.md gives the figures).
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import foxglove
 
-from cslam_hil.recording.schemas import SCHEMAS
+from cslam_hil.recording.schemas import channel_schema
 
 __all__ = ["LiveServer"]
+
+_SERVED = ("json", "protobuf")
 
 
 class LiveServer:
@@ -68,8 +70,9 @@ class LiveServer:
         log_time_ns: int,
         message_encoding: str = "json",
     ) -> None:
-        """One record as the recorder wrote it; non-JSON records (raw bytes) are skipped."""
-        if message_encoding != "json" or self._closed:
+        """One record as the recorder wrote it; records of neither JSON nor protobuf (the
+        raw bytes) are skipped."""
+        if message_encoding not in _SERVED or self._closed:
             return
         if self._period_ns:
             due = self._next_ns.get(topic)
@@ -81,22 +84,16 @@ class LiveServer:
             self._next_ns[topic] = log_time_ns + self._period_ns
         channel = self._channels.get(topic)
         if channel is None:
-            channel = self._channel(topic, schema_name)
+            channel = self._channel(topic, schema_name, message_encoding)
         channel.log(data, log_time=log_time_ns)
         self.messages_logged += 1
 
-    def _channel(self, topic: str, schema_name: str) -> Any:
-        schema = SCHEMAS.get(schema_name)
-        if schema is None:
-            raise ValueError(f"unknown schema {schema_name!r}")
+    def _channel(self, topic: str, schema_name: str, message_encoding: str) -> Any:
+        encoding, data = channel_schema(schema_name, message_encoding)
         channel = foxglove.Channel(
             topic,
-            schema=foxglove.Schema(
-                name=schema_name,
-                encoding="jsonschema",
-                data=json.dumps(schema, separators=(",", ":")).encode(),
-            ),
-            message_encoding="json",
+            schema=foxglove.Schema(name=schema_name, encoding=encoding, data=data),
+            message_encoding=message_encoding,
             context=self._context,
         )
         self._channels[topic] = channel

@@ -21,6 +21,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from cslam_hil.recording.salvage import SalvageReport, salvage_records
+from cslam_hil.recording.view_decoder import decode_record
 
 __all__ = ["ReadReport", "RecordedMessage", "read_messages", "read_metadata"]
 
@@ -33,9 +34,16 @@ class RecordedMessage:
     publish_time_ns: int
     sequence: int
     data: bytes
+    message_encoding: str = "json"
+    schema: Schema | None = None
 
     def json(self) -> Any:
+        """A JSON record's document (our ``cslam.*`` records)."""
         return json.loads(self.data)
+
+    def decoded(self) -> Any:
+        """The message, JSON or protobuf (the Foxglove views): see view_decoder.py."""
+        return decode_record(self.schema, self.message_encoding, self.data)
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,6 +76,8 @@ def read_messages(
                     message.publish_time,
                     message.sequence,
                     message.data,
+                    channel.message_encoding,
+                    schema,
                 )
                 for schema, channel, message in reader.iter_messages(log_time_order=False)
                 if wanted is None or channel.topic in wanted
@@ -89,31 +99,34 @@ def read_messages(
 
 
 def _scan(path: Path, wanted: set[str] | None) -> tuple[list[RecordedMessage], ReadReport]:
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str]] = {}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, tuple[str, str, Schema | None]] = {}
     out: list[RecordedMessage] = []
     report = SalvageReport()
     unknown = 0
     for record in salvage_records(path, report):
         if isinstance(record, Schema):
-            schemas[record.id] = record.name
+            schemas[record.id] = record
         elif isinstance(record, Channel):
-            channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
+            schema = schemas.get(record.schema_id)
+            channels[record.id] = (record.topic, record.message_encoding, schema)
         elif isinstance(record, Message):
             known = channels.get(record.channel_id)
             if known is None:
                 unknown += 1
                 continue
-            topic, schema_name = known
+            topic, encoding, schema = known
             if wanted is None or topic in wanted:
                 out.append(
                     RecordedMessage(
                         topic,
-                        schema_name,
+                        schema.name if schema is not None else "",
                         record.log_time,
                         record.publish_time,
                         record.sequence,
                         record.data,
+                        encoding,
+                        schema,
                     )
                 )
     skipped = tuple(str(s) for s in report.skipped)

@@ -1,58 +1,47 @@
-"""JSON schemas of what cslam-hil records, and builders of the matching JSON messages.
+"""The schemas of what cslam-hil records, and the builders of the Foxglove views.
 
-Foxglove schemas (``foxglove.*``, written from the field lists of the Foxglove message
-reference, see docs/protocols.md, Foxglove views) are what a person opens in Foxglove: pose,
-GPS fixes, laser scans, the map with covariance ellipses, transforms and log lines. The
-``cslam.*`` schemas are ours: decoded messages, the full estimate, ticks and health (the raw
-sensor bytes are binary, schemaless: recording/rawchunk.py). JSON rules: times are ``{sec, nsec}``,
-bytes are base64 strings, enums integers.
+The views a person opens in Foxglove (``foxglove.*``: pose, transforms, GNSS fixes, laser
+scans, point clouds, the map with covariance ellipses, log lines) are the official Foxglove
+messages as foxglove-sdk carries them: protobuf, encoded by the SDK's own classes
+(``foxglove.messages``), with the SDK's descriptor as the MCAP schema. Nothing of those
+schemas is written here, so the recording and the live view cannot drift from what Foxglove
+expects. The ``cslam.*`` schemas are ours, JSON with JSON schemas: decoded messages, the
+full estimate, ticks and health (the raw sensor bytes are binary, schemaless:
+recording/rawchunk.py).
+
+One record, one encoding: the recorder writes these bytes to the MCAP file and hands the
+same bytes to the live view (recording/live.py).
 """
 
 from __future__ import annotations
 
-import base64
+import json
 import math
+from collections.abc import Sequence
 from typing import Any
 
+import foxglove.messages as fm
 import numpy as np
 import numpy.typing as npt
 
 __all__ = [
     "SCHEMAS",
+    "channel_schema",
     "ellipse_points",
     "frame_transform",
+    "laser_scan",
     "location_fix",
     "log_message",
     "point_cloud",
     "pose_in_frame",
     "quaternion_z",
     "scene_update_features",
-    "time_json",
+    "schema_record",
 ]
 
 JsonObject = dict[str, Any]
-
-_TIME: JsonObject = {
-    "type": "object",
-    "title": "time",
-    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer"}},
-}
-_VECTOR3: JsonObject = {
-    "type": "object",
-    "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}},
-}
-_QUATERNION: JsonObject = {
-    "type": "object",
-    "properties": {k: {"type": "number"} for k in ("x", "y", "z", "w")},
-}
-_POSE: JsonObject = {
-    "type": "object",
-    "properties": {"position": _VECTOR3, "orientation": _QUATERNION},
-}
-_COLOR: JsonObject = {
-    "type": "object",
-    "properties": {k: {"type": "number"} for k in ("r", "g", "b", "a")},
-}
+FOXGLOVE_PREFIX = "foxglove."
+_SCHEMA_RECORDS: dict[str, tuple[str, bytes]] = {}
 
 
 def _obj(title: str, properties: JsonObject) -> JsonObject:
@@ -60,140 +49,6 @@ def _obj(title: str, properties: JsonObject) -> JsonObject:
 
 
 SCHEMAS: dict[str, JsonObject] = {
-    "foxglove.PoseInFrame": _obj(
-        "foxglove.PoseInFrame",
-        {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
-    ),
-    "foxglove.FrameTransform": _obj(
-        "foxglove.FrameTransform",
-        {
-            "timestamp": _TIME,
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": _VECTOR3,
-            "rotation": _QUATERNION,
-        },
-    ),
-    "foxglove.LocationFix": _obj(
-        "foxglove.LocationFix",
-        {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "latitude": {"type": "number"},
-            "longitude": {"type": "number"},
-            "altitude": {"type": "number"},
-            "position_covariance": {
-                "type": "array",
-                "items": {"type": "number"},
-                "minItems": 9,
-                "maxItems": 9,
-            },
-            "position_covariance_type": {"type": "integer", "enum": [0, 1, 2, 3]},
-        },
-    ),
-    "foxglove.LaserScan": _obj(
-        "foxglove.LaserScan",
-        {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "pose": _POSE,
-            "start_angle": {"type": "number"},
-            "end_angle": {"type": "number"},
-            "ranges": {"type": "array", "items": {"type": ["number", "null"]}},
-            "intensities": {"type": "array", "items": {"type": "number"}},
-        },
-    ),
-    "foxglove.PointCloud": _obj(
-        "foxglove.PointCloud",
-        {
-            "timestamp": _TIME,
-            "frame_id": {"type": "string"},
-            "pose": _POSE,
-            "point_stride": {"type": "integer", "minimum": 0},
-            "fields": {
-                "type": "array",
-                "items": _obj(
-                    "foxglove.PackedElementField",
-                    {
-                        "name": {"type": "string"},
-                        "offset": {"type": "integer", "minimum": 0},
-                        "type": {"type": "integer"},
-                    },
-                ),
-            },
-            "data": {"type": "string", "contentEncoding": "base64"},
-        },
-    ),
-    "foxglove.SceneUpdate": _obj(
-        "foxglove.SceneUpdate",
-        {
-            "deletions": {
-                "type": "array",
-                "items": _obj(
-                    "foxglove.SceneEntityDeletion",
-                    {
-                        "timestamp": _TIME,
-                        "type": {"type": "integer", "enum": [0, 1]},
-                        "id": {"type": "string"},
-                    },
-                ),
-            },
-            "entities": {
-                "type": "array",
-                "items": _obj(
-                    "foxglove.SceneEntity",
-                    {
-                        "timestamp": _TIME,
-                        "frame_id": {"type": "string"},
-                        "id": {"type": "string"},
-                        "lifetime": _TIME,
-                        "frame_locked": {"type": "boolean"},
-                        "metadata": {"type": "array"},
-                        "arrows": {"type": "array"},
-                        "cubes": {"type": "array"},
-                        "spheres": {
-                            "type": "array",
-                            "items": _obj(
-                                "foxglove.SpherePrimitive",
-                                {"pose": _POSE, "size": _VECTOR3, "color": _COLOR},
-                            ),
-                        },
-                        "cylinders": {"type": "array"},
-                        "lines": {
-                            "type": "array",
-                            "items": _obj(
-                                "foxglove.LinePrimitive",
-                                {
-                                    "type": {"type": "integer", "enum": [0, 1, 2]},
-                                    "pose": _POSE,
-                                    "thickness": {"type": "number"},
-                                    "scale_invariant": {"type": "boolean"},
-                                    "points": {"type": "array", "items": _VECTOR3},
-                                    "color": _COLOR,
-                                    "colors": {"type": "array", "items": _COLOR},
-                                    "indices": {"type": "array", "items": {"type": "integer"}},
-                                },
-                            ),
-                        },
-                        "triangles": {"type": "array"},
-                        "texts": {"type": "array"},
-                        "models": {"type": "array"},
-                    },
-                ),
-            },
-        },
-    ),
-    "foxglove.Log": _obj(
-        "foxglove.Log",
-        {
-            "timestamp": _TIME,
-            "level": {"type": "integer", "enum": [0, 1, 2, 3, 4, 5]},
-            "message": {"type": "string"},
-            "name": {"type": "string"},
-            "file": {"type": "string"},
-            "line": {"type": "integer", "minimum": 0},
-        },
-    ),
     "cslam.Tick": _obj(
         "cslam.Tick",
         {"host_mono_ns": {"type": "integer"}, "host_utc_ns": {"type": "integer"}},
@@ -236,54 +91,112 @@ SCHEMAS: dict[str, JsonObject] = {
 }
 
 
-def time_json(ns: int) -> JsonObject:
+def schema_record(name: str) -> tuple[str, bytes]:
+    """``(schema encoding, schema data)`` of a schema name for an MCAP Schema record or a
+    live channel: the SDK's protobuf descriptor for ``foxglove.*``, our JSON schema for
+    ``cslam.*``. ValueError for a name neither knows."""
+    record = _SCHEMA_RECORDS.get(name)
+    if record is not None:
+        return record
+    if name.startswith(FOXGLOVE_PREFIX):
+        cls = getattr(fm, name[len(FOXGLOVE_PREFIX) :], None)
+        if cls is None or not hasattr(cls, "get_schema"):
+            raise ValueError(f"unknown schema {name!r}")
+        schema = cls.get_schema()
+        record = (str(schema.encoding), bytes(schema.data))
+    else:
+        doc = SCHEMAS.get(name)
+        if doc is None:
+            raise ValueError(f"unknown schema {name!r}")
+        record = ("jsonschema", json.dumps(doc, separators=(",", ":")).encode())
+    _SCHEMA_RECORDS[name] = record
+    return record
+
+
+def channel_schema(name: str, message_encoding: str) -> tuple[str, bytes]:
+    """:func:`schema_record` for a channel of ``message_encoding``; ValueError when the
+    two do not go together (JSON records under a protobuf schema, or the reverse)."""
+    encoding, data = schema_record(name)
+    if (encoding == "protobuf") != (message_encoding == "protobuf"):
+        raise ValueError(f"{name!r} records are {encoding}, not {message_encoding}")
+    return encoding, data
+
+
+def _time(ns: int) -> fm.Timestamp:
     sec, nsec = divmod(int(ns), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
+    return fm.Timestamp(sec, nsec)
 
 
-def quaternion_z(yaw_rad: float) -> JsonObject:
+def quaternion_z(yaw_rad: float) -> fm.Quaternion:
     """Rotation about +z (ENU yaw) as a quaternion."""
-    return {"x": 0.0, "y": 0.0, "z": math.sin(0.5 * yaw_rad), "w": math.cos(0.5 * yaw_rad)}
+    return fm.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw_rad), w=math.cos(0.5 * yaw_rad))
 
 
-def _pose_json(x: float, y: float, yaw: float) -> JsonObject:
-    return {"position": {"x": x, "y": y, "z": 0.0}, "orientation": quaternion_z(yaw)}
+def _pose(x: float, y: float, yaw: float) -> fm.Pose:
+    return fm.Pose(position=fm.Vector3(x=x, y=y, z=0.0), orientation=quaternion_z(yaw))
 
 
-def pose_in_frame(time_ns: int, frame_id: str, x: float, y: float, yaw: float) -> JsonObject:
-    return {"timestamp": time_json(time_ns), "frame_id": frame_id, "pose": _pose_json(x, y, yaw)}
+_IDENTITY = _pose(0.0, 0.0, 0.0)
 
 
-_FLOAT32 = 7  # foxglove.NumericType
+def pose_in_frame(time_ns: int, frame_id: str, x: float, y: float, yaw: float) -> bytes:
+    return fm.PoseInFrame(
+        timestamp=_time(time_ns), frame_id=frame_id, pose=_pose(x, y, yaw)
+    ).encode()
 
 
-def point_cloud(time_ns: int, frame_id: str, xyzi: npt.ArrayLike) -> JsonObject:
+def frame_transform(time_ns: int, parent: str, child: str, x: float, y: float, yaw: float) -> bytes:
+    return fm.FrameTransform(
+        timestamp=_time(time_ns),
+        parent_frame_id=parent,
+        child_frame_id=child,
+        translation=fm.Vector3(x=x, y=y, z=0.0),
+        rotation=quaternion_z(yaw),
+    ).encode()
+
+
+def laser_scan(
+    time_ns: int,
+    frame_id: str,
+    start_angle_rad: float,
+    increment_rad: float,
+    ranges_m: npt.ArrayLike,
+) -> bytes:
+    """A scan in the scanner's frame; no-returns stay NaN (Foxglove draws no point)."""
+    r = np.asarray(ranges_m, dtype=np.float64).reshape(-1)
+    n = r.shape[0]
+    return fm.LaserScan(
+        timestamp=_time(time_ns),
+        frame_id=frame_id,
+        pose=_IDENTITY,
+        start_angle=start_angle_rad,
+        end_angle=start_angle_rad + increment_rad * max(n - 1, 0),
+        ranges=r.tolist(),
+        intensities=[],
+    ).encode()
+
+
+_XYZI_FIELDS = [
+    fm.PackedElementField(name=name, offset=4 * k, type=fm.PackedElementFieldNumericType.Float32)
+    for k, name in enumerate(("x", "y", "z", "intensity"))
+]
+
+
+def point_cloud(time_ns: int, frame_id: str, xyzi: npt.ArrayLike) -> bytes:
     """``foxglove.PointCloud`` of points ``(N, 4)`` rows x, y, z, intensity (float32,
     little-endian, 16 bytes a point), in ``frame_id`` at its origin."""
     a = np.ascontiguousarray(xyzi, dtype="<f4").reshape(-1, 4)
-    return {
-        "timestamp": time_json(time_ns),
-        "frame_id": frame_id,
-        "pose": _pose_json(0.0, 0.0, 0.0),
-        "point_stride": 16,
-        "fields": [
-            {"name": name, "offset": 4 * k, "type": _FLOAT32}
-            for k, name in enumerate(("x", "y", "z", "intensity"))
-        ],
-        "data": base64.b64encode(a.tobytes()).decode("ascii"),
-    }
+    return fm.PointCloud(
+        timestamp=_time(time_ns),
+        frame_id=frame_id,
+        pose=_IDENTITY,
+        point_stride=16,
+        fields=_XYZI_FIELDS,
+        data=a.tobytes(),
+    ).encode()
 
 
-def frame_transform(
-    time_ns: int, parent: str, child: str, x: float, y: float, yaw: float
-) -> JsonObject:
-    return {
-        "timestamp": time_json(time_ns),
-        "parent_frame_id": parent,
-        "child_frame_id": child,
-        "translation": {"x": x, "y": y, "z": 0.0},
-        "rotation": quaternion_z(yaw),
-    }
+_COVARIANCE_TYPE = fm.LocationFixPositionCovarianceType
 
 
 def location_fix(
@@ -295,36 +208,48 @@ def location_fix(
     std_east_m: float | None,
     std_north_m: float | None,
     std_up_m: float | None,
-) -> JsonObject:
+) -> bytes:
+    """A fix with its ENU covariance: east, north, up variances on the diagonal, "diagonal
+    known" when the receiver gave its standard deviations, else "unknown"."""
     known = std_east_m is not None and std_north_m is not None
     e = std_east_m if std_east_m is not None else 0.0
     n = std_north_m if std_north_m is not None else 0.0
     u = std_up_m if std_up_m is not None else 0.0
-    return {
-        "timestamp": time_json(time_ns),
-        "frame_id": frame_id,
-        "latitude": lat_deg,
-        "longitude": lon_deg,
-        "altitude": alt_m if alt_m is not None else 0.0,
-        "position_covariance": [e * e, 0.0, 0.0, 0.0, n * n, 0.0, 0.0, 0.0, u * u],
-        "position_covariance_type": 2 if known else 0,
-    }
+    return fm.LocationFix(
+        timestamp=_time(time_ns),
+        frame_id=frame_id,
+        latitude=lat_deg,
+        longitude=lon_deg,
+        altitude=alt_m if alt_m is not None else 0.0,
+        position_covariance=[e * e, 0.0, 0.0, 0.0, n * n, 0.0, 0.0, 0.0, u * u],
+        position_covariance_type=(
+            _COVARIANCE_TYPE.DiagonalKnown if known else _COVARIANCE_TYPE.Unknown
+        ),
+    ).encode()
 
 
-def log_message(time_ns: int, level: int, message: str, name: str) -> JsonObject:
-    return {
-        "timestamp": time_json(time_ns),
-        "level": level,
-        "message": message,
-        "name": name,
-        "file": "",
-        "line": 0,
-    }
+_LEVELS = (
+    fm.LogLevel.Unknown,
+    fm.LogLevel.Debug,
+    fm.LogLevel.Info,
+    fm.LogLevel.Warning,
+    fm.LogLevel.Error,
+    fm.LogLevel.Fatal,
+)
+
+
+def log_message(time_ns: int, level: int, message: str, name: str) -> bytes:
+    """A log line, ``level`` as Foxglove numbers them (1 debug .. 5 fatal)."""
+    if not 0 <= level < len(_LEVELS):
+        raise ValueError(f"log level must be 0 to 5, got {level}")
+    return fm.Log(
+        timestamp=_time(time_ns), level=_LEVELS[level], message=message, name=name
+    ).encode()
 
 
 def ellipse_points(
-    x: float, y: float, cov: list[list[float]], n_sigma: float = 2.0, n: int = 24
-) -> list[JsonObject]:
+    x: float, y: float, cov: Sequence[Sequence[float]], n_sigma: float = 2.0, n: int = 24
+) -> list[tuple[float, float]]:
     """Points of the n-sigma ellipse of a 2x2 covariance around (x, y)."""
     a, b, c = cov[0][0], cov[0][1], cov[1][1]
     # Eigen-decomposition of the symmetric 2x2 matrix in closed form.
@@ -338,7 +263,7 @@ def ellipse_points(
     for k in range(n):
         t = 2.0 * math.pi * k / n
         u, v = s1 * math.cos(t), s2 * math.sin(t)
-        pts.append({"x": x + ct * u - st * v, "y": y + st * u + ct * v, "z": 0.0})
+        pts.append((x + ct * u - st * v, y + st * u + ct * v))
     return pts
 
 
@@ -346,49 +271,35 @@ def scene_update_features(
     time_ns: int,
     frame_id: str,
     entity_id: str,
-    features: list[tuple[float, float, list[list[float]]]],
+    features: Sequence[tuple[float, float, Sequence[Sequence[float]]]],
     rgba: tuple[float, float, float, float] = (1.0, 0.6, 0.0, 1.0),
-) -> JsonObject:
-    """One entity holding every feature as a sphere plus its 2-sigma covariance ellipse."""
-    color = {"r": rgba[0], "g": rgba[1], "b": rgba[2], "a": rgba[3]}
-    identity = _pose_json(0.0, 0.0, 0.0)
-    return {
-        "deletions": [],
-        "entities": [
-            {
-                "timestamp": time_json(time_ns),
-                "frame_id": frame_id,
-                "id": entity_id,
-                "lifetime": {"sec": 0, "nsec": 0},
-                "frame_locked": False,
-                "metadata": [],
-                "arrows": [],
-                "cubes": [],
-                "spheres": [
-                    {
-                        "pose": _pose_json(fx, fy, 0.0),
-                        "size": {"x": 0.3, "y": 0.3, "z": 0.3},
-                        "color": color,
-                    }
-                    for fx, fy, _ in features
-                ],
-                "cylinders": [],
-                "lines": [
-                    {
-                        "type": 1,
-                        "pose": identity,
-                        "thickness": 0.05,
-                        "scale_invariant": False,
-                        "points": ellipse_points(fx, fy, cov),
-                        "color": color,
-                        "colors": [],
-                        "indices": [],
-                    }
-                    for fx, fy, cov in features
-                ],
-                "triangles": [],
-                "texts": [],
-                "models": [],
-            }
+    metadata: dict[str, str] | None = None,
+) -> bytes:
+    """One entity holding every feature as a sphere plus its 2-sigma covariance ellipse
+    (a closed line loop); ``metadata`` as the entity's key-value pairs."""
+    color = fm.Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+    size = fm.Vector3(x=0.3, y=0.3, z=0.3)
+    entity = fm.SceneEntity(
+        timestamp=_time(time_ns),
+        frame_id=frame_id,
+        id=entity_id,
+        lifetime=fm.Duration(0, 0),
+        frame_locked=False,
+        metadata=[fm.KeyValuePair(key=k, value=v) for k, v in (metadata or {}).items()],
+        spheres=[
+            fm.SpherePrimitive(pose=_pose(fx, fy, 0.0), size=size, color=color)
+            for fx, fy, _ in features
         ],
-    }
+        lines=[
+            fm.LinePrimitive(
+                type=fm.LinePrimitiveLineType.LineLoop,
+                pose=_IDENTITY,
+                thickness=0.05,
+                scale_invariant=False,
+                points=[fm.Point3(x=px, y=py, z=0.0) for px, py in ellipse_points(fx, fy, cov)],
+                color=color,
+            )
+            for fx, fy, cov in features
+        ],
+    )
+    return fm.SceneUpdate(deletions=[], entities=[entity]).encode()

@@ -36,7 +36,7 @@ from typing import Any, Protocol
 from mcap.writer import CompressionType, Writer
 
 from cslam_hil import __version__
-from cslam_hil.recording.schemas import SCHEMAS
+from cslam_hil.recording.schemas import channel_schema
 
 __all__ = ["McapRecorder", "RecordMirror"]
 
@@ -258,14 +258,8 @@ class McapRecorder:
     ) -> int:
         sid = self._schemas.get(schema_name, 0 if not schema_name else None)
         if sid is None:
-            schema = SCHEMAS.get(schema_name)
-            if schema is None:
-                raise ValueError(f"unknown schema {schema_name!r}")
-            sid = self._writer.register_schema(
-                name=schema_name,
-                encoding="jsonschema",
-                data=json.dumps(schema, separators=(",", ":")).encode(),
-            )
+            encoding, data = channel_schema(schema_name, message_encoding)
+            sid = self._writer.register_schema(name=schema_name, encoding=encoding, data=data)
             self._schemas[schema_name] = sid
         cid = self._writer.register_channel(
             topic=topic, message_encoding=message_encoding, schema_id=sid, metadata=metadata or {}
@@ -306,6 +300,19 @@ class McapRecorder:
         self.messages_written += 1
         if self.mirror is not None:
             self.mirror.write(topic, schema_name, data, log_time_ns, message_encoding)
+
+    def write_view(
+        self,
+        topic: str,
+        schema_name: str,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+    ) -> None:
+        """A Foxglove view, ``data`` encoded by recording/schemas.py (protobuf)."""
+        self.write(
+            topic, schema_name, data, log_time_ns, publish_time_ns, message_encoding="protobuf"
+        )
 
     def write_json(
         self,

@@ -226,9 +226,11 @@ class BoatLink:
         if rec is None:
             return
         stamp = self.clock.now()
-        scene = scene_update_features(m.fusion_utc_ns, "enu", "global_map", m.features())
-        scene["entities"][0]["metadata"] = [
-            {"key": "round", "value": str(m.round)},
-            {"key": "fusion_utc_ns", "value": str(m.fusion_utc_ns)},
-        ]
-        rec.mcap.write_json(GLOBAL_MAP_TOPIC, "foxglove.SceneUpdate", scene, stamp.host_utc_ns)
+        scene = scene_update_features(
+            m.fusion_utc_ns,
+            "enu",
+            "global_map",
+            m.features(),
+            metadata={"round": str(m.round), "fusion_utc_ns": str(m.fusion_utc_ns)},
+        )
+        rec.mcap.write_view(GLOBAL_MAP_TOPIC, "foxglove.SceneUpdate", scene, stamp.host_utc_ns)

@@ -172,7 +172,7 @@ class FusionNode:
             },
             utc_ns,
         )
-        rec.write_json(
+        rec.write_view(
             "/fusion/map_scene",
             "foxglove.SceneUpdate",
             scene_update_features(utc_ns, "enu", "global_map", feats),
