@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import math
 import random
 import struct
@@ -14,6 +13,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mcap.records import Schema
 
 from cslam_drivers.fog.protocol import (
     FRAME_BYTES,
@@ -27,7 +27,9 @@ from cslam_drivers.fog.protocol import (
     parse_kvh,
 )
 from cslam_drivers.framing import ParseError
-from cslam_hil.messages import ImuSample, Message, Stamp
+from cslam_hil.messages import ImuBatch, ImuSample, Message, Stamp
+from cslam_hil.recording.imu_record import IMU_BATCH_SCHEMA, SCHEMA_NAME, encode_imu_batches
+from cslam_hil.recording.view_decoder import decode_record
 
 STAMP = Stamp(host_mono_ns=3, host_utc_ns=4)
 
@@ -168,8 +170,6 @@ def test_feed_batch_matches_feed_and_per_frame_merge(config: KvhConfig) -> None:
     # garbage, a bad status byte, chunks split mid-frame) through feed and feed_batch:
     # identical samples, stats and gap counts; merged() equals the reference merge of the
     # per-frame samples, float for float; the record's columns equal the samples' fields.
-    from cslam_hil.recording.json_text import imu_batch_columns
-
     rng = random.Random(7)
     stream = bytearray()
     seq = 0
@@ -200,11 +200,7 @@ def test_feed_batch_matches_feed_and_per_frame_merge(config: KvhConfig) -> None:
             merged = frames.merged()
             expected = per_frame[0] if len(per_frame) == 1 else _merge(per_frame)
             assert merged == expected
-            cols = imu_batch_columns([frames])
-            for name, values in cols.items():
-                want = [getattr(m, name) for m in per_frame]
-                want = [list(v) if isinstance(v, tuple) else v for v in want]
-                assert values == want, name
+            _assert_record_holds(frames_of=[frames], samples=per_frame)
     assert n_total == 58  # 60 frames less the CRC-failed and the bad-status one
     assert a.stats == b.stats
     assert a.missed_frames == b.missed_frames == 2 + 1 + 1
@@ -302,20 +298,13 @@ _FINITE32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
         max_size=12,
     ),
 )
-def test_batch_record_text_is_the_encoders_text_of_the_samples(
+def test_batch_record_holds_the_samples(
     config: KvhConfig,
     reads: list[list[tuple[tuple[float, float, float], tuple[float, float, float], int, int]]],
 ) -> None:
     # Reads of 0..12 frames (any finite float32, -0.0 and extremes included) through the
-    # decoder; the recording's direct JSON text of the batches equals the encoder's text
-    # of the column lists and what the per-frame messages' batch record holds.
-    from cslam_hil.recording.json_text import (
-        batch_json,
-        field_names,
-        imu_batch_columns,
-        imu_batch_columns_json,
-    )
-
+    # decoder; the recording's protobuf record of the batches, decoded from its own
+    # schema, holds every field of the per-frame messages, float for float.
     dec = KvhDecoder(config)
     frames = []
     seq = 0
@@ -326,14 +315,43 @@ def test_batch_record_text_is_the_encoders_text_of_the_samples(
             seq = (seq + 1 + k % 3) % 128
         frames.append(dec.feed_batch(data, Stamp(host_mono_ns=k * 10**7, host_utc_ns=10**18 + k)))
     assert sum(len(f) for f in frames) == sum(len(r) for r in reads)
-    want = json.dumps(imu_batch_columns(frames), separators=(",", ":"), allow_nan=False)
-    assert imu_batch_columns_json(frames) == want
-    samples = [s for f in frames for s in f.samples()]
+    _assert_record_holds(frames, [s for f in frames for s in f.samples()])
+
+
+def _assert_record_holds(frames_of: list[ImuBatch], samples: list[ImuSample]) -> None:
+    """The ``cslam.ImuBatch`` record of ``frames_of`` decodes to the fields of
+    ``samples`` (the same frames as messages)."""
+    schema = Schema(id=1, name=SCHEMA_NAME, encoding="protobuf", data=IMU_BATCH_SCHEMA)
+    rec = decode_record(schema, "protobuf", encode_imu_batches("fog", frames_of))
+    assert rec.sensor == "fog"
+    assert list(rec.host_mono_ns) == [m.host_mono_ns for m in samples]
+    assert list(rec.host_utc_ns) == [m.host_utc_ns for m in samples]
+    assert list(rec.device_ns) == []  # KVH frames carry no time
+    rot = [m.delta_angle_rad or m.angular_rate_radps for m in samples]
+    assert [list(rec.rotation_x), list(rec.rotation_y), list(rec.rotation_z)] == [
+        [r[k] for r in rot]  # type: ignore[index]
+        for k in range(3)
+    ]
+    acc = [m.acceleration_mps2 for m in samples]
+    if samples and acc[0] is None:
+        assert list(rec.acceleration_x) == []
+    else:
+        assert [
+            list(rec.acceleration_x),
+            list(rec.acceleration_y),
+            list(rec.acceleration_z),
+        ] == [[a[k] for a in acc] for k in range(3)]  # type: ignore[index]
+    for v, m in zip(rec.valid, samples, strict=True):
+        assert (bool(v & 1), bool(v & 2), bool(v & 4)) == m.gyro_valid
+        if m.accel_valid is not None:
+            assert (bool(v & 16), bool(v & 32), bool(v & 64)) == m.accel_valid
+    assert list(rec.status) == [m.status for m in samples]
+    assert list(rec.sequence) == [m.sequence for m in samples]
+    assert list(rec.missed_before) == [m.missed_before for m in samples]
+    assert list(rec.temperature_c) == [m.temperature_c for m in samples]
     if samples:
-        names = [n for n in field_names(ImuSample) if n != "sensor"]
-        columns = {n: [getattr(s, n) for s in samples] for n in names}
-        record = batch_json({}, columns)
-        assert record == '{"fields":' + want + "}"
+        assert rec.source == samples[0].source
+        assert rec.delta == (samples[0].delta_angle_rad is not None)
 
 
 def test_repository_capture_is_a_steady_turn(test_data: Path) -> None:

@@ -8,12 +8,14 @@ how each becomes records, and nothing here feeds back into the core:
   ``/cslam/tick`` and the fleet link's events on ``/link/in``, each with the core's event
   sequence number, so ``cslam-hil replay`` can feed them back in order;
 - the decoded messages, batched per sensor column-wise on ``/sensors/<sensor>``
-  (``cslam.MessageBatch``): a 1 kHz FOG costs one record per 100 ms, not a thousand a
+  (``cslam.MessageBatch``, JSON; a high-rate IMU's frames ``cslam.ImuBatch``, protobuf
+  columns, imu_record.py): a 1 kHz FOG costs one record per 100 ms, not a thousand a
   second;
 - the estimates (``/estimate``, every publication) and the Foxglove views a person looks
-  at: ``/pose`` and ``/tf`` at the pose rate, ``/gps/<sensor>`` fixes, ``/laser/<sensor>``
-  scans, a lidar turn now and then on ``/cloud/<sensor>``, the sub-map's features on
-  ``/map``, ``/log`` lines and ``/health``.
+  at (the official Foxglove messages, protobuf: schemas.py): ``/pose`` and ``/tf`` at the
+  pose rate, ``/gps/<sensor>`` fixes, ``/laser/<sensor>`` scans, a lidar turn now and then
+  on ``/cloud/<sensor>``, the sub-map's features on ``/map``, ``/log`` lines and
+  ``/health``.
 """
 
 from __future__ import annotations
@@ -34,14 +36,9 @@ from cslam_hil.messages import (
     Stamp,
 )
 from cslam_hil.recording import schemas as fx
-from cslam_hil.recording.json_text import (
-    batch_json,
-    encode_json,
-    estimate_json,
-    field_names,
-    imu_batch_columns_json,
-    jsonable,
-)
+from cslam_hil.recording.imu_record import SCHEMA_NAME as IMU_SCHEMA_NAME
+from cslam_hil.recording.imu_record import encode_imu_batches
+from cslam_hil.recording.json_text import batch_json, estimate_json, field_names, jsonable
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.recording.writer import McapRecorder
 
@@ -281,19 +278,14 @@ class BoatRecorder:
         pending = self._imu_batches.pop(sensor, None)
         if pending is None:
             return
-        _, log_ns, reads, count = pending
-        # The text batch_json gives for the reads' per-frame messages, with the columns
-        # written directly (imu_batch_columns_json: same characters).
-        text = (
-            f'{{"type":"ImuSample","sensor":{encode_json(sensor)},"count":{count},'
-            f'"fields":{imu_batch_columns_json(reads)}}}'
-        )
+        _, log_ns, reads, _ = pending
         self.mcap.write(
             f"/sensors/{sensor}",
-            "cslam.MessageBatch",
-            text.encode(),
+            IMU_SCHEMA_NAME,
+            encode_imu_batches(sensor, reads),
             log_time_ns=log_ns,
             publish_time_ns=log_ns,
+            message_encoding="protobuf",
         )
 
     def _flush_batch(self, sensor: str) -> None:

@@ -6,8 +6,9 @@ messages as foxglove-sdk carries them: protobuf, encoded by the SDK's own classe
 (``foxglove.messages``), with the SDK's descriptor as the MCAP schema. Nothing of those
 schemas is written here, so the recording and the live view cannot drift from what Foxglove
 expects. The ``cslam.*`` schemas are ours, JSON with JSON schemas: decoded messages, the
-full estimate, ticks and health (the raw sensor bytes are binary, schemaless:
-recording/rawchunk.py).
+full estimate, ticks and health; a high-rate IMU's frames are protobuf columns
+(``cslam.ImuBatch``, recording/imu_record.py); the raw sensor bytes are binary,
+schemaless (recording/rawchunk.py).
 
 One record, one encoding: the recorder writes these bytes to the MCAP file and hands the
 same bytes to the live view (recording/live.py).
@@ -23,6 +24,9 @@ from typing import Any
 import foxglove.messages as fm
 import numpy as np
 import numpy.typing as npt
+
+from cslam_hil.recording.imu_record import IMU_BATCH_SCHEMA
+from cslam_hil.recording.imu_record import SCHEMA_NAME as IMU_SCHEMA_NAME
 
 __all__ = [
     "SCHEMAS",
@@ -93,12 +97,15 @@ SCHEMAS: dict[str, JsonObject] = {
 
 def schema_record(name: str) -> tuple[str, bytes]:
     """``(schema encoding, schema data)`` of a schema name for an MCAP Schema record or a
-    live channel: the SDK's protobuf descriptor for ``foxglove.*``, our JSON schema for
-    ``cslam.*``. ValueError for a name neither knows."""
+    live channel: the SDK's protobuf descriptor for ``foxglove.*``, ours for ``cslam.*``
+    (JSON schemas, and the protobuf descriptor of ``cslam.ImuBatch``, recording/
+    imu_record.py). ValueError for a name neither knows."""
     record = _SCHEMA_RECORDS.get(name)
     if record is not None:
         return record
-    if name.startswith(FOXGLOVE_PREFIX):
+    if name == IMU_SCHEMA_NAME:
+        record = ("protobuf", IMU_BATCH_SCHEMA)
+    elif name.startswith(FOXGLOVE_PREFIX):
         cls = getattr(fm, name[len(FOXGLOVE_PREFIX) :], None)
         if cls is None or not hasattr(cls, "get_schema"):
             raise ValueError(f"unknown schema {name!r}")
