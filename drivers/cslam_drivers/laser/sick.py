@@ -64,6 +64,7 @@ class ScanTelegram:
 
 
 class _Reader(Protocol):
+    def fields(self, layout: struct.Struct) -> tuple[Any, ...]: ...
     def u8(self) -> int: ...
     def u16(self) -> int: ...
     def u32(self) -> int: ...
@@ -86,6 +87,14 @@ class _Binary:
             raise ParseError("telegram ends inside a field")
         v = struct.unpack_from(fmt, self._d, self._p)[0]
         self._p += size
+        return v
+
+    def fields(self, layout: struct.Struct) -> tuple[Any, ...]:
+        """Consecutive fields in one unpack (a scan's header is some twenty)."""
+        if self._p + layout.size > len(self._d):
+            raise ParseError("telegram ends inside a field")
+        v = layout.unpack_from(self._d, self._p)
+        self._p += layout.size
         return v
 
     def u8(self) -> int:
@@ -138,6 +147,11 @@ class _Ascii:
         tok = self._t[self._i]
         self._i += 1
         return tok
+
+    def fields(self, layout: struct.Struct) -> tuple[Any, ...]:
+        """The fields of a binary layout, one token each, read as their types."""
+        read = {"B": self.u8, "H": self.u16, "I": self.u32, "i": self.i32, "f": self.f32}
+        return tuple(read[c]() for c in layout.format.lstrip("<>!="))
 
     def _int(self) -> int:
         tok = self._next()
@@ -206,21 +220,31 @@ class _Ascii:
         return self._i >= len(self._t)
 
 
+# A scan telegram's fixed header as read, up to the encoder count (a channel's fields after
+# its name are _CHANNEL).
+_HEAD_IN = struct.Struct(">HHIBBHHIIBBBBHIIH")
+
+
 def _scan(r: _Reader, stamp: Stamp, angle_offset_deg: float) -> LaserScan:
-    version = r.u16()
-    device_number = r.u16()
-    serial = r.u32()
-    status = (r.u8(), r.u8())
-    telegram_counter = r.u16()
-    scan_counter = r.u16()
-    t_start = r.u32()
-    t_tx = r.u32()
-    r.u8(), r.u8()  # digital inputs (two tokens in CoLa-A)
-    r.u8(), r.u8()  # digital outputs
-    r.u16()  # reserved (layer angle on multi-layer scanners)
-    scan_freq = r.u32() / 100.0
-    meas_freq = r.u32() * 100.0
-    for _ in range(r.u16()):  # encoders: position, speed
+    (
+        version,
+        device_number,
+        serial,
+        status0,
+        status1,
+        telegram_counter,
+        scan_counter,
+        t_start,
+        t_tx,
+        *_io,  # digital inputs (two tokens in CoLa-A) and outputs, reserved (layer angle)
+        scan_freq_raw,
+        meas_freq_raw,
+        encoders,
+    ) = r.fields(_HEAD_IN)
+    status = (status0, status1)
+    scan_freq = scan_freq_raw / 100.0
+    meas_freq = meas_freq_raw * 100.0
+    for _ in range(encoders):  # encoders: position, speed
         r.u32()
         r.u16()
     channels: dict[str, tuple[float, float, int, int, np.ndarray[Any, Any]]] = {}
@@ -230,9 +254,8 @@ def _scan(r: _Reader, stamp: Stamp, angle_offset_deg: float) -> LaserScan:
             raise ParseError("implausible channel count")
         for _ in range(count):
             name = r.name()
-            scale, offset = r.f32(), r.f32()
-            start, step, n = r.i32(), r.u16(), r.u16()
-            channels[name] = (scale, offset, start, step, r.values(n, width))
+            scale, offset, start, step, n = r.fields(_CHANNEL)
+            channels[name] = (float(scale), float(offset), start, step, r.values(n, width))
     device_ns = None
     # Optional blocks; the time block is read only when the ones before it are absent
     # (their layout varies by device and they are not used here).
