@@ -194,3 +194,44 @@ def test_exports_tum_and_g2o(tmp_path: Path) -> None:
     assert e[0] == "EDGE_SE2"
     assert [float(v) for v in e[3:6]] == [2.0, 0.0, 0.0]
     assert float(e[6]) == pytest.approx(1 / (0.02 * 2.0) ** 2)
+
+
+def test_json_fixes_of_older_recordings_are_still_read(tmp_path: Path) -> None:
+    # Before the views were Foxglove's protobuf messages a daemon wrote them as JSON under
+    # a JSON schema: such a file, written with the mcap package's own writer, reads the same
+    # as a protobuf one (the same fix at the same epoch, in ENU from the same origin).
+    import json
+
+    from mcap.writer import Writer
+
+    from cslam_hil.runtime.geodesy import LocalTangentPlane
+
+    lat, lon, _ = LocalTangentPlane(39.56, 2.63).to_geodetic(30.0, -40.0)
+    epoch = 1_700_000_000_250_000_000
+    doc = {
+        "timestamp": {"sec": epoch // 10**9, "nsec": epoch % 10**9},
+        "frame_id": "gps",
+        "latitude": lat,
+        "longitude": lon,
+        "altitude": 0.0,
+        "position_covariance": [0.25, 0, 0, 0, 0.25, 0, 0, 0, 1.0],
+        "position_covariance_type": 2,
+    }
+    old, new = tmp_path / "old.mcap", tmp_path / "new.mcap"
+    with old.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("cslam", {"origin_lat_deg": "39.56", "origin_lon_deg": "2.63"})
+        sid = w.register_schema("foxglove.LocationFix", "jsonschema", b"{}")
+        cid = w.register_channel("/gps/gps", "json", sid)
+        w.add_message(cid, epoch + 10**8, json.dumps(doc).encode(), epoch + 10**8)
+        w.finish()
+    rec = McapRecorder(new, metadata={"origin_lat_deg": "39.56", "origin_lon_deg": "2.63"})
+    view = location_fix(epoch, "gps", lat, lon, 0.0, 0.5, 0.5, 1.0)
+    rec.write_view("/gps/gps", "foxglove.LocationFix", view, epoch + 10**8)
+    rec.close()
+    fixes = [next(iter(load_logs([p]).gps.values())) for p in (old, new)]
+    for f in fixes:
+        assert f.t_ns.tolist() == [epoch]  # the fix's epoch, not its arrival
+        assert f.xy_m[0] == pytest.approx([30.0, -40.0], abs=1e-6)
+        assert f.sigma_m.tolist() == [0.5]

@@ -94,3 +94,28 @@ def test_graph_slam_maps_the_boat_log(
 
     png = image.imread(str(out / "map.png"))
     assert (png[..., 0] == 0.0).sum() > 100  # occupied cells: the quay and the buoys
+
+
+def test_scan_views_of_older_recordings_are_json() -> None:
+    # Before the views were Foxglove's protobuf messages a scan was JSON with null
+    # no-returns; both read as the same ranges, start and step.
+    from mcap.records import Schema
+
+    from cslam_hil.graphslam.sources import _scan_view
+    from cslam_hil.recording.schemas import laser_scan, schema_record
+    from cslam_hil.recording.view_decoder import decode_record
+
+    old = _scan_view({"ranges": [1.5, None, 2.25], "start_angle": -1.0, "end_angle": 1.0})
+    encoding, data = schema_record("foxglove.LaserScan")
+    schema = Schema(id=1, name="foxglove.LaserScan", encoding=encoding, data=data)
+    view = decode_record(
+        schema, "protobuf", laser_scan(0, "sick", -1.0, 1.0, [1.5, math.nan, 2.25])
+    )
+    new = _scan_view(view)
+    for ranges, start, step in (old, new):
+        assert ranges[0] == 1.5
+        assert math.isnan(ranges[1])
+        assert ranges[2] == 2.25
+        assert (start, step) == (-1.0, 1.0)
+    with pytest.raises(ValueError, match="not a list"):
+        _scan_view({"ranges": 3, "start_angle": 0.0, "end_angle": 0.0})
