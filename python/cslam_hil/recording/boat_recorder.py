@@ -38,7 +38,7 @@ from cslam_hil.messages import (
 from cslam_hil.recording import schemas as fx
 from cslam_hil.recording.imu_record import SCHEMA_NAME as IMU_SCHEMA_NAME
 from cslam_hil.recording.imu_record import encode_imu_batches
-from cslam_hil.recording.json_text import batch_json, estimate_json, field_names, jsonable
+from cslam_hil.recording.json_text import batch_json, field_names, jsonable
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.recording.writer import McapRecorder
 
@@ -164,8 +164,25 @@ class BoatRecorder:
         """A publication: on ``/estimate`` always; the timer's (no trigger) also on the
         Foxglove views ``/pose`` and ``/tf``, which are for a person looking at the run."""
         log_ns = est.host_utc_ns
-        self.mcap.write(
-            "/estimate", "cslam.Estimate", estimate_json(est).encode(), log_time_ns=log_ns
+        self.mcap.write_json(
+            "/estimate",
+            "cslam.Estimate",
+            {
+                "time_ns": est.time_ns,
+                "time_utc_ns": est.time_utc_ns,
+                "submap": est.submap,
+                # Tuples are JSON arrays (the encoder writes them as lists).
+                "pose_local": est.pose_local,
+                "covariance_local": est.covariance_local,
+                "pose_global": est.pose,
+                "covariance_pose": est.covariance,
+                "origin": est.origin,
+                "num_features": est.num_features,
+                "velocity_body_mps": est.velocity_body_mps,
+                "degraded": est.degraded,
+                "trigger": est.trigger_sensor,
+            },
+            log_time_ns=log_ns,
         )
         if est.trigger_sensor:
             return

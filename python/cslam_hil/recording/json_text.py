@@ -2,8 +2,7 @@
 
 ``jsonable`` is the careful conversion (NaN -> null, arrays -> lists, enums -> values,
 dataclasses -> objects); the other functions write the same text as ``json`` would of that
-conversion, faster: ``batch_json`` for a batch of decoded messages, ``estimate_json`` for
-a publication.
+conversion, faster: ``batch_json`` for a batch of decoded messages.
 """
 
 from __future__ import annotations
@@ -12,17 +11,13 @@ import dataclasses
 import enum
 import json
 import math
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from cslam_hil.messages import EstimateOut
-
 __all__ = [
     "batch_json",
     "encode_json",
-    "estimate_json",
     "field_names",
     "jsonable",
 ]
@@ -83,61 +78,3 @@ def batch_json(obj: dict[str, Any], columns: dict[str, list[Any]]) -> str:
             separators=(",", ":"),
             allow_nan=False,
         )
-
-
-_FLOAT_REPR = float.__repr__  # what the encoder writes for a float (a numpy float64 too)
-
-
-def _floats(values: Sequence[float]) -> str:
-    return "[" + ",".join(map(_FLOAT_REPR, values)) + "]"
-
-
-def estimate_json(est: EstimateOut) -> str:
-    """The ``/estimate`` record of a publication: the text ``encode_json`` gives for its
-    object (same keys, same order, same digits), formatted directly. Written 60 times a
-    second or more (every update of GNSS, heading and laser, and the pose timer), where the
-    encoder's walk of forty floats in nested tuples was a visible share of the daemon's
-    CPU. A non-finite value takes the encoder, which refuses it as it always did."""
-    floats = (
-        *est.pose_local,
-        *est.covariance_local,
-        *est.pose,
-        *est.covariance,
-        *est.origin,
-        *est.velocity_body_mps,
-    )
-    try:
-        finite = math.isfinite(math.fsum(floats))
-    except (OverflowError, ValueError):  # a sum past 1e308, or infinities of both signs
-        finite = False
-    if not finite:
-        return encode_json(_estimate_object(est))
-    return (
-        f'{{"time_ns":{int(est.time_ns)},"time_utc_ns":{int(est.time_utc_ns)},'
-        f'"submap":{int(est.submap)},"pose_local":{_floats(est.pose_local)},'
-        f'"covariance_local":{_floats(est.covariance_local)},'
-        f'"pose_global":{_floats(est.pose)},"covariance_pose":{_floats(est.covariance)},'
-        f'"origin":{_floats(est.origin)},"num_features":{int(est.num_features)},'
-        f'"velocity_body_mps":{_floats(est.velocity_body_mps)},'
-        f'"degraded":{"true" if est.degraded else "false"},'
-        f'"trigger":{encode_json(est.trigger_sensor)}}}'
-    )
-
-
-def _estimate_object(est: EstimateOut) -> dict[str, Any]:
-    """The ``/estimate`` object (the reference of :func:`estimate_json`)."""
-    return {
-        "time_ns": est.time_ns,
-        "time_utc_ns": est.time_utc_ns,
-        "submap": est.submap,
-        # Tuples are JSON arrays (the encoder writes them as lists).
-        "pose_local": est.pose_local,
-        "covariance_local": est.covariance_local,
-        "pose_global": est.pose,
-        "covariance_pose": est.covariance,
-        "origin": est.origin,
-        "num_features": est.num_features,
-        "velocity_body_mps": est.velocity_body_mps,
-        "degraded": est.degraded,
-        "trigger": est.trigger_sensor,
-    }
