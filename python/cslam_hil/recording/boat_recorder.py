@@ -8,12 +8,14 @@ how each becomes records, and nothing here feeds back into the core:
   ``/cslam/tick`` and the fleet link's events on ``/link/in``, each with the core's event
   sequence number, so ``cslam-hil replay`` can feed them back in order;
 - the decoded messages, batched per sensor column-wise on ``/sensors/<sensor>``
-  (``cslam.MessageBatch``): a 1 kHz FOG costs one record per 100 ms, not a thousand a
+  (``cslam.MessageBatch``, JSON; a high-rate IMU's frames ``cslam.ImuBatch``, protobuf
+  columns, imu_record.py): a 1 kHz FOG costs one record per 100 ms, not a thousand a
   second;
 - the estimates (``/estimate``, every publication) and the Foxglove views a person looks
-  at: ``/pose`` and ``/tf`` at the pose rate, ``/gps/<sensor>`` fixes, ``/laser/<sensor>``
-  scans, a lidar turn now and then on ``/cloud/<sensor>``, the sub-map's features on
-  ``/map``, ``/log`` lines and ``/health``.
+  at (the official Foxglove messages, protobuf: schemas.py): ``/pose`` and ``/tf`` at the
+  pose rate, ``/gps/<sensor>`` fixes, ``/laser/<sensor>`` scans, a lidar turn now and then
+  on ``/cloud/<sensor>``, the sub-map's features on ``/map``, ``/log`` lines and
+  ``/health``.
 """
 
 from __future__ import annotations
@@ -34,14 +36,9 @@ from cslam_hil.messages import (
     Stamp,
 )
 from cslam_hil.recording import schemas as fx
-from cslam_hil.recording.json_text import (
-    batch_json,
-    encode_json,
-    field_names,
-    imu_batch_columns_json,
-    jsonable,
-    ranges_json_text,
-)
+from cslam_hil.recording.imu_record import SCHEMA_NAME as IMU_SCHEMA_NAME
+from cslam_hil.recording.imu_record import encode_imu_batches
+from cslam_hil.recording.json_text import batch_json, field_names, jsonable
 from cslam_hil.recording.rawchunk import RAW_ENCODING, encode_raw
 from cslam_hil.recording.writer import McapRecorder
 
@@ -153,7 +150,7 @@ class BoatRecorder:
         self._next_cloud_ns[sensor] = cloud.host_mono_ns + int(1e9 / rate)
         xyzi = np.column_stack([cloud.x_m, cloud.y_m, cloud.z_m, cloud.intensity])
         pub_ns = cloud.device_ns if cloud.device_ns is not None else cloud.host_utc_ns
-        self.mcap.write_json(
+        self.mcap.write_view(
             f"/cloud/{sensor}",
             "foxglove.PointCloud",
             fx.point_cloud(cloud.host_utc_ns, sensor, xyzi),
@@ -189,13 +186,13 @@ class BoatRecorder:
         )
         if est.trigger_sensor:
             return
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/pose",
             "foxglove.PoseInFrame",
             fx.pose_in_frame(log_ns, _FRAME, *est.pose),
             log_time_ns=log_ns,
         )
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/tf",
             "foxglove.FrameTransform",
             fx.frame_transform(log_ns, _FRAME, "base_link", *est.pose),
@@ -206,7 +203,7 @@ class BoatRecorder:
         self, stamp: Stamp, submap: int, features: list[tuple[float, float, list[list[float]]]]
     ) -> None:
         """The current sub-map's features in the plane, with their covariance ellipses."""
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/map",
             "foxglove.SceneUpdate",
             fx.scene_update_features(stamp.host_utc_ns, _FRAME, f"submap{submap}", features),
@@ -220,7 +217,7 @@ class BoatRecorder:
 
     def log(self, stamp: Stamp, level: int, text: str) -> None:
         """A ``foxglove.Log`` line (level 1 debug .. 5 fatal)."""
-        self.mcap.write_json(
+        self.mcap.write_view(
             "/log",
             "foxglove.Log",
             fx.log_message(stamp.host_utc_ns, level, text, self.name),
@@ -245,13 +242,13 @@ class BoatRecorder:
 
     def _view(self, sensor: str, msg: Message) -> None:
         # Scans are recorded as their Foxglove views (which hold the decoded ranges); a
-        # second JSON copy of 500-1 000 numbers per scan would double the cost.
+        # second copy of 500-1 000 numbers per scan would double the cost.
         log_ns = msg.host_utc_ns
         pub_ns = msg.device_ns if msg.device_ns is not None else log_ns
         if self.record_decoded and not isinstance(msg, LaserScan):
             self._batch(sensor, msg)
         if isinstance(msg, GpsFix) and msg.lat_deg is not None and msg.lon_deg is not None:
-            self.mcap.write_json(
+            self.mcap.write_view(
                 f"/gps/{sensor}",
                 "foxglove.LocationFix",
                 fx.location_fix(
@@ -268,22 +265,12 @@ class BoatRecorder:
                 publish_time_ns=pub_ns,
             )
         elif isinstance(msg, LaserScan):
-            n = int(msg.ranges_m.shape[0])
-            head = encode_json(
-                {
-                    "timestamp": fx.time_json(log_ns),
-                    "frame_id": sensor,
-                    "pose": fx.pose_in_frame(0, "", 0.0, 0.0, 0.0)["pose"],
-                    "start_angle": msg.angle_start_rad,
-                    "end_angle": msg.angle_start_rad + msg.angle_increment_rad * max(n - 1, 0),
-                }
-            )
-            # The ranges are spliced in as text (see ranges_json_text): same JSON object.
-            text = f'{head[:-1]},"ranges":{ranges_json_text(msg.ranges_m)},"intensities":[]}}'
-            self.mcap.write(
+            self.mcap.write_view(
                 f"/laser/{sensor}",
                 "foxglove.LaserScan",
-                text.encode(),
+                fx.laser_scan(
+                    log_ns, sensor, msg.angle_start_rad, msg.angle_increment_rad, msg.ranges_m
+                ),
                 log_time_ns=log_ns,
                 publish_time_ns=pub_ns,
             )
@@ -308,19 +295,14 @@ class BoatRecorder:
         pending = self._imu_batches.pop(sensor, None)
         if pending is None:
             return
-        _, log_ns, reads, count = pending
-        # The text batch_json gives for the reads' per-frame messages, with the columns
-        # written directly (imu_batch_columns_json: same characters).
-        text = (
-            f'{{"type":"ImuSample","sensor":{encode_json(sensor)},"count":{count},'
-            f'"fields":{imu_batch_columns_json(reads)}}}'
-        )
+        _, log_ns, reads, _ = pending
         self.mcap.write(
             f"/sensors/{sensor}",
-            "cslam.MessageBatch",
-            text.encode(),
+            IMU_SCHEMA_NAME,
+            encode_imu_batches(sensor, reads),
             log_time_ns=log_ns,
             publish_time_ns=log_ns,
+            message_encoding="protobuf",
         )
 
     def _flush_batch(self, sensor: str) -> None:
