@@ -305,7 +305,7 @@ def test_the_fusion_node_fuses_on_a_full_disk_and_records_again_when_space_retur
     second, second_report = read_messages(kept / "node.2.mcap")
     assert second_report.complete
     assert any(m.topic == "/fusion/summary" for m in second)
-    logs = [json.loads(m.data)["message"] for m in second if m.topic == "/log"]
+    logs = [m.decoded().message for m in second if m.topic == "/log"]
     assert any(t.startswith("recording resumed: node.2.mcap") for t in logs), (logs, stderr)
     rec = [json.loads(m.data) for m in second if m.topic == "/health"][-1]["recording"]
     assert (rec["state"], rec["segments"], rec["faults"]) == ("recording", 2, 1)

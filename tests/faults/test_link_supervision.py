@@ -156,7 +156,7 @@ def test_the_daemon_reports_its_link_poller_fault_and_the_link_goes_on(tmp_path:
     assert len(heard) >= 12
     assert heard[-1] - heard[0] > 1.5
     messages, _ = read_messages(tmp_path / "run.mcap")
-    logs = [json.loads(m.data)["message"] for m in messages if m.topic == "/log"]
+    logs = [m.decoded().message for m in messages if m.topic == "/log"]
     assert text in logs
     health = [json.loads(m.data) for m in messages if m.topic == "/health"]
     assert health[-1]["task_restarts"] == {"link-poll": 1}
@@ -195,8 +195,8 @@ def test_a_fusion_round_that_raises_is_reported_and_the_node_fuses_on(tmp_path: 
     assert service.stats.rounds >= 4  # the schedule went on after the faulty round
     messages, report = read_messages(tmp_path / "node.mcap")
     assert report.complete
-    logs = [json.loads(m.data) for m in messages if m.topic == "/log"]
-    assert [(m["message"], m["name"]) for m in logs] == [(lines[0], "shore")]
+    logs = [m.decoded() for m in messages if m.topic == "/log"]
+    assert [(m.message, m.name) for m in logs] == [(lines[0], "shore")]
     assert [json.loads(m.data) for m in messages if m.topic == "/health"][-1]["task_restarts"] == {
         "fusion": 1
     }

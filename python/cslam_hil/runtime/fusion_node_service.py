@@ -432,7 +432,7 @@ class FusionNodeService:
         rec = self.node.recorder
         if rec is not None:
             utc = self.clock.now().host_utc_ns
-            rec.write_json("/log", "foxglove.Log", log_message(utc, level, text, self.name), utc)
+            rec.write_view("/log", "foxglove.Log", log_message(utc, level, text, self.name), utc)
 
     def _task_failed(self, task: str, exc: Exception) -> None:
         self.task_restarts[task] = self.task_restarts.get(task, 0) + 1
