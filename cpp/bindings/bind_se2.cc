@@ -137,6 +137,22 @@ void BindSe2(py::module_& m) {
       },
       py::arg("a"), py::arg("b"));
   m.def(
+      "se2_exp_batch",
+      [](const Eigen::Ref<const PoseRows>& tau) {
+        PoseRows out(tau.rows(), 3);
+        for (Eigen::Index i = 0; i < tau.rows(); ++i) out.row(i) = Exp(tau.row(i).transpose());
+        return out;
+      },
+      py::arg("tau"));
+  m.def(
+      "se2_log_batch",
+      [](const Eigen::Ref<const PoseRows>& poses) {
+        PoseRows out(poses.rows(), 3);
+        for (Eigen::Index i = 0; i < poses.rows(); ++i) out.row(i) = Log(poses.row(i).transpose());
+        return out;
+      },
+      py::arg("poses"));
+  m.def(
       "se2_transform_points",
       [](const Pose2& a, const Eigen::Ref<const PointRows>& points) {
         PointRows out(points.rows(), 2);

@@ -6,6 +6,7 @@
 
 namespace cslam::bindings {
 
+void BindBatchSmoother(pybind11::module_& m);
 void BindBuildInfo(pybind11::module_& m);
 void BindLaserFeatures(pybind11::module_& m);
 void BindSe2(pybind11::module_& m);

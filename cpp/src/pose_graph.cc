@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "pose_graph_ceres.h"
 #include "pose_graph_ordering.h"
 #include "validation.h"
 
@@ -24,245 +25,15 @@ extern "C" int openblas_get_num_threads() __attribute__((weak));
 namespace cslam {
 namespace {
 
+using internal::EdgeCost;
+using internal::MakeLoss;
+using internal::OpsOf;
+using internal::RightPerturbationManifold;
+
 using Clock = std::chrono::steady_clock;
 
 double SecondsSince(Clock::time_point t0) {
   return std::chrono::duration<double>(Clock::now() - t0).count();
-}
-
-// ----- SE(2) pieces -------------------------------------------------------------------
-
-// Adjoint of SE(2) in (v, omega) order: X Exp(tau) X^-1 = Exp(Ad_X tau).
-Matrix3 Adjoint2(const Pose2& x) {
-  const double c = std::cos(x.z());
-  const double s = std::sin(x.z());
-  Matrix3 ad;
-  ad << c, -s, x.y(),  //
-      s, c, -x.x(),    //
-      0.0, 0.0, 1.0;
-  return ad;
-}
-
-// Inverse of the right Jacobian of SE(2) (Sola et al. 2018, Eq. 163, inverted blockwise):
-// Log(X Exp(d)) ~= Log(X) + Jr^-1(Log(X)) d.
-Matrix3 RightJacobianInverse2(const Tangent2& tau) {
-  const double w = tau.z();
-  const double r1 = tau.x();
-  const double r2 = tau.y();
-  double a, b, c1, c2;  // Jr = [a b c1; -b a c2; 0 0 1]
-  if (std::abs(w) < 1e-5) {
-    a = 1.0 - w * w / 6.0;
-    b = w / 2.0;
-    c1 = -r2 / 2.0 + w * r1 / 6.0;
-    c2 = r1 / 2.0 + w * r2 / 6.0;
-  } else {
-    const double s = std::sin(w);
-    const double co = std::cos(w);
-    a = s / w;
-    b = (1.0 - co) / w;
-    c1 = (w * r1 - r2 + r2 * co - r1 * s) / (w * w);
-    c2 = (r1 + w * r2 - r1 * co - r2 * s) / (w * w);
-  }
-  const double det = a * a + b * b;
-  Matrix3 out;
-  // A^-1 = [a -b; b a] / det; top-right = -A^-1 (c1, c2).
-  out << a / det, -b / det, -(a * c1 - b * c2) / det,  //
-      b / det, a / det, -(b * c1 + a * c2) / det,      //
-      0.0, 0.0, 1.0;
-  return out;
-}
-
-struct Se2Ops {
-  static Pose2 Get(const double* p) { return Pose2(p[0], p[1], p[2]); }
-  static void Set(const Pose2& x, double* p) {
-    p[0] = x.x();
-    p[1] = x.y();
-    p[2] = WrapAngle(x.z());
-  }
-  static Pose2 Normalized(const Pose2& x) { return Pose2(x.x(), x.y(), WrapAngle(x.z())); }
-  static bool Finite(const Pose2& x) { return x.allFinite(); }
-  // r = Log(Z^-1 Xi^-1 Xj) and its Jacobians for right perturbations of Xi and Xj.
-  static Tangent2 Residual(const Pose2& Z, const Pose2& xi, const Pose2& xj, Matrix3* J_r_xi,
-                           Matrix3* J_r_xj) {
-    const Pose2 H = Between(xi, xj);
-    const Tangent2 r = Log(Between(Z, H));
-    if (J_r_xi != nullptr) {
-      const Matrix3 Jinv = RightJacobianInverse2(r);
-      *J_r_xj = Jinv;
-      *J_r_xi = -Jinv * Adjoint2(Inverse(H));
-    }
-    return r;
-  }
-};
-
-// ----- SE(3) pieces -------------------------------------------------------------------
-
-struct Se3Ops {
-  static Pose3 Get(const double* p) {
-    return Pose3(Eigen::Quaterniond(p[6], p[3], p[4], p[5]), Eigen::Vector3d(p[0], p[1], p[2]));
-  }
-  static void Set(const Pose3& x, double* p) {
-    p[0] = x.translation.x();
-    p[1] = x.translation.y();
-    p[2] = x.translation.z();
-    p[3] = x.rotation.x();
-    p[4] = x.rotation.y();
-    p[5] = x.rotation.z();
-    p[6] = x.rotation.w();
-  }
-  static Pose3 Normalized(const Pose3& x) {
-    // Unit to double precision already: leave the bits alone (exact file round trips).
-    const double n = x.rotation.norm();
-    if (std::abs(n - 1.0) <= 1e-15) return x;
-    return Pose3(Eigen::Quaterniond(x.rotation.coeffs() / n), x.translation);
-  }
-  static bool Finite(const Pose3& x) {
-    return x.translation.allFinite() && x.rotation.coeffs().allFinite() &&
-           x.rotation.coeffs().norm() > 0.0;
-  }
-  static Tangent3 Residual(const Pose3& Z, const Pose3& xi, const Pose3& xj, Matrix6* J_r_xi,
-                           Matrix6* J_r_xj) {
-    const Pose3 H = Between(xi, xj);
-    const Tangent3 r = Log(Between(Z, H));
-    if (J_r_xi != nullptr) {
-      const Matrix6 Jinv = RightJacobianInverse(r);
-      *J_r_xj = Jinv;
-      *J_r_xi = -Jinv * Adjoint(Inverse(H));
-    }
-    return r;
-  }
-};
-
-template <class G>
-struct OpsOf;
-template <>
-struct OpsOf<Se2Group> {
-  using Type = Se2Ops;
-};
-template <>
-struct OpsOf<Se3Group> {
-  using Type = Se3Ops;
-};
-
-// ----- Ceres glue ---------------------------------------------------------------------
-
-// Residual S r with S^T S = Omega. The cost returns Jacobians that are already those of the
-// right perturbation (in the first kDof columns); the manifold's PlusJacobian is the
-// matching selection [I; 0], so Ceres' product J * PlusJacobian is the exact tangent
-// Jacobian without a chain rule through quaternion coordinates.
-template <class G>
-class EdgeCost final : public ceres::CostFunction {
- public:
-  using Ops = typename OpsOf<G>::Type;
-  static constexpr int kDof = G::kDof;
-  static constexpr int kParams = PoseGraph<G>::kParams;
-  using Mat = Eigen::Matrix<double, kDof, kDof>;
-
-  EdgeCost(const typename G::Pose& Z, const Mat& S) : Z_(Z), S_(S) {
-    set_num_residuals(kDof);
-    mutable_parameter_block_sizes()->assign({kParams, kParams});
-  }
-
-  bool Evaluate(double const* const* parameters, double* residuals,
-                double** jacobians) const override {
-    const auto xi = Ops::Get(parameters[0]);
-    const auto xj = Ops::Get(parameters[1]);
-    Eigen::Map<Eigen::Matrix<double, kDof, 1>> res(residuals);
-    if (jacobians == nullptr) {
-      res = S_ * Ops::Residual(Z_, xi, xj, nullptr, nullptr);
-      return true;
-    }
-    Mat J_i, J_j;
-    res = S_ * Ops::Residual(Z_, xi, xj, &J_i, &J_j);
-    using JacMap = Eigen::Map<Eigen::Matrix<double, kDof, kParams, Eigen::RowMajor>>;
-    if (jacobians[0] != nullptr) {
-      JacMap J(jacobians[0]);
-      J.template leftCols<kDof>() = S_ * J_i;
-      if constexpr (kParams > kDof) J.template rightCols<kParams - kDof>().setZero();
-    }
-    if (jacobians[1] != nullptr) {
-      JacMap J(jacobians[1]);
-      J.template leftCols<kDof>() = S_ * J_j;
-      if constexpr (kParams > kDof) J.template rightCols<kParams - kDof>().setZero();
-    }
-    return true;
-  }
-
- private:
-  typename G::Pose Z_;
-  Mat S_;
-};
-
-// X (+) d = X * Exp(d), GTSAM's retraction for Pose2 and Pose3 (exact exponential map).
-template <class G>
-class RightPerturbationManifold final : public ceres::Manifold {
- public:
-  using Ops = typename OpsOf<G>::Type;
-  static constexpr int kDof = G::kDof;
-  static constexpr int kParams = PoseGraph<G>::kParams;
-
-  int AmbientSize() const override { return kParams; }
-  int TangentSize() const override { return kDof; }
-  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
-    const Eigen::Matrix<double, kDof, 1> d =
-        Eigen::Map<const Eigen::Matrix<double, kDof, 1>>(delta);
-    Ops::Set(Ops::Normalized(Compose(Ops::Get(x), Exp(d))), x_plus_delta);
-    return true;
-  }
-  bool PlusJacobian(const double*, double* jacobian) const override {
-    Eigen::Map<Eigen::Matrix<double, kParams, kDof, Eigen::RowMajor>> J(jacobian);
-    J.setZero();
-    J.template topRows<kDof>().setIdentity();
-    return true;
-  }
-  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
-    Eigen::Map<Eigen::Matrix<double, kDof, 1>> out(y_minus_x);
-    out = Log(Between(Ops::Get(x), Ops::Get(y)));
-    return true;
-  }
-  bool MinusJacobian(const double*, double* jacobian) const override {
-    Eigen::Map<Eigen::Matrix<double, kDof, kParams, Eigen::RowMajor>> J(jacobian);
-    J.setZero();
-    J.template leftCols<kDof>().setIdentity();
-    return true;
-  }
-};
-
-// Dynamic covariance scaling as a loss of s = r^T Omega r (Agarwal et al. 2013): the
-// closed-form optimum of switchable constraints. rho(s) = s up to Phi, then
-// Phi (3s - Phi) / (Phi + s), so rho'(s) = (2 Phi / (Phi + s))^2, the squared DCS scale.
-class DcsLoss final : public ceres::LossFunction {
- public:
-  explicit DcsLoss(double phi) : phi_(phi) {}
-  void Evaluate(double s, double rho[3]) const override {
-    if (s <= phi_) {
-      rho[0] = s;
-      rho[1] = 1.0;
-      rho[2] = 0.0;
-      return;
-    }
-    const double d = phi_ + s;
-    rho[0] = phi_ * (3.0 * s - phi_) / d;
-    rho[1] = 4.0 * phi_ * phi_ / (d * d);
-    rho[2] = -8.0 * phi_ * phi_ / (d * d * d);
-  }
-
- private:
-  double phi_;
-};
-
-std::unique_ptr<ceres::LossFunction> MakeLoss(const RobustLoss& loss) {
-  switch (loss.kernel) {
-    case RobustKernel::kNone:
-      return nullptr;
-    case RobustKernel::kHuber:
-      return std::make_unique<ceres::HuberLoss>(loss.width);
-    case RobustKernel::kCauchy:
-      return std::make_unique<ceres::CauchyLoss>(loss.width);
-    case RobustKernel::kDcs:
-      return std::make_unique<DcsLoss>(loss.width);
-  }
-  return nullptr;
 }
 
 // The profile of two stages: times and counts add; the first linear solve is the first's.
@@ -328,6 +99,31 @@ void PoseGraphOptions::validate() const {
         "PoseGraphOptions.sparse_library is SuiteSparse but Ceres was built without it");
   }
   outliers.validate();
+}
+
+void internal::SolveWithThreads(const ceres::Solver::Options& so, int num_threads,
+                                ceres::Problem* problem, ceres::Solver::Summary* summary) {
+#ifdef CSLAM_HAVE_OPENMP
+  // CHOLMOD's OpenMP threads follow num_threads too: on a busy machine, idle OpenMP workers
+  // spinning beside a single-threaded solve cost more than the factorization itself. Its
+  // supernodal loops ask for a fixed team of 4 (the compile-time CHOLMOD_OMP_NUM_THREADS),
+  // which omp_set_num_threads cannot bound: a single-threaded solve makes every parallel
+  // region inactive instead (one thread): a third less CPU on sphere2500.
+  const int omp_threads_before = omp_get_max_threads();
+  const int omp_levels_before = omp_get_max_active_levels();
+  omp_set_num_threads(num_threads);
+  if (num_threads == 1) omp_set_max_active_levels(0);
+#endif
+  // OpenBLAS keeps its own thread pool (pthread build): it follows num_threads as well.
+  const int blas_threads_before =
+      openblas_get_num_threads != nullptr ? openblas_get_num_threads() : 0;
+  if (openblas_set_num_threads != nullptr) openblas_set_num_threads(num_threads);
+  ceres::Solve(so, problem, summary);
+  if (openblas_set_num_threads != nullptr) openblas_set_num_threads(blas_threads_before);
+#ifdef CSLAM_HAVE_OPENMP
+  omp_set_num_threads(omp_threads_before);
+  omp_set_max_active_levels(omp_levels_before);
+#endif
 }
 
 // ----- PoseGraph ----------------------------------------------------------------------
@@ -607,27 +403,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
 
   summary.profile.build_seconds = SecondsSince(build_start);
   ceres::Solver::Summary cs;
-#ifdef CSLAM_HAVE_OPENMP
-  // CHOLMOD's OpenMP threads follow num_threads too: on a busy machine, idle OpenMP workers
-  // spinning beside a single-threaded solve cost more than the factorization itself. Its
-  // supernodal loops ask for a fixed team of 4 (the compile-time CHOLMOD_OMP_NUM_THREADS),
-  // which omp_set_num_threads cannot bound: a single-threaded solve makes every parallel
-  // region inactive instead (one thread): a third less CPU on sphere2500.
-  const int omp_threads_before = omp_get_max_threads();
-  const int omp_levels_before = omp_get_max_active_levels();
-  omp_set_num_threads(options.num_threads);
-  if (options.num_threads == 1) omp_set_max_active_levels(0);
-#endif
-  // OpenBLAS keeps its own thread pool (pthread build): it follows num_threads as well.
-  const int blas_threads_before =
-      openblas_get_num_threads != nullptr ? openblas_get_num_threads() : 0;
-  if (openblas_set_num_threads != nullptr) openblas_set_num_threads(options.num_threads);
-  ceres::Solve(so, &problem, &cs);
-  if (openblas_set_num_threads != nullptr) openblas_set_num_threads(blas_threads_before);
-#ifdef CSLAM_HAVE_OPENMP
-  omp_set_num_threads(omp_threads_before);
-  omp_set_max_active_levels(omp_levels_before);
-#endif
+  internal::SolveWithThreads(so, options.num_threads, &problem, &cs);
   SolveProfile& prof = summary.profile;
   prof.preprocess_seconds = cs.preprocessor_time_in_seconds;
   prof.minimizer_seconds = cs.minimizer_time_in_seconds;

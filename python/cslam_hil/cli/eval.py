@@ -1,7 +1,7 @@
 """``cslam-hil eval``: run the estimators on recorded datasets and score them.
 
-  cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf \\
-      [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
+  cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf|clsf|centralized|smoother \\
+      [--each-alone] [--robot-sightings] [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
       [--recover-after-gated-scans N] --json
   cslam-hil eval victoria-park DIR [--association unknown|known] --json
   cslam-hil eval relations TRAJECTORY RELATIONS [--tolerance-s S] [--json]
@@ -63,7 +63,12 @@ def register(subparsers: Any) -> None:
     mrclam.add_argument(
         "--robot-sightings",
         action="store_true",
-        help="clsf/centralized: use the robots' range-bearing sightings of each other",
+        help="clsf/centralized/smoother: use the robots' range-bearing sightings of each other",
+    )
+    mrclam.add_argument(
+        "--each-alone",
+        action="store_true",
+        help="smoother: one problem per robot instead of one for all the listed robots",
     )
     mrclam.add_argument(
         "--recover-after-gated-scans",
@@ -143,6 +148,7 @@ def run_mrclam(args: argparse.Namespace) -> int:
         estimate_odometry_scale=args.estimate_odometry_scale,
         fuse_every_s=args.fuse_every,
         robot_sightings=args.robot_sightings,
+        each_alone=args.each_alone,
         recover_after_gated_scans=args.recover_after_gated_scans,
     )
     report = _clean(evaluate(dataset, robots, args.mode, settings))

@@ -152,8 +152,11 @@ def inverse_transform_point(a: ArrayLike, point: ArrayLike) -> FloatArray:
 
 
 def exp(tau: ArrayLike) -> FloatArray:
-    """Exponential map of se(2) coordinates ``(v_x, v_y, omega)`` to a pose."""
-    return np.asarray(_core.se2_exp(_pose(tau, "tau"))[0])
+    """Exponential map of se(2) coordinates ``(v_x, v_y, omega)`` to a pose; (3,) or (N, 3)."""
+    arr = np.asarray(tau, dtype=np.float64)
+    if arr.ndim == 2:
+        return np.asarray(_core.se2_exp_batch(_poses(arr, "tau")))
+    return np.asarray(_core.se2_exp(_pose(arr, "tau"))[0])
 
 
 def exp_jacobians(tau: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -163,8 +166,11 @@ def exp_jacobians(tau: ArrayLike) -> tuple[FloatArray, FloatArray]:
 
 
 def log(pose: ArrayLike) -> FloatArray:
-    """Logarithmic map of a pose to se(2) coordinates ``(v_x, v_y, omega)``."""
-    return np.asarray(_core.se2_log(_pose(pose, "pose"))[0])
+    """Logarithmic map of a pose to se(2) coordinates ``(v_x, v_y, omega)``; (3,) or (N, 3)."""
+    arr = np.asarray(pose, dtype=np.float64)
+    if arr.ndim == 2:
+        return np.asarray(_core.se2_log_batch(_poses(arr, "pose")))
+    return np.asarray(_core.se2_log(_pose(arr, "pose"))[0])
 
 
 def log_jacobians(pose: ArrayLike) -> tuple[FloatArray, FloatArray]:

@@ -12,4 +12,5 @@ MODES: dict[str, str] = {
     "ekf": "cslam_hil.eval.mrclam.ekf",
     "clsf": "cslam_hil.eval.mrclam.clsf",
     "centralized": "cslam_hil.eval.mrclam.centralized",
+    "smoother": "cslam_hil.eval.mrclam.smoother",
 }

@@ -82,6 +82,8 @@ class EvalSettings:
     fuse_every_s: float = 0.0
     #: Multi-robot modes (clsf, centralized): use robot-to-robot sightings as measurements.
     robot_sightings: bool = False
+    #: Mode smoother: one problem per robot instead of one for all the listed robots.
+    each_alone: bool = False
     #: Inflate the pose covariance after this many consecutive fully gated scans (0: never).
     #: 5 was the most robust of 0, 3, 5, 8 on MRCLAM Datasets 1 and 6 with every noise
     #: figure scaled by 0.8 and 1.25 (team ATE 0.34-0.59 m in 7 of 8 cases, against

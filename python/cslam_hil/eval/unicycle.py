@@ -8,7 +8,7 @@ import numpy.typing as npt
 
 from cslam_hil.eval.types import NoiseParameters
 
-__all__ = ["integrate_unicycle", "propagate_unicycle_covariance"]
+__all__ = ["integrate_unicycle", "propagate_unicycle_covariance", "segment_covariances"]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -74,8 +74,27 @@ def propagate_unicycle_covariance(
     ``Phi_kj = [[1, 0, -(y_k - y_j)], [0, 1, x_k - x_j], [0, 0, 1]]``: expanding the
     products leaves cumulative sums, which is exact and vectorized.
     """
+    n = np.asarray(pose).shape[0]
+    return segment_covariances(t_ns, pose, noise, np.zeros(n, dtype=np.int64), np.arange(n))
+
+
+def segment_covariances(
+    t_ns: IntArray,
+    pose: FloatArray,
+    noise: NoiseParameters,
+    start: IntArray,
+    end: IntArray,
+) -> FloatArray:
+    """Covariance (map frame) of dead-reckoned ``pose[end[i]]`` given ``pose[start[i]]``
+    exactly, for each pair: the steps from ``start[i]`` to ``end[i]`` only, with the lever
+    arms of :func:`propagate_unicycle_covariance` (whose sums it differences), so the
+    covariance of every odometry segment of a trajectory comes from one pass."""
     t_ns = np.asarray(t_ns, dtype=np.int64)
     pose = np.asarray(pose, dtype=np.float64)
+    s_idx = np.asarray(start, dtype=np.int64)
+    e_idx = np.asarray(end, dtype=np.int64)
+    if s_idx.shape != e_idx.shape or np.any(s_idx > e_idx):
+        raise ValueError("start and end must pair up with start <= end")
     dt = np.diff(t_ns).astype(np.float64) * 1e-9
     c = np.cos(pose[:-1, 2])
     s = np.sin(pose[:-1, 2])
@@ -92,14 +111,15 @@ def propagate_unicycle_covariance(
     q22 = dt * qr
 
     def cum(values: FloatArray) -> FloatArray:
-        return np.concatenate(([0.0], np.cumsum(values)))
+        total = np.concatenate(([0.0], np.cumsum(values)))
+        return np.asarray(total[e_idx] - total[s_idx])
 
     S00, S01, S11, S22 = cum(q00), cum(q01), cum(q11), cum(q22)
     Sx, Sy = cum(q22 * x), cum(q22 * y)
     Sxx, Syy, Sxy = cum(q22 * x * x), cum(q22 * y * y), cum(q22 * x * y)
-    xk = np.concatenate(([0.0], x))
-    yk = np.concatenate(([0.0], y))
-    out = np.empty((pose.shape[0], 3, 3))
+    xk = np.concatenate(([0.0], x))[e_idx]
+    yk = np.concatenate(([0.0], y))[e_idx]
+    out = np.empty((e_idx.shape[0], 3, 3))
     out[:, 0, 0] = S00 + yk * yk * S22 - 2.0 * yk * Sy + Syy
     out[:, 1, 1] = S11 + xk * xk * S22 - 2.0 * xk * Sx + Sxx
     out[:, 0, 1] = out[:, 1, 0] = S01 - (xk * yk * S22 - yk * Sx - xk * Sy + Sxy)

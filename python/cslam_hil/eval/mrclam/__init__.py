@@ -109,6 +109,7 @@ def evaluate(
         "recover_after_gated_scans": settings.recover_after_gated_scans
         if mode != "deadreckoning"
         else None,
+        "each_alone": settings.each_alone if mode == "smoother" else None,
         "robots": figures,
         "team_ate_rmse_m": team,
         "noise": settings.noise.as_dict(),

@@ -1,0 +1,80 @@
+"""Mode smoother on a short slice of MRCLAM Dataset 6 raw: it must beat the filters there.
+
+The slice is the first ``SLICE_S`` seconds of every robot's log (odometry, sightings and
+Vicon cut alike), so the test runs in seconds; the whole run is bench/bench_smoother.py.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from cslam_hil.datasets.mrclam import MrclamDataset, RangeBearing, RobotLog, load_mrclam
+from cslam_hil.eval.mrclam import evaluate
+from cslam_hil.eval.types import EvalSettings
+
+ROBOTS = (1, 2, 3, 4, 5)
+SLICE_S = 150.0
+
+
+def _cut(s: RangeBearing, end_ns: int) -> RangeBearing:
+    k = s.t_ns <= end_ns
+    return RangeBearing(s.t_ns[k], s.subject[k], s.range_m[k], s.bearing_rad[k])
+
+
+def _slice(log: RobotLog, end_ns: int) -> RobotLog:
+    odo = log.odometry_t_ns <= end_ns
+    gt = log.groundtruth_t_ns <= end_ns
+    return replace(
+        log,
+        odometry_t_ns=log.odometry_t_ns[odo],
+        odometry_v_mps=log.odometry_v_mps[odo],
+        odometry_omega_radps=log.odometry_omega_radps[odo],
+        landmarks=_cut(log.landmarks, end_ns),
+        robot_sightings=_cut(log.robot_sightings, end_ns),
+        groundtruth_t_ns=log.groundtruth_t_ns[gt],
+        groundtruth_pose=log.groundtruth_pose[gt],
+    )
+
+
+@pytest.fixture(scope="module")
+def sliced(shared_data: Path) -> MrclamDataset:
+    full = load_mrclam(shared_data / "mrclam" / "MRCLAM_Dataset6", ROBOTS)
+    start = max(int(log.groundtruth_t_ns[0]) for log in full.robots.values())
+    end = start + round(SLICE_S * 1e9)
+    return replace(full, robots={r: _slice(log, end) for r, log in full.robots.items()})
+
+
+@pytest.fixture(scope="module")
+def ekf(sliced: MrclamDataset) -> dict[str, Any]:
+    return evaluate(sliced, ROBOTS, "ekf", EvalSettings())
+
+
+def test_smoother_alone_beats_the_ekf_on_every_robot(
+    sliced: MrclamDataset, ekf: dict[str, Any]
+) -> None:
+    report = evaluate(sliced, ROBOTS, "smoother", EvalSettings(each_alone=True))
+    assert report["team_ate_rmse_m"] < ekf["team_ate_rmse_m"]
+    for robot in "12345":
+        f = report["robots"][robot]
+        assert f["ate_rmse_m"] < ekf["robots"][robot]["ate_rmse_m"], robot
+        assert f["termination"] == "converged"
+        # Scored at the same times as the EKF (its odometry samples).
+        assert f["scored_samples"] == pytest.approx(ekf["robots"][robot]["scored_samples"], abs=2)
+
+
+def test_joint_and_sightings_improve_on_alone(sliced: MrclamDataset, ekf: dict[str, Any]) -> None:
+    alone = evaluate(sliced, ROBOTS, "smoother", EvalSettings(each_alone=True))
+    joint = evaluate(sliced, ROBOTS, "smoother", EvalSettings())
+    sight = evaluate(sliced, ROBOTS, "smoother", EvalSettings(robot_sightings=True))
+    assert joint["team_ate_rmse_m"] < alone["team_ate_rmse_m"]
+    assert sight["team_ate_rmse_m"] < joint["team_ate_rmse_m"]
+    assert sight["robots"]["1"]["sightings_used"] > 0
+    assert joint["robots"]["1"]["sightings_used"] == 0
+    # One shared map: every robot reports the same landmarks.
+    maps = [joint["robots"][r]["landmark_rmse_m"] for r in "12345"]
+    assert np.ptp(maps) == 0.0
