@@ -8,7 +8,7 @@ problem (poses, landmarks, factors, noise, Huber kernel, start) built from one
 Configurations: ``alone`` (one problem per robot, times summed), ``joint`` (all robots in
 one problem, landmarks shared), ``sightings`` (joint with the robot-to-robot sightings).
 Both solvers run Levenberg-Marquardt from dead reckoning and stop when the relative cost
-decrease falls below 1e-9 (at most 100 iterations). Times are wall seconds, the median of
+decrease falls below 1e-6 (at most 100 iterations). Times are wall seconds, the median of
 the rounds: ours includes handing the arrays to the core and building the Ceres problem;
 GTSAM's excludes building its factor graph (printed apart). Cost is GTSAM's graph error of
 each result (0.5 sum rho(|S r|^2)). Team ATE is scored exactly as ``eval mrclam`` scores.
@@ -29,6 +29,7 @@ import argparse
 import statistics
 import time
 from dataclasses import dataclass
+from importlib import metadata
 from pathlib import Path
 
 import gtsam
@@ -47,7 +48,7 @@ from cslam_hil.eval.mrclam.smoother import (
 from cslam_hil.eval.types import EvalSettings, RobotRun
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "mrclam" / "MRCLAM_Dataset6"
-REL_TOL = 1e-9
+REL_TOL = 1e-6
 MAX_IT = 100
 REFERENCE = {"alone": (0.29, 15.0), "joint": (0.17, 16.0), "sightings": (0.13, 18.0)}
 
@@ -108,11 +109,14 @@ def run_ours(p: SmootherProblem, graph: gtsam.NonlinearFactorGraph) -> Result:
     t0 = time.perf_counter()
     s = solve(p)
     seconds = time.perf_counter() - t0
-    return Result(seconds, _gtsam_error(graph, s.poses, s.landmarks), s.poses, s.landmarks,
-                  s.iterations)
+    return Result(
+        seconds, _gtsam_error(graph, s.poses, s.landmarks), s.poses, s.landmarks, s.iterations
+    )
 
 
-def run_gtsam(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, p: SmootherProblem) -> Result:
+def run_gtsam(
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, p: SmootherProblem
+) -> Result:
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(REL_TOL)
     params.setAbsoluteErrorTol(0.0)
@@ -121,13 +125,21 @@ def run_gtsam(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, p: Smooth
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = optimizer.optimize()
     seconds = time.perf_counter() - t0
-    poses = np.array([result.atPose2(_x(i)).vector() for i in range(p.initial_poses.shape[0])])
+    poses = np.array(
+        [
+            [q.x(), q.y(), q.theta()]
+            for q in (result.atPose2(_x(i)) for i in range(p.initial_poses.shape[0]))
+        ]
+    )
     landmarks = np.array([result.atPoint2(_l(j)) for j in range(p.initial_landmarks.shape[0])])
-    return Result(seconds, graph.error(result), poses, landmarks.reshape(-1, 2),
-                  optimizer.iterations())
+    return Result(
+        seconds, graph.error(result), poses, landmarks.reshape(-1, 2), optimizer.iterations()
+    )
 
 
-def _gtsam_error(graph: gtsam.NonlinearFactorGraph, poses: FloatArray, landmarks: FloatArray) -> float:
+def _gtsam_error(
+    graph: gtsam.NonlinearFactorGraph, poses: FloatArray, landmarks: FloatArray
+) -> float:
     values = gtsam.Values()
     for i, pose in enumerate(poses):
         values.insert(_x(i), gtsam.Pose2(*pose))
@@ -136,7 +148,9 @@ def _gtsam_error(graph: gtsam.NonlinearFactorGraph, poses: FloatArray, landmarks
     return float(graph.error(values))
 
 
-def team_ate(dataset: MrclamDataset, problems: list[SmootherProblem], results: list[Result]) -> tuple[float, dict[str, float]]:
+def team_ate(
+    dataset: MrclamDataset, problems: list[SmootherProblem], results: list[Result]
+) -> tuple[float, dict[str, float]]:
     runs: dict[int, RobotRun] = {}
     for p, r in zip(problems, results, strict=True):
         lm = {int(s): r.landmarks[i] for i, s in enumerate(p.landmark_subjects)}
@@ -156,9 +170,11 @@ def main() -> int:
     robots = [int(r) for r in args.robots.split(",")]
     dataset = load_mrclam(args.data, tuple(robots))
     settings = EvalSettings()
-    print(f"{args.data}  robots {robots}  gtsam {gtsam.__version__}  single thread")
-    header = (f"{'config':>10} {'solver':>7} {'poses':>7} {'factors':>8} {'build s':>8} "
-              f"{'solve s':>8} {'iters':>6} {'cost':>12} {'team ATE':>9}  per robot ATE [m]")
+    print(f"{args.data}  robots {robots}  gtsam {metadata.version('gtsam')}  single thread")
+    header = (
+        f"{'config':>10} {'solver':>7} {'poses':>7} {'factors':>8} {'build s':>8} "
+        f"{'solve s':>8} {'iters':>6} {'cost':>12} {'team ATE':>9}  per robot ATE [m]"
+    )
     print(header)
     for config in args.configs.split(","):
         groups = [[r] for r in robots] if config == "alone" else [robots]
@@ -184,16 +200,21 @@ def main() -> int:
             iters = sum(r.iterations for r in last)
             rows[name] = (seconds, cost, team)
             build = build_gtsam if name == "gtsam" else float("nan")
-            print(f"{config:>10} {name:>7} {n_poses:>7} {n_factors:>8} {build:>8.2f} "
-                  f"{seconds:>8.3f} {iters:>6} {cost:>12.2f} {team:>9.3f}  "
-                  + " ".join(f"{k}:{v:.3f}" for k, v in per.items()))
+            print(
+                f"{config:>10} {name:>7} {n_poses:>7} {n_factors:>8} {build:>8.2f} "
+                f"{seconds:>8.3f} {iters:>6} {cost:>12.2f} {team:>9.3f}  "
+                + " ".join(f"{k}:{v:.3f}" for k, v in per.items())
+            )
         ref_ate, ref_s = REFERENCE.get(config, (float("nan"), float("nan")))
         ours_s, ours_cost, ours_ate = rows["ours"]
         g_s, g_cost, g_ate = rows["gtsam"]
-        print(f"{config:>10}  ratio gtsam/ours time {g_s / ours_s:.1f}x, cost ours/gtsam "
-              f"{ours_cost / g_cost:.6f}, ATE ours {ours_ate:.3f} vs gtsam {g_ate:.3f} m; "
-              f"issue reference {ref_ate} m in {ref_s} s: ATE {100 * (ours_ate / ref_ate - 1):+.1f} %, "
-              f"{ref_s / ours_s:.0f}x faster")
+        print(
+            f"{config:>10}  ratio gtsam/ours time {g_s / ours_s:.1f}x, cost ours/gtsam "
+            f"{ours_cost / g_cost:.6f}, ATE ours {ours_ate:.3f} vs gtsam {g_ate:.3f} m; "
+            f"issue reference {ref_ate} m in {ref_s} s: "
+            f"ATE {100 * (ours_ate / ref_ate - 1):+.1f} %, "
+            f"{ref_s / ours_s:.0f}x faster"
+        )
     return 0
 
 

@@ -46,9 +46,9 @@ Eigen::Matrix<double, N, N> Square(const Eigen::Ref<const RowsX>& m, Eigen::Inde
 // information (K, 4) flattened row-major.
 template <class Add>
 void AddObservations(const Eigen::Ref<const IndexVector>& observer,
-                     const Eigen::Ref<const IndexVector>& target,
-                     const Eigen::Ref<const RowsX>& z, const Eigen::Ref<const RowsX>& information,
-                     int kernel, double width, Add add) {
+                     const Eigen::Ref<const IndexVector>& target, const Eigen::Ref<const RowsX>& z,
+                     const Eigen::Ref<const RowsX>& information, int kernel, double width,
+                     Add add) {
   const Eigen::Index n = observer.size();
   if (target.size() != n) throw std::invalid_argument("observer and target lengths differ");
   RequireShape(z, n, 2, "z");
@@ -71,7 +71,10 @@ void BindBatchSmoother(py::module_& m) {
       .def_readwrite("gradient_tolerance", &SmootherOptions::gradient_tolerance)
       .def_readwrite("parameter_tolerance", &SmootherOptions::parameter_tolerance)
       .def_readwrite("max_solve_seconds", &SmootherOptions::max_solve_seconds)
+      .def_readwrite("initial_trust_region_radius", &SmootherOptions::initial_trust_region_radius)
       .def_readwrite("num_threads", &SmootherOptions::num_threads)
+      .def_readwrite("initialization_window_s", &SmootherOptions::initialization_window_s)
+      .def_readwrite("initialization_iterations", &SmootherOptions::initialization_iterations)
       .def("validate", &SmootherOptions::validate);
   py::class_<SmootherSummary>(m, "SmootherSummary")
       .def_readonly("initial_cost", &SmootherSummary::initial_cost)
@@ -86,15 +89,20 @@ void BindBatchSmoother(py::module_& m) {
       .def(py::init<>())
       .def(
           "add_poses",
-          [](BatchSmoother& s, const Eigen::Ref<const RowsX>& poses) {
+          [](BatchSmoother& s, const Eigen::Ref<const RowsX>& poses,
+             const Eigen::Ref<const Eigen::VectorXd>& stamps) {
             RequireShape(poses, poses.rows(), 3, "poses");
+            if (stamps.size() != poses.rows()) {
+              throw std::invalid_argument("stamps must have one entry per pose");
+            }
             const std::size_t first = s.num_poses();
             for (Eigen::Index i = 0; i < poses.rows(); ++i) {
-              s.AddPose(Pose2(poses(i, 0), poses(i, 1), poses(i, 2)));
+              s.AddPose(Pose2(poses(i, 0), poses(i, 1), poses(i, 2)), stamps(i));
             }
             return first;
           },
-          py::arg("poses"), "adds (N, 3) poses; returns the index of the first")
+          py::arg("poses"), py::arg("stamps"),
+          "adds (N, 3) poses with their stamps [s]; returns the index of the first")
       .def(
           "add_landmarks",
           [](BatchSmoother& s, const Eigen::Ref<const RowsX>& points) {

@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -110,12 +111,19 @@ class RangeBearingCost final : public ceres::SizedCostFunction<2, 3, kTargetPara
 }  // namespace
 
 void SmootherOptions::validate() const {
-  if (max_iterations < 1) throw std::invalid_argument("SmootherOptions.max_iterations must be >= 1");
+  if (max_iterations < 1)
+    throw std::invalid_argument("SmootherOptions.max_iterations must be >= 1");
   Require(NonNegative(function_tolerance), "SmootherOptions.function_tolerance must be >= 0");
   Require(NonNegative(gradient_tolerance), "SmootherOptions.gradient_tolerance must be >= 0");
   Require(NonNegative(parameter_tolerance), "SmootherOptions.parameter_tolerance must be >= 0");
   RequirePositive(max_solve_seconds, "SmootherOptions.max_solve_seconds");
+  RequirePositive(initial_trust_region_radius, "SmootherOptions.initial_trust_region_radius");
   if (num_threads < 1) throw std::invalid_argument("SmootherOptions.num_threads must be >= 1");
+  Require(NonNegative(initialization_window_s),
+          "SmootherOptions.initialization_window_s must be finite and >= 0");
+  if (initialization_iterations < 1) {
+    throw std::invalid_argument("SmootherOptions.initialization_iterations must be >= 1");
+  }
 }
 
 Eigen::Vector2d BatchSmoother::RangeBearingResidual(const Eigen::Vector2d& z, const Pose2& x,
@@ -133,8 +141,10 @@ Tangent2 BatchSmoother::PriorResidual(const Pose2& mean, const Pose2& x, Matrix3
   return r;
 }
 
-std::size_t BatchSmoother::AddPose(const Pose2& initial) {
+std::size_t BatchSmoother::AddPose(const Pose2& initial, double stamp_s) {
   if (!initial.allFinite()) throw std::invalid_argument("pose not finite");
+  if (!std::isfinite(stamp_s)) throw std::invalid_argument("pose stamp not finite");
+  stamps_.push_back(stamp_s);
   poses_.insert(poses_.end(), {initial.x(), initial.y(), WrapAngle(initial.z())});
   return num_poses() - 1;
 }
@@ -216,8 +226,7 @@ void BatchSmoother::AddLandmarkObservation(std::size_t pose, std::size_t landmar
 }
 
 void BatchSmoother::AddPoseObservation(std::size_t observer, std::size_t target,
-                                       const Eigen::Vector2d& z,
-                                       const Information2& information,
+                                       const Eigen::Vector2d& z, const Information2& information,
                                        const RobustLoss& loss) {
   CheckPose(observer);
   CheckPose(target);
@@ -238,64 +247,182 @@ Eigen::VectorXd BatchSmoother::ObservationChi2() const {
   return chi2;
 }
 
+// Builds the Ceres problem of the factors whose poses all have a role: kVariable poses are
+// optimized, kConstant ones held; with no roles every pose is variable. Landmarks observed
+// by an included factor are variables.
+struct SmootherProblemBuilder {
+  enum Role : char { kOut = 0, kConstant = 1, kVariable = 2 };
+
+  static void Build(BatchSmoother& s, const std::vector<char>* role, ceres::Problem* problem,
+                    ceres::Manifold* manifold, std::vector<char>* pose_in_problem,
+                    std::vector<char>* landmark_in_problem) {
+    pose_in_problem->assign(s.num_poses(), 0);
+    landmark_in_problem->assign(s.num_landmarks(), 0);
+    auto usable = [&](std::size_t i) { return role == nullptr || (*role)[i] != kOut; };
+    auto pose_block = [&](std::size_t i) {
+      double* p = s.poses_.data() + 3 * i;
+      if ((*pose_in_problem)[i] == 0) {
+        (*pose_in_problem)[i] = 1;
+        problem->AddParameterBlock(p, 3, manifold);
+        if (role != nullptr && (*role)[i] == kConstant) problem->SetParameterBlockConstant(p);
+      }
+      return p;
+    };
+    auto any_variable = [&](std::size_t a, std::size_t b) {
+      return role == nullptr || (*role)[a] == kVariable || (*role)[b] == kVariable;
+    };
+    for (const auto& f : s.priors_) {
+      if (!usable(f.pose) || !any_variable(f.pose, f.pose)) continue;
+      problem->AddResidualBlock(new PriorCost(f.mean, f.sqrt_information), nullptr,
+                                pose_block(f.pose));
+    }
+    for (const auto& f : s.odometry_) {
+      if (!usable(f.from) || !usable(f.to) || !any_variable(f.from, f.to)) continue;
+      problem->AddResidualBlock(new EdgeCost<Se2Group>(f.delta, f.sqrt_information), nullptr,
+                                pose_block(f.from), pose_block(f.to));
+    }
+    for (const auto& f : s.observations_) {
+      if (!usable(f.observer)) continue;
+      if (f.of_pose) {
+        if (!usable(f.target) || !any_variable(f.observer, f.target)) continue;
+        problem->AddResidualBlock(new RangeBearingCost<3>(f.z, f.sqrt_information),
+                                  MakeLoss(f.loss).release(), pose_block(f.observer),
+                                  pose_block(f.target));
+      } else {
+        (*landmark_in_problem)[f.target] = 1;
+        problem->AddResidualBlock(new RangeBearingCost<2>(f.z, f.sqrt_information),
+                                  MakeLoss(f.loss).release(), pose_block(f.observer),
+                                  s.landmarks_.data() + 2 * f.target);
+      }
+    }
+  }
+
+  static ceres::Solver::Options SolverOptions(BatchSmoother& s, const SmootherOptions& options,
+                                              const std::vector<char>& pose_in_problem,
+                                              const std::vector<char>& landmark_in_problem) {
+    ceres::Solver::Options so;
+    so.minimizer_type = ceres::TRUST_REGION;
+    so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
+    so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+    so.sparse_linear_algebra_library_type =
+        ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE) ? ceres::SUITE_SPARSE
+                                                                              : ceres::EIGEN_SPARSE;
+    so.max_num_iterations = options.max_iterations;
+    so.function_tolerance = options.function_tolerance;
+    so.gradient_tolerance = options.gradient_tolerance;
+    so.parameter_tolerance = options.parameter_tolerance;
+    so.initial_trust_region_radius = options.initial_trust_region_radius;
+    so.max_solver_time_in_seconds = options.max_solve_seconds;
+    so.num_threads = options.num_threads;
+    // Landmarks last: each is seen from thousands of poses, so eliminating one early would
+    // fill the factor between all of them; after the (banded) trajectories it only adds a
+    // dense border of two columns per landmark. Within the groups Ceres' AMD orders.
+    auto ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+    for (std::size_t i = 0; i < pose_in_problem.size(); ++i) {
+      if (pose_in_problem[i] != 0) ordering->AddElementToGroup(s.poses_.data() + 3 * i, 0);
+    }
+    for (std::size_t j = 0; j < landmark_in_problem.size(); ++j) {
+      if (landmark_in_problem[j] != 0) ordering->AddElementToGroup(s.landmarks_.data() + 2 * j, 1);
+    }
+    so.linear_solver_ordering = ordering;
+    so.logging_type = ceres::SILENT;
+    so.minimizer_progress_to_stdout = false;
+    return so;
+  }
+};
+
+void BatchSmoother::InitializeInWindows(const SmootherOptions& options) {
+  using Builder = SmootherProblemBuilder;
+  const std::size_t n = num_poses();
+  std::vector<std::size_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return stamps_[a] < stamps_[b]; });
+  // Odometry into each pose (the chain that carries a solved pose forward).
+  std::vector<std::vector<std::size_t>> odometry_into(n);
+  for (std::size_t k = 0; k < odometry_.size(); ++k) odometry_into[odometry_[k].to].push_back(k);
+  std::vector<std::vector<std::size_t>> priors_of(n);
+  for (std::size_t k = 0; k < priors_.size(); ++k) priors_of[priors_[k].pose].push_back(k);
+  std::vector<std::vector<std::size_t>> observed_by(n);
+  for (std::size_t k = 0; k < observations_.size(); ++k) {
+    if (!observations_[k].of_pose) observed_by[observations_[k].observer].push_back(k);
+  }
+  std::vector<char> landmark_set(num_landmarks(), 0);
+  std::vector<char> role(n, Builder::kOut);
+  std::vector<char> placed(n, 0);
+  SmootherOptions window_options = options;
+  window_options.max_iterations = options.initialization_iterations;
+  window_options.function_tolerance = std::max(options.function_tolerance, 1e-4);
+  RightPerturbationManifold<Se2Group> manifold;
+  std::size_t begin = 0;
+  std::vector<std::size_t> previous;
+  while (begin < n) {
+    const double end_stamp = stamps_[order[begin]] + options.initialization_window_s;
+    std::size_t end = begin;
+    while (end < n && stamps_[order[end]] < end_stamp) ++end;
+    // Chain the window's poses from what is placed before them, in time order; a pose with
+    // none (a robot's first) starts at its prior's mean when it has one.
+    for (std::size_t k = begin; k < end; ++k) {
+      const std::size_t i = order[k];
+      for (std::size_t f : odometry_into[i]) {
+        const Odometry& o = odometry_[f];
+        if (placed[o.from] == 0) continue;
+        SetPose(i, Compose(GetPose(o.from), o.delta));
+        placed[i] = 1;
+        break;
+      }
+      if (placed[i] == 0 && !priors_of[i].empty()) SetPose(i, priors_[priors_of[i][0]].mean);
+      placed[i] = 1;
+      for (std::size_t f : observed_by[i]) {
+        const Observation& o = observations_[f];
+        if (landmark_set[o.target] != 0) continue;
+        SetLandmark(o.target, InverseRangeBearing(GetPose(i), o.z));
+        landmark_set[o.target] = 1;
+      }
+    }
+    for (std::size_t i : previous) role[i] = Builder::kConstant;
+    for (std::size_t k = begin; k < end; ++k) role[order[k]] = Builder::kVariable;
+    {
+      ceres::Problem::Options problem_options;
+      problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+      problem_options.enable_fast_removal = false;
+      ceres::Problem problem(problem_options);
+      std::vector<char> pose_in, landmark_in;
+      Builder::Build(*this, &role, &problem, &manifold, &pose_in, &landmark_in);
+      if (problem.NumResidualBlocks() > 0) {
+        ceres::Solver::Summary cs;
+        internal::SolveWithThreads(
+            Builder::SolverOptions(*this, window_options, pose_in, landmark_in),
+            options.num_threads, &problem, &cs);
+      }
+    }
+    for (std::size_t i : previous) role[i] = Builder::kOut;
+    previous.assign(order.begin() + static_cast<std::ptrdiff_t>(begin),
+                    order.begin() + static_cast<std::ptrdiff_t>(end));
+    begin = end;
+  }
+}
+
 SmootherSummary BatchSmoother::Optimize(const SmootherOptions& options) {
   options.validate();
   const auto t0 = Clock::now();
   SmootherSummary summary;
+  if (options.initialization_window_s > 0.0 && num_poses() > 0) InitializeInWindows(options);
   ceres::Problem::Options problem_options;
   problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_options.enable_fast_removal = false;
   ceres::Problem problem(problem_options);
   RightPerturbationManifold<Se2Group> manifold;
-  std::vector<char> pose_in_problem(num_poses(), 0);
-  auto pose_block = [&](std::size_t i) {
-    double* p = poses_.data() + 3 * i;
-    if (pose_in_problem[i] == 0) {
-      pose_in_problem[i] = 1;
-      problem.AddParameterBlock(p, 3, &manifold);
-    }
-    return p;
-  };
-  for (const Prior& f : priors_) {
-    problem.AddResidualBlock(new PriorCost(f.mean, f.sqrt_information), nullptr,
-                             pose_block(f.pose));
-  }
-  for (const Odometry& f : odometry_) {
-    problem.AddResidualBlock(new EdgeCost<Se2Group>(f.delta, f.sqrt_information), nullptr,
-                             pose_block(f.from), pose_block(f.to));
-  }
-  for (const Observation& f : observations_) {
-    double* observer = pose_block(f.observer);
-    if (f.of_pose) {
-      problem.AddResidualBlock(new RangeBearingCost<3>(f.z, f.sqrt_information),
-                               MakeLoss(f.loss).release(), observer, pose_block(f.target));
-    } else {
-      problem.AddResidualBlock(new RangeBearingCost<2>(f.z, f.sqrt_information),
-                               MakeLoss(f.loss).release(), observer,
-                               landmarks_.data() + 2 * f.target);
-    }
-  }
+  std::vector<char> pose_in_problem, landmark_in_problem;
+  SmootherProblemBuilder::Build(*this, nullptr, &problem, &manifold, &pose_in_problem,
+                                &landmark_in_problem);
   if (problem.NumResidualBlocks() == 0) {
     summary.termination = Termination::kNothingToSolve;
     summary.message = "no factors";
     return summary;
   }
-
-  ceres::Solver::Options so;
-  so.minimizer_type = ceres::TRUST_REGION;
-  so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
-  so.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  so.sparse_linear_algebra_library_type =
-      ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE) ? ceres::SUITE_SPARSE
-                                                                            : ceres::EIGEN_SPARSE;
-  so.max_num_iterations = options.max_iterations;
-  so.function_tolerance = options.function_tolerance;
-  so.gradient_tolerance = options.gradient_tolerance;
-  so.parameter_tolerance = options.parameter_tolerance;
-  so.max_solver_time_in_seconds = options.max_solve_seconds;
-  so.num_threads = options.num_threads;
-  so.logging_type = ceres::SILENT;
-  so.minimizer_progress_to_stdout = false;
+  const ceres::Solver::Options so =
+      SmootherProblemBuilder::SolverOptions(*this, options, pose_in_problem, landmark_in_problem);
   ceres::Solver::Summary cs;
   internal::SolveWithThreads(so, options.num_threads, &problem, &cs);
   summary.initial_cost = cs.initial_cost;

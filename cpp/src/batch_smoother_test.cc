@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <stdexcept>
@@ -157,11 +158,15 @@ TEST(BatchSmoother, HuberBoundsTheEffectOfAGrossOutlier) {
     AddChain(&s, scene.poses, 0);
     for (std::size_t k = 0; k < scene.poses.size(); ++k) {
       Eigen::Vector2d z = RangeBearing(scene.poses[k], scene.landmarks[0]);
-      if (k == 6) z.x() += 3.0;  // a misread range, 15 sigma off
+      if (k == 6) z.y() += 0.3;  // a wrong bearing, 30 sigma off
       s.AddLandmarkObservation(k, 0, z, kObsInfo, loss);
     }
     s.Optimize({});
-    return (s.GetLandmark(0) - scene.landmarks[0]).norm();
+    double worst = (s.GetLandmark(0) - scene.landmarks[0]).norm();
+    for (std::size_t k = 0; k < scene.poses.size(); ++k) {
+      worst = std::max(worst, Log(Between(scene.poses[k], s.GetPose(k))).norm());
+    }
+    return worst;
   };
   const double plain = solve({});
   const double huber = solve({RobustKernel::kHuber, 1.345});

@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'HalocDatabase', 'HalocHasher', 'HalocOptions', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'LoopVerificationOptions', 'LoopVerificationResult', 'NormalOptions', 'OutlierOptions', 'PlaceCandidate', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'RetrievalOptions', 'ScanContext', 'ScanContextDatabase', 'ScanContextOptions', 'ScanKeypointOptions', 'ScanKeypoints', 'ScanMatch', 'SelfCheckSummary', 'SolveProfile', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'extract_scan_keypoints', 'format_toro', 'haloc_distance', 'make_scan_context', 'match_descriptors', 'match_scan', 'parse_graph', 'point_to_line_residuals', 'ransac_se2', 'read_graph_file', 'scan_context_distance', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'solve_self_check', 'verify_loop', 'write_text_file']
+__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BatchSmoother', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'HalocDatabase', 'HalocHasher', 'HalocOptions', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'LoopVerificationOptions', 'LoopVerificationResult', 'NormalOptions', 'OutlierOptions', 'PlaceCandidate', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'RetrievalOptions', 'ScanContext', 'ScanContextDatabase', 'ScanContextOptions', 'ScanKeypointOptions', 'ScanKeypoints', 'ScanMatch', 'SelfCheckSummary', 'SmootherOptions', 'SmootherSummary', 'SolveProfile', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'extract_scan_keypoints', 'format_toro', 'haloc_distance', 'make_scan_context', 'match_descriptors', 'match_scan', 'parse_graph', 'point_to_line_residuals', 'ransac_se2', 'read_graph_file', 'scan_context_distance', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_exp_batch', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_log_batch', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'smoother_range_bearing_residual', 'solve_self_check', 'verify_loop', 'write_text_file']
 class BuildInfo:
     @property
     def blas_library(self) -> str:
@@ -1646,6 +1646,120 @@ class PointMap:
         ...
     def nearest(self, p: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], max_distance_m: typing.SupportsFloat | typing.SupportsIndex) -> int:
         ...
+class SmootherOptions:
+    def __init__(self) -> None:
+        ...
+    def validate(self) -> None:
+        ...
+    @property
+    def function_tolerance(self) -> float:
+        ...
+    @function_tolerance.setter
+    def function_tolerance(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def gradient_tolerance(self) -> float:
+        ...
+    @gradient_tolerance.setter
+    def gradient_tolerance(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def initial_trust_region_radius(self) -> float:
+        ...
+    @initial_trust_region_radius.setter
+    def initial_trust_region_radius(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def initialization_iterations(self) -> int:
+        ...
+    @initialization_iterations.setter
+    def initialization_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def initialization_window_s(self) -> float:
+        ...
+    @initialization_window_s.setter
+    def initialization_window_s(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_iterations(self) -> int:
+        ...
+    @max_iterations.setter
+    def max_iterations(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def max_solve_seconds(self) -> float:
+        ...
+    @max_solve_seconds.setter
+    def max_solve_seconds(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def num_threads(self) -> int:
+        ...
+    @num_threads.setter
+    def num_threads(self, arg0: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
+    def parameter_tolerance(self) -> float:
+        ...
+    @parameter_tolerance.setter
+    def parameter_tolerance(self, arg0: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+class SmootherSummary:
+    @property
+    def final_cost(self) -> float:
+        ...
+    @property
+    def initial_cost(self) -> float:
+        ...
+    @property
+    def iterations(self) -> int:
+        ...
+    @property
+    def message(self) -> str:
+        ...
+    @property
+    def solve_seconds(self) -> float:
+        ...
+    @property
+    def successful_iterations(self) -> int:
+        ...
+    @property
+    def termination(self) -> str:
+        ...
+class BatchSmoother:
+    def __init__(self) -> None:
+        ...
+    def add_landmark_observations(self, poses: typing.Annotated[numpy.typing.NDArray[numpy.int64], "[m, 1]"], landmarks: typing.Annotated[numpy.typing.NDArray[numpy.int64], "[m, 1]"], z: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"], information: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"], kernel: typing.SupportsInt | typing.SupportsIndex, width: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    def add_landmarks(self, points: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"]) -> int:
+        """
+        adds (M, 2) landmarks; returns the index of the first
+        """
+    def add_odometry(self, from_poses: typing.Annotated[numpy.typing.NDArray[numpy.int64], "[m, 1]"], to_poses: typing.Annotated[numpy.typing.NDArray[numpy.int64], "[m, 1]"], deltas: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"], information: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"]) -> None:
+        ...
+    def add_pose_observations(self, observers: typing.Annotated[numpy.typing.NDArray[numpy.int64], "[m, 1]"], targets: typing.Annotated[numpy.typing.NDArray[numpy.int64], "[m, 1]"], z: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"], information: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"], kernel: typing.SupportsInt | typing.SupportsIndex, width: typing.SupportsFloat | typing.SupportsIndex) -> None:
+        ...
+    def add_pose_prior(self, pose: typing.SupportsInt | typing.SupportsIndex, mean: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], information: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"]) -> None:
+        ...
+    def add_poses(self, poses: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]", "flags.c_contiguous"], stamps: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"]) -> int:
+        """
+        adds (N, 3) poses with their stamps [s]; returns the index of the first
+        """
+    def landmarks(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]"]:
+        ...
+    def num_landmarks(self) -> int:
+        ...
+    def num_observations(self) -> int:
+        ...
+    def num_poses(self) -> int:
+        ...
+    def observation_chi2(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"]:
+        ...
+    def optimize(self, options: SmootherOptions) -> SmootherSummary:
+        ...
+    def poses(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]"]:
+        ...
 def align_constellations(local_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], global_m: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 2]", "flags.c_contiguous"], options: AlignmentOptions) -> AlignmentResult:
     ...
 def build_info() -> BuildInfo:
@@ -1736,6 +1850,8 @@ def se2_exp(tau: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]
     """
     (Exp(tau), J_out_tau)
     """
+def se2_exp_batch(tau: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
+    ...
 def se2_inverse(a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 3]"]]:
     """
     ((-) a, J_out_a)
@@ -1748,6 +1864,8 @@ def se2_log(pose: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1
     """
     (Log(pose), J_out_pose)
     """
+def se2_log_batch(poses: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
+    ...
 def se2_transform_point(a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], point: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 2]"]]:
     """
     (a (+) point, J_out_a, J_out_point)
@@ -1758,6 +1876,10 @@ def se2_wrap_angle(angle_rad: typing.SupportsFloat | typing.SupportsIndex) -> fl
     ...
 def se2_wrap_angles(angles_rad: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"]) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 1]"]:
     ...
+def smoother_range_bearing_residual(z: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"], pose: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], point: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[2, 1]"]) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[2, 1]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]"], typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, n]"]]:
+    """
+    (r, J_r_pose (right perturbation), J_r_point)
+    """
 def solve_self_check() -> SelfCheckSummary:
     """
     Solve a small SE(2) pose graph with Ceres and check the known optimum.

@@ -14,6 +14,10 @@ from cslam_hil.core.smoother import BatchSmoother, SmootherOptions, range_bearin
 HUBER = 1.345
 
 
+def _vec(p: gtsam.Pose2) -> np.ndarray:
+    return np.array([p.x(), p.y(), p.theta()])
+
+
 def _gtsam_range_bearing(z: np.ndarray, pose: np.ndarray, point: np.ndarray):  # type: ignore[no-untyped-def]
     """GTSAM's BearingRangeFactor2D error h - z (bearing, range) and its Jacobians (unit
     noise), reordered to our (range, bearing)."""
@@ -60,12 +64,17 @@ def _small_problem(with_gtsam: bool):  # type: ignore[no-untyped-def]
     n = len(truth_a)
     odo_from = np.r_[np.arange(n - 1), n + np.arange(n - 1)]
     odo_to = odo_from + 1
-    deltas = se2.between(poses[odo_from], poses[odo_to]) + rng.normal(0, [0.02, 0.01, 0.01], (2 * n - 2, 3))
+    deltas = se2.between(poses[odo_from], poses[odo_to]) + rng.normal(
+        0, [0.02, 0.01, 0.01], (2 * n - 2, 3)
+    )
     obs_pose, obs_lm, obs_z = [], [], []
     for i, p in enumerate(poses):
         for j, m in enumerate(landmarks):
             d = m - p[:2]
-            z = [np.hypot(*d) + rng.normal(0, 0.1), se2.wrap_angle(np.arctan2(d[1], d[0]) - p[2] + rng.normal(0, 0.02))]
+            z = [
+                np.hypot(*d) + rng.normal(0, 0.1),
+                se2.wrap_angle(np.arctan2(d[1], d[0]) - p[2] + rng.normal(0, 0.02)),
+            ]
             obs_pose.append(i)
             obs_lm.append(j)
             obs_z.append(z)
@@ -96,13 +105,41 @@ def _small_problem(with_gtsam: bool):  # type: ignore[no-untyped-def]
     for j, m in enumerate(lm_start):
         values.insert(gtsam.symbol("l", j), m)
     for k in (0, n):
-        graph.add(gtsam.PriorFactorPose2(gtsam.symbol("x", k), gtsam.Pose2(*poses[k]), gtsam.noiseModel.Gaussian.Information(prior_info)))
+        graph.add(
+            gtsam.PriorFactorPose2(
+                gtsam.symbol("x", k),
+                gtsam.Pose2(*poses[k]),
+                gtsam.noiseModel.Gaussian.Information(prior_info),
+            )
+        )
     for a, b, dd in zip(odo_from, odo_to, deltas, strict=True):
-        graph.add(gtsam.BetweenFactorPose2(gtsam.symbol("x", int(a)), gtsam.symbol("x", int(b)), gtsam.Pose2(*dd), gtsam.noiseModel.Gaussian.Information(odo_info)))
-    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(HUBER), gtsam.noiseModel.Diagonal.Sigmas(np.array([0.02, 0.1])))
+        graph.add(
+            gtsam.BetweenFactorPose2(
+                gtsam.symbol("x", int(a)),
+                gtsam.symbol("x", int(b)),
+                gtsam.Pose2(*dd),
+                gtsam.noiseModel.Gaussian.Information(odo_info),
+            )
+        )
+    robust = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(HUBER),
+        gtsam.noiseModel.Diagonal.Sigmas(np.array([0.02, 0.1])),
+    )
     for i, j, z in zip(obs_pose, obs_lm, obs_z_arr, strict=True):
-        graph.add(gtsam.BearingRangeFactor2D(gtsam.symbol("x", i), gtsam.symbol("l", j), gtsam.Rot2(z[1]), z[0], robust))
-    graph.add(gtsam.BearingRangeFactorPose2(gtsam.symbol("x", 3), gtsam.symbol("x", n + 3), gtsam.Rot2(sight_z[0, 1]), sight_z[0, 0], robust))
+        graph.add(
+            gtsam.BearingRangeFactor2D(
+                gtsam.symbol("x", i), gtsam.symbol("l", j), gtsam.Rot2(z[1]), z[0], robust
+            )
+        )
+    graph.add(
+        gtsam.BearingRangeFactorPose2(
+            gtsam.symbol("x", 3),
+            gtsam.symbol("x", n + 3),
+            gtsam.Rot2(sight_z[0, 1]),
+            sight_z[0, 0],
+            robust,
+        )
+    )
     return s, graph, values, poses, landmarks
 
 
@@ -114,7 +151,7 @@ def test_small_problem_reaches_gtsams_optimum_and_cost() -> None:
     params.setRelativeErrorTol(1e-12)
     params.setAbsoluteErrorTol(0.0)
     result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    g_poses = np.array([result.atPose2(gtsam.symbol("x", i)).vector() for i in range(truth.shape[0])])
+    g_poses = np.array([_vec(result.atPose2(gtsam.symbol("x", i))) for i in range(truth.shape[0])])
     g_lm = np.array([result.atPoint2(gtsam.symbol("l", j)) for j in range(landmarks.shape[0])])
     np.testing.assert_allclose(s.poses(), g_poses, atol=1e-6)
     np.testing.assert_allclose(s.landmarks(), g_lm, atol=1e-6)
@@ -123,19 +160,20 @@ def test_small_problem_reaches_gtsams_optimum_and_cost() -> None:
     assert np.max(np.hypot(*(s.landmarks() - landmarks).T)) < 0.15
     # The misread range is the one observation far outside the noise.
     chi2 = s.observation_chi2()
-    assert int(np.argmax(chi2)) == 5 and chi2[5] > 100
+    assert int(np.argmax(chi2)) == 5
+    assert chi2[5] > 100
 
 
 def test_bad_arrays_raise_value_errors() -> None:
     s = BatchSmoother()
     s.add_poses(np.zeros((2, 3)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="poses must have shape"):
         s.add_poses(np.zeros((2, 2)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown pose index 5"):
         s.add_odometry([0], [5], np.zeros((1, 3)), np.eye(3))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not positive definite"):
         s.add_odometry([0], [1], np.zeros((1, 3)), -np.eye(3))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="range must be finite and > 0"):
         s.add_pose_observations([0], [1], [[-1.0, 0.0]], np.eye(2))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="max_iterations"):
         s.optimize(SmootherOptions(max_iterations=0))

@@ -27,13 +27,21 @@
 namespace cslam {
 
 struct SmootherOptions {
-  int max_iterations = 100;           // LM iterations (>= 1)
-  double function_tolerance = 1e-9;   // stop when the relative cost decrease is below
-  double gradient_tolerance = 1e-10;  // stop when max |gradient| (tangent space) is below
-  double parameter_tolerance = 1e-9;  // stop when |step| / |x| is below
-  double max_solve_seconds = 1e6;     // wall-clock bound of one solve
-  int num_threads = 1;                // Jacobian evaluation and CHOLMOD threads
-  void validate() const;              // throws std::invalid_argument naming the bad field
+  int max_iterations = 100;                  // LM iterations (>= 1)
+  double function_tolerance = 1e-9;          // stop when the relative cost decrease is below
+  double gradient_tolerance = 1e-10;         // stop when max |gradient| (tangent space) is below
+  double parameter_tolerance = 1e-9;         // stop when |step| / |x| is below
+  double initial_trust_region_radius = 1e4;  // 1 / initial LM damping (Ceres' default)
+  double max_solve_seconds = 1e6;            // wall-clock bound of one solve
+  int num_threads = 1;                       // Jacobian evaluation and CHOLMOD threads
+  // > 0: before the full solve, re-initialize the poses window by window in time order
+  // (stamps of AddPose), each window's poses chained by odometry from the solved poses
+  // before it, then solved with the landmarks and the previous window's poses held fixed.
+  // LM from dead reckoning metres off converges slowly to a worse minimum; from this start
+  // the full solve needs a few iterations. 0: start from the values as they are.
+  double initialization_window_s = 0.0;
+  int initialization_iterations = 10;  // LM iterations per window (>= 1)
+  void validate() const;               // throws std::invalid_argument naming the bad field
 };
 
 struct SmootherSummary {
@@ -52,7 +60,8 @@ class BatchSmoother {
   using Information3 = Eigen::Matrix3d;
 
   // Variables; each returns its index. Throws on non-finite values.
-  std::size_t AddPose(const Pose2& initial);
+  // stamp_s orders the poses for the windowed initialization (SmootherOptions).
+  std::size_t AddPose(const Pose2& initial, double stamp_s = 0.0);
   std::size_t AddLandmark(const Point2& initial);
 
   // Factors; throw std::invalid_argument on an unknown index, a non-finite measurement, a
@@ -94,6 +103,9 @@ class BatchSmoother {
   static Tangent2 PriorResidual(const Pose2& mean, const Pose2& x, Matrix3* J_r_x = nullptr);
 
  private:
+  friend struct SmootherProblemBuilder;  // batch_smoother.cc: builds Ceres problems
+  void InitializeInWindows(const SmootherOptions& options);
+
   struct Prior {
     std::size_t pose;
     Pose2 mean;
@@ -116,6 +128,7 @@ class BatchSmoother {
   void CheckPose(std::size_t index) const;
 
   std::vector<double> poses_;      // (x, y, psi) per pose
+  std::vector<double> stamps_;     // per pose
   std::vector<double> landmarks_;  // (x, y) per landmark
   std::vector<Prior> priors_;
   std::vector<Odometry> odometry_;

@@ -1,7 +1,8 @@
 """``cslam-hil eval``: run the estimators on recorded datasets and score them.
 
-  cslam-hil eval mrclam DIR --robots 1,2,3,4,5 --mode deadreckoning|ekf|clsf|centralized|smoother \\
-      [--each-alone] [--robot-sightings] [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
+  cslam-hil eval mrclam DIR --robots 1,2,3,4,5 \\
+      --mode deadreckoning|ekf|clsf|centralized|smoother [--each-alone] [--robot-sightings] \\
+      [--association known|unknown] [--odometry-delay-s S] [--estimate-odometry-scale] \\
       [--recover-after-gated-scans N] --json
   cslam-hil eval victoria-park DIR [--association unknown|known] --json
   cslam-hil eval relations TRAJECTORY RELATIONS [--tolerance-s S] [--json]

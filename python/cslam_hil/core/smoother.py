@@ -32,8 +32,12 @@ class SmootherOptions:
     function_tolerance: float = 1e-9  # stop when the relative cost decrease is below this
     gradient_tolerance: float = 1e-10
     parameter_tolerance: float = 1e-9
+    initial_trust_region_radius: float = 1e4  # 1 / initial LM damping
     max_solve_seconds: float = 1e6
     num_threads: int = 1
+    # > 0: re-initialize the poses window by window in stamp order first (batch_smoother.h)
+    initialization_window_s: float = 0.0
+    initialization_iterations: int = 10
 
     def to_core(self) -> _core.SmootherOptions:
         o = _core.SmootherOptions()
@@ -41,8 +45,11 @@ class SmootherOptions:
         o.function_tolerance = self.function_tolerance
         o.gradient_tolerance = self.gradient_tolerance
         o.parameter_tolerance = self.parameter_tolerance
+        o.initial_trust_region_radius = self.initial_trust_region_radius
         o.max_solve_seconds = self.max_solve_seconds
         o.num_threads = self.num_threads
+        o.initialization_window_s = self.initialization_window_s
+        o.initialization_iterations = self.initialization_iterations
         o.validate()
         return o
 
@@ -84,9 +91,16 @@ class BatchSmoother:
     def __init__(self) -> None:
         self._core = _core.BatchSmoother()
 
-    def add_poses(self, poses: ArrayLike) -> int:
-        """Adds (N, 3) initial poses; returns the index of the first."""
-        return int(self._core.add_poses(_rows(poses, 3, "poses")))
+    def add_poses(self, poses: ArrayLike, stamps_s: ArrayLike | None = None) -> int:
+        """Adds (N, 3) initial poses with their times [s] (which only order the windowed
+        initialization; zeros when ``None``); returns the index of the first."""
+        rows = _rows(poses, 3, "poses")
+        stamps = (
+            np.zeros(rows.shape[0])
+            if stamps_s is None
+            else np.ascontiguousarray(np.asarray(stamps_s, dtype=np.float64).reshape(-1))
+        )
+        return int(self._core.add_poses(rows, stamps))
 
     def add_landmarks(self, points: ArrayLike) -> int:
         """Adds (M, 2) initial landmark positions; returns the index of the first."""

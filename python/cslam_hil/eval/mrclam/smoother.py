@@ -41,6 +41,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -62,6 +63,9 @@ __all__ = [
     "trajectories",
 ]
 
+if TYPE_CHECKING:
+    from cslam_hil.core.smoother import SmootherOptions
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
@@ -72,6 +76,26 @@ HUBER_WIDTH = 1.345
 NODE_INTERVAL_S = 1.0
 # Observations whose final r^T Omega r exceeds this (chi-square(2) 0.999) count as rejected.
 OUTLIER_CHI2 = 13.8155
+# Windowed initialization before the full solve (SmootherOptions.initialization_window_s):
+# from dead reckoning alone LM stops in a worse minimum on MRCLAM (team ATE 0.21 against 0.17 m
+# jointly, after 100 iterations); windows short enough that dead reckoning within one is
+# good to a few centimetres and a few degrees.
+INITIALIZATION_WINDOW_S = 10.0
+
+
+def _solver_options() -> SmootherOptions:
+    from cslam_hil.core.smoother import SmootherOptions
+
+    # Stop at a relative cost decrease of 1e-6 (as bench_pgo compares solvers); the start is
+    # close after the windows, so LM starts near Gauss-Newton (large trust region).
+    return SmootherOptions(
+        function_tolerance=1e-6,
+        initial_trust_region_radius=1e12,
+        initialization_window_s=INITIALIZATION_WINDOW_S,
+        initialization_iterations=3,
+    )
+
+
 _START_SD = (1e-3, 1e-3, 1e-3)
 
 
@@ -95,6 +119,7 @@ class SmootherProblem:
 
     tracks: list[RobotTrack]
     initial_poses: FloatArray  # (N, 3)
+    pose_stamps_s: FloatArray  # (N,) pose times, seconds from the earliest start
     prior_pose: IntArray  # (P,)
     prior_mean: FloatArray  # (P, 3)
     prior_information: FloatArray  # (3, 3), the same for every prior
@@ -150,9 +175,7 @@ def _track(
     )
 
 
-def _odometry_factors(
-    track: RobotTrack, noise: NoiseParameters
-) -> tuple[FloatArray, FloatArray]:
+def _odometry_factors(track: RobotTrack, noise: NoiseParameters) -> tuple[FloatArray, FloatArray]:
     """Relative poses and information of the segments between consecutive poses."""
     from cslam_hil.core import se2
 
@@ -168,7 +191,7 @@ def _odometry_factors(
     m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1] = c, sn, -sn, c
     m[:, 2, 2] = 1.0
     local = m @ cov @ m.transpose(0, 2, 1)
-    return delta, np.linalg.inv(local)
+    return delta, np.asarray(np.linalg.inv(local), dtype=np.float64)
 
 
 def build_problem(
@@ -215,11 +238,11 @@ def build_problem(
 
     initial = np.vstack([t.dead_reckoning[t.node_in_bounds] for t in tracks])
     odo_from, odo_to, odo_delta, odo_info = [], [], [], []
-    for t in tracks:
-        n = t.node_t_ns.shape[0]
-        delta, info = _odometry_factors(t, noise)
-        odo_from.append(t.first_pose + np.arange(n - 1))
-        odo_to.append(t.first_pose + np.arange(1, n))
+    for track in tracks:
+        n = track.node_t_ns.shape[0]
+        delta, info = _odometry_factors(track, noise)
+        odo_from.append(track.first_pose + np.arange(n - 1))
+        odo_to.append(track.first_pose + np.arange(1, n))
         odo_delta.append(delta)
         odo_info.append(info)
 
@@ -264,6 +287,10 @@ def build_problem(
     return SmootherProblem(
         tracks=tracks,
         initial_poses=initial,
+        pose_stamps_s=(
+            np.concatenate([t.node_t_ns for t in tracks]) - min(w[0] for w in windows.values())
+        )
+        * 1e-9,
         prior_pose=np.array([t.first_pose for t in tracks], dtype=np.int64),
         prior_mean=np.vstack(starts),
         prior_information=np.diag(1.0 / np.square(_START_SD)),
@@ -301,7 +328,7 @@ def solve(problem: SmootherProblem) -> Solution:
     from cslam_hil.core.smoother import BatchSmoother
 
     s = BatchSmoother()
-    s.add_poses(problem.initial_poses)
+    s.add_poses(problem.initial_poses, problem.pose_stamps_s)
     s.add_landmarks(problem.initial_landmarks)
     for pose, mean in zip(problem.prior_pose, problem.prior_mean, strict=True):
         s.add_pose_prior(int(pose), mean, problem.prior_information)
@@ -323,7 +350,7 @@ def solve(problem: SmootherProblem) -> Solution:
             RobustKernel.HUBER,
             HUBER_WIDTH,
         )
-    summary = s.optimize()
+    summary = s.optimize(_solver_options())
     if summary.termination == "failure":
         raise RuntimeError(f"smoother failed: {summary.message}")
     return Solution(
@@ -337,7 +364,9 @@ def solve(problem: SmootherProblem) -> Solution:
     )
 
 
-def trajectories(problem: SmootherProblem, poses: FloatArray) -> dict[int, tuple[IntArray, FloatArray]]:
+def trajectories(
+    problem: SmootherProblem, poses: FloatArray
+) -> dict[int, tuple[IntArray, FloatArray]]:
     """Each robot's reported ``(t_ns, poses)`` from the solved poses (module docstring)."""
     from cslam_hil.core import se2
 
