@@ -430,17 +430,7 @@ SmootherSummary BatchSmoother::Optimize(const SmootherOptions& options) {
   summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
   summary.successful_iterations = cs.num_successful_steps;
   summary.message = cs.message;
-  switch (cs.termination_type) {
-    case ceres::CONVERGENCE:
-      summary.termination = Termination::kConverged;
-      break;
-    case ceres::NO_CONVERGENCE:
-      summary.termination = Termination::kMaxIterations;
-      break;
-    default:
-      summary.termination = Termination::kFailure;
-      break;
-  }
+  summary.termination = internal::TerminationOf(cs);
   for (std::size_t i = 0; i < num_poses(); ++i) {
     poses_[3 * i + 2] = WrapAngle(poses_[3 * i + 2]);
   }

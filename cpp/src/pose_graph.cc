@@ -423,17 +423,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
   summary.successful_iterations = cs.num_successful_steps;
   summary.message = cs.message;
-  switch (cs.termination_type) {
-    case ceres::CONVERGENCE:
-      summary.termination = Termination::kConverged;
-      break;
-    case ceres::NO_CONVERGENCE:
-      summary.termination = Termination::kMaxIterations;
-      break;
-    default:
-      summary.termination = Termination::kFailure;
-      break;
-  }
+  summary.termination = internal::TerminationOf(cs);
   // Ceres keeps the best point; wrap the stored angles (SE(2)) / normalize (SE(3)).
   using Ops = typename OpsOf<G>::Type;
   for (std::size_t i = 0; i < n; ++i) {

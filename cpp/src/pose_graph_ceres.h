@@ -252,6 +252,18 @@ inline std::unique_ptr<ceres::LossFunction> MakeLoss(const RobustLoss& loss) {
   return nullptr;
 }
 
+// How a solve ended, in the core's terms.
+inline Termination TerminationOf(const ceres::Solver::Summary& summary) {
+  switch (summary.termination_type) {
+    case ceres::CONVERGENCE:
+      return Termination::kConverged;
+    case ceres::NO_CONVERGENCE:
+      return Termination::kMaxIterations;
+    default:
+      return Termination::kFailure;
+  }
+}
+
 // ceres::Solve with the Jacobian, CHOLMOD (OpenMP) and OpenBLAS threads all bounded by
 // num_threads, restored afterwards (pose_graph.cc says why each is needed).
 void SolveWithThreads(const ceres::Solver::Options& options, int num_threads,

@@ -85,6 +85,18 @@ def _information(value: ArrayLike, dim: int, n: int, name: str) -> FloatArray:
     return np.ascontiguousarray(arr.reshape(n, dim * dim))
 
 
+def _observations(
+    observers: ArrayLike, targets: ArrayLike, z: ArrayLike, information: ArrayLike
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], FloatArray, FloatArray]:
+    zz = _rows(z, 2, "z")
+    return (
+        _indices(observers),
+        _indices(targets),
+        zz,
+        _information(information, 2, zz.shape[0], "information"),
+    )
+
+
 class BatchSmoother:
     """The core's ``BatchSmoother``: add variables and factors in bulk, then ``optimize``."""
 
@@ -134,14 +146,8 @@ class BatchSmoother:
         width: float = 1.0,
     ) -> None:
         """``z`` (K, 2) as (range_m, bearing_rad); ``width`` in whitened units."""
-        zz = _rows(z, 2, "z")
         self._core.add_landmark_observations(
-            _indices(poses),
-            _indices(landmarks),
-            zz,
-            _information(information, 2, zz.shape[0], "information"),
-            int(kernel),
-            float(width),
+            *_observations(poses, landmarks, z, information), int(kernel), float(width)
         )
 
     def add_pose_observations(
@@ -154,14 +160,8 @@ class BatchSmoother:
         width: float = 1.0,
     ) -> None:
         """Range-bearing of each target pose's position from its observer pose."""
-        zz = _rows(z, 2, "z")
         self._core.add_pose_observations(
-            _indices(observers),
-            _indices(targets),
-            zz,
-            _information(information, 2, zz.shape[0], "information"),
-            int(kernel),
-            float(width),
+            *_observations(observers, targets, z, information), int(kernel), float(width)
         )
 
     @property
