@@ -21,6 +21,7 @@ using internal::EdgeCost;
 using internal::MakeLoss;
 using internal::RightJacobianInverse2;
 using internal::RightPerturbationManifold;
+using internal::SetStoppingOptions;
 
 using Clock = std::chrono::steady_clock;
 
@@ -307,13 +308,7 @@ struct SmootherProblemBuilder {
     so.sparse_linear_algebra_library_type =
         ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE) ? ceres::SUITE_SPARSE
                                                                               : ceres::EIGEN_SPARSE;
-    so.max_num_iterations = options.max_iterations;
-    so.function_tolerance = options.function_tolerance;
-    so.gradient_tolerance = options.gradient_tolerance;
-    so.parameter_tolerance = options.parameter_tolerance;
-    so.initial_trust_region_radius = options.initial_trust_region_radius;
-    so.max_solver_time_in_seconds = options.max_solve_seconds;
-    so.num_threads = options.num_threads;
+    SetStoppingOptions(options, &so);
     // Landmarks last: each is seen from thousands of poses, so eliminating one early would
     // fill the factor between all of them; after the (banded) trajectories it only adds a
     // dense border of two columns per landmark. Within the groups Ceres' AMD orders.

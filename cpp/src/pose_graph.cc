@@ -29,6 +29,7 @@ using internal::EdgeCost;
 using internal::MakeLoss;
 using internal::OpsOf;
 using internal::RightPerturbationManifold;
+using internal::SetStoppingOptions;
 
 using Clock = std::chrono::steady_clock;
 
@@ -390,13 +391,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   so.sparse_linear_algebra_library_type = options.sparse_library == SparseLibrary::kSuiteSparse
                                               ? ceres::SUITE_SPARSE
                                               : ceres::EIGEN_SPARSE;
-  so.max_num_iterations = options.max_iterations;
-  so.function_tolerance = options.function_tolerance;
-  so.gradient_tolerance = options.gradient_tolerance;
-  so.parameter_tolerance = options.parameter_tolerance;
-  so.initial_trust_region_radius = options.initial_trust_region_radius;
-  so.max_solver_time_in_seconds = options.max_solve_seconds;
-  so.num_threads = options.num_threads;
+  SetStoppingOptions(options, &so);
   if (ordering) so.linear_solver_ordering = ordering;
   so.logging_type = ceres::SILENT;
   so.minimizer_progress_to_stdout = false;

@@ -252,6 +252,19 @@ inline std::unique_ptr<ceres::LossFunction> MakeLoss(const RobustLoss& loss) {
   return nullptr;
 }
 
+// The stopping rule and threads, which PoseGraphOptions and SmootherOptions both carry
+// under the same names.
+template <class CoreOptions>
+void SetStoppingOptions(const CoreOptions& o, ceres::Solver::Options* so) {
+  so->max_num_iterations = o.max_iterations;
+  so->function_tolerance = o.function_tolerance;
+  so->gradient_tolerance = o.gradient_tolerance;
+  so->parameter_tolerance = o.parameter_tolerance;
+  so->initial_trust_region_radius = o.initial_trust_region_radius;
+  so->max_solver_time_in_seconds = o.max_solve_seconds;
+  so->num_threads = o.num_threads;
+}
+
 // How a solve ended, in the core's terms.
 inline Termination TerminationOf(const ceres::Solver::Summary& summary) {
   switch (summary.termination_type) {
