@@ -32,17 +32,6 @@ double SecondsSince(Clock::time_point t0) {
 
 // ----- SE(2) pieces -------------------------------------------------------------------
 
-// Adjoint of SE(2) in (v, omega) order: X Exp(tau) X^-1 = Exp(Ad_X tau).
-Matrix3 Adjoint2(const Pose2& x) {
-  const double c = std::cos(x.z());
-  const double s = std::sin(x.z());
-  Matrix3 ad;
-  ad << c, -s, x.y(),  //
-      s, c, -x.x(),    //
-      0.0, 0.0, 1.0;
-  return ad;
-}
-
 // Inverse of the right Jacobian of SE(2) (Sola et al. 2018, Eq. 163, inverted blockwise):
 // Log(X Exp(d)) ~= Log(X) + Jr^-1(Log(X)) d.
 Matrix3 RightJacobianInverse2(const Tangent2& tau) {
@@ -89,7 +78,7 @@ struct Se2Ops {
     if (J_r_xi != nullptr) {
       const Matrix3 Jinv = RightJacobianInverse2(r);
       *J_r_xj = Jinv;
-      *J_r_xi = -Jinv * Adjoint2(Inverse(H));
+      *J_r_xi = -Jinv * Adjoint(Inverse(H));
     }
     return r;
   }

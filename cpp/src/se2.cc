@@ -143,6 +143,16 @@ Point2 InverseTransformPoint(const Pose2& a, const Point2& p, Matrix23* J_out_a,
   return out;
 }
 
+Matrix3 Adjoint(const Pose2& a) {
+  const double c = std::cos(a.z());
+  const double s = std::sin(a.z());
+  Matrix3 ad;
+  ad << c, -s, a.y(),  //
+      s, c, -a.x(),    //
+      0.0, 0.0, 1.0;
+  return ad;
+}
+
 Pose2 Exp(const Tangent2& tau, Matrix3* J_out_tau) {
   const ExpCoefficients k = Coefficients(tau.z());
   const double vx = tau.x();

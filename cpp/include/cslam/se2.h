@@ -57,6 +57,10 @@ Point2 InverseTransformPoint(const Pose2& a, const Point2& p, Matrix23* J_out_a 
 // Taylor-expanded near omega = 0.
 Pose2 Exp(const Tangent2& tau, Matrix3* J_out_tau = nullptr);
 
+// Adjoint in (v_x, v_y, omega) order: a (+) Exp(tau) (+) (-) a = Exp(Adjoint(a) tau), i.e.
+// [R(psi_a), (y_a, -x_a)^T; 0 0 1]. It moves a perturbation from a's frame to its parent's.
+Matrix3 Adjoint(const Pose2& a);
+
 // Logarithmic map SE(2) -> se(2), the inverse of Exp for psi in (-pi, pi]:
 // (V(psi)^-1 t, psi). J_out_p is the inverse of Exp's Jacobian at the result.
 Tangent2 Log(const Pose2& p, Matrix3* J_out_p = nullptr);
