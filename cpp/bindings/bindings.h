@@ -14,5 +14,6 @@ void BindEkfSlam(pybind11::module_& m);
 void BindPoseGraph(pybind11::module_& m);
 void BindPlaceRecognition(pybind11::module_& m);
 void BindScanMatching(pybind11::module_& m);
+void BindLoopConsistency(pybind11::module_& m);
 
 }  // namespace cslam::bindings

@@ -10,4 +10,5 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindPoseGraph(m);
   cslam::bindings::BindPlaceRecognition(m);
   cslam::bindings::BindScanMatching(m);
+  cslam::bindings::BindLoopConsistency(m);
 }

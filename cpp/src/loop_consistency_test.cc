@@ -340,7 +340,7 @@ TEST(PairwiseConsistencyFilter, RefusesAWrongClosureAmongTrueOnes) {
   EXPECT_FALSE(filter.accepted(1));
   EXPECT_EQ(filter.num_closures(), 4);
   EXPECT_EQ(filter.pairs_tested(), 6);  // 0 + 1 + 2 + 3: every earlier closure of the chain
-  EXPECT_NEAR(filter.gate(), ChiSquareQuantile(0.999, 3), 1e-12);
+  EXPECT_NEAR(filter.gate(), ChiSquareQuantile(0.99999, 3), 1e-12);
   EXPECT_THROW(filter.AddClosure(c, c, exact(2, 41)), std::out_of_range);
   EXPECT_THROW(filter.AddClosure(c, 1, exact(2, 3)), std::out_of_range);
   o.probability = 1.0;

@@ -119,7 +119,7 @@ class ConsistentSet {
 struct PairwiseFilterOptions {
   // Two closures agree when their Mahalanobis^2 is below the chi-square(3) quantile of
   // this probability.
-  double probability = 0.999;
+  double probability = 0.99999;
   // A closure within one chain is also tested against that chain's dead reckoning at the
   // chi-square(3) quantile of this probability, and refused alone if it fails; 0: no test.
   double chain_probability = 0.0;

@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.core.loop_consistency import ConsistencyOptions, LoopConsistencyFilter
 from cslam_hil.core.pose_graph import (
     EdgeKind,
     IncrementalOptions,
@@ -183,10 +184,22 @@ class BackEndOptions:
     final_outliers: OutlierOptions = field(
         default_factory=lambda: OutlierOptions(enabled=True, dcs_phi=5.0, reject_chi2=0.0)
     )
+    # Pairwise consistency of loop closures before they act on the graph (None: every
+    # closure enters): a closure is active only while it belongs to the largest set of
+    # closures that agree with each other through the odometry between them.
+    consistency: ConsistencyOptions | None = field(default_factory=ConsistencyOptions)
+    # The odometry edges' covariance in that test is theirs times this: the scan-to-map
+    # match's information describes the match's local fit, not the drift of a chain of
+    # matches (fitted on ACES, see docs/graph-slam.md).
+    consistency_odometry_scale: float = 4.0
 
     def validate(self) -> None:
         self.incremental.to_core()
         PoseGraphOptions(outliers=self.final_outliers).to_core()
+        if self.consistency is not None:
+            self.consistency.validate()
+        if not (self.consistency_odometry_scale > 0.0 and math.isfinite(self.consistency_odometry_scale)):
+            raise ValueError("BackEndOptions.consistency_odometry_scale must be finite and > 0")
         if not self.loop_huber_width > 0.0:
             raise ValueError("BackEndOptions.loop_huber_width must be > 0")
         if self.closure_solve_iterations < 1:
@@ -301,26 +314,43 @@ def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
 class SessionBackEnd:
     """The incremental back end of one session (also replays a graph in the tests).
 
-    Keyframes arrive in order with their odometry edge; loop edges carry a Huber kernel
-    online. :meth:`update` bounds the work per keyframe: a window solve, plus a time-bounded
-    global solve when a loop was closed. :meth:`finish` solves globally with the outlier
-    mechanism and returns the loop edges it switched off.
+    Keyframes arrive in order with their odometry edge. A loop closure first meets the
+    pairwise consistency filter: its edge is active only while the closure belongs to the
+    largest mutually consistent set, and a later closure may switch earlier ones on or off.
+    Active loop edges carry a Huber kernel online. :meth:`update` bounds the work per
+    keyframe: a window solve, plus an iteration-bounded global solve when a loop was closed
+    or the consistent set changed. :meth:`finish` solves globally with the outlier mechanism
+    and returns every loop edge that ends switched off.
     """
 
     def __init__(self, options: BackEndOptions) -> None:
+        options.validate()
         self.o = options
         self.graph = IncrementalPoseGraph(2, options.incremental)
         self.loop_edges: list[int] = []
         self.num_nodes = 0
+        self.filter = (
+            LoopConsistencyFilter(options.consistency) if options.consistency is not None else None
+        )
+        self._filter_edges: list[int] = []  # filter closure index -> graph edge
+        self._set_changed = False
 
     def add_keyframe(self, pose: FloatArray, z: FloatArray | None, info: FloatArray | None) -> None:
         k = self.num_nodes
+        if self.filter is not None:
+            if k == 0:
+                self.filter.add_chain(pose)
+            elif z is None or info is None:
+                raise ValueError(f"keyframe {k} needs its odometry edge for the consistency test")
+            else:
+                self.filter.add_odometry(0, z, np.asarray(info) / self.o.consistency_odometry_scale)
         self.graph.add_node(k, pose)
         if k > 0 and z is not None and info is not None:
             self.graph.add_edge(k - 1, k, z, info, kind=EdgeKind.ODOMETRY)
         self.num_nodes += 1
 
     def add_loop(self, i: int, k: int, z: FloatArray, info: FloatArray) -> int:
+        """Adds the closure's edge (active or not, as the consistency filter decides)."""
         e = self.graph.add_edge(
             i,
             k,
@@ -331,32 +361,49 @@ class SessionBackEnd:
             kind=EdgeKind.LOOP_CLOSURE,
         )
         self.loop_edges.append(e)
+        if self.filter is not None:
+            self._filter_edges.append(e)
+            changed = self.filter.add_closure(0, i, 0, k, z, info)
+            g = self.graph.graph
+            g.set_edge_active(e, self.filter.accepted(len(self._filter_edges) - 1))
+            for c in changed:
+                g.set_edge_active(self._filter_edges[c], self.filter.accepted(c))
+            self._set_changed = self._set_changed or bool(changed)
         return e
+
+    def pairwise_rejected(self) -> set[int]:
+        """Loop edges the consistency filter holds out of the graph now."""
+        if self.filter is None:
+            return set()
+        return {e for c, e in enumerate(self._filter_edges) if not self.filter.accepted(c)}
 
     def update(self, closed_loop: bool) -> FloatArray:
         """Re-optimizes after the newest keyframe; returns every keyframe's pose."""
         self.graph.update()
-        if closed_loop:
+        if closed_loop or self._set_changed:
             self.graph.graph.optimize(
                 replace(
                     self.o.incremental.solver,
                     max_iterations=self.o.closure_solve_iterations,
                 )
             )
+        self._set_changed = False
         return self.graph.graph.poses()
 
     def finish(self) -> set[int]:
-        """The final solve; returns the loop edges the outlier mechanism switched off."""
+        """The final solve; returns the loop edges switched off (by the consistency filter
+        or by the outlier mechanism)."""
         if self.num_nodes < 2:
             return set()
         self.graph.finish()
         if not self.loop_edges:
             return set()
         g = self.graph.graph
+        held_out = self.pairwise_rejected()
         # The outlier mechanism: DCS on every loop, switch off the inconsistent, re-solve.
         g.set_edge_losses(self.loop_edges, RobustKernel.NONE, 1.0)
         s = g.optimize(replace(self.o.incremental.solver, outliers=self.o.final_outliers))
-        return set(s.rejected_edges) & set(self.loop_edges)
+        return held_out | (set(s.rejected_edges) & set(self.loop_edges))
 
     def poses(self) -> FloatArray:
         return self.graph.graph.poses()
@@ -614,12 +661,17 @@ class _Session:
         self.state.poses = self.backend.update(closed_loop)
 
     def finish(self) -> tuple[FloatArray, list[GraphEdge]]:
+        pairwise = self.backend.pairwise_rejected()
         for e in self.backend.finish():
             ci = self.closure_edges[e]
             self.closures[ci] = replace(
                 self.closures[ci],
                 accepted=False,
-                reason="switched off by the back end (inconsistent with the graph)",
+                reason=(
+                    "inconsistent with the largest set of mutually consistent closures"
+                    if e in pairwise
+                    else "switched off by the back end (inconsistent with the graph)"
+                ),
             )
         g = self.backend.graph.graph
         arrays = g.edges()
