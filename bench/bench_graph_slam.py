@@ -91,7 +91,8 @@ def bench(name: str, out: Path | None) -> dict[str, Any]:
         "closures": len(result.accepted_closures),
     }
     injected = inject_wrong_closures(result, WRONG_FRACTION)
-    row["wrong"] = (len(injected.wrong_edges), injected.wrong_kept, injected.rms_xy_m)
+    true_off = len(injected.switched_off - injected.wrong_edges)
+    row["wrong"] = (len(injected.wrong_edges), injected.wrong_kept, true_off, injected.rms_xy_m)
     if out is not None:
         t2 = time.perf_counter()
         write_outputs(out / name, result, log, GridOptions())
@@ -134,10 +135,11 @@ def main() -> int:
         )
     print(f"\n{WRONG_FRACTION:.0%} wrong loop closures injected into each finished graph:")
     for r in rows:
-        n, kept, rms = r["wrong"]
+        n, kept, true_off, rms = r["wrong"]
         ok = "ok" if kept == 0 and rms <= WRONG_RMS_TARGET_M else "FAILED"
         print(
-            f"  {r['log']:<10} {n:4d} injected, {kept} kept; RMS vs clean {rms:.4f} m "
+            f"  {r['log']:<10} {n:4d} injected, {kept} kept, {true_off} true ones off; "
+            f"RMS vs clean {rms:.4f} m "
             f"(target <= {WRONG_RMS_TARGET_M} m): {ok}"
         )
     for r in rows:

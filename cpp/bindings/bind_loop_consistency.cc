@@ -40,6 +40,12 @@ void BindLoopConsistency(py::module_& m) {
       .def("accepted", &PairwiseConsistencyFilter::accepted, py::arg("closure"))
       .def("chain_size",
            [](const PairwiseConsistencyFilter& f, int c) { return f.chain(c).size(); })
+      .def(
+          "drift_covariance",
+          [](const PairwiseConsistencyFilter& f, int c, std::size_t a, std::size_t b) {
+            return f.chain(c).DriftCovariance(a, b);
+          },
+          py::arg("chain"), py::arg("a"), py::arg("b"))
       .def("chain_pose",
            [](const PairwiseConsistencyFilter& f, int c, std::size_t node) {
              return f.chain(c).pose(node);

@@ -109,6 +109,20 @@ class LoopConsistencyFilter:
         """A node's dead-reckoning pose in its chain's frame."""
         return np.asarray(self._f.chain_pose(chain, node), dtype=np.float64)
 
+    def drift_covariance(self, chain: int, a: int, b: int, frame: int | None = None) -> FloatArray:
+        """Covariance of the drift the odometry edges between nodes a and b accumulate, as a
+        perturbation in the frame of node ``frame`` (None: the chain's frame)."""
+        w = np.asarray(self._f.drift_covariance(chain, a, b), dtype=np.float64)
+        if frame is None:
+            return w
+        x, y, th = self.chain_pose(chain, frame)
+        c, s = np.cos(th), np.sin(th)
+        # Ad(T)^-1 = Ad(T^-1): rotate by -th, with the lever arm of T^-1's translation.
+        xi, yi = -(c * x + s * y), -(-s * x + c * y)
+        ad_inv = np.array([[c, s, yi], [-s, c, -xi], [0.0, 0.0, 1.0]])
+        out = ad_inv @ w @ ad_inv.T
+        return np.asarray(0.5 * (out + out.T), dtype=np.float64)
+
     @property
     def num_closures(self) -> int:
         return int(self._f.num_closures)

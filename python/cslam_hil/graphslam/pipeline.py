@@ -137,6 +137,11 @@ class LoopOptions:
     # the candidate): drift grows with travel, a look-alike place need not respect it.
     gate_m: float = 0.5
     gate_per_m: float = 0.05
+    # ... or by this many standard deviations of the odometry chain's drift between the two
+    # keyframes (its largest axis; the consistency test's scaled covariance), if larger:
+    # along a corridor the scan matches leave the axis to the odometry, which drifts faster
+    # there than the path-length rule says. 0: the path-length rule alone.
+    gate_sigma: float = 3.0
     # A rejected candidate (and its neighbours within reference_keyframes, which see the same
     # place) is verified again only this many keyframes later: consecutive keyframes see
     # nearly the same scan from nearly the same pose, so a rejection mostly repeats, and the
@@ -151,6 +156,8 @@ class LoopOptions:
             raise ValueError("LoopOptions: need 0 < search_radius_m <= max_search_radius_m")
         if not (self.max_window_m > 0.0 and self.gate_m > 0.0 and self.gate_per_m >= 0.0):
             raise ValueError("LoopOptions: max_window_m, gate_m > 0 and gate_per_m >= 0 required")
+        if not (self.gate_sigma >= 0.0 and math.isfinite(self.gate_sigma)):
+            raise ValueError("LoopOptions.gate_sigma must be finite and >= 0")
         if not self.min_travel_m >= 0.0:
             raise ValueError("LoopOptions.min_travel_m must be >= 0")
         if self.max_candidates < 0 or self.reference_keyframes < 0 or self.query_keyframes < 0:
@@ -190,8 +197,8 @@ class BackEndOptions:
     consistency: ConsistencyOptions | None = field(default_factory=ConsistencyOptions)
     # The odometry edges' covariance in that test is theirs times this: the scan-to-map
     # match's information describes the match's local fit, not the drift of a chain of
-    # matches (fitted on ACES, see docs/graph-slam.md).
-    consistency_odometry_scale: float = 4.0
+    # matches (twice the smallest factor that keeps every ACES closure; docs/graph-slam.md).
+    consistency_odometry_scale: float = 8.0
 
     def validate(self) -> None:
         self.incremental.to_core()
@@ -254,6 +261,9 @@ class SessionState:
     odometry: list[FloatArray] = field(default_factory=list)
     travel_m: list[float] = field(default_factory=list)  # path length up to each keyframe
     poses: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # current estimates
+    # Keyframes whose region was verified and rejected too recently to be worth verifying
+    # again now (LoopOptions.retry_keyframes): a source should propose others instead.
+    resting: frozenset[int] = frozenset()
 
     @property
     def num_keyframes(self) -> int:
@@ -287,7 +297,10 @@ class ProximityCandidates:
             o.search_radius_m + o.gate_per_m * (travel[keyframe] - travel[old]),
             o.max_search_radius_m,
         )
-        inside = d <= radius
+        # Resting keyframes are left out before ranking, not after: the nearest keyframes in
+        # a drifted estimate may be the wrong ones, and once they have been tried the next
+        # nearest get their turn, so the search walks outward along the earlier path.
+        inside = (d <= radius) & ~np.isin(old, np.fromiter(state.resting, dtype=np.int64))
         near = old[inside]
         order = np.argsort(d[inside])
         picked: list[int] = []
@@ -370,6 +383,14 @@ class SessionBackEnd:
                 g.set_edge_active(self._filter_edges[c], self.filter.accepted(c))
             self._set_changed = self._set_changed or bool(changed)
         return e
+
+    def drift_covariance(self, i: int, k: int) -> FloatArray | None:
+        """The odometry chain's drift between keyframes i and k in k's frame, as the
+        consistency test weighs it (scaled); None without the consistency filter."""
+        if self.filter is None:
+            return None
+        w = self.filter.drift_covariance(0, i, k, frame=k)
+        return w * self.o.consistency_odometry_scale
 
     def pairwise_rejected(self) -> set[int]:
         """Loop edges the consistency filter holds out of the graph now."""
@@ -585,6 +606,10 @@ class _Session:
             return reject("too few points in the candidate's map"), None
         guess = _between(st.poses[i], st.poses[k])
         gate = lo.gate_m + lo.gate_per_m * (st.travel_m[k] - st.travel_m[i])
+        drift = self.backend.drift_covariance(i, k) if lo.gate_sigma > 0.0 else None
+        if drift is not None:
+            sigma = math.sqrt(max(0.0, float(np.linalg.eigvalsh(drift[:2, :2])[-1])))
+            gate = max(gate, lo.gate_sigma * sigma)
         window = replace(lo.correlative, window_xy_m=min(gate, lo.max_window_m))
         c = correlative_search(ref_pts, scan, guess, window)
         if c.score < lo.min_score:
@@ -634,9 +659,21 @@ class _Session:
         ago = (k - self.rejected_at.get(j, -retry) for j in range(i - r, i + r + 1))
         return any(0 < a < retry for a in ago)
 
+    def _resting(self, k: int) -> frozenset[int]:
+        """Keyframes sharing the map of a candidate rejected fewer than retry keyframes ago."""
+        r = self.o.loops.reference_keyframes
+        retry = self.o.loops.retry_keyframes
+        stale = [j for j, at in self.rejected_at.items() if k - at >= retry]
+        for j in stale:
+            del self.rejected_at[j]
+        return frozenset(
+            m for j in self.rejected_at for m in range(max(0, j - r), min(k, j + r + 1))
+        )
+
     def _close_loops(self, k: int) -> bool:
         accepted = False
         tried: set[int] = set()
+        self.state.resting = self._resting(k)
         for src in self.sources:
             for i in src.candidates(k, self.state):
                 if i in tried or not 0 <= i < k:
