@@ -46,10 +46,8 @@ void BindLoopConsistency(py::module_& m) {
             return f.chain(c).DriftCovariance(a, b);
           },
           py::arg("chain"), py::arg("a"), py::arg("b"))
-      .def("chain_pose",
-           [](const PairwiseConsistencyFilter& f, int c, std::size_t node) {
-             return f.chain(c).pose(node);
-           })
+      .def("chain_pose", [](const PairwiseConsistencyFilter& f, int c,
+                            std::size_t node) { return f.chain(c).pose(node); })
       .def_property_readonly("num_chains", &PairwiseConsistencyFilter::num_chains)
       .def_property_readonly("num_closures", &PairwiseConsistencyFilter::num_closures)
       .def_property_readonly("gate", &PairwiseConsistencyFilter::gate)
@@ -57,9 +55,8 @@ void BindLoopConsistency(py::module_& m) {
       .def_property_readonly(
           "last_budget_hit",
           [](const PairwiseConsistencyFilter& f) { return f.set().last_budget_hit(); })
-      .def_property_readonly("last_nodes", [](const PairwiseConsistencyFilter& f) {
-        return f.set().last_nodes();
-      });
+      .def_property_readonly(
+          "last_nodes", [](const PairwiseConsistencyFilter& f) { return f.set().last_nodes(); });
 }
 
 }  // namespace cslam::bindings

@@ -1,7 +1,5 @@
 #include "cslam/loop_consistency.h"
 
-#include "cslam/chi_square.h"
-
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -11,6 +9,8 @@
 #include <stdexcept>
 #include <string>
 #include <utility>
+
+#include "cslam/chi_square.h"
 
 namespace cslam {
 namespace {
@@ -66,8 +66,7 @@ void RequireClosure(const OdometryChain& from_chain, const OdometryChain& to_cha
   if (c.from >= from_chain.size() || c.to >= to_chain.size()) {
     throw std::out_of_range("loop closure node beyond its chain (" + std::to_string(c.from) +
                             " of " + std::to_string(from_chain.size()) + ", " +
-                            std::to_string(c.to) + " of " + std::to_string(to_chain.size()) +
-                            ")");
+                            std::to_string(c.to) + " of " + std::to_string(to_chain.size()) + ")");
   }
 }
 
@@ -127,9 +126,8 @@ Pose2 ClosureFrame(const OdometryChain& from_chain, const OdometryChain& to_chai
 Consistency ChainConsistency(const OdometryChain& chain, const LoopClosure2& closure) {
   const Tangent2 e = Log(ClosureFrame(chain, chain, closure));
   // eps = E_from - E_to + closure noise.
-  const Matrix3 cov =
-      SignedDriftCovariance<2>(chain, {{{closure.from, 1}, {closure.to, -1}}}) +
-      ClosureNoise(chain, closure);
+  const Matrix3 cov = SignedDriftCovariance<2>(chain, {{{closure.from, 1}, {closure.to, -1}}}) +
+                      ClosureNoise(chain, closure);
   return InFrame(chain.pose(closure.from), e, cov);
 }
 
@@ -141,8 +139,8 @@ Consistency PairwiseConsistency(const OdometryChain& from_chain, const OdometryC
   Matrix3 cov = ClosureNoise(from_chain, a) + ClosureNoise(from_chain, b);
   if (&from_chain == &to_chain) {
     // eps_a - eps_b = E_from_a - E_to_a - E_from_b + E_to_b (G = identity): one chain.
-    cov += SignedDriftCovariance<4>(
-        from_chain, {{{a.from, 1}, {a.to, -1}, {b.from, -1}, {b.to, 1}}});
+    cov +=
+        SignedDriftCovariance<4>(from_chain, {{{a.from, 1}, {a.to, -1}, {b.from, -1}, {b.to, 1}}});
   } else {
     // Independent chains; the to-chain's drift enters through Ad(G), G estimated by G_a.
     const Matrix3 ad = Adjoint(ga);
@@ -365,9 +363,8 @@ void PairwiseFilterOptions::validate() const {
 PairwiseConsistencyFilter::PairwiseConsistencyFilter(const PairwiseFilterOptions& options)
     : options_(options),
       gate_((options.validate(), ChiSquareQuantile(options.probability, 3))),
-      chain_gate_(options.chain_probability > 0.0
-                      ? ChiSquareQuantile(options.chain_probability, 3)
-                      : std::numeric_limits<double>::infinity()),
+      chain_gate_(options.chain_probability > 0.0 ? ChiSquareQuantile(options.chain_probability, 3)
+                                                  : std::numeric_limits<double>::infinity()),
       set_(options.set) {}
 
 int PairwiseConsistencyFilter::AddChain(const Pose2& origin) {

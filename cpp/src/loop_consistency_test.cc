@@ -37,7 +37,7 @@ TEST(OdometryChain, DriftCovarianceByHand) {
   EXPECT_LT((chain.pose(4) - Pose2(4.0, 0.0, 0.0)).norm(), 1e-12);
   // Edges ending at nodes 1 and 2: sum j = 3, sum j^2 = 5.
   Matrix3 expected;
-  expected << 2 * sx * sx, 0, 0,            //
+  expected << 2 * sx * sx, 0, 0,                   //
       0, 2 * sy * sy + 5 * st * st, -3 * st * st,  //
       0, -3 * st * st, 2 * st * st;
   EXPECT_LT((chain.DriftCovariance(0, 2) - expected).norm(), 1e-15);
@@ -59,7 +59,7 @@ TEST(ChainConsistency, ByHand) {
   for (int j = 0; j < 4; ++j) chain.Append(Pose2(1.0, 0.0, 0.0), Diag(sx, sy, st));
   const LoopClosure2 closure{0, 4, Pose2(4.0, 0.3, 0.0), Diag(c, c, c)};
   Matrix3 drift;
-  drift << 4 * sx * sx, 0, 0,                          //
+  drift << 4 * sx * sx, 0, 0,                        //
       0, 4 * sy * sy + 30 * st * st, -10 * st * st,  //
       0, -10 * st * st, 4 * st * st;
   Matrix3 ad;
@@ -84,9 +84,9 @@ TEST(PairwiseConsistency, OneChainByHand) {
   const LoopClosure2 a{0, 3, Pose2(3.0, 0.0, 0.0), Diag(c, c, c)};
   const LoopClosure2 b{1, 4, Pose2(3.0, 0.2, 0.0), Diag(c, c, c)};
   // G_a = I, G_b = (1,0,0)(3,0.2,0)(-4,0,0) = (0, 0.2, 0); e = Log(G_a G_b^-1) = (0,-0.2,0).
-  Matrix3 drift;  // edges 1 and 4: sum j = 5, sum j^2 = 17
-  drift << 2 * sx * sx, 0, 0,                          //
-      0, 2 * sy * sy + 17 * st * st, -5 * st * st,   //
+  Matrix3 drift;                                    // edges 1 and 4: sum j = 5, sum j^2 = 17
+  drift << 2 * sx * sx, 0, 0,                       //
+      0, 2 * sy * sy + 17 * st * st, -5 * st * st,  //
       0, -5 * st * st, 2 * st * st;
   Matrix3 ad_a, ad_b;  // Ad(T_from (+) z): (3, 0, 0) and (4, 0.2, 0)
   ad_a << 1, 0, 0, 0, 1, -3, 0, 0, 1;

@@ -7,6 +7,7 @@ real-log check is ``bench/bench_graph_slam.py``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -27,9 +28,9 @@ def _route() -> np.ndarray:
     lap = [(0, 0), (30, 0), (30, 20), (15, 20), (15, 0), (15, 20), (0, 20), (0, 0)]
     corners = np.array(lap * 3, dtype=float)
     poses = []
-    for a, b in zip(corners[:-1], corners[1:], strict=True):
+    for a, b in itertools.pairwise(corners):
         seg = b - a
-        n = int(round(np.hypot(*seg) / 0.5))
+        n = round(float(np.hypot(*seg)) / 0.5)
         heading = math.atan2(seg[1], seg[0])
         for s in range(n):
             poses.append((*(a + seg * s / n), heading))

@@ -55,10 +55,10 @@ class OdometryChain {
 };
 
 struct LoopClosure2 {
-  std::size_t from = 0;  // node of the `from` chain
-  std::size_t to = 0;    // node of the `to` chain
-  Pose2 measurement = Pose2::Zero();          // pose of `to` in the frame of `from`
-  Matrix3 covariance = Matrix3::Identity();   // right perturbation of the measurement
+  std::size_t from = 0;                      // node of the `from` chain
+  std::size_t to = 0;                        // node of the `to` chain
+  Pose2 measurement = Pose2::Zero();         // pose of `to` in the frame of `from`
+  Matrix3 covariance = Matrix3::Identity();  // right perturbation of the measurement
 };
 
 // G_a above: the transform from the `to` chain's dead-reckoning frame into the `from` one's.

@@ -1,4 +1,4 @@
-"""Pairwise consistency of loop closures, from the C++ core (``cpp/include/cslam/loop_consistency.h``).
+"""Pairwise consistency of loop closures, from the C++ core (``cslam/loop_consistency.h``).
 
 Each trajectory (session) is an odometry chain; a loop closure links a node of one chain to a
 node of the same or another chain. Two closures between the same chains agree when the
@@ -75,7 +75,9 @@ class LoopConsistencyFilter:
     ) -> None:
         """Appends a node: the increment (pose of the new node in the last one's frame) and
         the information matrix of its right perturbation, as a pose-graph edge holds it."""
-        self._f.add_odometry(chain, np.asarray(increment, dtype=np.float64), _covariance(information))
+        self._f.add_odometry(
+            chain, np.asarray(increment, dtype=np.float64), _covariance(information)
+        )
 
     def add_closure(
         self,

@@ -205,7 +205,9 @@ class BackEndOptions:
         PoseGraphOptions(outliers=self.final_outliers).to_core()
         if self.consistency is not None:
             self.consistency.validate()
-        if not (self.consistency_odometry_scale > 0.0 and math.isfinite(self.consistency_odometry_scale)):
+        if not (
+            self.consistency_odometry_scale > 0.0 and math.isfinite(self.consistency_odometry_scale)
+        ):
             raise ValueError("BackEndOptions.consistency_odometry_scale must be finite and > 0")
         if not self.loop_huber_width > 0.0:
             raise ValueError("BackEndOptions.loop_huber_width must be > 0")
