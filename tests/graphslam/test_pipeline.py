@@ -159,12 +159,18 @@ def test_rejected_candidates_wait_before_they_are_verified_again() -> None:
     every = run_graph_slam(log, GraphSlamOptions(loops=LoopOptions(retry_keyframes=1)))
     spaced = run_graph_slam(log)  # the default waits retry_keyframes after a rejection
     assert every.stats["loop_retries_skipped"] == 0
-    assert spaced.stats["loop_retries_skipped"] > 0
+    # Proximity leaves resting candidates out of its ranking (others take their turn), so
+    # none is skipped after being proposed, and fewer verifications run in all.
+    assert spaced.stats["loop_retries_skipped"] == 0
     assert len(spaced.closures) < len(every.closures)
     # No verified pair repeats a rejected region sooner than the option allows.
     wait = LoopOptions().retry_keyframes
     r = LoopOptions().reference_keyframes
-    rejected = [c for c in spaced.closures if not c.accepted and "switched" not in c.reason]
+    # Rejected by verification, not held out or switched off later by the back end.
+    back_end = ("switched", "largest set")
+    rejected = [
+        c for c in spaced.closures if not c.accepted and not any(b in c.reason for b in back_end)
+    ]
     for c in spaced.closures:
         for d in rejected:
             if d.to_kf < c.to_kf and abs(d.from_kf - c.from_kf) <= r:
@@ -180,6 +186,9 @@ def test_proximity_candidates_skip_recent_and_far_keyframes() -> None:
     src = ProximityCandidates(LoopOptions(max_candidates=2, reference_keyframes=0))
     # Keyframe 3 is recent for 4; keyframe 2 is far; 0 and 1 are near and old.
     assert src.candidates(4, st) == [0, 1]
+    # A resting keyframe (its region rejected lately) gives its turn to the next nearest.
+    st.resting = frozenset({0})
+    assert src.candidates(4, st) == [1]
 
 
 @pytest.fixture(scope="module")
