@@ -11,4 +11,5 @@ PYBIND11_MODULE(_core, m) {
   cslam::bindings::BindPlaceRecognition(m);
   cslam::bindings::BindScanMatching(m);
   cslam::bindings::BindBatchSmoother(m);
+  cslam::bindings::BindLoopConsistency(m);
 }

@@ -29,6 +29,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.core.loop_consistency import ConsistencyOptions, LoopConsistencyFilter
 from cslam_hil.core.pose_graph import (
     EdgeKind,
     IncrementalOptions,
@@ -136,6 +137,11 @@ class LoopOptions:
     # the candidate): drift grows with travel, a look-alike place need not respect it.
     gate_m: float = 0.5
     gate_per_m: float = 0.05
+    # ... or by this many standard deviations of the odometry chain's drift between the two
+    # keyframes (its largest axis; the consistency test's scaled covariance), if larger:
+    # along a corridor the scan matches leave the axis to the odometry, which drifts faster
+    # there than the path-length rule says. 0: the path-length rule alone.
+    gate_sigma: float = 3.0
     # A rejected candidate (and its neighbours within reference_keyframes, which see the same
     # place) is verified again only this many keyframes later: consecutive keyframes see
     # nearly the same scan from nearly the same pose, so a rejection mostly repeats, and the
@@ -150,6 +156,8 @@ class LoopOptions:
             raise ValueError("LoopOptions: need 0 < search_radius_m <= max_search_radius_m")
         if not (self.max_window_m > 0.0 and self.gate_m > 0.0 and self.gate_per_m >= 0.0):
             raise ValueError("LoopOptions: max_window_m, gate_m > 0 and gate_per_m >= 0 required")
+        if not (self.gate_sigma >= 0.0 and math.isfinite(self.gate_sigma)):
+            raise ValueError("LoopOptions.gate_sigma must be finite and >= 0")
         if not self.min_travel_m >= 0.0:
             raise ValueError("LoopOptions.min_travel_m must be >= 0")
         if self.max_candidates < 0 or self.reference_keyframes < 0 or self.query_keyframes < 0:
@@ -183,10 +191,24 @@ class BackEndOptions:
     final_outliers: OutlierOptions = field(
         default_factory=lambda: OutlierOptions(enabled=True, dcs_phi=5.0, reject_chi2=0.0)
     )
+    # Pairwise consistency of loop closures before they act on the graph (None: every
+    # closure enters): a closure is active only while it belongs to the largest set of
+    # closures that agree with each other through the odometry between them.
+    consistency: ConsistencyOptions | None = field(default_factory=ConsistencyOptions)
+    # The odometry edges' covariance in that test is theirs times this: the scan-to-map
+    # match's information describes the match's local fit, not the drift of a chain of
+    # matches (twice the smallest factor that keeps every ACES closure; docs/graph-slam.md).
+    consistency_odometry_scale: float = 8.0
 
     def validate(self) -> None:
         self.incremental.to_core()
         PoseGraphOptions(outliers=self.final_outliers).to_core()
+        if self.consistency is not None:
+            self.consistency.validate()
+        if not (
+            self.consistency_odometry_scale > 0.0 and math.isfinite(self.consistency_odometry_scale)
+        ):
+            raise ValueError("BackEndOptions.consistency_odometry_scale must be finite and > 0")
         if not self.loop_huber_width > 0.0:
             raise ValueError("BackEndOptions.loop_huber_width must be > 0")
         if self.closure_solve_iterations < 1:
@@ -241,6 +263,9 @@ class SessionState:
     odometry: list[FloatArray] = field(default_factory=list)
     travel_m: list[float] = field(default_factory=list)  # path length up to each keyframe
     poses: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))  # current estimates
+    # Keyframes whose region was verified and rejected too recently to be worth verifying
+    # again now (LoopOptions.retry_keyframes): a source should propose others instead.
+    resting: frozenset[int] = frozenset()
 
     @property
     def num_keyframes(self) -> int:
@@ -274,7 +299,10 @@ class ProximityCandidates:
             o.search_radius_m + o.gate_per_m * (travel[keyframe] - travel[old]),
             o.max_search_radius_m,
         )
-        inside = d <= radius
+        # Resting keyframes are left out before ranking, not after: the nearest keyframes in
+        # a drifted estimate may be the wrong ones, and once they have been tried the next
+        # nearest get their turn, so the search walks outward along the earlier path.
+        inside = (d <= radius) & ~np.isin(old, np.fromiter(state.resting, dtype=np.int64))
         near = old[inside]
         order = np.argsort(d[inside])
         picked: list[int] = []
@@ -301,26 +329,43 @@ def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
 class SessionBackEnd:
     """The incremental back end of one session (also replays a graph in the tests).
 
-    Keyframes arrive in order with their odometry edge; loop edges carry a Huber kernel
-    online. :meth:`update` bounds the work per keyframe: a window solve, plus a time-bounded
-    global solve when a loop was closed. :meth:`finish` solves globally with the outlier
-    mechanism and returns the loop edges it switched off.
+    Keyframes arrive in order with their odometry edge. A loop closure first meets the
+    pairwise consistency filter: its edge is active only while the closure belongs to the
+    largest mutually consistent set, and a later closure may switch earlier ones on or off.
+    Active loop edges carry a Huber kernel online. :meth:`update` bounds the work per
+    keyframe: a window solve, plus an iteration-bounded global solve when a loop was closed
+    or the consistent set changed. :meth:`finish` solves globally with the outlier mechanism
+    and returns every loop edge that ends switched off.
     """
 
     def __init__(self, options: BackEndOptions) -> None:
+        options.validate()
         self.o = options
         self.graph = IncrementalPoseGraph(2, options.incremental)
         self.loop_edges: list[int] = []
         self.num_nodes = 0
+        self.filter = (
+            LoopConsistencyFilter(options.consistency) if options.consistency is not None else None
+        )
+        self._filter_edges: list[int] = []  # filter closure index -> graph edge
+        self._set_changed = False
 
     def add_keyframe(self, pose: FloatArray, z: FloatArray | None, info: FloatArray | None) -> None:
         k = self.num_nodes
+        if self.filter is not None:
+            if k == 0:
+                self.filter.add_chain(pose)
+            elif z is None or info is None:
+                raise ValueError(f"keyframe {k} needs its odometry edge for the consistency test")
+            else:
+                self.filter.add_odometry(0, z, np.asarray(info) / self.o.consistency_odometry_scale)
         self.graph.add_node(k, pose)
         if k > 0 and z is not None and info is not None:
             self.graph.add_edge(k - 1, k, z, info, kind=EdgeKind.ODOMETRY)
         self.num_nodes += 1
 
     def add_loop(self, i: int, k: int, z: FloatArray, info: FloatArray) -> int:
+        """Adds the closure's edge (active or not, as the consistency filter decides)."""
         e = self.graph.add_edge(
             i,
             k,
@@ -331,32 +376,57 @@ class SessionBackEnd:
             kind=EdgeKind.LOOP_CLOSURE,
         )
         self.loop_edges.append(e)
+        if self.filter is not None:
+            self._filter_edges.append(e)
+            changed = self.filter.add_closure(0, i, 0, k, z, info)
+            g = self.graph.graph
+            g.set_edge_active(e, self.filter.accepted(len(self._filter_edges) - 1))
+            for c in changed:
+                g.set_edge_active(self._filter_edges[c], self.filter.accepted(c))
+            self._set_changed = self._set_changed or bool(changed)
         return e
+
+    def drift_covariance(self, i: int, k: int) -> FloatArray | None:
+        """The odometry chain's drift between keyframes i and k in k's frame, as the
+        consistency test weighs it (scaled); None without the consistency filter."""
+        if self.filter is None:
+            return None
+        w = self.filter.drift_covariance(0, i, k, frame=k)
+        return w * self.o.consistency_odometry_scale
+
+    def pairwise_rejected(self) -> set[int]:
+        """Loop edges the consistency filter holds out of the graph now."""
+        if self.filter is None:
+            return set()
+        return {e for c, e in enumerate(self._filter_edges) if not self.filter.accepted(c)}
 
     def update(self, closed_loop: bool) -> FloatArray:
         """Re-optimizes after the newest keyframe; returns every keyframe's pose."""
         self.graph.update()
-        if closed_loop:
+        if closed_loop or self._set_changed:
             self.graph.graph.optimize(
                 replace(
                     self.o.incremental.solver,
                     max_iterations=self.o.closure_solve_iterations,
                 )
             )
+        self._set_changed = False
         return self.graph.graph.poses()
 
     def finish(self) -> set[int]:
-        """The final solve; returns the loop edges the outlier mechanism switched off."""
+        """The final solve; returns the loop edges switched off (by the consistency filter
+        or by the outlier mechanism)."""
         if self.num_nodes < 2:
             return set()
         self.graph.finish()
         if not self.loop_edges:
             return set()
         g = self.graph.graph
+        held_out = self.pairwise_rejected()
         # The outlier mechanism: DCS on every loop, switch off the inconsistent, re-solve.
         g.set_edge_losses(self.loop_edges, RobustKernel.NONE, 1.0)
         s = g.optimize(replace(self.o.incremental.solver, outliers=self.o.final_outliers))
-        return set(s.rejected_edges) & set(self.loop_edges)
+        return held_out | (set(s.rejected_edges) & set(self.loop_edges))
 
     def poses(self) -> FloatArray:
         return self.graph.graph.poses()
@@ -538,6 +608,10 @@ class _Session:
             return reject("too few points in the candidate's map"), None
         guess = _between(st.poses[i], st.poses[k])
         gate = lo.gate_m + lo.gate_per_m * (st.travel_m[k] - st.travel_m[i])
+        drift = self.backend.drift_covariance(i, k) if lo.gate_sigma > 0.0 else None
+        if drift is not None:
+            sigma = math.sqrt(max(0.0, float(np.linalg.eigvalsh(drift[:2, :2])[-1])))
+            gate = max(gate, lo.gate_sigma * sigma)
         window = replace(lo.correlative, window_xy_m=min(gate, lo.max_window_m))
         c = correlative_search(ref_pts, scan, guess, window)
         if c.score < lo.min_score:
@@ -587,9 +661,21 @@ class _Session:
         ago = (k - self.rejected_at.get(j, -retry) for j in range(i - r, i + r + 1))
         return any(0 < a < retry for a in ago)
 
+    def _resting(self, k: int) -> frozenset[int]:
+        """Keyframes sharing the map of a candidate rejected fewer than retry keyframes ago."""
+        r = self.o.loops.reference_keyframes
+        retry = self.o.loops.retry_keyframes
+        stale = [j for j, at in self.rejected_at.items() if k - at >= retry]
+        for j in stale:
+            del self.rejected_at[j]
+        return frozenset(
+            m for j in self.rejected_at for m in range(max(0, j - r), min(k, j + r + 1))
+        )
+
     def _close_loops(self, k: int) -> bool:
         accepted = False
         tried: set[int] = set()
+        self.state.resting = self._resting(k)
         for src in self.sources:
             for i in src.candidates(k, self.state):
                 if i in tried or not 0 <= i < k:
@@ -614,12 +700,17 @@ class _Session:
         self.state.poses = self.backend.update(closed_loop)
 
     def finish(self) -> tuple[FloatArray, list[GraphEdge]]:
+        pairwise = self.backend.pairwise_rejected()
         for e in self.backend.finish():
             ci = self.closure_edges[e]
             self.closures[ci] = replace(
                 self.closures[ci],
                 accepted=False,
-                reason="switched off by the back end (inconsistent with the graph)",
+                reason=(
+                    "inconsistent with the largest set of mutually consistent closures"
+                    if e in pairwise
+                    else "switched off by the back end (inconsistent with the graph)"
+                ),
             )
         g = self.backend.graph.graph
         arrays = g.edges()
