@@ -420,12 +420,7 @@ SmootherSummary BatchSmoother::Optimize(const SmootherOptions& options) {
       SmootherProblemBuilder::SolverOptions(*this, options, pose_in_problem, landmark_in_problem);
   ceres::Solver::Summary cs;
   internal::SolveWithThreads(so, options.num_threads, &problem, &cs);
-  summary.initial_cost = cs.initial_cost;
-  summary.final_cost = cs.final_cost;
-  summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
-  summary.successful_iterations = cs.num_successful_steps;
-  summary.message = cs.message;
-  summary.termination = internal::TerminationOf(cs);
+  internal::SetOutcome(cs, &summary);
   for (std::size_t i = 0; i < num_poses(); ++i) {
     poses_[3 * i + 2] = WrapAngle(poses_[3 * i + 2]);
   }

@@ -413,12 +413,7 @@ PoseGraphSummary PoseGraph<G>::Solve(const std::vector<char>* variable,
   if (cs.iterations.size() > 1) {
     prof.first_linear_solve_seconds = cs.iterations[1].step_solver_time_in_seconds;
   }
-  summary.initial_cost = cs.initial_cost;
-  summary.final_cost = cs.final_cost;
-  summary.iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
-  summary.successful_iterations = cs.num_successful_steps;
-  summary.message = cs.message;
-  summary.termination = internal::TerminationOf(cs);
+  internal::SetOutcome(cs, &summary);
   // Ceres keeps the best point; wrap the stored angles (SE(2)) / normalize (SE(3)).
   using Ops = typename OpsOf<G>::Type;
   for (std::size_t i = 0; i < n; ++i) {

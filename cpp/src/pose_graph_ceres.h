@@ -266,6 +266,17 @@ inline Termination TerminationOf(const ceres::Solver::Summary& summary) {
   }
 }
 
+// The outcome both solvers report from Ceres' summary under the same names.
+template <class CoreSummary>
+void SetOutcome(const ceres::Solver::Summary& cs, CoreSummary* summary) {
+  summary->initial_cost = cs.initial_cost;
+  summary->final_cost = cs.final_cost;
+  summary->iterations = cs.num_successful_steps + cs.num_unsuccessful_steps;
+  summary->successful_iterations = cs.num_successful_steps;
+  summary->message = cs.message;
+  summary->termination = TerminationOf(cs);
+}
+
 // ceres::Solve with the Jacobian, CHOLMOD (OpenMP) and OpenBLAS threads all bounded by
 // num_threads, restored afterwards (pose_graph.cc says why each is needed).
 void SolveWithThreads(const ceres::Solver::Options& options, int num_threads,
