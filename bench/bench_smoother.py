@@ -156,7 +156,7 @@ def team_ate(
         lm = {int(s): r.landmarks[i] for i, s in enumerate(p.landmark_subjects)}
         for robot, (t, pose) in trajectories(p, r.poses).items():
             runs[robot] = RobotRun(t, pose, None, lm, 0, 0, r.seconds)
-    figures, team = score(dataset, runs)
+    figures, team, _ = score(dataset, runs)
     return team, {k: v["ate_rmse_m"] for k, v in figures.items()}
 
 

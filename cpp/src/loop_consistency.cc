@@ -11,21 +11,10 @@
 #include <utility>
 
 #include "cslam/chi_square.h"
+#include "validation.h"
 
 namespace cslam {
 namespace {
-
-void RequireCovariance(const Matrix3& c, const char* what) {
-  if (!c.allFinite()) throw std::invalid_argument(std::string(what) + " is not finite");
-  const double scale = std::max(1.0, c.cwiseAbs().maxCoeff());
-  if ((c - c.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale) {
-    throw std::invalid_argument(std::string(what) + " is not symmetric");
-  }
-  const Eigen::SelfAdjointEigenSolver<Matrix3> eig(c, Eigen::EigenvaluesOnly);
-  if (eig.eigenvalues()(0) < -1e-12 * scale) {
-    throw std::invalid_argument(std::string(what) + " is not positive semi-definite");
-  }
-}
 
 // Mahalanobis^2 of e against c; +inf when c is not positive definite.
 double Mahalanobis2(const Tangent2& e, const Matrix3& c) {
@@ -91,7 +80,7 @@ OdometryChain::OdometryChain(const Pose2& origin) {
 
 void OdometryChain::Append(const Pose2& increment, const Matrix3& covariance) {
   if (!increment.allFinite()) throw std::invalid_argument("OdometryChain: increment not finite");
-  RequireCovariance(covariance, "OdometryChain: increment covariance");
+  RequireCovariance(covariance, "OdometryChain: increment covariance", Definiteness::kSemidefinite);
   // The edge's perturbation lives in the new node's frame; Ad of that node carries it to
   // the world frame, where perturbations of successive edges add.
   const Pose2 node = Compose(poses_.back(), increment);
@@ -393,7 +382,8 @@ std::vector<int> PairwiseConsistencyFilter::AddClosure(int from_chain, int to_ch
   if (!closure.measurement.allFinite()) {
     throw std::invalid_argument("PairwiseConsistencyFilter: closure measurement not finite");
   }
-  RequireCovariance(closure.covariance, "PairwiseConsistencyFilter: closure covariance");
+  RequireCovariance(closure.covariance, "PairwiseConsistencyFilter: closure covariance",
+                    Definiteness::kSemidefinite);
   Stored s{from_chain, to_chain, closure, -1};
   if (from_chain > to_chain) {
     // (z Exp(eta))^-1 = z^-1 Exp(-Ad(z) eta): the reversed closure's covariance.

@@ -54,13 +54,18 @@ def ekf(sliced: MrclamDataset) -> dict[str, Any]:
     return evaluate(sliced, ROBOTS, "ekf", EvalSettings())
 
 
+@pytest.fixture(scope="module")
+def joint(sliced: MrclamDataset) -> dict[str, Any]:
+    return evaluate(sliced, ROBOTS, "smoother", EvalSettings())
+
+
 def test_joint_smoother_beats_the_ekf_on_every_robot(
-    sliced: MrclamDataset, ekf: dict[str, Any]
+    ekf: dict[str, Any], joint: dict[str, Any]
 ) -> None:
     # Measured: team 0.139 m against the EKF's 0.302 m. (Each robot alone the smoother does
     # not beat the EKF on this slice: 0.388 m, robot 2 0.67 against 0.46 m; on the whole run
     # it does, 0.297 against 0.463 m.)
-    report = evaluate(sliced, ROBOTS, "smoother", EvalSettings())
+    report = joint
     assert report["team_ate_rmse_m"] < 0.6 * ekf["team_ate_rmse_m"]
     for robot in "12345":
         f = report["robots"][robot]
@@ -70,9 +75,8 @@ def test_joint_smoother_beats_the_ekf_on_every_robot(
         assert f["scored_samples"] == pytest.approx(ekf["robots"][robot]["scored_samples"], abs=2)
 
 
-def test_joint_and_sightings_improve_on_alone(sliced: MrclamDataset, ekf: dict[str, Any]) -> None:
+def test_joint_and_sightings_improve_on_alone(sliced: MrclamDataset, joint: dict[str, Any]) -> None:
     alone = evaluate(sliced, ROBOTS, "smoother", EvalSettings(each_alone=True))
-    joint = evaluate(sliced, ROBOTS, "smoother", EvalSettings())
     sight = evaluate(sliced, ROBOTS, "smoother", EvalSettings(robot_sightings=True))
     assert joint["team_ate_rmse_m"] < alone["team_ate_rmse_m"]
     assert sight["team_ate_rmse_m"] < joint["team_ate_rmse_m"]

@@ -240,8 +240,9 @@ class UdpLink:
             budget.tokens -= 1.0
             if budget.tokens < 1.0:
                 self.stats.limited_sources += 1
-        if self.endpoint.last_sources:
-            for system in self.endpoint.last_sources:
+        moved = [s for s in self.endpoint.last_sources if self.routes.get(s) != addr]
+        if moved:
+            for system in moved:
                 self.routes[system] = addr
             self._route_addrs = set(self.routes.values())
         if self.state is not None:

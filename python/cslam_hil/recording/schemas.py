@@ -35,6 +35,7 @@ __all__ = [
     "frame_transform",
     "laser_scan",
     "location_fix",
+    "log_level",
     "log_message",
     "point_cloud",
     "pose_in_frame",
@@ -243,6 +244,16 @@ _LEVELS = (
     fm.LogLevel.Error,
     fm.LogLevel.Fatal,
 )
+
+
+# MAVLink severity (STATUSTEXT) -> foxglove.Log level; anything else is INFO.
+_LOG_LEVEL_OF_SEVERITY = {2: 4, 3: 4, 4: 3, 6: 2}
+
+
+def log_level(mav_severity: int) -> int:
+    """The foxglove.Log level of a MAVLink severity (critical and error: ERROR, warning:
+    WARNING, the rest: INFO)."""
+    return _LOG_LEVEL_OF_SEVERITY.get(mav_severity, 2)
 
 
 def log_message(time_ns: int, level: int, message: str, name: str) -> bytes:

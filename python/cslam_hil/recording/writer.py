@@ -206,15 +206,13 @@ class McapRecorder:
         if self.fault is not None:
             self.lost_messages += 1
             return
+        self._unflushed += 1
         try:
             self._writer.add_message(
                 channel_id=cid, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq
             )
         except OSError as exc:
-            self._unflushed += 1
             self._failed(exc)
-            return
-        self._unflushed += 1
 
     def _drain(self) -> None:
         assert self._queue is not None

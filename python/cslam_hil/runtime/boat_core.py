@@ -46,6 +46,7 @@ from cslam_hil.messages import (
 )
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording.boat_recorder import BoatRecorder
+from cslam_hil.recording.schemas import log_level
 from cslam_hil.runtime.estimator import Applied, VehicleEstimator, slice_cloud
 from cslam_hil.runtime.health import HealthChange, HealthMonitor, SensorState
 from cslam_hil.runtime.recording_watch import RecordingWatch
@@ -350,7 +351,7 @@ class BoatCore:
         if change is None:
             return
         severity, text = change
-        self._log(stamp, 4 if severity == 3 else 3, text)
+        self._log(stamp, log_level(severity), text)
         for out in self.outputs:
             out.status(severity, text, stamp.host_mono_ns)
 
@@ -422,7 +423,7 @@ class BoatCore:
             listener(closed)
 
     def _health_change(self, change: HealthChange, stamp: Stamp) -> None:
-        level = {2: 4, 3: 4, 4: 3, 6: 2}.get(change.severity, 2)  # MAV severity -> foxglove
+        level = log_level(change.severity)
         self._log(stamp, level, change.text)
         for out in self.outputs:
             out.status(change.severity, change.text, stamp.host_mono_ns)

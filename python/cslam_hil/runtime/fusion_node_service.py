@@ -48,7 +48,7 @@ from cslam_hil.link.codec import CloseRequest, GlobalMap, OriginUpdate, SubmapMe
 from cslam_hil.link.endpoint import LinkEndpoint, Received
 from cslam_hil.link.udp import UdpLink
 from cslam_hil.messages import ClosedSubmap, OriginEvent
-from cslam_hil.recording.schemas import log_message
+from cslam_hil.recording.schemas import log_level, log_message
 from cslam_hil.runtime.boat_link import transfer_options
 from cslam_hil.runtime.clock import Clock
 from cslam_hil.runtime.fusion_node import FusionNode
@@ -443,7 +443,7 @@ class FusionNodeService:
         change = self._recording_watch.change() if self._recording_watch else None
         if change is not None:
             severity, text = change
-            self._say(4 if severity == 3 else 3, text)
+            self._say(log_level(severity), text)
 
     async def run(self, stop: asyncio.Event, duration_s: float | None = None) -> None:
         """Fuse on the node's schedule (``FusionNode.due``) until ``stop`` or ``duration_s``;

@@ -27,6 +27,7 @@ import numpy.typing as npt
 
 from cslam_hil.datasets.mrclam import MrclamDataset
 from cslam_hil.eval.mrclam.clsf import sightings
+from cslam_hil.eval.mrclam.ekf import START_SD
 from cslam_hil.eval.mrclam.start import start_state
 from cslam_hil.eval.types import EvalSettings, RobotRun, UpdateLog
 from cslam_hil.eval.unicycle import integrate_unicycle, propagate_unicycle_covariance
@@ -39,7 +40,6 @@ IntArray = npt.NDArray[np.int64]
 # The same gate as mode ekf's known-id updates (EkfSlamOptions.individual_gate_probability).
 GATE_PROBABILITY = 0.99
 SIGHTING_GATE_PROBABILITY = 0.999
-_START_SD = (1e-3, 1e-3, 1e-3)
 
 
 class JointEkf:
@@ -145,7 +145,7 @@ def run(
     gate = chi_square_quantile(GATE_PROBABILITY, 2)
     sighting_gate = chi_square_quantile(SIGHTING_GATE_PROBABILITY, 2)
     starts = {r: start_state(dataset.robots[r]) for r in robots}
-    cov0 = np.diag(np.square(_START_SD))
+    cov0 = np.diag(np.square(START_SD))
     ekf = JointEkf(robots, [starts[r][1] for r in robots], cov0)
     t_now = {r: starts[r][0] for r in robots}
 

@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
-from cslam_hil.eval.mrclam.ekf import LostPoseRecovery, ekf_options
+from cslam_hil.eval.mrclam.ekf import START_SD, LostPoseRecovery, ekf_options
 from cslam_hil.eval.mrclam.events import robot_events
 from cslam_hil.eval.types import EvalSettings, RobotRun, UpdateLog
 
@@ -51,7 +51,6 @@ SIGHTING_LABEL_BASE = 1_000_000
 # are overconfident (NEES ~20-50): a tight gate (0.99) refuses good pairs of a drifting
 # robot, which then never recovers (Dataset 6 robot 3 diverges to 2.8 m).
 FUSION_GATE_PROBABILITY = 0.99999
-_START_SD = (1e-3, 1e-3, 1e-3)
 
 
 @dataclass
@@ -134,7 +133,7 @@ def run(
     fuse_every_ns = round((settings.fuse_every_s or DEFAULT_FUSE_EVERY_S) * 1e9)
     options = ekf_options(settings.noise, settings)
     inputs = {r: robot_inputs(dataset.robots[r], settings) for r in robots}
-    start_cov = np.diag(np.square(_START_SD))
+    start_cov = np.diag(np.square(START_SD))
     clsf = Clsf(
         FusionOptions(
             association="known_ids",

@@ -29,6 +29,7 @@ from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun, Update
 
 __all__ = [
     "ODOMETRY_DELAY_S",
+    "START_SD",
     "UNKNOWN_MATCH_RADIUS_M",
     "ekf_options",
     "run",
@@ -46,7 +47,7 @@ ODOMETRY_DELAY_S = 0.15
 UNKNOWN_MATCH_RADIUS_M = 1.0
 # Tiny but positive start covariance: the start pose is known (Vicon), and a singular
 # covariance would leave the first NEES samples undefined.
-_START_SD = (1e-3, 1e-3, 1e-3)
+START_SD = (1e-3, 1e-3, 1e-3)
 
 
 def ekf_options(noise: NoiseParameters, settings: EvalSettings) -> EkfSlamOptions:
@@ -182,7 +183,7 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
     ev = robot_events(log, settings)
     kind = ev.kind.astype(np.int64)
     ekf = EkfSlam(
-        options, pose=ev.pose0, pose_covariance=np.diag(np.square(_START_SD)), time_ns=ev.t0_ns
+        options, pose=ev.pose0, pose_covariance=np.diag(np.square(START_SD)), time_ns=ev.t0_ns
     )
     if ev.held_command is not None:
         # The last command before the start holds at the start.
@@ -199,7 +200,8 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
     recoveries = recovery.recoveries
     runtime = time.perf_counter() - started
     reasons = _reasons()
-    codes = outcome[kind == int(EventKind.RANGE_BEARING)]
+    rb = kind == int(EventKind.RANGE_BEARING)
+    codes = outcome[rb]
     counts = {r: int(np.sum(codes == i)) for i, r in enumerate(reasons)}
     accepted = counts.get("accepted", 0) + counts.get("initialized", 0)
     rejected = sum(v for k, v in counts.items() if k not in ("accepted", "initialized"))
@@ -210,9 +212,7 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         landmarks = {int(i): positions[k] for k, i in enumerate(ids)}
     else:
         landmarks = None  # matched against the survey in run(), which has it
-    accepted_nis = nis[
-        (kind == int(EventKind.RANGE_BEARING)) & (outcome == reasons.index("accepted"))
-    ]
+    accepted_nis = nis[rb & (outcome == reasons.index("accepted"))]
     extra: dict[str, object] = {
         "update_outcomes": counts,
         "mean_nis_accepted": float(np.mean(accepted_nis)) if accepted_nis.size else None,
@@ -224,12 +224,11 @@ def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
         extra["odometry_scale"] = {"speed": float(scale[0]), "yaw_rate": float(scale[1])}
     if settings.recover_after_gated_scans:
         extra["recoveries"] = recoveries
-    rb = kind == int(EventKind.RANGE_BEARING)
-    applied = np.isin(outcome[rb], [reasons.index("accepted"), reasons.index("initialized")])
+    applied = np.isin(codes, [reasons.index("accepted"), reasons.index("initialized")])
     updates = UpdateLog(ev.t_ns[rb], ev.feature_id[rb].astype(np.int64), nis[rb], applied)
     t_ns = np.concatenate(([ev.t0_ns], rec_t))
     pose = np.vstack((ev.pose0, rec_pose))
-    cov = np.concatenate((np.diag(np.square(_START_SD))[None], rec_cov))
+    cov = np.concatenate((np.diag(np.square(START_SD))[None], rec_cov))
     run_result = RobotRun(
         t_ns=t_ns,
         pose=pose,

@@ -48,6 +48,7 @@ import numpy.typing as npt
 
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog
 from cslam_hil.eval.mrclam.clsf import sightings
+from cslam_hil.eval.mrclam.ekf import START_SD
 from cslam_hil.eval.mrclam.start import start_state
 from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun
 from cslam_hil.eval.unicycle import integrate_unicycle, segment_covariances
@@ -94,9 +95,6 @@ def _solver_options() -> SmootherOptions:
         initialization_window_s=INITIALIZATION_WINDOW_S,
         initialization_iterations=3,
     )
-
-
-_START_SD = (1e-3, 1e-3, 1e-3)
 
 
 @dataclass
@@ -293,7 +291,7 @@ def build_problem(
         * 1e-9,
         prior_pose=np.array([t.first_pose for t in tracks], dtype=np.int64),
         prior_mean=np.vstack(starts),
-        prior_information=np.diag(1.0 / np.square(_START_SD)),
+        prior_information=np.diag(1.0 / np.square(START_SD)),
         odo_from=np.concatenate(odo_from).astype(np.int64),
         odo_to=np.concatenate(odo_to).astype(np.int64),
         odo_delta=np.vstack(odo_delta),
