@@ -1,12 +1,18 @@
 #include "cslam/scan_matching.h"
 
-#include <ceres/ceres.h>
+// The header's Levenberg-Marquardt leaves a member unset until its first evaluation, which
+// GCC's flow analysis cannot see through.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#include <ceres/tiny_solver.h>
+#pragma GCC diagnostic pop
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <queue>
 #include <stdexcept>
 #include <utility>
 
@@ -17,52 +23,6 @@ namespace {
 
 // (-p_y, p_x): d(R(w) p)/dw at w = 0.
 Point2 Perp(const Point2& p) { return Point2(-p.y(), p.x()); }
-
-// One point-to-line residual n^T (R(psi) p + t - q) on the raw (x, y, psi) block.
-class PointToLineCost final : public ceres::SizedCostFunction<1, 3> {
- public:
-  PointToLineCost(const Point2& p, const Point2& q, const Point2& n) : p_(p), q_(q), n_(n) {}
-  bool Evaluate(double const* const* x, double* r, double** J) const override {
-    const double c = std::cos(x[0][2]);
-    const double s = std::sin(x[0][2]);
-    const Point2 rp(c * p_.x() - s * p_.y(), s * p_.x() + c * p_.y());
-    r[0] = n_.dot(rp + Point2(x[0][0], x[0][1]) - q_);
-    if (J != nullptr && J[0] != nullptr) {
-      J[0][0] = n_.x();
-      J[0][1] = n_.y();
-      J[0][2] = n_.dot(Perp(rp));
-    }
-    return true;
-  }
-
- private:
-  Point2 p_, q_, n_;
-};
-
-// The odometry prior S Log(P^-1 T), S^T S = Omega_p, on the raw (x, y, psi) block.
-class PriorCost final : public ceres::SizedCostFunction<3, 3> {
- public:
-  PriorCost(const Pose2& prior, const Matrix3& sqrt_information)
-      : prior_(prior), sqrt_information_(sqrt_information) {}
-  bool Evaluate(double const* const* x, double* r, double** J) const override {
-    const Pose2 t(x[0][0], x[0][1], x[0][2]);
-    Matrix3 J_between_t;
-    const Pose2 d = Between(prior_, t, nullptr, &J_between_t);
-    Matrix3 J_log_d;
-    const Tangent2 e = Log(d, &J_log_d);
-    Eigen::Map<Eigen::Vector3d> residual(r);
-    residual = sqrt_information_ * e;
-    if (J != nullptr && J[0] != nullptr) {
-      Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> jacobian(J[0]);
-      jacobian = sqrt_information_ * J_log_d * J_between_t;
-    }
-    return true;
-  }
-
- private:
-  Pose2 prior_;
-  Matrix3 sqrt_information_;
-};
 
 // d Log(P^-1 T Exp(d)) / dd at d = 0: the prior residual in the right-perturbation tangent.
 Matrix3 PriorTangentJacobian(const Pose2& prior, const Pose2& pose) {
@@ -101,6 +61,84 @@ std::vector<Pair> Associate(const PointMap& map, const Points2& scan, const Pose
   }
   return pairs;
 }
+
+// One ICP round's objective, 0.5 sum_i rho(r_i^2) + 0.5 |S Log(P^-1 T)|^2 with Huber's rho of
+// width a, on the raw (x, y, psi) block, for Ceres' TinySolver (a dense Levenberg-Marquardt
+// for problems this small: a full ceres::Problem per round cost more than the round's
+// arithmetic). Each robust term enters as the residual sign(r) sqrt(rho(r^2)), whose square
+// is the Huber term itself, so the solver minimizes exactly the objective above; it is C1
+// at |r| = a, where both branches have value a and slope 1.
+class IcpRound {
+ public:
+  using Scalar = double;
+  enum { NUM_RESIDUALS = Eigen::Dynamic, NUM_PARAMETERS = 3 };
+
+  IcpRound(const PointMap& map, const Points2& scan, const std::vector<Pair>& pairs, double huber_m,
+           const Pose2& prior, const Matrix3* prior_sqrt)
+      : map_(map),
+        scan_(scan),
+        pairs_(pairs),
+        huber_m_(huber_m),
+        prior_(prior),
+        prior_sqrt_(prior_sqrt) {}
+
+  int NumResiduals() const {
+    return static_cast<int>(pairs_.size()) + (prior_sqrt_ != nullptr ? 3 : 0);
+  }
+
+  // J (if not null) is NumResiduals() x 3, column-major.
+  bool operator()(const double* x, double* r, double* J) const {
+    const int m = NumResiduals();
+    const double c = std::cos(x[2]);
+    const double s = std::sin(x[2]);
+    const double a = huber_m_;
+    for (std::size_t k = 0; k < pairs_.size(); ++k) {
+      const Pair& pr = pairs_[k];
+      const double px = scan_(pr.scan_index, 0);
+      const double py = scan_(pr.scan_index, 1);
+      const Point2 rp(c * px - s * py, s * px + c * py);
+      const Point2 n = map_.normals().row(pr.map_index).transpose();
+      const Point2 q = map_.points().row(pr.map_index).transpose();
+      const double e = n.dot(rp + Point2(x[0], x[1]) - q);
+      double slope = 1.0;  // d(robust residual) / de
+      if (std::abs(e) <= a) {
+        r[k] = e;
+      } else {
+        const double root = std::sqrt(2.0 * a * std::abs(e) - a * a);
+        r[k] = std::copysign(root, e);
+        slope = a / root;
+      }
+      if (J != nullptr) {
+        J[k] = slope * n.x();
+        J[m + k] = slope * n.y();
+        J[2 * m + k] = slope * n.dot(Perp(rp));
+      }
+    }
+    if (prior_sqrt_ != nullptr) {
+      Matrix3 J_between_t;
+      const Pose2 d = Between(prior_, Pose2(x[0], x[1], x[2]), nullptr, &J_between_t);
+      Matrix3 J_log_d;
+      const Tangent2 e = *prior_sqrt_ * Log(d, &J_log_d);
+      const Matrix3 Je = *prior_sqrt_ * J_log_d * J_between_t;
+      const auto base = static_cast<Eigen::Index>(pairs_.size());
+      for (int i = 0; i < 3; ++i) {
+        r[base + i] = e(i);
+        if (J != nullptr) {
+          for (int j = 0; j < 3; ++j) J[j * m + base + i] = Je(i, j);
+        }
+      }
+    }
+    return true;
+  }
+
+ private:
+  const PointMap& map_;
+  const Points2& scan_;
+  const std::vector<Pair>& pairs_;
+  double huber_m_;
+  Pose2 prior_;
+  const Matrix3* prior_sqrt_;  // null: no prior term
+};
 
 }  // namespace
 
@@ -277,17 +315,11 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
 
   ScanMatch out;
   out.pose = guess;
-  double x[3] = {guess(0), guess(1), guess(2)};
+  Eigen::Vector3d x = guess;
   double radius = options.max_correspondence_m;
   std::vector<Pair> pairs;
-  ceres::Solver::Options so;
-  so.linear_solver_type = ceres::DENSE_QR;
-  so.max_num_iterations = options.solver_iterations;
-  so.logging_type = ceres::SILENT;
-  so.minimizer_progress_to_stdout = false;
-  so.num_threads = 1;
   for (int round = 0; round < options.max_rounds; ++round) {
-    const Pose2 before(x[0], x[1], x[2]);
+    const Pose2 before = x;
     pairs = Associate(map, scan, before, radius);
     out.rounds = round + 1;
     if (static_cast<int>(pairs.size()) < options.min_correspondences) {
@@ -296,16 +328,7 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
       out.correspondences = static_cast<int>(pairs.size());
       return out;
     }
-    ceres::Problem::Options po;
-    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-    ceres::Problem problem(po);
-    ceres::HuberLoss huber(options.huber_m);
-    for (const Pair& pr : pairs) {
-      problem.AddResidualBlock(new PointToLineCost(scan.row(pr.scan_index).transpose(),
-                                                   map.points().row(pr.map_index).transpose(),
-                                                   map.normals().row(pr.map_index).transpose()),
-                               &huber, x);
-    }
+    Matrix3 scaled = Matrix3::Zero();
     if (use_prior) {
       // The point residuals enter in metres, unwhitened; the prior must be weighed against
       // them as the reported information weighs them, each point worth
@@ -315,19 +338,24 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
       // match follows a biased odometry.
       const double sigma =
           ResidualSigma(Residuals(map, scan, pairs, before, options.huber_m), options);
-      const Matrix3 scaled = prior_sqrt * (sigma * std::sqrt(options.correlated_points));
-      problem.AddResidualBlock(new PriorCost(prior, scaled), nullptr, x);
+      scaled = prior_sqrt * (sigma * std::sqrt(options.correlated_points));
     }
-    ceres::Solver::Summary summary;
-    ceres::Solve(so, &problem, &summary);
-    x[2] = WrapAngle(x[2]);
-    const Pose2 step = Between(before, Pose2(x[0], x[1], x[2]));
+    const IcpRound objective(map, scan, pairs, options.huber_m, prior,
+                             use_prior ? &scaled : nullptr);
+    ceres::TinySolver<IcpRound> solver;
+    // TinySolver counts its first evaluation as an iteration; this keeps solver_iterations
+    // steps. Convergence is decided by the rounds below, not by its cost tolerance.
+    solver.options.max_num_iterations = options.solver_iterations + 1;
+    solver.options.function_tolerance = 1e-14;
+    solver.Solve(objective, &x);
+    x(2) = WrapAngle(x(2));
+    const Pose2 step = Between(before, x);
     const bool small = step.head<2>().norm() < options.convergence_m &&
                        std::abs(step(2)) < options.convergence_rad;
     if (small && radius <= options.min_correspondence_m) break;
     radius = std::max(options.min_correspondence_m, 0.6 * radius);
   }
-  out.pose = Pose2(x[0], x[1], x[2]);
+  out.pose = x;
 
   // The information of the final objective at its optimum, from the final association.
   pairs = Associate(map, scan, out.pose, options.min_correspondence_m);
@@ -381,16 +409,28 @@ namespace {
 struct Grid {
   double x0 = 0.0, y0 = 0.0, res = 1.0;
   int nx = 0, ny = 0;
-  std::vector<float> fine;    // nx * ny
-  std::vector<float> coarse;  // max of fine over [i, i + f) x [j, j + f)
+  std::vector<float> fine;  // nx * ny
+  // levels[k](i, j): max of fine over [i, i + widths[k]) x [j, j + widths[k]).
+  std::vector<std::vector<float>> levels;
+  std::vector<int> widths;
+  std::size_t Index(int cx, int cy) const {
+    return static_cast<std::size_t>(cy) * static_cast<std::size_t>(nx) +
+           static_cast<std::size_t>(cx);
+  }
   float At(const std::vector<float>& g, int cx, int cy) const {
     if (cx < 0 || cy < 0 || cx >= nx || cy >= ny) return 0.0f;
-    return g[static_cast<std::size_t>(cy) * static_cast<std::size_t>(nx) +
-             static_cast<std::size_t>(cx)];
+    return g[Index(cx, cy)];
+  }
+  // An upper bound of fine over the block of level k that starts at (cx, cy), which may
+  // start off the grid: the part on it lies in the block that starts at the clamped cell.
+  float Bound(std::size_t k, int cx, int cy) const {
+    const int width = widths[k];
+    if (cx >= nx || cy >= ny || cx + width <= 0 || cy + width <= 0) return 0.0f;
+    return levels[k][Index(std::max(cx, 0), std::max(cy, 0))];
   }
 };
 
-Grid BuildGrid(const Points2& map_points, const Pose2& guess, double reach_m,
+Grid BuildGrid(const Points2& map_points, const Pose2& guess, double reach_m, int levels,
                const CorrelativeOptions& o) {
   Grid g;
   g.res = o.resolution_m;
@@ -408,8 +448,7 @@ Grid BuildGrid(const Points2& map_points, const Pose2& guess, double reach_m,
   }
   if (hi_x < lo_x) lo_x = hi_x = guess(0);
   if (hi_y < lo_y) lo_y = hi_y = guess(1);
-  // The low-side margin of coarse_factor cells keeps a coarse block that starts off the
-  // grid an upper bound (everything it misses is zero).
+  // The margin holds the likelihood kernel of the outermost points and a block beside it.
   const double pad = 3.0 * o.sigma_m + (o.coarse_factor + 1) * g.res;
   g.x0 = lo_x - pad;
   g.y0 = lo_y - pad;
@@ -431,39 +470,54 @@ Grid BuildGrid(const Points2& map_points, const Pose2& guess, double reach_m,
         const double dx = g.x0 + (x + 0.5) * g.res - px;
         const double dy = g.y0 + (y + 0.5) * g.res - py;
         const auto v = static_cast<float>(std::exp(-(dx * dx + dy * dy) * inv));
-        float& cell = g.fine[static_cast<std::size_t>(y) * static_cast<std::size_t>(g.nx) +
-                             static_cast<std::size_t>(x)];
+        float& cell = g.fine[g.Index(x, y)];
         cell = std::max(cell, v);
       }
     }
   }
-  // Separable sliding maximum: a coarse cell bounds every fine offset of its block.
+  // Level 0: the maximum over each block of coarse_factor x coarse_factor fine cells
+  // (separable sliding maximum); level k doubles the block of level k - 1 from four of its
+  // values. Cells past the high edge count as zero, so each level bounds its whole block.
   const int f = o.coarse_factor;
   std::vector<float> rows(cells, 0.0f);
   for (int y = 0; y < g.ny; ++y) {
     for (int x = 0; x < g.nx; ++x) {
       float m = 0.0f;
       for (int d = 0; d < f && x + d < g.nx; ++d) m = std::max(m, g.At(g.fine, x + d, y));
-      rows[static_cast<std::size_t>(y) * static_cast<std::size_t>(g.nx) +
-           static_cast<std::size_t>(x)] = m;
+      rows[g.Index(x, y)] = m;
     }
   }
-  g.coarse.assign(cells, 0.0f);
+  g.levels.assign(static_cast<std::size_t>(levels), std::vector<float>(cells, 0.0f));
+  g.widths.assign(static_cast<std::size_t>(levels), f);
   for (int y = 0; y < g.ny; ++y) {
     for (int x = 0; x < g.nx; ++x) {
       float m = 0.0f;
       for (int d = 0; d < f && y + d < g.ny; ++d) m = std::max(m, g.At(rows, x, y + d));
-      g.coarse[static_cast<std::size_t>(y) * static_cast<std::size_t>(g.nx) +
-               static_cast<std::size_t>(x)] = m;
+      g.levels[0][g.Index(x, y)] = m;
+    }
+  }
+  for (std::size_t k = 1; k < g.levels.size(); ++k) {
+    const int h = g.widths[k - 1];
+    g.widths[k] = 2 * h;
+    const std::vector<float>& below = g.levels[k - 1];
+    std::vector<float>& level = g.levels[k];
+    for (int y = 0; y < g.ny; ++y) {
+      for (int x = 0; x < g.nx; ++x) {
+        level[g.Index(x, y)] = std::max(std::max(g.At(below, x, y), g.At(below, x + h, y)),
+                                        std::max(g.At(below, x, y + h), g.At(below, x + h, y + h)));
+      }
     }
   }
   return g;
 }
 
+// A block of offsets of one heading: level k spans widths[k] fine cells in x and y.
 struct Candidate {
   double bound;
+  int level;
   int theta_index;
   int ox, oy;  // fine offset of the block's first cell
+  bool operator<(const Candidate& other) const { return bound < other.bound; }
 };
 
 }  // namespace
@@ -487,11 +541,25 @@ CorrelativeResult CorrelativeSearch(const Points2& map_points, const Points2& sc
   const int n_theta = static_cast<int>(std::floor(o.window_theta_rad / theta_step));
   const int w = static_cast<int>(std::ceil(o.window_xy_m / o.resolution_m));
   const int f = o.coarse_factor;
-  const Grid g = BuildGrid(map_points, guess, max_range + o.window_xy_m + o.resolution_m, o);
+  // Levels above the blocks of coarse_factor cells until about 16 blocks cover the window,
+  // so the first bounds are few and each level prunes the next (Olson, ICRA 2009).
+  int levels = 1;
+  while (levels < 12 && (f << (levels - 1)) * 4 < 2 * w + 1) ++levels;
+  const Grid g =
+      BuildGrid(map_points, guess, max_range + o.window_xy_m + o.resolution_m, levels, o);
+  const auto top = static_cast<std::size_t>(levels - 1);
+  const int top_width = g.widths[top];
 
   // Fine cells of the rotated scan at zero offset, per heading.
   std::vector<std::vector<std::pair<int, int>>> cells(static_cast<std::size_t>(2 * n_theta + 1));
-  std::vector<Candidate> candidates;
+  const auto bound_of = [&](std::size_t level, int theta_index, int ox, int oy) {
+    double bound = 0.0;
+    for (const auto& [cx, cy] : cells[static_cast<std::size_t>(theta_index)]) {
+      bound += g.Bound(level, cx + ox, cy + oy);
+    }
+    return bound;
+  };
+  std::priority_queue<Candidate> queue;
   for (int t = -n_theta; t <= n_theta; ++t) {
     const Matrix2 R = Rotation(guess(2) + t * theta_step);
     auto& c = cells[static_cast<std::size_t>(t + n_theta)];
@@ -501,17 +569,16 @@ CorrelativeResult CorrelativeSearch(const Points2& map_points, const Points2& sc
       c.emplace_back(static_cast<int>(std::floor((q.x() - g.x0) / g.res)),
                      static_cast<int>(std::floor((q.y() - g.y0) / g.res)));
     }
-    for (int oy = -w; oy <= w; oy += f) {
-      for (int ox = -w; ox <= w; ox += f) {
-        double bound = 0.0;
-        for (const auto& [cx, cy] : c) bound += g.At(g.coarse, cx + ox, cy + oy);
-        candidates.push_back({bound, t + n_theta, ox, oy});
+    for (int oy = -w; oy <= w; oy += top_width) {
+      for (int ox = -w; ox <= w; ox += top_width) {
+        queue.push({bound_of(top, t + n_theta, ox, oy), levels - 1, t + n_theta, ox, oy});
       }
     }
   }
-  std::sort(candidates.begin(), candidates.end(),
-            [](const Candidate& a, const Candidate& b) { return a.bound > b.bound; });
 
+  // Best first over every level: a block is split (or, at level 0, scored at each of its
+  // fine offsets) only while its bound beats second_ratio x the best score, so every block
+  // that could hold the optimum or a second hypothesis above that ratio is scored.
   CorrelativeResult out;
   struct Hypothesis {
     double score;
@@ -519,24 +586,39 @@ CorrelativeResult CorrelativeSearch(const Points2& map_points, const Points2& sc
   };
   std::vector<Hypothesis> blocks;
   double best = -1.0;
-  for (const Candidate& cand : candidates) {
+  while (!queue.empty()) {
+    const Candidate cand = queue.top();
+    queue.pop();
     if (cand.bound <= o.second_ratio * best) break;
+    if (cand.level > 0) {
+      const auto child = static_cast<std::size_t>(cand.level - 1);
+      const int h = g.widths[child];
+      for (int dy = 0; dy <= h && cand.oy + dy <= w; dy += h) {
+        for (int dx = 0; dx <= h && cand.ox + dx <= w; dx += h) {
+          const double bound = bound_of(child, cand.theta_index, cand.ox + dx, cand.oy + dy);
+          if (bound > o.second_ratio * best) {
+            queue.push({bound, cand.level - 1, cand.theta_index, cand.ox + dx, cand.oy + dy});
+          }
+        }
+      }
+      continue;
+    }
     const auto& c = cells[static_cast<std::size_t>(cand.theta_index)];
-    Hypothesis h{-1.0, Pose2::Zero()};
+    Hypothesis hyp{-1.0, Pose2::Zero()};
     for (int dy = 0; dy < f && cand.oy + dy <= w; ++dy) {
       for (int dx = 0; dx < f && cand.ox + dx <= w; ++dx) {
-        double s = 0.0;
-        for (const auto& [cx, cy] : c) s += g.At(g.fine, cx + cand.ox + dx, cy + cand.oy + dy);
+        double score = 0.0;
+        for (const auto& [cx, cy] : c) score += g.At(g.fine, cx + cand.ox + dx, cy + cand.oy + dy);
         ++out.evaluated;
-        if (s > h.score) {
-          h.score = s;
-          h.pose = Pose2(guess(0) + (cand.ox + dx) * g.res, guess(1) + (cand.oy + dy) * g.res,
-                         WrapAngle(guess(2) + (cand.theta_index - n_theta) * theta_step));
+        if (score > hyp.score) {
+          hyp.score = score;
+          hyp.pose = Pose2(guess(0) + (cand.ox + dx) * g.res, guess(1) + (cand.oy + dy) * g.res,
+                           WrapAngle(guess(2) + (cand.theta_index - n_theta) * theta_step));
         }
       }
     }
-    blocks.push_back(h);
-    best = std::max(best, h.score);
+    blocks.push_back(hyp);
+    best = std::max(best, hyp.score);
   }
   const double n = static_cast<double>(pts.size());
   std::size_t best_index = 0;

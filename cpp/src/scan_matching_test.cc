@@ -275,6 +275,28 @@ TEST(CorrelativeSearch, BranchAndBoundIsExactWhateverTheBlockSize) {
   EXPECT_LT(c.evaluated, b.evaluated);
 }
 
+TEST(CorrelativeSearch, AWideWindowSearchedThroughManyLevelsFindsTheExhaustiveOptimum) {
+  std::mt19937 rng(11);
+  const auto world = Room();
+  const Points2 ref = CastScan(world, Pose2(6, 4, 0), 0.02, &rng);
+  const Points2 scan = CastScan(world, Pose2(6.4, 3.7, 0.1), 0.02, &rng, 90);
+  CorrelativeOptions o;
+  o.window_xy_m = 6.0;  // 121 x 121 fine offsets: five levels of blocks above the finest
+  o.window_theta_rad = 0.12;
+  o.theta_step_rad = 0.02;
+  const Pose2 guess(-2.5, 1.5, 0.0);  // the true motion is (0.4, -0.3, 0.1) from the origin
+  const CorrelativeResult c = CorrelativeSearch(ref, scan, guess, o);
+  CorrelativeOptions exhaustive = o;
+  exhaustive.coarse_factor = 2;
+  exhaustive.second_ratio = 1e-6;  // every block whose bound is not zero is scored
+  const CorrelativeResult e = CorrelativeSearch(ref, scan, guess, exhaustive);
+  EXPECT_NEAR(c.score, e.score, 1e-9);
+  EXPECT_NEAR(c.pose(0), 0.4, 0.1);
+  EXPECT_NEAR(c.pose(1), -0.3, 0.1);
+  EXPECT_NEAR(c.pose(2), 0.1, 0.021);
+  EXPECT_LT(c.evaluated * 20, e.evaluated);
+}
+
 TEST(KeyframeSelector, DistanceAngleAndTimeEachMakeAKeyframe) {
   KeyframeSelector s(KeyframeOptions{0.5, 0.3, 5.0});
   EXPECT_TRUE(s.Offer(Pose2(0, 0, 0), 0.0));

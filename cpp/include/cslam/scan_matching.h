@@ -5,9 +5,9 @@
 //    round associates every scan point with its nearest map point and minimizes
 //      0.5 sum_i rho(r_i^2 / sigma^2) + 0.5 (Log(P^-1 T))^T Omega_p Log(P^-1 T),
 //      r_i = n_j^T (T (+) p_i - q_j),
-//    with Ceres (Huber rho), the optional prior P (the odometry) weighting the motion along
-//    directions the scene does not constrain (a corridor). The information of the result is
-//    that of the final objective at its optimum, in the right-perturbation tangent space
+//    with Ceres' TinySolver (Huber rho), the optional prior P (the odometry) weighting the
+//    motion along directions the scene does not constrain (a corridor). The information of the
+//    result is that of the final objective at its optimum, in the right-perturbation tangent space
 //    T (+) d = T Exp(d) of the pose graph: H = sum_i w_i J_i^T J_i / s^2 + Omega_p, where
 //    J_i = dr_i/dd, w_i the Huber weight and s^2 the weighted residual variance of this very
 //    match (floored by the range noise), divided by the number of points whose errors are
@@ -15,7 +15,7 @@
 //    feature-rich room is stiff, a corridor is soft along its axis, and no edge has a constant
 //    information.
 //  * CorrelativeSearch: exhaustive search over a window of (x, y, theta) on a likelihood
-//    grid of the map (Olson, ICRA 2009), exact by branch and bound over two resolutions,
+//    grid of the map (Olson, ICRA 2009), exact by branch and bound over a pyramid of blocks,
 //    for loop closures whose prior guess is metres off. It also reports the best score of a
 //    distinct second hypothesis, so ambiguous places (two identical doors) are rejected.
 //
