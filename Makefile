@@ -8,6 +8,11 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip --disable-pip-version-check -q
 BUILD_DIR := build/py
 export CMAKE_BUILD_PARALLEL_LEVEL ?= 2
+# A shell may tell Python not to write bytecode (PYTHONDONTWRITEBYTECODE). The test suite
+# starts hundreds of Python processes (daemons, emulators, the CLI); without the caches each
+# compiles the package and pytest rewrites every test module again. They go to __pycache__,
+# which git ignores.
+unexport PYTHONDONTWRITEBYTECODE
 
 CPP_SOURCES := $(shell find cpp -name '*.cc' -o -name '*.h' -o -name 'CMakeLists.txt') CMakeLists.txt
 PY_SOURCES := python drivers tests bench

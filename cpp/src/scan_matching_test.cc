@@ -210,6 +210,57 @@ TEST(MatchScan, APriorWeighsAsItsInformationSaysAgainstTheScan) {
   EXPECT_LT(std::abs(m.pose(0) - free.pose(0)), 0.2 * 0.03);
 }
 
+TEST(MatchScan, TheResultIsAStationaryPointOfTheHuberObjectiveWithClutter) {
+  std::mt19937 rng(21);
+  const auto world = Room();
+  const Points2 ref = CastScan(world, Pose2(6, 4, 0), 0.01, &rng);
+  const PointMap map = MapOf(ref);
+  Points2 scan = CastScan(world, Pose2(6.25, 3.85, 0.06), 0.01, &rng);
+  // Every eighth point pushed 7-12 cm further along its beam (people, glass): beyond the
+  // Huber width, within the association radius, so it enters on the linear branch.
+  std::uniform_real_distribution<double> push(0.07, 0.12);
+  for (Eigen::Index i = 0; i < scan.rows(); i += 8) {
+    const double range = scan.row(i).norm();
+    scan.row(i) *= (range + push(rng)) / range;
+  }
+  const IcpOptions o;
+  const ScanMatch m = MatchScan(map, scan, Pose2(6.1, 4.0, 0.0) - Pose2(6, 4, 0), o);
+  ASSERT_TRUE(m.ok);
+  // At the returned pose, with the association it ends on: the gradient of
+  // 0.5 sum rho(r_i^2) in the right-perturbation tangent, psi(r) = r inside the width and
+  // a sign(r) outside, vanishes.
+  Points2 p(scan.rows(), 2), q(scan.rows(), 2), n(scan.rows(), 2);
+  Eigen::Index k = 0;
+  int outside = 0;
+  const Matrix2 R = Rotation(m.pose(2));
+  for (Eigen::Index i = 0; i < scan.rows(); ++i) {
+    const Point2 world_p = R * scan.row(i).transpose() + m.pose.head<2>();
+    const int j = map.Nearest(world_p, o.min_correspondence_m);
+    if (j < 0) continue;
+    p.row(k) = scan.row(i);
+    q.row(k) = map.points().row(j);
+    n.row(k) = map.normals().row(j);
+    ++k;
+  }
+  Eigen::Matrix<double, Eigen::Dynamic, 3> J;
+  const Eigen::VectorXd r =
+      PointToLineResiduals(p.topRows(k), q.topRows(k), n.topRows(k), m.pose, &J);
+  Eigen::Vector3d gradient = Eigen::Vector3d::Zero();
+  double scale = 0.0;
+  for (Eigen::Index i = 0; i < k; ++i) {
+    const double psi = std::abs(r(i)) <= o.huber_m ? r(i) : std::copysign(o.huber_m, r(i));
+    outside += std::abs(r(i)) > o.huber_m ? 1 : 0;
+    gradient += psi * J.row(i).transpose();
+    scale += std::abs(psi) * J.row(i).norm();
+  }
+  EXPECT_GT(outside, 10);
+  // (Plain least squares would leave about a quarter of `scale` here.)
+  EXPECT_LT(gradient.norm(), 1e-2 * scale) << gradient.transpose();
+  EXPECT_NEAR(m.pose(0), 0.25, 0.02);
+  EXPECT_NEAR(m.pose(1), -0.15, 0.02);
+  EXPECT_NEAR(m.pose(2), 0.06, 0.005);
+}
+
 TEST(MatchScan, TooFewPointsIsAnOutcomeNotAnException) {
   std::mt19937 rng(4);
   const Points2 ref = CastScan(Room(), Pose2(2, 2, 0), 0.0, &rng);

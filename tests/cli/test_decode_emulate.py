@@ -215,6 +215,7 @@ NOTHING_TO_DECODE = {
 }
 
 
+@pytest.mark.cpu_bound  # only computes: runs in the parallel pass
 def test_decode_works_on_every_shared_capture(
     shared_data: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

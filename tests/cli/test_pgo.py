@@ -10,6 +10,9 @@ import pytest
 from cslam_hil.cli.main import main
 from cslam_hil.core import read_pose_graph
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 # Every shared graph but the two largest 3D ones (cubicle, torus3D: same g2o SE(3) reader
 # as the others, tens of seconds each); tests/core/test_pose_graph.py solves those two to
 # GTSAM's final error.

@@ -12,6 +12,9 @@ from cslam_hil.cli.main import main
 from cslam_hil.config import ConfigError, dump_toml, load_config, parse_config
 from cslam_hil.core import EkfSlamOptions, LaserFeatureOptions
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples" / "fleet").glob("*.toml"))
 
 

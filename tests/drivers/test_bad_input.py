@@ -19,6 +19,9 @@ from cslam_drivers.framing import ParseError
 from cslam_drivers.gps.protocol import parse_nmea
 from cslam_hil.messages import Message
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 IDS = [p.name for p in PROTOCOLS]
 

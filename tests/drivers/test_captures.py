@@ -25,6 +25,9 @@ from cslam_drivers.framing import StreamDecoder
 from cslam_hil.messages import ImuSample, Message, Stamp
 from cslam_hil.messages.decoder_options import VelodyneOptions
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 STAMP = Stamp(host_mono_ns=3, host_utc_ns=4)
 MAX_CAPTURE_BYTES = 100_000
 

@@ -14,6 +14,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 BENCH = Path(__file__).resolve().parents[2] / "bench"
 
 

@@ -31,6 +31,9 @@ from cslam_hil.messages import ImuBatch, ImuSample, Message, Stamp
 from cslam_hil.recording.imu_record import IMU_BATCH_SCHEMA, SCHEMA_NAME, encode_imu_batches
 from cslam_hil.recording.view_decoder import decode_record
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 STAMP = Stamp(host_mono_ns=3, host_utc_ns=4)
 
 

@@ -37,6 +37,9 @@ from cslam_hil.messages import (
     Stamp,
 )
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 STAMP = Stamp(11, 22)
 
 

@@ -7,6 +7,9 @@ from pathlib import Path
 import pytest
 from gpsd_oracle import compare_log, decode_log
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 
 def _logs(shared: Path) -> list[Path]:
     return sorted((shared / "nmea_gpsd_logs").glob("*.log"))

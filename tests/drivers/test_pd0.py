@@ -28,6 +28,9 @@ from cslam_drivers.dvl.pd0 import (
 from cslam_drivers.framing import ParseError
 from cslam_hil.messages import DvlFrame, DvlVelocity, Message, Pd0Ensemble, Stamp
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 STAMP = Stamp(host_mono_ns=7, host_utc_ns=8)
 NTP_UNIX_OFFSET_S = 2_208_988_800  # OOI times are seconds since 1900
 

@@ -26,6 +26,9 @@ from cslam_drivers.laser.sick import (
 )
 from cslam_hil.messages import LaserScan, Message, Stamp
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 STAMP = Stamp(host_mono_ns=5, host_utc_ns=6)
 
 # name, scans, points, start angle (deg, SICK convention), step (deg), scan rate (Hz)

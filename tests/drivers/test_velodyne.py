@@ -22,6 +22,9 @@ from cslam_drivers.laser.velodyne import (
 )
 from cslam_hil.messages import LaserScan, Message, PointCloud, Stamp
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 STAMP = Stamp(host_mono_ns=9, host_utc_ns=10)
 VLP16_ELEVATIONS = (-15, 1, -13, 3, -11, 5, -9, 7, -7, 9, -5, 11, -3, 13, -1, 15)
 

@@ -23,6 +23,9 @@ from cslam_hil.recording import McapRecorder, read_messages
 from cslam_hil.recording.boat_recorder import BoatRecorder
 from cslam_hil.recording.schemas import schema_record
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 UTC = 1_760_000_000_123_456_789
 VIEWS = {
     "/pose": "foxglove.PoseInFrame",

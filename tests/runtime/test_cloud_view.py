@@ -14,6 +14,9 @@ from cslam_hil.messages import PointCloud, Stamp
 from cslam_hil.recording import McapRecorder, read_messages
 from cslam_hil.runtime.wiring import build_core
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 _UTC0 = 1_700_000_000_000_000_000
 
 

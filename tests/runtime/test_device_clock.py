@@ -17,6 +17,9 @@ from cslam_hil.runtime.device_clock import DeviceClock
 from cslam_hil.runtime.wiring import build_core
 from cslam_hil.sim import emulated_boat as eb
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 _MS = 1_000_000
 
 

@@ -459,6 +459,7 @@ def _gm_run(
     )
 
 
+@pytest.mark.cpu_bound  # only computes: runs in the parallel pass
 def test_correlated_gps_errors_nees_consistent_only_with_inflation() -> None:
     # 40 runs of 60 s with tau 30 s (a span where max(1, tau / dt) is a fair bound, see
     # absolute_variance_factor). With inflation the average pose NEES is below the 99.5 %

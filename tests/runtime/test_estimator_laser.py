@@ -19,6 +19,9 @@ from cslam_hil.config import parse_config
 from cslam_hil.messages import Heading, LaserScan
 from cslam_hil.runtime.estimator import VehicleEstimator
 
+# Only computes: runs in the parallel pass of make test (tests/conftest.py).
+pytestmark = pytest.mark.cpu_bound
+
 RANGE_FLOOR_M = 0.002
 BEARING_FLOOR_RAD = 0.0002
 POLES = [((4.0, -3.0), 0.15), ((5.0, 1.5), 0.3)]  # (centre, radius)
