@@ -1,6 +1,7 @@
 // Pose graphs for Python: PoseGraph2/3, IncrementalPoseGraph2/3, their options and
-// summaries, and the g2o/TORO reader and writers. Poses cross as float64 rows: (x, y, psi)
-// for SE(2), (x, y, z, qx, qy, qz, qw) for SE(3). Solves and parsing release the GIL.
+// summaries, the g2o/TORO reader and writers, and the merge of several files as sessions. Poses
+// cross as float64 rows: (x, y, psi) for SE(2), (x, y, z, qx, qy, qz, qw) for SE(3). Solves and
+// parsing release the GIL.
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
@@ -8,11 +9,14 @@
 
 #include <stdexcept>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "bindings.h"
 #include "cslam/pose_graph.h"
 #include "cslam/pose_graph_incremental.h"
 #include "cslam/pose_graph_io.h"
+#include "cslam/pose_graph_merge.h"
 
 namespace py = pybind11;
 
@@ -363,6 +367,39 @@ void BindPoseGraph(py::module_& m) {
       },
       py::arg("file"), py::arg("init"), py::arg("repair_information"),
       "(graph, number of repaired information matrices)");
+  py::class_<SessionReport>(m, "SessionReport")
+      .def_readonly("name", &SessionReport::name)
+      .def_readonly("key_prefix", &SessionReport::key_prefix)
+      .def_readonly("vertices", &SessionReport::vertices)
+      .def_readonly("duplicate_vertices", &SessionReport::duplicate_vertices)
+      .def_readonly("edges", &SessionReport::edges)
+      .def_readonly("inter_session_edges", &SessionReport::inter_session_edges)
+      .def_readonly("duplicate_edges", &SessionReport::duplicate_edges);
+  py::class_<MergeReport>(m, "MergeReport")
+      .def_readonly("sessions", &MergeReport::sessions)
+      .def_readonly("vertices", &MergeReport::vertices)
+      .def_readonly("edges", &MergeReport::edges)
+      .def_readonly("duplicate_edges", &MergeReport::duplicate_edges)
+      .def_readonly("conflicting_edges", &MergeReport::conflicting_edges)
+      .def_readonly("inter_session_edges", &MergeReport::inter_session_edges)
+      .def_readonly("components", &MergeReport::components)
+      .def_readonly("anchors", &MergeReport::anchors);
+  m.def(
+      "merge_graph_files",
+      [](const std::vector<GraphFile>& files, const std::vector<std::string>& names, int init,
+         bool repair) {
+        if (init < 0 || init > 2) throw std::invalid_argument("init must be 0..2");
+        MergeOptions options;
+        options.init = static_cast<InitMode>(init);
+        options.repair_information = repair;
+        MergeReport report;
+        py::gil_scoped_release release;
+        GraphFile merged = MergeGraphFiles(files, names, options, &report);
+        return std::make_pair(std::move(merged), std::move(report));
+      },
+      py::arg("files"), py::arg("names"), py::arg("init"), py::arg("repair_information"),
+      "(merged file, report): the files as sessions of one graph, duplicates dropped");
+  m.def("node_label", &NodeLabel, py::arg("id"), "'a12' for a GTSAM Symbol key, else the id");
   m.def(
       "format_toro", [](const PoseGraph2& g, bool inactive) { return FormatToro(g, inactive); },
       py::arg("graph"), py::arg("include_inactive") = false);

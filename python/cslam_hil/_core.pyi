@@ -6,7 +6,7 @@ import collections.abc
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BatchSmoother', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'HalocDatabase', 'HalocHasher', 'HalocOptions', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'LoopVerificationOptions', 'LoopVerificationResult', 'NormalOptions', 'OutlierOptions', 'PairwiseConsistencyFilter', 'PairwiseFilterOptions', 'PlaceCandidate', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'RetrievalOptions', 'ScanContext', 'ScanContextDatabase', 'ScanContextOptions', 'ScanKeypointOptions', 'ScanKeypoints', 'ScanMatch', 'SelfCheckSummary', 'SmootherOptions', 'SmootherSummary', 'SolveProfile', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'extract_scan_keypoints', 'format_toro', 'haloc_distance', 'make_scan_context', 'match_descriptors', 'match_scan', 'parse_graph', 'point_to_line_residuals', 'ransac_se2', 'read_graph_file', 'scan_context_distance', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_exp_batch', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_log_batch', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'smoother_range_bearing_residual', 'solve_self_check', 'verify_loop', 'write_text_file']
+__all__: list[str] = ['AlignmentOptions', 'AlignmentResult', 'BatchSmoother', 'BuildInfo', 'CorrelativeOptions', 'CorrelativeResult', 'EkfSlam', 'EkfSlamOptions', 'FusionOptions', 'FusionPolicy', 'FusionSummary', 'GraphFile', 'GraphParseError', 'HalocDatabase', 'HalocHasher', 'HalocOptions', 'IcpOptions', 'IncrementalOptions', 'IncrementalPoseGraph2', 'IncrementalPoseGraph3', 'KeyframeOptions', 'KeyframeSelector', 'LaserCluster', 'LaserFeature', 'LaserFeatureOptions', 'LaserFeatureSummary', 'LaserLine', 'LocalMap', 'LoopVerificationOptions', 'LoopVerificationResult', 'MergeReport', 'NormalOptions', 'OutlierOptions', 'PairwiseConsistencyFilter', 'PairwiseFilterOptions', 'PlaceCandidate', 'PointMap', 'PoseGraph2', 'PoseGraph3', 'PoseGraphOptions', 'PoseGraphSummary', 'RetrievalOptions', 'ScanContext', 'ScanContextDatabase', 'ScanContextOptions', 'ScanKeypointOptions', 'ScanKeypoints', 'ScanMatch', 'SelfCheckSummary', 'SessionReport', 'SmootherOptions', 'SmootherSummary', 'SolveProfile', 'SubmapFusion', 'UpdateResult', 'align_constellations', 'build_info', 'build_pose_graph2', 'build_pose_graph3', 'chi_square_cdf', 'chi_square_quantile', 'clsf_transform_local_state', 'correlative_search', 'extract_laser_features', 'extract_laser_observations', 'extract_scan_keypoints', 'format_toro', 'haloc_distance', 'make_scan_context', 'match_descriptors', 'match_scan', 'merge_graph_files', 'node_label', 'parse_graph', 'point_to_line_residuals', 'ransac_se2', 'read_graph_file', 'scan_context_distance', 'scan_normals', 'se2_between', 'se2_between_batch', 'se2_compose', 'se2_compose_batch', 'se2_compose_covariance', 'se2_exp', 'se2_exp_batch', 'se2_inverse', 'se2_inverse_transform_point', 'se2_log', 'se2_log_batch', 'se2_transform_point', 'se2_transform_points', 'se2_wrap_angle', 'se2_wrap_angles', 'smoother_range_bearing_residual', 'solve_self_check', 'verify_loop', 'write_text_file']
 class BuildInfo:
     @property
     def blas_library(self) -> str:
@@ -1082,6 +1082,53 @@ class GraphFile:
         ...
 class GraphParseError(ValueError):
     pass
+class SessionReport:
+    @property
+    def duplicate_edges(self) -> int:
+        ...
+    @property
+    def duplicate_vertices(self) -> int:
+        ...
+    @property
+    def edges(self) -> int:
+        ...
+    @property
+    def inter_session_edges(self) -> int:
+        ...
+    @property
+    def key_prefix(self) -> str:
+        ...
+    @property
+    def name(self) -> str:
+        ...
+    @property
+    def vertices(self) -> int:
+        ...
+class MergeReport:
+    @property
+    def anchors(self) -> list[int]:
+        ...
+    @property
+    def components(self) -> int:
+        ...
+    @property
+    def conflicting_edges(self) -> int:
+        ...
+    @property
+    def duplicate_edges(self) -> int:
+        ...
+    @property
+    def edges(self) -> int:
+        ...
+    @property
+    def inter_session_edges(self) -> int:
+        ...
+    @property
+    def sessions(self) -> list[SessionReport]:
+        ...
+    @property
+    def vertices(self) -> int:
+        ...
 class ScanKeypointOptions:
     def __init__(self) -> None:
         ...
@@ -1871,6 +1918,14 @@ def match_descriptors(a: typing.Annotated[numpy.typing.NDArray[numpy.float64], "
 def match_scan(map: PointMap, scan: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[m, 2]"], guess: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], options: IcpOptions, prior: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., prior_information: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"] = ...) -> ScanMatch:
     """
     Point-to-line ICP of scan against map from guess (see scan_matching.h).
+    """
+def merge_graph_files(files: collections.abc.Sequence[GraphFile], names: collections.abc.Sequence[str], init: typing.SupportsInt | typing.SupportsIndex, repair_information: bool) -> tuple[GraphFile, MergeReport]:
+    """
+    (merged file, report): the files as sessions of one graph, duplicates dropped
+    """
+def node_label(id: typing.SupportsInt | typing.SupportsIndex) -> str:
+    """
+    'a12' for a GTSAM Symbol key, else the id
     """
 def parse_graph(text: str, format: typing.SupportsInt | typing.SupportsIndex) -> GraphFile:
     ...

@@ -115,3 +115,34 @@ def test_json_report_of_an_overflowing_graph_is_strict_json(
     report = json.loads(out, parse_constant=refuse)
     assert report["initial_error"] is None
     assert report["nodes"] == 2
+
+
+def test_pgo_merges_per_robot_files_as_sessions(
+    shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = shared_data / "multi_robot_pose_graphs/dgs_blocks_world_2robots"
+    out = tmp_path / "merged.g2o"
+    code, report = _run(capsys, str(folder / "0.g2o"), str(folder / "1.g2o"), "--out", str(out))
+    assert code == 0
+    sessions = report["sessions"]
+    assert isinstance(sessions, list)
+    assert [s["key_prefix"] for s in sessions] == ["a", "b"]
+    assert [s["duplicate_edges"] for s in sessions] == [0, 16]
+    assert (report["nodes"], report["edges"]) == (64, 144)
+    assert (report["components"], report["anchors"]) == (1, ["a0"])
+    # The written graph is the merged one, solved: the published merge at our optimum.
+    back = read_pose_graph(out).graph
+    assert back.num_edges == 144
+    assert back.error() == pytest.approx(report["final_error"], rel=1e-12)
+    full = read_pose_graph(folder / "fullGraph.g2o").graph
+    assert full.error() == pytest.approx(report["initial_error"], rel=1e-9)
+
+
+def test_pgo_names_the_file_of_a_bad_session(
+    shared_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    good = shared_data / "multi_robot_pose_graphs/dgs_example_2robots/0.g2o"
+    planar = tmp_path / "planar.g2o"
+    planar.write_text("VERTEX_SE2 7 0 0 0\n")
+    assert main(["pgo", str(good), str(planar)]) == 2
+    assert f"{planar} is a 2D graph but {good} is 3D" in capsys.readouterr().err

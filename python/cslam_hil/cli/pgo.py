@@ -1,4 +1,4 @@
-"""``cslam-hil pgo FILE``: optimize a g2o or TORO pose graph and report the result.
+"""``cslam-hil pgo FILE [FILE ...]``: optimize a g2o or TORO pose graph and report the result.
 
 Reads the file (SE(2) or SE(3), with or without VERTEX lines; g2o, TORO 2D/3D, or
 GTSAM's 2D dialect whose EDGE2 entries are covariances, told apart by their content),
@@ -9,6 +9,13 @@ object with ``nodes``, ``edges``, ``initial_error``, ``final_error``, ``iteratio
 ``solve_seconds`` and ``termination`` among others; a number that is not finite (an error
 that overflowed) is ``null``, so the output is always strict JSON. Exit codes: 0 solved,
 1 the solver failed, 2 the file or the arguments are wrong.
+
+Several files are read as sessions of one graph (one robot's or one day's file each, node
+ids unique across them, e.g. GTSAM Symbol keys): an edge an earlier file already has (an
+inter-robot closure written in both robots' files) is dropped, and the merged graph is
+solved; ``--json`` then adds ``sessions`` (per file: vertices, edges, inter-session and
+duplicate edges), ``duplicate_edges``, ``conflicting_edges`` and ``components``. Sessions
+that no edge links stay apart, each anchored at its lowest id.
 """
 
 from __future__ import annotations
@@ -17,7 +24,10 @@ import argparse
 import dataclasses
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from cslam_hil.core.pose_graph import MergedGraph
 
 _KERNELS = ("huber", "cauchy", "dcs")
 _FORMATS = {"auto": 0, "g2o": 1, "toro": 2, "gtsam": 3}
@@ -31,7 +41,12 @@ def register(subparsers: Any) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("file", help="g2o, TORO (2D or 3D) or GTSAM pose-graph file")
+    parser.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help="g2o, TORO (2D or 3D) or GTSAM pose-graph file; several: merged as sessions",
+    )
     parser.add_argument("--out", help="write the optimized graph here (.g2o, or .graph for TORO)")
     parser.add_argument(
         "--format",
@@ -99,17 +114,24 @@ def run(args: argparse.Namespace) -> int:
         return 2
 
     t0 = time.perf_counter()
+    dialect, init = pg.GraphFormat(_FORMATS[args.format]), pg.InitMode(_INITS[args.init])
+    merged: pg.MergedGraph | None = None
     try:
-        loaded = pg.read_pose_graph(
-            args.file,
-            pg.GraphFormat(_FORMATS[args.format]),
-            pg.InitMode(_INITS[args.init]),
-            repair_information=args.repair_information,
-        )
+        if len(args.files) == 1:
+            loaded = pg.read_pose_graph(
+                args.files[0], dialect, init, repair_information=args.repair_information
+            )
+        else:
+            merged = pg.read_pose_graph_sessions(
+                args.files, dialect, init, repair_information=args.repair_information
+            )
+            loaded = merged.loaded
     except ValueError as exc:  # GraphParseError is a ValueError naming the line
-        print(f"error: {args.file}: {exc}", file=sys.stderr)
+        where = f"{args.files[0]}: " if len(args.files) == 1 else ""
+        print(f"error: {where}{exc}", file=sys.stderr)
         return 2
     load_seconds = time.perf_counter() - t0
+    name = " + ".join(args.files)
     graph = loaded.graph
     edges = graph.edges()
     loop_closures = int(edges.is_loop_closure.sum())
@@ -121,7 +143,8 @@ def run(args: argparse.Namespace) -> int:
 
     summary = graph.optimize(options)
     report: dict[str, Any] = {
-        "file": args.file,
+        "file": args.files[0] if merged is None else None,
+        "files": args.files,
         "dimension": graph.dimension,
         "nodes": graph.num_nodes,
         "edges": graph.num_edges,
@@ -142,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
         "rejected_loop_closures": len(summary.rejected_edges),
         "profile": dataclasses.asdict(summary.profile),
     }
+    if merged is not None:
+        report.update(_merge_report(merged))
     if args.out:
         fmt = "toro" if args.out.endswith(".graph") else "g2o"
         try:
@@ -157,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         print(report_json(report))
     else:
         print(
-            f"{args.file}: SE({graph.dimension}) {graph.num_nodes} nodes, {graph.num_edges} "
+            f"{name}: SE({graph.dimension}) {graph.num_nodes} nodes, {graph.num_edges} "
             f"edges ({loop_closures} loop closures), read in {load_seconds:.3f} s"
         )
         print(
@@ -165,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
             f"{summary.iterations} iterations, {summary.solve_seconds:.3f} s "
             f"({summary.termination}: {summary.message})"
         )
+        if merged is not None:
+            _print_sessions(merged)
         if args.reject_outliers:
             print(f"switched off {len(summary.rejected_edges)} loop closures as outliers")
         if loaded.format_note:
@@ -172,3 +199,30 @@ def run(args: argparse.Namespace) -> int:
         if loaded.skipped_tags:
             print(f"skipped non-pose-graph lines: {loaded.skipped_tags}")
     return 1 if summary.termination == "failure" else 0
+
+
+def _merge_report(merged: MergedGraph) -> dict[str, Any]:
+    from cslam_hil.core.pose_graph import node_label
+
+    return {
+        "sessions": [dataclasses.asdict(s) for s in merged.sessions],
+        "duplicate_edges": merged.duplicate_edges,
+        "conflicting_edges": merged.conflicting_edges,
+        "inter_session_edges": merged.inter_session_edges,
+        "components": merged.components,
+        "anchors": [node_label(a) for a in merged.anchors],
+    }
+
+
+def _print_sessions(merged: MergedGraph) -> None:
+    for s in merged.sessions:
+        prefix = f" (keys {s.key_prefix}*)" if s.key_prefix else ""
+        print(
+            f"  session {s.name}{prefix}: {s.vertices} vertices, {s.edges} edges, "
+            f"{s.inter_session_edges} inter-session, {s.duplicate_edges} duplicates dropped"
+        )
+    print(
+        f"merged: {merged.duplicate_edges} duplicate edges dropped, {merged.conflicting_edges} "
+        f"conflicting kept, {merged.inter_session_edges} inter-session edges, "
+        f"{merged.components} component(s)"
+    )

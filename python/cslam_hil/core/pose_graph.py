@@ -33,16 +33,20 @@ __all__ = [
     "InitMode",
     "LinearSolver",
     "LoadedGraph",
+    "MergedGraph",
     "Ordering",
     "OutlierOptions",
     "PoseGraph",
     "PoseGraphOptions",
     "PoseGraphSummary",
     "RobustKernel",
+    "SessionSummary",
     "SolveProfile",
     "SparseLibrary",
+    "node_label",
     "parse_pose_graph",
     "read_pose_graph",
+    "read_pose_graph_sessions",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -480,6 +484,80 @@ def parse_pose_graph(
 ) -> LoadedGraph:
     """Parses g2o/TORO text, as :func:`read_pose_graph`."""
     return _load(_core.parse_graph(text, int(fmt)), init, repair_information)
+
+
+@dataclass(frozen=True)
+class SessionSummary:
+    """One file of a merge (see ``cpp/include/cslam/pose_graph_merge.h``)."""
+
+    name: str  # the path as given
+    key_prefix: str  # GTSAM Symbol letter shared by all its vertices ('' when none)
+    vertices: int  # VERTEX lines
+    duplicate_vertices: int  # also written, at the same pose, by an earlier file
+    edges: int  # EDGE lines
+    inter_session_edges: int  # edges with an end among another file's vertices
+    duplicate_edges: int  # dropped: an earlier file has the same edge
+
+
+@dataclass(frozen=True)
+class MergedGraph:
+    """Several files read as sessions of one graph, duplicates dropped."""
+
+    loaded: LoadedGraph  # the merged graph, as one file's read gives it
+    sessions: tuple[SessionSummary, ...]  # per file, in the order given
+    duplicate_edges: int  # dropped over all files
+    conflicting_edges: int  # same pair measured differently in two files: both kept
+    inter_session_edges: int  # merged edges between two sessions' vertices
+    components: int  # connected components (sessions no closure links stay apart)
+    anchors: tuple[int, ...]  # nodes fixed by the merge: each FIX-less component's lowest id
+
+
+def node_label(node_id: int) -> str:
+    """``'a12'`` for a GTSAM Symbol key (letter in the top byte), else the decimal id."""
+    return str(_core.node_label(int(node_id)))
+
+
+def read_pose_graph_sessions(
+    paths: list[str | Path],
+    fmt: GraphFormat = GraphFormat.AUTO,
+    init: InitMode = InitMode.FILE,
+    repair_information: bool = False,
+) -> MergedGraph:
+    """Reads each file (a robot's or a day's graph) and merges them into one graph.
+
+    Node ids must be unique across files (GTSAM Symbol keys are); an edge that an earlier
+    file already has (an inter-robot closure written in both robots' files, in either
+    direction) is dropped, a vertex written twice must carry the same pose. Raises
+    ValueError naming the file and line of the first problem.
+    """
+    names = [str(p) for p in paths]
+    files = []
+    for name in names:
+        try:
+            files.append(_core.read_graph_file(name, int(fmt)))
+        except ValueError as exc:  # GraphParseError: "line N: ..."
+            raise ValueError(f"{name}: {exc}") from None
+    merged, report = _core.merge_graph_files(files, names, int(init), repair_information)
+    return MergedGraph(
+        loaded=_load(merged, init, repair_information),
+        sessions=tuple(
+            SessionSummary(
+                name=str(r.name),
+                key_prefix=str(r.key_prefix),
+                vertices=int(r.vertices),
+                duplicate_vertices=int(r.duplicate_vertices),
+                edges=int(r.edges),
+                inter_session_edges=int(r.inter_session_edges),
+                duplicate_edges=int(r.duplicate_edges),
+            )
+            for r in report.sessions
+        ),
+        duplicate_edges=int(report.duplicate_edges),
+        conflicting_edges=int(report.conflicting_edges),
+        inter_session_edges=int(report.inter_session_edges),
+        components=int(report.components),
+        anchors=tuple(int(a) for a in report.anchors),
+    )
 
 
 @dataclass(frozen=True)
