@@ -3,16 +3,17 @@ synthetic 2D and 3D grid graphs, the speed-up of 2 threads (Ceres' Jacobians and
 OpenMP loops, OpenBLAS), and the incremental optimizer's p99 per insertion.
 
     .venv/bin/python bench/bench_pgo_scaling.py [--sizes 10000 100000 ...] [--dims 2 3]
-                                                [--incremental-max N]
+                                                [--layers 0] [--incremental-max N]
 
-Graphs: a lawn-mower walk over a square grid (2D) or a stack of square grid layers (3D),
-one node per cell, an odometry edge between consecutive nodes and a loop closure from each
-node to its neighbour in the previous row (and, in 3D, in the layer below): every node has
-2 (2D) or 3 (3D) edges, like a survey pattern. Measurements are the true relative poses
-with Gaussian noise (0.02 m, 0.002 rad, seeded); the start chains the noisy odometry, so the
-solver has the drift of a real run to remove. Each (size, dimension) is solved in its own
-process, so the peak resident memory (ru_maxrss) is that solve's (graph, Ceres problem,
-factor) plus the interpreter's ~60 MB.
+Graphs: a lawn-mower walk over a square grid (2D), or over a stack of square grid layers
+(3D: ``--layers 0`` makes a cube, as many layers as rows; ``--layers L`` a survey at L
+depths, whose separators grow like a 2D grid's), one node per cell, an odometry edge between
+consecutive nodes and a loop closure from each node to its neighbour in the previous row
+(and, in 3D, in the layer below): every node has 2 (2D) or 3 (3D) edges, like a survey
+pattern. Measurements are the true relative poses with Gaussian noise (0.02 m, 0.002 rad,
+seeded); the start chains the noisy odometry, so the solver has the drift of a real run to
+remove. Each (size, dimension) is solved in its own process, so the peak resident memory
+(ru_maxrss) is that solve's (graph, Ceres problem, factor) plus the interpreter's ~60 MB.
 """
 
 from __future__ import annotations
@@ -72,10 +73,40 @@ def _qinv(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def grid(n: int, dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _chain3(dt: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """Poses (N, 7) from chaining N-1 relative poses from the identity (plain floats: a
+    million steps in seconds, where per-row numpy calls take minutes)."""
+    out = [(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)]
+    tx = ty = tz = qx = qy = qz = 0.0
+    qw = 1.0
+    for (dx, dy, dz), (bx, by, bz, bw) in zip(dt.tolist(), dq.tolist(), strict=True):
+        # t += R(q) d, with R(q) d = d + 2 w (u x d) + 2 u x (u x d)
+        cx, cy, cz = qy * dz - qz * dy, qz * dx - qx * dz, qx * dy - qy * dx
+        tx += dx + 2 * (qw * cx + qy * cz - qz * cy)
+        ty += dy + 2 * (qw * cy + qz * cx - qx * cz)
+        tz += dz + 2 * (qw * cz + qx * cy - qy * cx)
+        qx, qy, qz, qw = (
+            qw * bx + qx * bw + qy * bz - qz * by,
+            qw * by - qx * bz + qy * bw + qz * bx,
+            qw * bz + qx * by - qy * bx + qz * bw,
+            qw * bw - qx * bx - qy * by - qz * bz,
+        )
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
+        out.append((tx, ty, tz, qx, qy, qz, qw))
+    return np.asarray(out)
+
+
+def grid(n: int, dim: int, layers: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(cells (N, 3) integer coordinates in walk order, edge from-ids, edge to-ids)."""
-    side = math.ceil(math.sqrt(n)) if dim == 2 else math.ceil(n ** (1 / 3))
-    layers = 1 if dim == 2 else side
+    if dim == 2:
+        side, layers = math.ceil(math.sqrt(n)), 1
+    elif layers <= 0:  # a cube
+        side = math.ceil(n ** (1 / 3))
+        side += side**3 < n
+        layers = side
+    else:
+        side = math.ceil(math.sqrt(n / layers))
     cells = []
     for layer in range(layers):
         for row in range(side):
@@ -93,10 +124,12 @@ def grid(n: int, dim: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return xyz, np.asarray(frm), np.asarray(to)
 
 
-def make_graph(n: int, dim: int, seed: int = 7) -> tuple[PoseGraph, np.ndarray, np.ndarray]:
+def make_graph(
+    n: int, dim: int, layers: int = 0, seed: int = 7
+) -> tuple[PoseGraph, np.ndarray, np.ndarray]:
     """The graph (nodes at the odometry start) and its (from, to) edge arrays."""
     rng = np.random.default_rng(seed)
-    xyz, frm, to = grid(n, dim)
+    xyz, frm, to = grid(n, dim, layers)
     yaw = rng.uniform(-np.pi, np.pi, n)  # headings do not matter to a pose graph's shape
     t = xyz.astype(float) * np.array([1.0, 1.0, 1.0])
     m = frm.size
@@ -128,26 +161,25 @@ def make_graph(n: int, dim: int, seed: int = 7) -> tuple[PoseGraph, np.ndarray, 
         dq = _qmul(dq, noise)
         z = np.concatenate([dt, dq], axis=1)
         info = np.diag([SIGMA_T**-2] * 3 + [SIGMA_R**-2] * 3)
-        start = np.zeros((n, 7))
-        start[0, 6] = 1.0
-        for k in range(1, n):
-            a_t, a_q = start[k - 1, :3], start[k - 1, 3:]
-            start[k, :3] = a_t + _qrot(a_q[None], dt[k - 1][None])[0]
-            qk = _qmul(a_q[None], dq[k - 1][None])[0]
-            start[k, 3:] = qk / np.linalg.norm(qk)
+        start = _chain3(dt[: n - 1], dq[: n - 1])
     graph = PoseGraph(dim)
     graph.add_nodes(np.arange(n), start)
-    graph.add_edges(frm, to, z, info)
+    # In chunks: one (M, D, D) copy of the information for a million edges would be ~1 GB of
+    # the peak memory that is not the solver's.
+    chunk = 100_000
+    for a in range(0, m, chunk):
+        graph.add_edges(frm[a : a + chunk], to[a : a + chunk], z[a : a + chunk], info)
     return graph, frm, z
 
 
-def solve_one(n: int, dim: int) -> dict[str, float]:
+def solve_one(n: int, dim: int, layers: int) -> dict[str, float]:
     """Runs in a child process: build, solve with 1 and 2 threads; peak RSS."""
     t0 = time.perf_counter()
-    graph, _, _ = make_graph(n, dim)
+    graph, _, _ = make_graph(n, dim, layers)
     build = time.perf_counter() - t0
     start = graph.poses()
     out: dict[str, float] = {"build_s": build, "nodes": n, "edges": graph.num_edges}
+    out["build_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     for threads in (1, 2):
         graph.set_poses(start)
         c0 = time.process_time()
@@ -160,13 +192,14 @@ def solve_one(n: int, dim: int) -> dict[str, float]:
         out["initial_err"] = s.initial_error
         out["ordering"] = s.profile.ordering  # type: ignore[assignment]
         out["factor_nnz"] = s.profile.factor_nonzeros
+        out[f"t{threads}_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return out
 
 
-def incremental_p99(n: int, dim: int) -> dict[str, float]:
+def incremental_p99(n: int, dim: int, layers: int) -> dict[str, float]:
     """Streams the grid graph node by node into the incremental optimizer."""
-    graph, frm, z = make_graph(n, dim)
+    graph, frm, z = make_graph(n, dim, layers)
     edges = graph.edges()
     to = edges.to_ids
     by_node: dict[int, list[int]] = {}
@@ -185,14 +218,15 @@ def incremental_p99(n: int, dim: int) -> dict[str, float]:
         times.append(time.perf_counter() - t0)
     arr = np.asarray(times)
     return {
+        "total_s": float(arr.sum()),
         "p50_ms": float(np.percentile(arr, 50) * 1e3),
         "p99_ms": float(np.percentile(arr, 99) * 1e3),
         "max_ms": float(arr.max() * 1e3),
     }
 
 
-def child(n: int, dim: int, what: str) -> dict[str, float]:
-    cmd = [sys.executable, __file__, "--child", what, str(n), str(dim)]
+def child(n: int, dim: int, layers: int, what: str) -> dict[str, float]:
+    cmd = [sys.executable, __file__, "--child", what, str(n), str(dim), str(layers)]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
@@ -201,40 +235,55 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--sizes", nargs="*", type=int, default=[10_000, 100_000])
     parser.add_argument("--dims", nargs="*", type=int, default=[2, 3])
-    parser.add_argument("--incremental-max", type=int, default=20_000)
-    parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--layers", type=int, default=0, help="3D: 0 a cube grid, L a survey at L depths"
+    )
+    parser.add_argument(
+        "--incremental-max", type=int, default=20_000, help="largest size streamed incrementally"
+    )
+    parser.add_argument("--no-batch", action="store_true", help="only the incremental part")
+    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        what, n, dim = args.child[0], int(args.child[1]), int(args.child[2])
-        result = solve_one(n, dim) if what == "solve" else incremental_p99(n, dim)
+        what, n, dim, layers = args.child[0], *(int(v) for v in args.child[1:])
+        result = solve_one(n, dim, layers) if what == "solve" else incremental_p99(n, dim, layers)
         print(json.dumps(result))
         return 0
 
     print(f"cores: {os.cpu_count()}; OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}")
+    shape = {2: "grid", 3: "cube" if args.layers <= 0 else f"{args.layers} layers"}
+    if args.no_batch:
+        args.sizes = [n for n in args.sizes if n <= args.incremental_max]
     print(
-        f"{'dim':>3s} {'nodes':>8s} {'edges':>8s} | {'1 thread s':>10s} {'cpu s':>7s} {'it':>3s}"
-        f" {'linear s':>8s} | {'2 threads s':>11s} {'speed-up':>8s} | {'error':>12s}"
-        f" {'start':>10s} | {'peak MB':>8s} {'nnz(L)':>8s} {'order':>6s}"
+        f"{'shape':>9s} {'dim':>3s} {'nodes':>8s} {'edges':>8s} | {'1 thread s':>10s}"
+        f" {'cpu s':>7s} {'it':>3s} {'linear s':>8s} | {'2 threads s':>11s} {'cpu s':>7s}"
+        f" {'speed-up':>8s} | {'error':>12s} {'start':>10s} | {'build MB':>8s} {'peak MB':>8s}"
+        f" {'nnz(L)':>8s} {'order':>6s}"
     )
     for dim in args.dims:
-        for n in args.sizes:
-            r = child(n, dim, "solve")
+        for n in [] if args.no_batch else args.sizes:
+            r = child(n, dim, args.layers, "solve")
             print(
-                f"{dim:3d} {n:8d} {int(r['edges']):8d} | {r['t1_s']:10.2f} {r['t1_cpu_s']:7.2f}"
-                f" {int(r['t1_it']):3d} {r['t1_linear_s']:8.2f} | {r['t2_s']:11.2f}"
-                f" {r['t1_s'] / r['t2_s']:8.2f} | {r['t1_err']:12.6g} {r['initial_err']:10.3g} |"
+                f"{shape[dim]:>9s} {dim:3d} {n:8d} {int(r['edges']):8d} | {r['t1_s']:10.2f}"
+                f" {r['t1_cpu_s']:7.2f} {int(r['t1_it']):3d} {r['t1_linear_s']:8.2f} |"
+                f" {r['t2_s']:11.2f} {r['t2_cpu_s']:7.2f} {r['t1_s'] / r['t2_s']:8.2f} |"
+                f" {r['t1_err']:12.6g} {r['initial_err']:10.3g} | {r['build_rss_mb']:8.0f}"
                 f" {r['peak_rss_mb']:8.0f} {r['factor_nnz']:8.3g} {r['ordering']!s:>6s}",
                 flush=True,
             )
     print()
-    print(f"{'incremental':>11s} {'nodes':>8s} | {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}")
+    print(
+        f"{'shape':>9s} {'incremental':>11s} {'nodes':>8s} | {'p50 ms':>8s} {'p99 ms':>8s}"
+        f" {'max ms':>8s} {'total s':>8s}"
+    )
     for dim in args.dims:
         for n in args.sizes:
             if n > args.incremental_max:
                 continue
-            r = child(n, dim, "incremental")
+            r = child(n, dim, args.layers, "incremental")
             print(
-                f"{dim:9d}D {n:8d} | {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} {r['max_ms']:8.1f}",
+                f"{shape[dim]:>9s} {dim:10d}D {n:8d} | {r['p50_ms']:8.2f} {r['p99_ms']:8.2f}"
+                f" {r['max_ms']:8.1f} {r['total_s']:8.1f}",
                 flush=True,
             )
     return 0
