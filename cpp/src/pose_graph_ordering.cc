@@ -10,6 +10,12 @@
 namespace cslam {
 namespace {
 
+// Below this many node-level flops (2e7 scalar flops for SE(3): a few milliseconds) the
+// factorizations of a whole solve cost about what METIS' and NESDIS' analyses do
+// (smallGrid3D, 125 nodes: 1.3 ms for the two analyses against 7 factorizations that a
+// better ordering could shorten by a fraction): AMD alone.
+constexpr double kCheapNodeFlops = 1e5;
+
 int CholmodMethod(NodeOrderingMethod m) {
   switch (m) {
     case NodeOrderingMethod::kAmd:
@@ -90,7 +96,7 @@ NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>&
   for (NodeOrderingMethod m : methods) {
     if (skip_dissection_when_cheap && m != NodeOrderingMethod::kAmd &&
         best.method == NodeOrderingMethod::kAmd && !best.order.empty() &&
-        best.factor_flops < 100.0 * static_cast<double>(n)) {
+        best.factor_flops < std::max(100.0 * static_cast<double>(n), kCheapNodeFlops)) {
       break;
     }
     c->nmethods = 1;

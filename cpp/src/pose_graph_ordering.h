@@ -30,8 +30,10 @@ const char* NodeOrderingName(NodeOrderingMethod m);
 // Orders nodes 0..n-1 joined by `edges` (pairs of node indices, any order, repeats fine)
 // with each of `methods` and returns the ordering with the fewest predicted flops. With
 // `skip_dissection_when_cheap`, METIS and NESDIS are tried only when AMD's factorization
-// costs more than 100 node-level flops per node: below that one factorization is cheaper
-// than a nested-dissection analysis (a few microseconds per node), as on 2D trajectories.
+// costs more than 100 node-level flops per node and 1e5 in all: below that one
+// factorization is cheaper than a nested-dissection analysis (a few microseconds per
+// node), as on 2D trajectories, or the whole graph is so small that the analyses cost
+// what the factorizations do (smallGrid3D).
 // Throws std::runtime_error if CHOLMOD fails.
 NodeOrdering FillReducingOrdering(int n, const std::vector<std::pair<int, int>>& edges,
                                   const std::vector<NodeOrderingMethod>& methods,
