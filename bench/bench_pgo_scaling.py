@@ -172,15 +172,15 @@ def make_graph(
     return graph, frm, z
 
 
-def solve_one(n: int, dim: int, layers: int) -> dict[str, float]:
-    """Runs in a child process: build, solve with 1 and 2 threads; peak RSS."""
+def solve_one(n: int, dim: int, layers: int, threads_list: tuple[int, ...]) -> dict[str, float]:
+    """Runs in a child process: build, solve with each thread count; peak RSS."""
     t0 = time.perf_counter()
     graph, _, _ = make_graph(n, dim, layers)
     build = time.perf_counter() - t0
     start = graph.poses()
     out: dict[str, float] = {"build_s": build, "nodes": n, "edges": graph.num_edges}
     out["build_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    for threads in (1, 2):
+    for threads in threads_list:
         graph.set_poses(start)
         c0 = time.process_time()
         s = graph.optimize(PoseGraphOptions(num_threads=threads, max_iterations=100))
@@ -225,8 +225,11 @@ def incremental_p99(n: int, dim: int, layers: int) -> dict[str, float]:
     }
 
 
-def child(n: int, dim: int, layers: int, what: str) -> dict[str, float]:
+def child(
+    n: int, dim: int, layers: int, what: str, threads: tuple[int, ...] = (1, 2)
+) -> dict[str, float]:
     cmd = [sys.executable, __file__, "--child", what, str(n), str(dim), str(layers)]
+    cmd += [str(t) for t in threads]
     out = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
@@ -242,11 +245,21 @@ def main() -> int:
         "--incremental-max", type=int, default=20_000, help="largest size streamed incrementally"
     )
     parser.add_argument("--no-batch", action="store_true", help="only the incremental part")
-    parser.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--one-thread-only",
+        action="store_true",
+        help="skip the 2-thread solve (large 3D graphs: the speed-up is measured on the rest)",
+    )
+    parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        what, n, dim, layers = args.child[0], *(int(v) for v in args.child[1:])
-        result = solve_one(n, dim, layers) if what == "solve" else incremental_p99(n, dim, layers)
+        what, n, dim, layers = args.child[0], *(int(v) for v in args.child[1:4])
+        threads = tuple(int(v) for v in args.child[4:]) or (1, 2)
+        result = (
+            solve_one(n, dim, layers, threads)
+            if what == "solve"
+            else incremental_p99(n, dim, layers)
+        )
         print(json.dumps(result))
         return 0
 
@@ -262,7 +275,9 @@ def main() -> int:
     )
     for dim in args.dims:
         for n in [] if args.no_batch else args.sizes:
-            r = child(n, dim, args.layers, "solve")
+            r = child(n, dim, args.layers, "solve", (1,) if args.one_thread_only else (1, 2))
+            if "t2_s" not in r:
+                r.update(t2_s=math.nan, t2_cpu_s=math.nan)
             print(
                 f"{shape[dim]:>9s} {dim:3d} {n:8d} {int(r['edges']):8d} | {r['t1_s']:10.2f}"
                 f" {r['t1_cpu_s']:7.2f} {int(r['t1_it']):3d} {r['t1_linear_s']:8.2f} |"
