@@ -3,16 +3,17 @@ synthetic 2D and 3D grid graphs, the speed-up of 2 threads (Ceres' Jacobians and
 OpenMP loops, OpenBLAS), and the incremental optimizer's p99 per insertion.
 
     .venv/bin/python bench/bench_pgo_scaling.py [--sizes 10000 100000 ...] [--dims 2 3]
-                                                [--layers 0] [--incremental-max N]
+                                                [--layers 4] [--incremental-max N]
 
 Graphs: a lawn-mower walk over a square grid (2D), or over a stack of square grid layers
-(3D: ``--layers 0`` makes a cube, as many layers as rows; ``--layers L`` a survey at L
-depths, whose separators grow like a 2D grid's), one node per cell, an odometry edge between
-consecutive nodes and a loop closure from each node to its neighbour in the previous row
-(and, in 3D, in the layer below): every node has 2 (2D) or 3 (3D) edges, like a survey
-pattern. Measurements are the true relative poses with Gaussian noise (0.02 m, 0.002 rad,
-seeded); the start chains the noisy odometry, so the solver has the drift of a real run to
-remove. Each (size, dimension) is solved in its own process, so the peak resident memory
+(3D: ``--layers L`` a survey at L depths, 4 by default, whose separators grow like a 2D
+grid's; ``--layers 0`` a cube, as many layers as rows, whose separators grow like
+n^(2/3)), one node per cell, an odometry edge between consecutive nodes and a loop closure
+from each node to its neighbour in the previous row (and, in 3D, in the layer below):
+every node has 2 (2D) or 3 (3D) edges, like a survey pattern. Measurements are the true
+relative poses with Gaussian noise (0.02 m, 0.002 rad, seeded); the start chains the noisy
+odometry, so the solver has the drift of a real run to remove. Each (size, dimension) is
+solved in its own process, so the peak resident memory
 (ru_maxrss) is that solve's (graph, Ceres problem, factor) plus the interpreter's ~60 MB.
 """
 
@@ -239,7 +240,11 @@ def main() -> int:
     parser.add_argument("--sizes", nargs="*", type=int, default=[10_000, 100_000])
     parser.add_argument("--dims", nargs="*", type=int, default=[2, 3])
     parser.add_argument(
-        "--layers", type=int, default=0, help="3D: 0 a cube grid, L a survey at L depths"
+        "--layers",
+        type=int,
+        default=4,
+        help="3D: a survey at L depths (default 4); 0: a cube grid (at 100k nodes its"
+        " factorization takes most of an hour here)",
     )
     parser.add_argument(
         "--incremental-max", type=int, default=20_000, help="largest size streamed incrementally"
