@@ -46,8 +46,9 @@ def register(subparsers: Any) -> None:
     mrclam.add_argument(
         "--odometry-delay-s",
         type=float,
-        default=0.0,
-        help="known lead of the commanded odometry, applied by the filter (fitted: 0.15)",
+        default=None,
+        help="lead of the commanded odometry, applied by the filters (default: the noise "
+        "model's, fitted once on the shared datasets: 0.15)",
     )
     mrclam.add_argument(
         "--estimate-odometry-scale",

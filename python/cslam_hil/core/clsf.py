@@ -284,6 +284,10 @@ class Clsf:
         """Offset of global feature ``k`` in :attr:`state`."""
         return int(self._core.feature_index(int(k)))
 
+    def origin_index(self, vehicle_id: int) -> int:
+        """Offset of a vehicle's sub-map origin in :attr:`state`."""
+        return int(self._core.origin_index(int(vehicle_id)))
+
 
 def transform_local_state(
     origin: ArrayLike, local_state: ArrayLike

@@ -37,6 +37,7 @@ import numpy.typing as npt
 
 from cslam_hil.analysis.metrics import interpolate_poses, wrap_angle
 from cslam_hil.datasets.mrclam import MrclamDataset, RobotLog, load_mrclam
+from cslam_hil.eval.types import NoiseParameters
 from cslam_hil.eval.unicycle import integrate_unicycle
 
 __all__ = ["NoiseFit", "fit_noise", "main"]
@@ -66,6 +67,23 @@ class NoiseFit:
     bearing_bias_rad: float
     outlier_fraction: float
     sightings: int
+
+    @property
+    def odometry_delay_s(self) -> float:
+        """The one lead a filter applies to both command channels: their mean."""
+        return 0.5 * (self.speed_delay_s + self.yaw_rate_delay_s)
+
+    def noise_parameters(self, source: str) -> NoiseParameters:
+        """The filters' noise model from this fit (unrounded)."""
+        return NoiseParameters(
+            velocity_noise_density_mps_rthz=self.velocity_noise_density_mps_rthz,
+            lateral_velocity_noise_density_mps_rthz=self.lateral_velocity_noise_density_mps_rthz,
+            yaw_rate_noise_density_radps_rthz=self.yaw_rate_noise_density_radps_rthz,
+            range_sd_m=self.range_sd_m,
+            bearing_sd_rad=self.bearing_sd_rad,
+            source=source,
+            odometry_delay_s=self.odometry_delay_s,
+        )
 
 
 def _robust_sd(values: FloatArray) -> float:

@@ -43,6 +43,9 @@ class NoiseParameters:
     bearing_sd_rad: float
     #: How they were chosen, printed with the results.
     source: str = ""
+    #: Lead of the commanded odometry over the motion [s], applied by the filters: a
+    #: property of the robots' command path, fitted with the noise, not set per dataset.
+    odometry_delay_s: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -61,8 +64,10 @@ MRCLAM_NOISE = NoiseParameters(
     source=(
         "fitted against Vicon on MRCLAM Dataset 6 raw + Dataset 1 resampled, all robots pooled "
         "(python -m cslam_hil.eval.noise_fit): 1 s windows, SD of the residuals within 5 "
-        "robust SDs (1.4826 MAD) of the median, rounded to two digits"
+        "robust SDs (1.4826 MAD) of the median, rounded to two digits; odometry delay the "
+        "mean of the speed and turn-rate leads (0.12 and 0.18 s)"
     ),
+    odometry_delay_s=0.15,
 )
 
 
@@ -74,8 +79,8 @@ class EvalSettings:
     association: Association = "known"
     #: The noise model (same for every robot).
     noise: NoiseParameters = MRCLAM_NOISE
-    #: Known lead of the commanded odometry over the motion, applied by the filter [s].
-    odometry_delay_s: float = 0.0
+    #: Lead of the commanded odometry over the motion [s]; None takes the noise model's.
+    odometry_delay_s: float | None = None
     #: Let the filter estimate the odometry scale factors (an option of the EKF).
     estimate_odometry_scale: bool = False
     #: Multi-robot modes (clsf): fuse the sub-maps this often [s]; 0 takes the mode's default.
@@ -89,6 +94,16 @@ class EvalSettings:
     #: figure scaled by 0.8 and 1.25 (team ATE 0.34-0.59 m in 7 of 8 cases, against
     #: 0.48-1.74 m for the plain filter).
     recover_after_gated_scans: int = 5
+
+    @property
+    def delay_s(self) -> float:
+        """The odometry lead the filters apply: the setting's, else the noise model's."""
+        delay = (
+            self.noise.odometry_delay_s if self.odometry_delay_s is None else self.odometry_delay_s
+        )
+        if not delay >= 0.0:
+            raise ValueError(f"odometry_delay_s must be >= 0, got {delay}")
+        return float(delay)
 
 
 @dataclass(frozen=True)

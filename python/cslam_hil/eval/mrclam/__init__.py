@@ -142,7 +142,7 @@ def evaluate_with_diagnoses(
         "layout": dataset.layout,
         "mode": mode,
         "association": settings.association if mode != "deadreckoning" else None,
-        "odometry_delay_s": settings.odometry_delay_s if mode != "deadreckoning" else None,
+        "odometry_delay_s": settings.delay_s if mode != "deadreckoning" else None,
         "estimate_odometry_scale": settings.estimate_odometry_scale
         if mode != "deadreckoning"
         else None,

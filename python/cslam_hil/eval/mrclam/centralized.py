@@ -148,6 +148,8 @@ def run(
     cov0 = np.diag(np.square(START_SD))
     ekf = JointEkf(robots, [starts[r][1] for r in robots], cov0)
     t_now = {r: starts[r][0] for r in robots}
+    # The commands' lead: each command acts this much after its stamp.
+    delay_ns = round(settings.delay_s * 1e9)
 
     # Measurement events of all robots: (t_ns, order, robot, label or target, range, bearing).
     events: list[tuple[int, int, int, int, float, float]] = []
@@ -177,7 +179,7 @@ def run(
         if t_ns <= t_now[r]:
             return
         log = dataset.robots[r]
-        t_odo = log.odometry_t_ns
+        t_odo = log.odometry_t_ns + delay_ns
         lo = max(int(np.searchsorted(t_odo, t_now[r], side="right")) - 1, 0)
         hi = int(np.searchsorted(t_odo, t_ns, side="left"))
         sl = slice(lo, max(hi, lo + 1))
@@ -213,7 +215,7 @@ def run(
             sight_ok += ok
             sight_rejected += not ok
     for r in robots:
-        advance(r, int(dataset.robots[r].odometry_t_ns[-1]))
+        advance(r, int(dataset.robots[r].odometry_t_ns[-1]) + delay_ns)
         # Poses recorded before later updates are the filter's estimates at those times.
     runtime = time.perf_counter() - started
     landmarks = {label: ekf.x[k : k + 2].copy() for label, k in ekf.landmark.items()}

@@ -27,6 +27,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -36,7 +37,17 @@ from cslam_hil.eval.mrclam.ekf import START_SD, LostPoseRecovery, ekf_options
 from cslam_hil.eval.mrclam.events import robot_events
 from cslam_hil.eval.types import EvalSettings, RobotRun, UpdateLog
 
-__all__ = ["DEFAULT_FUSE_EVERY_S", "SIGHTING_LABEL_BASE", "global_poses", "run"]
+if TYPE_CHECKING:
+    from cslam_hil.core.clsf import Clsf
+    from cslam_hil.core.ekf import EkfSlam
+
+__all__ = [
+    "DEFAULT_FUSE_EVERY_S",
+    "SIGHTING_LABEL_BASE",
+    "GlobalMapScreen",
+    "global_poses",
+    "run",
+]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -123,6 +134,88 @@ def global_poses(
     return pose, cov
 
 
+class GlobalMapScreen:
+    """Tests each sighting of a landmark already in the global map against that map, before
+    the sub-map filter sees it: the test a single EKF makes against its whole map.
+
+    Why: a sub-map filter holds only the landmarks seen since the last fusion, each from its
+    first sighting there, so it gates a sighting against a copy that is no better than one
+    measurement and lets through sightings its whole-map counterpart refuses (Dataset 1,
+    robot 5 at 59.7 s: NIS 13.4 against the map, 8.8 against the sub-map). The fusion gate
+    then sees the sub-map's feature, which such sightings have already pulled along with the
+    robot's sub-map pose, and imposes it: the heading the robot carries into the next
+    sub-map is wrong and every landmark it adds afterwards is placed wrong (the map of robot
+    5 alone turned by 39 deg). The prediction uses the robot's global pose ``o (+) x`` with
+    ``J_o P_oo J_o^T + J_x P_xx J_x^T``, the landmark's covariance and its cross-covariance
+    with the origin; the sub-map's own features are left out of it, so the test is a little
+    looser than the whole-map one.
+    """
+
+    def __init__(self, clsf: Clsf, vehicle: int, gate_chi2: float, rb_cov: FloatArray) -> None:
+        self._clsf = clsf
+        self._vehicle = vehicle
+        self._gate = gate_chi2
+        self._rb_cov = rb_cov
+        self.refused = 0
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Reads the global map again (after a fusion)."""
+        x = self._clsf.state
+        p = self._clsf.covariance
+        i = self._clsf.origin_index(self._vehicle)
+        self._origin = x[i : i + 3].copy()
+        self._p_oo = p[i : i + 3, i : i + 3].copy()
+        self._index = {
+            int(label): self._clsf.feature_index(k)
+            for k, label in enumerate(self._clsf.feature_ids)
+            if 0 <= label < SIGHTING_LABEL_BASE
+        }
+        self._x = x
+        self._p = p
+
+    def __call__(
+        self, ekf: EkfSlam, values: FloatArray, feature_id: IntArray
+    ) -> tuple[npt.NDArray[np.bool_], FloatArray]:
+        keep = np.ones(feature_id.shape[0], dtype=bool)
+        nis = np.full(feature_id.shape[0], np.nan)
+        known = [k for k in range(feature_id.shape[0]) if int(feature_id[k]) in self._index]
+        if not known:
+            return keep, nis
+        pose, cov = global_poses(
+            self._origin, self._p_oo, ekf.pose[None], ekf.pose_covariance[None]
+        )
+        g, p_gg = pose[0], cov[0]
+        c, s = np.cos(self._origin[2]), np.sin(self._origin[2])
+        lx, ly = ekf.pose[0], ekf.pose[1]
+        j_o = np.eye(3)
+        j_o[0, 2] = -s * lx - c * ly
+        j_o[1, 2] = c * lx - s * ly
+        i = self._clsf.origin_index(self._vehicle)
+        for k in known:
+            f = self._index[int(feature_id[k])]
+            m = self._x[f : f + 2]
+            p_mm = self._p[f : f + 2, f : f + 2]
+            p_gm = j_o @ self._p[i : i + 3, f : f + 2]
+            dx, dy = m[0] - g[0], m[1] - g[1]
+            q = dx * dx + dy * dy
+            r = np.sqrt(q)
+            h_g = np.array([[-dx / r, -dy / r, 0.0], [dy / q, -dx / q, -1.0]])
+            h_m = np.array([[dx / r, dy / r], [-dy / q, dx / q]])
+            cross = h_g @ p_gm @ h_m.T
+            cov_z = h_g @ p_gg @ h_g.T + h_m @ p_mm @ h_m.T + cross + cross.T + self._rb_cov
+            nu = np.array(
+                [
+                    values[k, 0] - r,
+                    np.angle(np.exp(1j * (values[k, 1] - np.arctan2(dy, dx) + g[2]))),
+                ]
+            )
+            nis[k] = float(nu @ np.linalg.solve(cov_z, nu))
+            keep[k] = nis[k] <= self._gate
+        self.refused += int(np.sum(~keep))
+        return keep, nis
+
+
 def run(
     dataset: MrclamDataset, robots: Sequence[int], settings: EvalSettings
 ) -> dict[int, RobotRun]:
@@ -144,11 +237,13 @@ def run(
     ekf: dict[int, EkfSlam] = {}
     # The lost-pose recovery of the single-robot mode, in every sub-map filter: a robot whose
     # commanded motion was not executed must not be fused with a heading it cannot correct.
-    recovery = {r: LostPoseRecovery(settings.recover_after_gated_scans) for r in robots}
     for r in robots:
         clsf.add_vehicle(r, inputs[r].pose0, start_cov)
         ekf[r] = EkfSlam(options, time_ns=inputs[r].t0_ns)
     rb_cov = np.diag([settings.noise.range_sd_m**2, settings.noise.bearing_sd_rad**2])
+    gate = chi_square_quantile(options.individual_gate_probability, 2)
+    screens = {r: GlobalMapScreen(clsf, r, gate, rb_cov) for r in robots}
+    recovery = {r: LostPoseRecovery(settings.recover_after_gated_scans, screens[r]) for r in robots}
 
     # Breakpoints: fusion times and (optionally) sighting times, in order.
     t_first = min(inp.t0_ns for inp in inputs.values())
@@ -236,6 +331,8 @@ def run(
                 sighting_labels = []
             for r in active:
                 ekf[r].reset_submap()
+            for screen in screens.values():
+                screen.refresh()
 
     runtime = time.perf_counter() - started
     ids = clsf.feature_ids
@@ -259,6 +356,7 @@ def run(
                 "sightings_applied": sighting_count,
                 "fusion_pairs_refused": pairs_refused,
                 "recoveries": recovery[r].recoveries,
+                "refused_against_global_map": screens[r].refused,
             },
             updates=_update_log(tried[r]),
         )

@@ -16,7 +16,7 @@ feature within ``UNKNOWN_MATCH_RADIUS_M`` (at most one feature per landmark).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -28,7 +28,6 @@ from cslam_hil.eval.mrclam.events import robot_events
 from cslam_hil.eval.types import EvalSettings, NoiseParameters, RobotRun, UpdateLog
 
 __all__ = [
-    "ODOMETRY_DELAY_S",
     "START_SD",
     "UNKNOWN_MATCH_RADIUS_M",
     "ekf_options",
@@ -41,9 +40,6 @@ if TYPE_CHECKING:
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
-# The lead of the commanded odometry over the real motion from the noise fit (speed
-# 0.12 s, turn rate 0.18 s on Datasets 1 and 6): the value to pass as odometry_delay_s.
-ODOMETRY_DELAY_S = 0.15
 UNKNOWN_MATCH_RADIUS_M = 1.0
 # Tiny but positive start covariance: the start pose is known (Vicon), and a singular
 # covariance would leave the first NEES samples undefined.
@@ -73,12 +69,10 @@ def ekf_options(noise: NoiseParameters, settings: EvalSettings) -> EkfSlamOption
         min_range_m=1.2,
         max_range_m=6.0,
     )
-    if settings.odometry_delay_s < 0.0:
-        raise ValueError(f"odometry_delay_s must be >= 0, got {settings.odometry_delay_s}")
     options = replace(
         options,
         estimate_odometry_scale=settings.estimate_odometry_scale,
-        input_delay_ns=round(settings.odometry_delay_s * 1e9),
+        input_delay_ns=round(settings.delay_s * 1e9),
     )
     options.validate()
     return options
@@ -89,6 +83,10 @@ def _reasons() -> tuple[str, ...]:
 
     return tuple(RunResult.REASONS)
 
+
+# A scan screen (see LostPoseRecovery): (filter at the scan's time, the scan's (n, 5) values,
+# its feature ids) -> (which sightings to apply, the screen's NIS per sighting).
+Screen = Callable[["EkfSlam", FloatArray, IntArray], tuple[npt.NDArray[np.bool_], FloatArray]]
 
 # Pose-covariance inflation of a recovery (see LostPoseRecovery).
 RECOVERY_POSITION_SD_M = 0.2
@@ -107,9 +105,14 @@ class LostPoseRecovery:
     and every later sighting fails the gate, from which a gated filter never returns by
     itself. Outliers are ~3 % and isolated, so several fully gated scans in a row signal a
     lost pose. The addition is PSD and keeps the cross-covariances.
+
+    ``screen`` (CLSF): called once per scan, with the filter advanced to the scan's time and
+    the scan's values and feature ids, it returns which sightings to apply and the NIS of
+    its own test (NaN where it made none); a refused sighting counts as gated.
     """
 
     after_gated_scans: int
+    screen: Screen | None = None
     streak: int = 0
     recoveries: int = 0
 
@@ -125,7 +128,7 @@ class LostPoseRecovery:
         from cslam_hil.core.ekf import EventKind
 
         record = (EventKind.ODOMETRY,)
-        if self.after_gated_scans <= 0:
+        if self.after_gated_scans <= 0 and self.screen is None:
             r = ekf.run(t_ns, kind, values, feature_id=feature_id, record=record)
             return r.outcome, r.nis, r.t_ns, r.poses, r.pose_covariances
         rb = int(EventKind.RANGE_BEARING)
@@ -143,20 +146,25 @@ class LostPoseRecovery:
         start = 0
         for end in np.flatnonzero(last_of_scan) + 1:
             chunk = slice(start, int(end))
-            r = ekf.run(
-                t_ns[chunk],
-                kind[chunk],
-                values[chunk],
-                feature_id=feature_id[chunk],
-                record=record,
-            )
-            outcome[chunk] = r.outcome
-            nis[chunk] = r.nis
-            rows.append((r.t_ns, r.poses, r.pose_covariances))
-            scan = r.outcome[is_rb[chunk]]
+            if self.screen is None:
+                r = ekf.run(
+                    t_ns[chunk],
+                    kind[chunk],
+                    values[chunk],
+                    feature_id=feature_id[chunk],
+                    record=record,
+                )
+                outcome[chunk] = r.outcome
+                nis[chunk] = r.nis
+                rows.append((r.t_ns, r.poses, r.pose_covariances))
+            else:
+                rows += self._run_screened(
+                    ekf, t_ns, kind, values, feature_id, start, int(end), outcome, nis
+                )
+            scan = outcome[chunk][is_rb[chunk]]
             if scan.size:
                 self.streak = self.streak + 1 if bool(np.all(scan == gated)) else 0
-            if self.streak >= self.after_gated_scans:
+            if 0 < self.after_gated_scans <= self.streak:
                 P = ekf.covariance
                 P[:3, :3] += inflation
                 ekf.set_state(ekf.state, P, ekf.feature_ids, ekf.feature_confirmed)
@@ -172,6 +180,57 @@ class LostPoseRecovery:
             np.concatenate([row[1] for row in rows]),
             np.concatenate([row[2] for row in rows]),
         )
+
+    def _run_screened(
+        self,
+        ekf: EkfSlam,
+        t_ns: IntArray,
+        kind: npt.NDArray[np.signedinteger[Any]],
+        values: FloatArray,
+        feature_id: IntArray,
+        start: int,
+        end: int,
+        outcome: npt.NDArray[np.int8],
+        nis: FloatArray,
+    ) -> list[tuple[IntArray, FloatArray, FloatArray]]:
+        """Events [start, end) ending with one scan: the events before it, then the scan's
+        sightings that ``screen`` lets through; outcome and NIS written in place."""
+        from cslam_hil.core.ekf import EventKind
+
+        assert self.screen is not None
+        rows: list[tuple[IntArray, FloatArray, FloatArray]] = []
+        record = (EventKind.ODOMETRY,)
+        # The scan is the chunk's trailing range-bearing run at its last time stamp.
+        first = end
+        while (
+            first > start
+            and kind[first - 1] == int(EventKind.RANGE_BEARING)
+            and t_ns[first - 1] == t_ns[end - 1]
+        ):
+            first -= 1
+        if first > start:
+            before = slice(start, first)
+            r = ekf.run(
+                t_ns[before], kind[before], values[before], feature_id[before], record=record
+            )
+            outcome[before] = r.outcome
+            nis[before] = r.nis
+            rows.append((r.t_ns, r.poses, r.pose_covariances))
+        ekf.advance_to(int(t_ns[end - 1]))
+        keep, screen_nis = self.screen(ekf, values[first:end], feature_id[first:end])
+        scan = np.arange(first, end)
+        refused = scan[~keep]
+        outcome[refused] = _reasons().index("gated")
+        nis[refused] = screen_nis[~keep]
+        applied = scan[keep]
+        if applied.size:
+            r = ekf.run(
+                t_ns[applied], kind[applied], values[applied], feature_id[applied], record=()
+            )
+            outcome[applied] = r.outcome
+            # A sighting that opens a sub-map feature has no innovation there: the screen's.
+            nis[applied] = np.where(np.isnan(r.nis), screen_nis[keep], r.nis)
+        return rows
 
 
 def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:

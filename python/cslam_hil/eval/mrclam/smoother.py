@@ -200,9 +200,7 @@ def build_problem(
 ) -> SmootherProblem:
     """The problem of the listed robots together (one robot: that robot alone)."""
     noise = settings.noise
-    if settings.odometry_delay_s < 0.0:
-        raise ValueError(f"odometry_delay_s must be >= 0, got {settings.odometry_delay_s}")
-    delay_ns = round(settings.odometry_delay_s * 1e9)
+    delay_ns = round(settings.delay_s * 1e9)
     windows = {r: _robot_window(dataset.robots[r], delay_ns) for r in robots}
     interval_ns = round(NODE_INTERVAL_S * 1e9)
 
