@@ -6,47 +6,24 @@ Vicon cut alike), so the test runs in seconds; the whole run is bench/bench_smoo
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from cslam_hil.datasets.mrclam import MrclamDataset, RangeBearing, RobotLog, load_mrclam
+from cslam_hil.datasets.mrclam import MrclamDataset, load_mrclam
 from cslam_hil.eval.mrclam import evaluate
+from cslam_hil.eval.mrclam.faults import time_slice
 from cslam_hil.eval.types import EvalSettings
 
 ROBOTS = (1, 2, 3, 4, 5)
 SLICE_S = 150.0
 
 
-def _cut(s: RangeBearing, end_ns: int) -> RangeBearing:
-    k = s.t_ns <= end_ns
-    return RangeBearing(s.t_ns[k], s.subject[k], s.range_m[k], s.bearing_rad[k])
-
-
-def _slice(log: RobotLog, end_ns: int) -> RobotLog:
-    odo = log.odometry_t_ns <= end_ns
-    gt = log.groundtruth_t_ns <= end_ns
-    return replace(
-        log,
-        odometry_t_ns=log.odometry_t_ns[odo],
-        odometry_v_mps=log.odometry_v_mps[odo],
-        odometry_omega_radps=log.odometry_omega_radps[odo],
-        landmarks=_cut(log.landmarks, end_ns),
-        robot_sightings=_cut(log.robot_sightings, end_ns),
-        groundtruth_t_ns=log.groundtruth_t_ns[gt],
-        groundtruth_pose=log.groundtruth_pose[gt],
-    )
-
-
 @pytest.fixture(scope="module")
 def sliced(shared_data: Path) -> MrclamDataset:
-    full = load_mrclam(shared_data / "mrclam" / "MRCLAM_Dataset6", ROBOTS)
-    start = max(int(log.groundtruth_t_ns[0]) for log in full.robots.values())
-    end = start + round(SLICE_S * 1e9)
-    return replace(full, robots={r: _slice(log, end) for r, log in full.robots.items()})
+    return time_slice(load_mrclam(shared_data / "mrclam" / "MRCLAM_Dataset6", ROBOTS), SLICE_S)
 
 
 @pytest.fixture(scope="module")
