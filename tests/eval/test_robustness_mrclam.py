@@ -21,6 +21,7 @@ from cslam_hil.eval.mrclam.faults import (
     DROPOUT_S,
     DROPOUT_START_S,
     FAULTS,
+    dropout_window,
     inject,
     robustness,
     start_ns,
@@ -58,9 +59,11 @@ def test_faults_change_only_the_chosen_robot(sliced: MrclamDataset) -> None:
     shifted = inject(sliced, 2, "clock_offset").robots[2]
     assert np.all(shifted.odometry_t_ns - base.odometry_t_ns == round(CLOCK_OFFSET_S * 1e9))
     dropped = inject(sliced, 2, "dropout").robots[2]
-    t0 = start_ns(sliced) + round(DROPOUT_START_S * 1e9)
+    t0, t1 = dropout_window(sliced, 2)
+    assert t1 - t0 == round(DROPOUT_S * 1e9)
+    assert t0 >= start_ns(sliced) + round(DROPOUT_START_S * 1e9)
     t = dropped.landmarks.t_ns
-    assert not np.any((t >= t0) & (t < t0 + round(DROPOUT_S * 1e9)))
+    assert not np.any((t >= t0) & (t < t1))
     assert len(dropped.landmarks) < len(base.landmarks)
     for fault in FAULTS:
         other = inject(sliced, 2, fault).robots[3]

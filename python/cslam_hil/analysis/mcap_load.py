@@ -19,6 +19,8 @@ Recognized content (schema name, else topic suffix), JSON-encoded but for the Fo
   ``origin_lat_deg``/``origin_lon_deg``, else the first fix).
 - ``cslam.GlobalMap``: ``features`` [{``x_m``, ``y_m``, ``P_xy_m2``}].
 - ``cslam.FusionSummary``: one per fusion (its log time is the fusion time).
+- ``cslam.Health`` (``/health``): whether the boat judged its estimate inconsistent (NIS
+  persistently above its bound) at each snapshot.
 - metadata ``cslam``: vehicle, origin, ``gps_withheld_after_ns``.
 """
 
@@ -230,6 +232,7 @@ def _dispatch(
         "foxglove.LocationFix": "fix",
         "cslam.GlobalMap": "map",
         "cslam.FusionSummary": "fusion",
+        "cslam.Health": "health",
     }.get(schema)
     if schema == "cslam.Message":  # generic JSON documents: told apart by topic
         kind = {"/fusion/map": "map", "/fusion/summary": "fusion"}.get(topic)
@@ -276,5 +279,12 @@ def _dispatch(
         col.location_fix(topic, log_time, doc, vehicle)
     elif kind == "map":
         col.global_map(log_time, doc)
+    elif kind == "health":
+        # The boat's NIS judgement (runtime/consistency.py); older logs have none.
+        c = doc.get("consistency")
+        if isinstance(c, dict):
+            vehicle = str(meta.get("vehicle") or _vehicle_from_topic(topic))
+            bad = bool(c.get("inconsistent"))
+            col.data.consistency.append((log_time, vehicle, bad, str(doc.get("reason", ""))))
     else:
         col.data.fusion_times_ns.append(int(doc.get("t_ns", log_time)))

@@ -96,6 +96,24 @@ def _feature_errors(log: LogData, truth: TruthData | None, gate_m: float = 3.0) 
     return out
 
 
+def _consistency(log: LogData, t0_ns: int) -> dict[str, Any]:
+    """Per boat, from its /health snapshots: how often and since when its NIS said the
+    estimate was inconsistent, and the last reason given."""
+    out: dict[str, Any] = {}
+    for t, vehicle, bad, reason in sorted(log.consistency):
+        d = out.setdefault(
+            vehicle,
+            {"health_samples": 0, "inconsistent_samples": 0, "first_inconsistent_s": None},
+        )
+        d["health_samples"] += 1
+        if bad:
+            d["inconsistent_samples"] += 1
+            d["last_reason"] = reason
+            if d["first_inconsistent_s"] is None:
+                d["first_inconsistent_s"] = (t - t0_ns) * 1e-9
+    return out
+
+
 def _score_dict(s: TrackScore) -> dict[str, Any]:
     return {
         "samples": s.samples,
@@ -166,6 +184,18 @@ def _html(metrics: dict[str, Any], figures: list[Path], out: Path) -> str:
             + "</p>"
         )
     feats = metrics["features"]
+    consistency = "".join(
+        f"<li><b>{html.escape(v)}</b>: inconsistent (NIS above its bound) in "
+        f"{c['inconsistent_samples']} of {c['health_samples']} health snapshots"
+        + (
+            f", first at {_fmt(c['first_inconsistent_s'], 1)} s: "
+            f"{html.escape(c.get('last_reason', ''))}"
+            if c["inconsistent_samples"]
+            else ""
+        )
+        + "</li>"
+        for v, c in metrics["consistency"].items()
+    )
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>cslam-hil report</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto}}
@@ -181,6 +211,7 @@ features estimated: {feats.get("estimated")}, true: {feats.get("true")}
 extra estimates {feats.get("extra_estimates", "–")}),
 RMSE of each true feature's nearest estimate: {_fmt(feats.get("rmse_m"))} m.</p>
 {trunc}
+<h2>Estimate consistency at sea</h2><ul>{consistency or "<li>no health records</li>"}</ul>
 <h2>CLSF against single-boat EKF-SLAM</h2><ul>{"".join(ratios) or "<li>no pair of tracks</li>"}</ul>
 <h2>ATE / RPE</h2>
 <table><tr><th>boat</th><th>estimator</th><th>samples</th><th>ATE RMSE (m)</th>
@@ -277,6 +308,7 @@ def analyze(
         "rpe_distance_m": 10.0,
         "fusions": len(log.fusion_times_ns),
         "features": _feature_errors(log, truth),
+        "consistency": _consistency(log, t0),
         "vehicles": vehicles,
         "figures": [f.relative_to(out).as_posix() for f in figures],
     }

@@ -142,6 +142,8 @@ class LogData:
     metadata: dict[str, str] = field(default_factory=dict)
     truncated_files: list[str] = field(default_factory=list)
     messages_read: int = 0
+    # From each boat's /health: (log time, vehicle, estimate inconsistent, reason).
+    consistency: list[tuple[int, str, bool, str]] = field(default_factory=list)
 
     def vehicles(self) -> list[str]:
         return sorted({v for v, _ in self.tracks} | set(self.gps))

@@ -57,6 +57,8 @@ from cslam_hil.supervision import failure_text
 __all__ = ["BoatCore", "CoreStats", "Output"]
 
 _STATUS_PERIOD_NS = 1_000_000_000
+# Degrees of freedom of the absolute updates whose NIS the health monitor judges.
+_NIS_DOF = {"gps": 2, "heading": 1}
 
 
 class Output(Protocol):
@@ -368,6 +370,8 @@ class BoatCore:
     def _apply(self, sensor: str, t_ns: int, msg: Message, stamp: Stamp) -> None:
         self.stats.released += 1
         applied: Applied = self.estimator.apply(sensor, t_ns, msg)
+        if applied.kind in _NIS_DOF:
+            self.health.on_nis(t_ns, applied.nis, _NIS_DOF[applied.kind], applied.accepted > 0)
         self.stats.applied[applied.kind] = self.stats.applied.get(applied.kind, 0) + 1
         if applied.absolute and self.cfg.outputs.publish_on_update and self.estimator.anchored:
             self._publish(stamp, sensor, msg.host_mono_ns)

@@ -18,6 +18,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from cslam_drivers.framing import DecoderStats
+from cslam_hil.runtime.consistency import NisMonitor
 
 __all__ = ["HealthChange", "HealthMonitor", "SensorHealth", "SensorState"]
 
@@ -119,6 +120,8 @@ class HealthMonitor:
         self._start_ns: int | None = None
         self.degraded = False
         self.reason = "starting"
+        # The estimate's own consistency: NIS of its absolute updates (on_nis).
+        self.consistency = NisMonitor()
 
     def on_bytes(self, sensor: str, count: int, now_ns: int) -> None:
         self._started(now_ns)
@@ -148,6 +151,10 @@ class HealthMonitor:
     def on_connect(self, sensor: str, now_ns: int) -> None:
         self._started(now_ns)
         self.sensors[sensor].connected = True
+
+    def on_nis(self, t_ns: int, nis: float, dof: int, accepted: bool) -> None:
+        """An absolute update's NIS at its measurement time (see runtime/consistency.py)."""
+        self.consistency.add(t_ns, nis, dof, accepted)
 
     def evaluate(self, now_ns: int) -> list[HealthChange]:
         """Update states from the time elapsed; returns the transitions since last call."""
@@ -193,6 +200,7 @@ class HealthMonitor:
             "degraded": self.degraded,
             "reason": self.reason,
             "sensors": [s.as_dict(now_ns) for s in self.sensors.values()],
+            "consistency": self.consistency.as_dict(),
         }
 
     def _started(self, now_ns: int) -> None:
@@ -210,6 +218,8 @@ class HealthMonitor:
                     else ("never heard" if age is None else f"silent {age * 1e-9:.1f} s")
                 )
                 reasons.append(f"{s.name} {what}: {_CONSEQUENCE.get(s.role, 'no data')}")
+        if self.consistency.inconsistent:
+            reasons.append(self.consistency.reason)
         return (bool(reasons), "; ".join(reasons) if reasons else "ok")
 
     @staticmethod

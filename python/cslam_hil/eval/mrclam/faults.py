@@ -7,8 +7,8 @@ Each fault is a plain function of the loaded data (the files are never touched):
 * ``outlier_ranges``: 5 % of its landmark sightings get a range drawn uniformly from
   0.5-8 m (the arena's span), the bearing kept;
 * ``clock_offset``: its odometry is stamped 0.3 s late (commands and camera on two clocks);
-* ``dropout``: no sightings at all (landmarks or robots) for 20 s, from 40 s after the
-  start.
+* ``dropout``: no sightings at all (landmarks or robots) for 20 s, from its first landmark
+  sighting 40 s or more after the start.
 
 :func:`robustness` runs a mode clean and with each fault on each robot in turn, and reports
 what degrades: team and faulted-robot ATE against the clean run, and the least share of
@@ -28,6 +28,7 @@ from cslam_hil.datasets.mrclam import MrclamDataset, RangeBearing, RobotLog
 __all__ = [
     "FAULTS",
     "Degradation",
+    "dropout_window",
     "inject",
     "robustness",
     "time_slice",
@@ -72,6 +73,16 @@ def time_slice(dataset: MrclamDataset, seconds: float) -> MrclamDataset:
     return replace(dataset, robots={r: _slice_log(log, end) for r, log in dataset.robots.items()})
 
 
+def dropout_window(dataset: MrclamDataset, robot: int) -> tuple[int, int]:
+    """[t0, t1) of the ``dropout`` fault: 20 s from the robot's first landmark sighting at
+    least 40 s after the common start (so the window takes sightings away)."""
+    lm = dataset.robots[robot].landmarks
+    earliest = start_ns(dataset) + round(DROPOUT_START_S * 1e9)
+    later = lm.t_ns[lm.t_ns >= earliest]
+    t0 = int(later[0]) if later.size else earliest
+    return t0, t0 + round(DROPOUT_S * 1e9)
+
+
 def inject(dataset: MrclamDataset, robot: int, fault: str, seed: int = 0) -> MrclamDataset:
     """``dataset`` with ``fault`` (one of :data:`FAULTS`) in robot ``robot``'s log."""
     if fault not in FAULTS:
@@ -98,8 +109,7 @@ def inject(dataset: MrclamDataset, robot: int, fault: str, seed: int = 0) -> Mrc
     elif fault == "clock_offset":
         log = replace(log, odometry_t_ns=log.odometry_t_ns + round(CLOCK_OFFSET_S * 1e9))
     else:
-        t0 = start_ns(dataset) + round(DROPOUT_START_S * 1e9)
-        t1 = t0 + round(DROPOUT_S * 1e9)
+        t0, t1 = dropout_window(dataset, robot)
 
         def outside(s: RangeBearing) -> RangeBearing:
             return _cut(s, (s.t_ns < t0) | (s.t_ns >= t1))
