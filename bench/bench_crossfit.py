@@ -12,13 +12,14 @@ was fitted shows up as a gap between the "same" and "other" columns.
 
 The gates are not fitted: they are chi-square quantiles chosen a priori (0.99 for a
 sighting, 0.99999 for a fusion pair), the same for every dataset, so the fit cannot tune
-them. Takes several minutes (18 full runs); not a test.
+them. Takes several minutes (up to 18 full runs); not a test.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--modes", default="ekf,centralized,clsf")
+    parser.add_argument("--fits", default="same,other,pooled", help="columns to run")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     data: dict[str, MrclamDataset] = {
@@ -56,11 +58,13 @@ def main() -> int:
     rows: list[dict[str, Any]] = []
     for target, dataset in data.items():
         other = next(k for k in data if k != target)
-        for fit_on in (target, other, "pooled"):
+        columns = {"same": target, "other": other, "pooled": "pooled"}
+        for fit_on in (columns[c] for c in args.fits.split(",")):
             noise = MRCLAM_NOISE if fit_on == "pooled" else models[fit_on]
             for mode in args.modes.split(","):
                 report = evaluate(dataset, ROBOTS, mode, EvalSettings(noise=noise))
                 rows.append({"eval_on": target, "fit_on": fit_on, "mode": mode} | _row(report))
+                print(json.dumps(rows[-1]), file=sys.stderr, flush=True)  # progress
     if args.json:
         fits = {k: m.as_dict() for k, m in models.items()}
         print(json.dumps({"fits": fits, "rows": rows}, indent=2))
@@ -71,12 +75,14 @@ def main() -> int:
             f"{m.yaw_rate_noise_density_radps_rthz:.4f} rad/sqrt(s), range {m.range_sd_m:.3f} "
             f"m, bearing {m.bearing_sd_rad:.4f} rad, lead {m.odometry_delay_s:.2f} s"
         )
-    print("| eval on | mode | fit on same | fit on other | pooled default |")
-    print("|---|---|---|---|---|")
+    names = {"same": "fit on same", "other": "fit on other", "pooled": "pooled default"}
+    heads = [names[k] for k in args.fits.split(",")]
+    print("| eval on | mode | " + " | ".join(heads) + " |")
+    print("|---|---|" + "---|" * len(heads))
     for target in data:
         for mode in args.modes.split(","):
             cells = []
-            for kind in ("same", "other", "pooled"):
+            for kind in args.fits.split(","):
                 fit_on = {
                     "same": target,
                     "other": next(k for k in data if k != target),

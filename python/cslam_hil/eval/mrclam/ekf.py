@@ -147,16 +147,7 @@ class LostPoseRecovery:
         for end in np.flatnonzero(last_of_scan) + 1:
             chunk = slice(start, int(end))
             if self.screen is None:
-                r = ekf.run(
-                    t_ns[chunk],
-                    kind[chunk],
-                    values[chunk],
-                    feature_id=feature_id[chunk],
-                    record=record,
-                )
-                outcome[chunk] = r.outcome
-                nis[chunk] = r.nis
-                rows.append((r.t_ns, r.poses, r.pose_covariances))
+                rows.append(_run_part(ekf, t_ns, kind, values, feature_id, chunk, outcome, nis))
             else:
                 rows += self._run_screened(
                     ekf, t_ns, kind, values, feature_id, start, int(end), outcome, nis
@@ -199,7 +190,6 @@ class LostPoseRecovery:
 
         assert self.screen is not None
         rows: list[tuple[IntArray, FloatArray, FloatArray]] = []
-        record = (EventKind.ODOMETRY,)
         # The scan is the chunk's trailing range-bearing run at its last time stamp.
         first = end
         while (
@@ -210,12 +200,7 @@ class LostPoseRecovery:
             first -= 1
         if first > start:
             before = slice(start, first)
-            r = ekf.run(
-                t_ns[before], kind[before], values[before], feature_id[before], record=record
-            )
-            outcome[before] = r.outcome
-            nis[before] = r.nis
-            rows.append((r.t_ns, r.poses, r.pose_covariances))
+            rows.append(_run_part(ekf, t_ns, kind, values, feature_id, before, outcome, nis))
         ekf.advance_to(int(t_ns[end - 1]))
         keep, screen_nis = self.screen(ekf, values[first:end], feature_id[first:end])
         scan = np.arange(first, end)
@@ -231,6 +216,28 @@ class LostPoseRecovery:
             # A sighting that opens a sub-map feature has no innovation there: the screen's.
             nis[applied] = np.where(np.isnan(r.nis), screen_nis[keep], r.nis)
         return rows
+
+
+def _run_part(
+    ekf: EkfSlam,
+    t_ns: IntArray,
+    kind: npt.NDArray[np.signedinteger[Any]],
+    values: FloatArray,
+    feature_id: IntArray,
+    part: slice,
+    outcome: npt.NDArray[np.int8],
+    nis: FloatArray,
+) -> tuple[IntArray, FloatArray, FloatArray]:
+    """Runs the events of ``part``; outcome and NIS written in place, the recorded rows
+    (after every odometry event) returned."""
+    from cslam_hil.core.ekf import EventKind
+
+    r = ekf.run(
+        t_ns[part], kind[part], values[part], feature_id[part], record=(EventKind.ODOMETRY,)
+    )
+    outcome[part] = r.outcome
+    nis[part] = r.nis
+    return r.t_ns, r.poses, r.pose_covariances
 
 
 def _run_robot(log: RobotLog, settings: EvalSettings) -> RobotRun:
