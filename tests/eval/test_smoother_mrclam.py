@@ -48,8 +48,10 @@ def test_joint_smoother_beats_the_ekf_on_every_robot(
         f = report["robots"][robot]
         assert f["ate_rmse_m"] < ekf["robots"][robot]["ate_rmse_m"], robot
         assert f["termination"] == "converged"
-        # Scored at the same times as the EKF (its odometry samples).
-        assert f["scored_samples"] == pytest.approx(ekf["robots"][robot]["scored_samples"], abs=2)
+        # Scored at the same odometry samples as the EKF, but the smoother's sit at the times
+        # the commands act (stamp + the 0.15 s lead): the last ~10 (0.15 s at ~67 Hz) fall
+        # past the slice's Vicon.
+        assert f["scored_samples"] == pytest.approx(ekf["robots"][robot]["scored_samples"], abs=15)
 
 
 def test_joint_and_sightings_improve_on_alone(sliced: MrclamDataset, joint: dict[str, Any]) -> None:
