@@ -38,7 +38,7 @@ def test_clsf_meets_the_team_target_and_improves_every_robot(
     dataset6: Any, alone: dict[str, Any], centralized: dict[str, Any]
 ) -> None:
     report = evaluate(dataset6, ROBOTS, "clsf", EvalSettings())
-    # Measured 0.232 m (centralized 0.229 m, alone 0.463 m).
+    # Measured with the 0.15 s odometry lead: 0.250 m (centralized 0.234 m, alone 0.492 m).
     assert report["team_ate_rmse_m"] <= 0.27
     assert report["team_ate_rmse_m"] <= 1.1 * centralized["team_ate_rmse_m"]
     for robot in "12345":
@@ -55,7 +55,7 @@ def test_clsf_meets_the_team_target_and_improves_every_robot(
 def test_centralized_joint_ekf_reproduces_the_reference(
     alone: dict[str, Any], centralized: dict[str, Any]
 ) -> None:
-    # Issue's centralized joint EKF: 0.24 m; measured here 0.229 m.
+    # Issue's centralized joint EKF: 0.24 m; measured here 0.234 m (0.15 s lead).
     assert centralized["team_ate_rmse_m"] <= 0.25
     for robot in "12345":
         assert centralized["robots"][robot]["ate_rmse_m"] < alone["robots"][robot]["ate_rmse_m"]
@@ -67,7 +67,8 @@ def test_robot_sightings_improve_clsf_and_centralized(
     settings = EvalSettings(robot_sightings=True)
     clsf = evaluate(dataset6, ROBOTS, "clsf", settings)
     joint = evaluate(dataset6, ROBOTS, "centralized", settings)
-    # Measured 0.152 m (CLSF) and 0.182 m (joint EKF); issue's joint EKF with sightings 0.16 m.
+    # Measured without the lead 0.152 m (CLSF) and 0.182 m (joint EKF); the joint
+    # EKF with sightings 0.16 m.
     assert clsf["team_ate_rmse_m"] <= 0.17
     assert joint["team_ate_rmse_m"] < centralized["team_ate_rmse_m"]
     assert clsf["robots"]["1"]["sightings_applied"] > 3000

@@ -36,7 +36,8 @@ def test_mrclam_dataset6_known_association_meets_targets(  # type: ignore[no-unt
         assert ekf["ate_rmse_m"] < dead_reckoning6["robots"][robot]["ate_rmse_m"]
         assert ekf["updates_accepted"] > 8 * ekf["updates_rejected"]
         assert ekf["landmarks_mapped"] == 15
-    # Measured 0.480 m (with recovery) and 0.463 m (plain); the plain reference
+    # Measured 0.492 m with the 0.15 s lead (0.480 m without; plain filter 0.463 m); the
+    # issue's plain reference
     # EKF reaches 0.57 m.
     assert report["team_ate_rmse_m"] <= 0.57
 
