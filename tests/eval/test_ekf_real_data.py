@@ -37,8 +37,7 @@ def test_mrclam_dataset6_known_association_meets_targets(  # type: ignore[no-unt
         assert ekf["updates_accepted"] > 8 * ekf["updates_rejected"]
         assert ekf["landmarks_mapped"] == 15
     # Measured 0.492 m with the 0.15 s lead (0.480 m without; plain filter 0.463 m); the
-    # issue's plain reference
-    # EKF reaches 0.57 m.
+    # issue's plain reference EKF reaches 0.57 m.
     assert report["team_ate_rmse_m"] <= 0.57
 
 
