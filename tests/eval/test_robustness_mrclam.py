@@ -8,13 +8,12 @@ machine); the faults' own effects on the data are checked first, without a filte
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from cslam_hil.datasets.mrclam import MrclamDataset, load_mrclam
+from cslam_hil.datasets.mrclam import MrclamDataset
 from cslam_hil.eval.mrclam import evaluate
 from cslam_hil.eval.mrclam.faults import (
     CLOCK_OFFSET_S,
@@ -45,8 +44,8 @@ ROBOT_FACTOR = 1.5
 
 
 @pytest.fixture(scope="module")
-def sliced(shared_data: Path) -> MrclamDataset:
-    return time_slice(load_mrclam(shared_data / "mrclam" / "MRCLAM_Dataset6", ROBOTS), SLICE_S)
+def sliced(mrclam_dataset6: MrclamDataset) -> MrclamDataset:
+    return time_slice(mrclam_dataset6, SLICE_S)
 
 
 @pytest.fixture(scope="module")

@@ -6,13 +6,12 @@ Vicon cut alike), so the test runs in seconds; the whole run is bench/bench_smoo
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from cslam_hil.datasets.mrclam import MrclamDataset, load_mrclam
+from cslam_hil.datasets.mrclam import MrclamDataset
 from cslam_hil.eval.mrclam import evaluate
 from cslam_hil.eval.mrclam.faults import time_slice
 from cslam_hil.eval.types import EvalSettings
@@ -22,8 +21,8 @@ SLICE_S = 150.0
 
 
 @pytest.fixture(scope="module")
-def sliced(shared_data: Path) -> MrclamDataset:
-    return time_slice(load_mrclam(shared_data / "mrclam" / "MRCLAM_Dataset6", ROBOTS), SLICE_S)
+def sliced(mrclam_dataset6: MrclamDataset) -> MrclamDataset:
+    return time_slice(mrclam_dataset6, SLICE_S)
 
 
 @pytest.fixture(scope="module")
