@@ -1,8 +1,8 @@
 """MCAP recorder: small zstd chunks, written out at least every ``flush_interval_ns``.
 
-The Python ``mcap`` writer keeps the open chunk in memory until it exceeds ``chunk_size``;
-a daemon killed by SIGKILL or a power cut would lose it. The recorder therefore closes the
-chunk and hands the bytes to the OS whenever ``flush_interval_ns`` of host time has passed
+The file is written chunk by chunk (mcap_file.py), the open chunk kept in memory until it
+exceeds ``chunk_size``; a daemon killed by SIGKILL or a power cut would lose it. The recorder
+therefore closes the chunk and hands the bytes to the OS whenever ``flush_interval_ns`` of host time has passed
 since the last flush (the daemon calls :meth:`McapRecorder.maybe_flush` on every tick), and
 optionally fsyncs them (power loss, not only a killed process). What a crash can lose is then
 bounded by the flush interval; :mod:`cslam_hil.recording.reader` reads such a file back.
@@ -33,9 +33,8 @@ import threading
 from pathlib import Path
 from typing import Any, Protocol
 
-from mcap.writer import CompressionType, Writer
-
 from cslam_hil import __version__
+from cslam_hil.recording.mcap_file import COMPRESSIONS, McapFileWriter
 from cslam_hil.recording.schemas import channel_schema
 
 __all__ = ["McapRecorder", "RecordMirror"]
@@ -53,12 +52,6 @@ class RecordMirror(Protocol):
         message_encoding: str = "json",
     ) -> None: ...
 
-
-_COMPRESSION = {
-    "zstd": CompressionType.ZSTD,
-    "lz4": CompressionType.LZ4,
-    "none": CompressionType.NONE,
-}
 
 # One encoder for every record: json.dumps with non-default arguments builds a new
 # JSONEncoder (and its C scanner) per call; the output is the same.
@@ -85,11 +78,11 @@ class McapRecorder:
     ) -> None:
         if flush_interval_ns <= 0:
             raise ValueError("flush_interval_ns must be > 0")
-        if compression not in ("zstd", "lz4", "none"):
+        if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
         self.path = Path(path)
         self._chunk_size = chunk_size
-        self._compression = _COMPRESSION[compression]
+        self._compression = compression
         self._metadata = dict(metadata or {})
         self._spill_directory = Path(spill_directory) if spill_directory else None
         self._retry_interval_ns = retry_interval_ns
@@ -136,7 +129,7 @@ class McapRecorder:
         self._file = path.open("wb")
         self.path = path
         self.segments.append(path)
-        self._writer = Writer(
+        self._writer = McapFileWriter(
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
         self._writer.start(profile="", library=f"cslam-hil {__version__}")
@@ -208,9 +201,7 @@ class McapRecorder:
             return
         self._unflushed += 1
         try:
-            self._writer.add_message(
-                channel_id=cid, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq
-            )
+            self._writer.add_message(cid, log_ns, data, pub_ns, seq)
         except OSError as exc:
             self._failed(exc)
 
@@ -355,7 +346,7 @@ class McapRecorder:
         if self.fault is not None:
             return
         try:
-            self._writer.flush()  # type: ignore[no-untyped-call]
+            self._writer.flush()
             if self._fsync:
                 os.fsync(self._file.fileno())
         except OSError as exc:
@@ -375,7 +366,7 @@ class McapRecorder:
         if self.fault is not None:
             return  # closed where it broke
         try:
-            self._writer.finish()  # type: ignore[no-untyped-call]
+            self._writer.finish()
             self._file.close()
         except OSError as exc:
             self._failed(exc)
