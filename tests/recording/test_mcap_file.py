@@ -49,17 +49,21 @@ def test_files_read_back_whole_and_indexed(compression: str, chunk_size: int) ->
     data, written = _write(compression, chunk_size)
     reader = make_reader(io.BytesIO(data))
     summary = reader.get_summary()
-    assert summary is not None and summary.statistics is not None
+    assert summary is not None
+    assert summary.statistics is not None
     stats = summary.statistics
     assert stats.message_count == len(written)
-    assert stats.channel_count == 3 and stats.schema_count == 1 and stats.metadata_count == 2
+    assert stats.channel_count == 3
+    assert stats.schema_count == 1
+    assert stats.metadata_count == 2
     assert stats.chunk_count == len(summary.chunk_indexes) >= (2 if chunk_size > 4096 else 8)
     assert stats.message_start_time == min(w[1] for w in written)
     assert stats.message_end_time == max(w[1] for w in written)
     counts = {cid: sum(1 for w in written if w[0] == cid) for cid in (1, 2, 3)}
     assert dict(stats.channel_message_counts) == counts
     assert {c.topic for c in summary.channels.values()} == {"/a", "/raw/b", "/c"}
-    assert summary.channels[2].schema_id == 0 and summary.channels[2].metadata == {"k": "v"}
+    assert summary.channels[2].schema_id == 0
+    assert summary.channels[2].metadata == {"k": "v"}
     assert [m.name for m in reader.iter_metadata()] == ["cslam", "late"]
     # The indexed reader (chunk indexes), in log-time order and in file order.
     got = [(m.channel_id, m.log_time, m.sequence, m.data) for _, _, m in reader.iter_messages()]
@@ -73,7 +77,8 @@ def test_files_read_back_whole_and_indexed(compression: str, chunk_size: int) ->
     # The stream reader checks every CRC (chunks and the summary's) on its way.
     streamed = list(StreamReader(io.BytesIO(data), validate_crcs=True).records)
     assert sum(1 for r in streamed if isinstance(r, Message)) == len(written)
-    assert isinstance(streamed[-1], Footer) and streamed[-1].summary_crc != 0
+    assert isinstance(streamed[-1], Footer)
+    assert streamed[-1].summary_crc != 0
 
 
 def test_message_indexes_point_at_their_messages() -> None:
@@ -90,7 +95,8 @@ def test_message_indexes_point_at_their_messages() -> None:
         raw = zstandard.ZstdDecompressor().decompress(
             chunk.data, max_output_size=chunk.uncompressed_size
         )
-        assert len(raw) == ci.uncompressed_size and len(chunk.data) == ci.compressed_size
+        assert len(raw) == ci.uncompressed_size
+        assert len(chunk.data) == ci.compressed_size
         for cid, offset in ci.message_index_offsets.items():
             index = MessageIndex.read(_content(data, offset))
             assert index.channel_id == cid

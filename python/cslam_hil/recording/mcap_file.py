@@ -189,13 +189,15 @@ class McapFileWriter:
         offset_start = summary_start + builder.count
         for o in offsets:
             o.write(builder)
-        summary = builder.end()
+        summary: bytes = builder.end()  # type: ignore[no-untyped-call]
         footer_head = _FOOTER_HEAD.pack(Opcode.FOOTER, 8 + 8 + 4, summary_start, offset_start)
         crc = zlib.crc32(footer_head, zlib.crc32(summary))
         self._out(summary)
         self._out(
             _record(
-                Footer(summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc)
+                Footer(
+                    summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc
+                )
             )
         )
         self._out(MAGIC)
@@ -219,7 +221,7 @@ class McapFileWriter:
         if self._zstd is not None:
             data = self._zstd.compress(records)
         elif self._compression == "lz4":
-            import lz4.frame  # only when asked for
+            import lz4.frame  # type: ignore[import-untyped]  # only when asked for
 
             data = lz4.frame.compress(records)
         else:
@@ -279,4 +281,5 @@ class McapFileWriter:
 def _record(record: McapRecord) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
-    return builder.end()
+    data: bytes = builder.end()  # type: ignore[no-untyped-call]
+    return data

@@ -4,8 +4,9 @@ A recording cut short by SIGKILL or a power cut has no summary: the ``mcap`` pac
 indexed reader (``make_reader(...).iter_messages()``), and the tools built on it, read
 nothing of it, although every flushed chunk is intact. :func:`recover_mcap` reads what
 :mod:`cslam_hil.recording.salvage` can (skipping damaged chunks and stretches) and writes
-it again through the ``mcap`` writer: the same schemas, channels, metadata and messages
-(log time, publish time, sequence, bytes), in file order, chunked, indexed and closed.
+it again through the recorder's writer (mcap_file.py): the same schemas, channels,
+metadata and messages (log time, publish time, sequence, bytes), in file order, chunked,
+indexed and closed.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.writer import CompressionType, Writer
 
 from cslam_hil import __version__
+from cslam_hil.recording.mcap_file import McapFileWriter
 from cslam_hil.recording.salvage import SalvageReport, salvage_records
 
 __all__ = ["RecoverReport", "recover_mcap"]
@@ -47,7 +48,7 @@ def recover_mcap(source: str | Path, target: str | Path) -> RecoverReport:
     channels: dict[int, Channel] = {}
     messages = metadata = unknown = 0
     with tmp.open("wb") as f:
-        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer = McapFileWriter(f, chunk_size=1 << 20, compression="zstd")
         writer.start(profile="", library=f"cslam-hil {__version__} (recovered)")
         for record in salvage_records(src, report):
             if isinstance(record, Schema):
@@ -74,7 +75,7 @@ def recover_mcap(source: str | Path, target: str | Path) -> RecoverReport:
                     out_id, record.log_time, record.data, record.publish_time, record.sequence
                 )
                 messages += 1
-        writer.finish()  # type: ignore[no-untyped-call]
+        writer.finish()
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, dst)

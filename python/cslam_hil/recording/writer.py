@@ -1,11 +1,12 @@
 """MCAP recorder: small zstd chunks, written out at least every ``flush_interval_ns``.
 
 The file is written chunk by chunk (mcap_file.py), the open chunk kept in memory until it
-exceeds ``chunk_size``; a daemon killed by SIGKILL or a power cut would lose it. The recorder
-therefore closes the chunk and hands the bytes to the OS whenever ``flush_interval_ns`` of host time has passed
-since the last flush (the daemon calls :meth:`McapRecorder.maybe_flush` on every tick), and
-optionally fsyncs them (power loss, not only a killed process). What a crash can lose is then
-bounded by the flush interval; :mod:`cslam_hil.recording.reader` reads such a file back.
+exceeds ``chunk_size``; a daemon killed by SIGKILL or a power cut would lose it. The
+recorder therefore closes the chunk and hands the bytes to the OS whenever
+``flush_interval_ns`` of host time has passed since the last flush (the daemon calls
+:meth:`McapRecorder.maybe_flush` on every tick), and optionally fsyncs them (power loss,
+not only a killed process). What a crash can lose is then bounded by the flush interval;
+:mod:`cslam_hil.recording.reader` reads such a file back.
 
 With ``keep_going`` (the boat daemon), a failed write (a full disk, an unplugged USB stick,
 EIO) never leaves the recorder: the file is closed where it broke (readable up to its last
