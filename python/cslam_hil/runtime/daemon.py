@@ -2,24 +2,18 @@
 
 One task per sensor awaits its source's next read (runtime/wiring.py builds the sources and
 their transports from the configuration) and hands each chunk, stamped by the runtime
-clock the moment it returned, to the core. The tick reports transport link changes (a pty
-closed, a TCP peer gone) as connection events, then runs the core's housekeeping. It is due
-``tick_ms`` after the last one, and the first read after that carries it: the loop is
-awake then anyway, and a timer of its own woke the process a hundred times a second, the
-largest share of the daemon's CPU beyond the reads and the core (docs/running-on-a-boat.md,
-section 8). When no read comes for another ``tick_ms`` (sensors silent, unplugged), a timer
-ticks instead, so ticks are never more than twice ``tick_ms`` apart. Transports reconnect
-by themselves (drivers' transport layer). Everything the core does is single-threaded in
-the event loop, so the order of events is the order the core sees, the order recorded, and
-the order a replay feeds back.
+clock the moment it returned, to the core; one task ticks every ``tick_ms`` and
+reports transport link changes (a pty closed, a TCP peer gone) as connection events before
+the tick. Transports reconnect by themselves (drivers' transport layer). Everything the core
+does is single-threaded in the event loop, so the order of events is the order the core
+sees, the order recorded, and the order a replay feeds back.
 
 Every task is supervised: an exception nobody expected (a decoder bug, a transport that
 raised what it should have handled) is reported with the task's name on every output
 (STATUSTEXT, stderr), on ``/log`` and in ``/health``, and the task starts again after a
 pause that doubles while it keeps failing (cslam_hil/supervision.py, shared with the fleet
-link's tasks, which report the same way); a tick that raises is reported as "tick", whichever
-read or timer ran it, and the next one is due as usual. One sensor's fault never silently
-ends that sensor for the rest of the run, nor the tick that sends HEARTBEAT.
+link's tasks, which report the same way). One sensor's fault never silently ends that
+sensor for the rest of the run, nor the tick that sends HEARTBEAT.
 
 A link lost and back between two ticks (a USB adapter reset, a pty re-created at once) is
 still a disconnection: the tick compares the transport's disconnect counter too, so
@@ -168,10 +162,6 @@ class Daemon:
                 cfg, self.core, self.clock, link_clock or self.clock, recording_dir
             )
         self._tasks: list[asyncio.Task[None]] = []
-        # The tick (see the module docstring): when the next is due (host monotonic ns;
-        # None: not ticking, as when the desk rig ticks the core itself) and its timer.
-        self._tick_due_ns: int | None = None
-        self._tick_timer: asyncio.TimerHandle | None = None
 
     async def _reader(self, name: str, source: SensorSource) -> None:
         core = self.core
@@ -192,40 +182,31 @@ class Daemon:
                 core.on_connection(name, False, stamp)
                 return
             core.on_data(name, data, stamp)
-            if self._tick_due_ns is not None and stamp.host_mono_ns >= self._tick_due_ns:
-                self._tick_now()
 
     def _task_failed(self, name: str, exc: Exception) -> None:
         self.core.task_failed(name, exc, self.clock.now())
 
-    def _tick_now(self) -> None:
-        """The tick, from a read or the timer; the next is due ``tick_ms`` from now, and the
-        timer is set for ``tick_ms`` after that (a read on time cancels it)."""
-        self.supervisor.call("tick", self._tick)
-        if self.stop_event.is_set():
-            return
-        if self._tick_timer is not None:
-            self._tick_timer.cancel()  # a cancelled timer never wakes the loop
+    async def _ticker(self) -> None:
         period = self.cfg.tick_ms / 1000.0
-        self._tick_timer = asyncio.get_running_loop().call_later(2 * period, self._tick_now)
-
-    def _tick(self) -> None:
-        if self.stop_event.is_set():
-            return  # shutting down: closing our own ports is not a sensor fault
-        stamp = self.clock.now()
-        self._tick_due_ns = stamp.host_mono_ns + int(self.cfg.tick_ms * 1e6)
-        for name, t in self.transports.items():
-            up = t.stats.connected
-            lost = t.stats.disconnects
-            if lost != self._disconnects[name]:
-                self._disconnects[name] = lost
-                if self._connected[name] and up:  # lost and back since the last tick
-                    self.core.on_connection(name, False, stamp)
-                    self._connected[name] = False
-            if up != self._connected[name]:
-                self._connected[name] = up
-                self.core.on_connection(name, up, stamp)
-        self.core.on_tick(stamp)
+        while not self.stop_event.is_set():
+            # A plain sleep: wait_for(stop_event.wait()) made a task and a timer per tick
+            # (100 a second), a measurable share of the daemon's CPU; run() cancels us.
+            await asyncio.sleep(period)
+            if self.stop_event.is_set():
+                return  # shutting down: closing our own ports is not a sensor fault
+            stamp = self.clock.now()
+            for name, t in self.transports.items():
+                up = t.stats.connected
+                lost = t.stats.disconnects
+                if lost != self._disconnects[name]:
+                    self._disconnects[name] = lost
+                    if self._connected[name] and up:  # lost and back since the last tick
+                        self.core.on_connection(name, False, stamp)
+                        self._connected[name] = False
+                if up != self._connected[name]:
+                    self._connected[name] = up
+                    self.core.on_connection(name, up, stamp)
+            self.core.on_tick(stamp)
 
     def start(self, ticker: bool = True) -> None:
         """Start the reader tasks (and the tick, unless the caller ticks the core itself,
@@ -239,10 +220,8 @@ class Daemon:
             asyncio.create_task(sup.run(n, functools.partial(self._reader, n, s)), name=f"read-{n}")
             for n, s in self.sources.items()
         ]
-        if ticker:  # the first tick is due one period from now, as every later one
-            period = self.cfg.tick_ms / 1000.0
-            self._tick_due_ns = self.clock.now().host_mono_ns + int(self.cfg.tick_ms * 1e6)
-            self._tick_timer = asyncio.get_running_loop().call_later(period, self._tick_now)
+        if ticker:
+            self._tasks.append(sup.spawn("tick", self._ticker))
         if self._mavlink is not None:
             self._mavlink.attach(asyncio.get_running_loop(), sup)
         if self.link is not None:
@@ -251,10 +230,6 @@ class Daemon:
     async def shutdown(self) -> DaemonResult:
         """Stop reading, close the ports, let the core finish, close the recording."""
         self.stop_event.set()
-        self._tick_due_ns = None
-        if self._tick_timer is not None:
-            self._tick_timer.cancel()
-            self._tick_timer = None
         for task in self._tasks:
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
