@@ -11,7 +11,9 @@ nothing with the bytes (the I/O floor of any Python daemon) — and the latency 
 measurement's bytes being read (arrival stamp) to the updated estimate having left (after
 the outputs' send, MAVLink to a UDP socket), per sensor that triggers an immediate
 publication (GPS, heading, laser). Targets: <= 10 % of one core; latency <= 2 ms median,
-<= 10 ms p99.
+<= 10 ms p99. Beside the CPU, the wake-ups a second of each loop (its thread's voluntary
+context switches): every wake-up of a Python loop costs CPU whatever it then does, and
+unlike a CPU share their count does not move with the machine's load.
 
 With ``--live-client`` the daemon also serves the live view (``[outputs.live]``, Foxglove
 WebSocket) and a client in another process subscribes to every channel it advertises and
@@ -29,6 +31,7 @@ import dataclasses
 import math
 import os
 import random
+import resource
 import shutil
 import socket
 import subprocess
@@ -203,7 +206,12 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
         proc.wait()
 
 
-async def _bare_reader(folder: Path, names: list[str], seconds: float) -> tuple[float, int]:
+def _wakeups() -> int:
+    """Times the calling thread (the event loop's) has blocked and been woken so far."""
+    return resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw
+
+
+async def _bare_reader(folder: Path, names: list[str], seconds: float) -> tuple[float, int, float]:
     streams = {n: SerialStream(str(folder / n), SerialOptions()) for n in names}
     total = 0
 
@@ -218,15 +226,17 @@ async def _bare_reader(folder: Path, names: list[str], seconds: float) -> tuple[
     tasks = [asyncio.create_task(read(n, s)) for n, s in streams.items()]
     await asyncio.sleep(0.2)
     (folder / "go").write_text("1")
-    c0, w0 = time.process_time(), time.monotonic()
+    c0, w0, k0 = time.process_time(), time.monotonic(), _wakeups()
     await asyncio.sleep(seconds)
-    cpu = (time.process_time() - c0) / (time.monotonic() - w0)
+    wall = time.monotonic() - w0
+    cpu = (time.process_time() - c0) / wall
+    wakeups = (_wakeups() - k0) / wall
     for t in tasks:
         t.cancel()
     for s in streams.values():
         await s.close()
     await asyncio.gather(*tasks, return_exceptions=True)
-    return cpu, total
+    return cpu, total, wakeups
 
 
 def _other_threads_cpu_s() -> float:
@@ -247,7 +257,7 @@ def _other_threads_cpu_s() -> float:
 
 async def _daemon(
     folder: Path, names: list[str], seconds: float, mcap_dir: Path, live: bool
-) -> tuple[float, float, Daemon, int]:
+) -> tuple[float, float, Daemon, int, float]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     cfg = _config(folder, names, sink.getsockname()[1], mcap_dir, live)
@@ -262,11 +272,12 @@ async def _daemon(
     await asyncio.sleep(0.2)
     (folder / "go").write_text("1")
     await asyncio.sleep(0.3)  # settle: ports open, first anchor
-    c0, w0, t0 = time.process_time(), time.monotonic(), _other_threads_cpu_s()
+    c0, w0, t0, k0 = time.process_time(), time.monotonic(), _other_threads_cpu_s(), _wakeups()
     await asyncio.sleep(seconds - 0.6)
     wall = time.monotonic() - w0
     cpu = (time.process_time() - c0) / wall
     threads = (_other_threads_cpu_s() - t0) / wall
+    wakeups = (_wakeups() - k0) / wall
     await run
     sink.close()
     received = 0
@@ -274,7 +285,7 @@ async def _daemon(
         client.terminate()
         out, _ = client.communicate(timeout=10)
         received = int(out.strip() or 0)
-    return cpu, threads, daemon, received
+    return cpu, threads, daemon, received, wakeups
 
 
 def _core_alone(log: Path, out: Path) -> tuple[float, float]:
@@ -315,21 +326,23 @@ def _one_run(
     seconds: float,
     base: Path,
     live: bool,
-) -> tuple[float, float, float, Daemon, int, int]:
+) -> tuple[float, float, float, Daemon, int, int, tuple[float, float]]:
     """One reference run then one daemon run on fresh emulators: (ref CPU, daemon CPU, the
     CPU of its threads other than the loop's, the daemon, bytes the reference read,
-    messages the live client decoded)."""
+    messages the live client decoded, the wake-ups a second of both loops)."""
     ref_dir, run_dir = base / "ref", base / "run"
     for d in (ref_dir, run_dir):
         shutil.rmtree(d, ignore_errors=True)
         d.mkdir()
     emu = _start_emulators(streams, ref_dir)
-    ref_cpu, ref_bytes = asyncio.run(_bare_reader(ref_dir, names, seconds))
+    ref_cpu, ref_bytes, ref_wakeups = asyncio.run(_bare_reader(ref_dir, names, seconds))
     _stop(emu)
     emu = _start_emulators(streams, run_dir)
-    cpu, threads, daemon, received = asyncio.run(_daemon(run_dir, names, seconds, base, live))
+    cpu, threads, daemon, received, wakeups = asyncio.run(
+        _daemon(run_dir, names, seconds, base, live)
+    )
     _stop(emu)
-    return ref_cpu, cpu, threads, daemon, ref_bytes, received
+    return ref_cpu, cpu, threads, daemon, ref_bytes, received, (ref_wakeups, wakeups)
 
 
 def main() -> int:
@@ -360,7 +373,10 @@ def main() -> int:
         f"FOG read every {READ_INTERVAL_MS:.0f} ms by both); "
         f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
     )
-    print(f"{'run':>4s}{'bare pty reader %':>20s}{'cslam-hil daemon %':>20s}{'ratio':>8s}")
+    print(
+        f"{'run':>4s}{'bare pty reader %':>20s}{'cslam-hil daemon %':>20s}{'ratio':>8s}"
+        f"{'wake-ups/s':>16s}"
+    )
     ref_cpus: list[float] = []
     cpus: list[float] = []
     lat: dict[str, list[int]] = {}
@@ -369,7 +385,7 @@ def main() -> int:
         base = Path(tmp)
         for k in range(args.repeat):
             print(f"run {k + 1}/{args.repeat} ...", file=sys.stderr)
-            ref_cpu, cpu, threads, daemon, ref_bytes, received = _one_run(
+            ref_cpu, cpu, threads, daemon, ref_bytes, received, wakes = _one_run(
                 streams, names, seconds, base, args.live_client
             )
             ref_cpus.append(ref_cpu)
@@ -382,7 +398,7 @@ def main() -> int:
                 )
             print(
                 f"{k + 1:4d}{100 * ref_cpu:20.1f}{100 * cpu:20.1f}{cpu / max(ref_cpu, 1e-9):7.1f}x"
-                + live_note
+                f"{wakes[0]:8.0f} /{wakes[1]:6.0f}" + live_note
             )
             run_lat: list[int] = []
             for sensor, values in daemon.core.latencies_ns.items():
