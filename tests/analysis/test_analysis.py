@@ -14,6 +14,8 @@ from cslam_hil.analysis.export import write_g2o, write_tum
 from cslam_hil.analysis.mcap_load import load_logs
 from cslam_hil.analysis.scoring import align_2d
 from cslam_hil.analysis.tracks import Track, cov_norm_m2
+from cslam_hil.messages import EstimateOut
+from cslam_hil.recording.estimate_record import encode_estimate
 from cslam_hil.recording.schemas import location_fix
 from cslam_hil.recording.writer import McapRecorder
 
@@ -42,20 +44,28 @@ def _write_log(path: Path, n: int = 600, cut: bool = False) -> None:
             ("clsf", (0.3, 0.0), (0.04, 0.01)),
             ("single", (0.0, 1.2), (0.25, 0.09)),
         ):
-            rec.write_json(
+            # As the daemon records its estimates (protobuf); vehicle and label from the
+            # topic and the file's metadata.
+            rec.write(
                 f"/boat1/estimate/{label}",
                 "cslam.Estimate",
-                {
-                    "time_ns": utc,
-                    "vehicle": "boat1",
-                    "label": label,
-                    "submap": 0,
-                    "pose_global": [xy[k, 0] + dx, xy[k, 1] + dy, yaw],
-                    "covariance_pose": [a, 0, 0, 0, c, 0, 0, 0, 0.001],
-                    "num_features": 0,
-                    "degraded": False,
-                },
+                encode_estimate(
+                    EstimateOut(
+                        time_ns=utc,
+                        host_utc_ns=utc,
+                        host_mono_ns=utc,
+                        pose=(xy[k, 0] + dx, xy[k, 1] + dy, yaw),
+                        covariance=(a, 0, 0, 0, c, 0, 0, 0, 0.001),
+                        velocity_body_mps=(1.0, 0.0),
+                        yaw_rate_radps=0.05,
+                        degraded=False,
+                        submap=0,
+                        trigger_sensor="",
+                        trigger_mono_ns=None,
+                    )
+                ),
                 utc,
+                message_encoding="protobuf",
             )
         if k % 2 == 0:
             from cslam_hil.runtime.geodesy import LocalTangentPlane

@@ -13,6 +13,7 @@ import numpy as np
 from link_helpers import Fleets
 
 from cslam_hil.recording import read_messages
+from cslam_hil.recording.estimate_record import estimate_document
 from cslam_hil.runtime.replay import replay
 
 # Measured by test_quantization (origin differences ~1e-6 m); the closed loop (origins
@@ -22,7 +23,10 @@ YAW_TOLERANCE_RAD = 1e-5
 
 
 def _estimates(mcap: Path) -> np.ndarray:
-    return np.array([m.json()["pose_global"] for m in read_messages(mcap, ["/estimate"])[0]])
+    messages = read_messages(mcap, ["/estimate"])[0]
+    return np.array(
+        [estimate_document(m.message_encoding, m.data)["pose_global"] for m in messages]
+    )
 
 
 def test_origins_arrive_over_the_network_and_are_applied(fleets: Fleets) -> None:

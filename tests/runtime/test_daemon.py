@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import math
 import random
 import socket
@@ -18,6 +17,7 @@ from runtime_helpers import boat_config, estimates, run_on_emulators
 from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.recording import read_messages
+from cslam_hil.recording.estimate_record import estimate_document
 from cslam_hil.runtime.daemon import Daemon, DaemonResult
 from cslam_hil.runtime.replay import replay
 from cslam_hil.sim import emulated_boat as eb
@@ -77,7 +77,7 @@ def test_live_run_tracks_the_boat_and_replays_bit_identically(tmp_path: Path) ->
     topics = {m.topic for m in messages}
     assert {"/raw/gps", "/raw/gyro", "/raw/fog", "/raw/dvl", "/estimate", "/pose", "/tf"} <= topics
     assert {"/gps/gps", "/sensors/fog", "/health", "/cslam/tick"} <= topics
-    est = [json.loads(d) for d in estimates(messages)]
+    est = [estimate_document("protobuf", d) for d in estimates(messages)]
     assert len(est) > 40
     ltp = track.ltp()
     last = est[-1]

@@ -12,6 +12,7 @@ import pytest
 from cslam_hil.config import parse_config
 from cslam_hil.messages import Stamp
 from cslam_hil.recording import McapRecorder, read_messages
+from cslam_hil.recording.estimate_record import estimate_document
 from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.device_clock import DeviceClock
 from cslam_hil.runtime.wiring import build_core
@@ -110,7 +111,9 @@ def test_gnss_fixes_are_used_at_their_epoch(tmp_path: Path) -> None:
             core.on_tick(Stamp(arrivals[k] + 50 * _MS, 0))
         rec.close()
         msgs, _ = read_messages(path, topics=["/estimate", "/health"])
-        est = [json.loads(m.data) for m in msgs if m.topic == "/estimate"]
+        est = [
+            estimate_document(m.message_encoding, m.data) for m in msgs if m.topic == "/estimate"
+        ]
         times = sorted({e["time_ns"] for e in est if e["trigger"] == "gps"})
         assert len(times) > 500
         # Each used fix's time against the nearest epoch.

@@ -45,6 +45,7 @@ from cslam_hil.cli.main import main
 from cslam_hil.config import dump_toml, load_config, parse_config
 from cslam_hil.messages import Stamp
 from cslam_hil.recording import read_messages
+from cslam_hil.recording.estimate_record import estimate_document
 from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime.wiring import build_core
 from cslam_hil.sim import emulated_boat as eb
@@ -308,7 +309,7 @@ def test_example_config_runs_logs_and_replays(
 
     # Estimates: anchored, published after every absolute update and at the pose rate,
     # near the moored boat (GNSS noise 0.5 m), with a map.
-    est = [json.loads(m.data) for m in live if m.topic == "/estimate"]
+    est = [estimate_document(m.message_encoding, m.data) for m in live if m.topic == "/estimate"]
     triggers = Counter(e["trigger"] for e in est)
     print(
         f"{example}: {len(est)} estimates {dict(triggers)}, features "

@@ -19,6 +19,7 @@ from cslam_drivers.transport.capture import Capture
 from cslam_drivers.transport.emulator import EmulatorOptions, PtyEmulator
 from cslam_hil.core import chi_square_quantile
 from cslam_hil.recording import read_messages
+from cslam_hil.recording.estimate_record import estimate_document
 from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.sim import emulated_boat as eb
@@ -84,7 +85,9 @@ def test_gps_outage_garbage_duplicates_and_reordering(tmp_path: Path) -> None:
         raw = b"".join(decode_raw(m.data)[3] for m in messages if m.topic == f"/raw/{name}")
         assert raw == sent, name
 
-    est = [m.json() for m in messages if m.topic == "/estimate"]
+    est = [
+        estimate_document(m.message_encoding, m.data) for m in messages if m.topic == "/estimate"
+    ]
     t0 = est[0]["time_ns"]
 
     def at(t_s: float) -> dict[str, object]:

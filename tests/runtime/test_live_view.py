@@ -147,7 +147,7 @@ def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path:
     daemon, path, seen = _session(tmp_path)
     channels = seen["channels"]
     # The recording's schemas, advertised as the MCAP registers them (the official
-    # Foxglove protobuf descriptors for the views, our JSON Schema for ours), and no raw
+    # Foxglove protobuf descriptors for the views, ours for the estimate), and no raw
     # byte channels.
     pose_ch = channels["/pose"]
     assert pose_ch["schemaName"] == "foxglove.PoseInFrame"
@@ -155,8 +155,9 @@ def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path:
     assert pose_ch["schemaEncoding"] == "protobuf"
     assert base64.b64decode(pose_ch["schema"]) == bytes(fm.PoseInFrame.get_schema().data)
     assert channels["/gps/gps"]["schemaName"] == "foxglove.LocationFix"
-    assert channels["/estimate"]["encoding"] == "json"
-    assert channels["/estimate"]["schemaEncoding"] == "jsonschema"
+    assert channels["/estimate"]["schemaName"] == "cslam.Estimate"
+    assert channels["/estimate"]["encoding"] == "protobuf"
+    assert channels["/estimate"]["schemaEncoding"] == "protobuf"
     assert not [t for t in channels if t.startswith("/raw/")]
 
     # Decoded as Foxglove decodes them: from the advertised schema alone.
@@ -166,6 +167,11 @@ def test_a_websocket_client_sees_the_mcap_channels_of_a_running_daemon(tmp_path:
     assert poses[-1].frame_id == "enu"
     assert poses[-1].timestamp.seconds > 1_600_000_000
     assert abs(poses[-1].pose.orientation.w) <= 1.0
+    estimates = [_decoder(channels["/estimate"])(p) for _, p in frames["/estimate"]]
+    assert len(estimates[-1].pose_global) == 3
+    assert len(estimates[-1].covariance_pose) == 9
+    assert estimates[-1].covariance_pose[0] > 0.0
+    assert estimates[-1].time_utc_ns > 1_600_000_000 * 10**9
     fixes = [_decoder(channels["/gps/gps"])(p) for _, p in frames["/gps/gps"]]
     assert fixes
     assert -90 <= fixes[-1].latitude <= 90

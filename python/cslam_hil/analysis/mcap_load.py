@@ -12,6 +12,8 @@ Recognized content (schema name, else topic suffix), JSON-encoded but for the Fo
 - ``cslam.VehicleEstimate`` (topics ``/<vehicle>/estimate``, ``/<vehicle>/estimate/<label>``):
   ``vehicle``, ``label`` ("clsf", "single", ...), ``x_m``, ``y_m``, ``yaw_rad``,
   ``P_xy_m2`` (2x2) or ``covariance`` (3x3 row-major over x, y, yaw).
+- ``cslam.Estimate`` (a boat daemon's ``/estimate``; protobuf, or the JSON of older
+  recordings: recording/estimate_record.py): ``pose_global`` and ``covariance_pose``.
 - ``foxglove.PoseInFrame`` with a sibling covariance is not enough for the figures; poses
   without covariance are read with zero covariance.
 - ``foxglove.LocationFix`` (GNSS fixes; protobuf, decoded against the file's schema, or
@@ -32,6 +34,7 @@ import numpy as np
 from mcap.records import Schema
 
 from cslam_hil.analysis.tracks import FeatureMap, FixSeries, LogData, Track
+from cslam_hil.recording.estimate_record import estimate_document
 from cslam_hil.recording.view_decoder import decode_record
 
 __all__ = ["ProgressFn", "load_logs"]
@@ -237,10 +240,14 @@ def _dispatch(
         return
     doc: Any
     try:
-        doc = decode_record(schema_record, message_encoding, data)
+        if kind == "core_estimate":  # protobuf, or JSON in recordings made before
+            doc = estimate_document(message_encoding, data)
+        else:
+            doc = decode_record(schema_record, message_encoding, data)
     except (UnicodeDecodeError, ValueError):  # JSONDecodeError is a ValueError
         return
-    if message_encoding == "protobuf":  # the views since they are Foxglove's own messages
+    if message_encoding == "protobuf" and kind != "core_estimate":
+        # The views since they are Foxglove's own messages.
         doc = _fix_document(doc) if kind == "fix" else None
     if not _is_document(doc):
         return

@@ -526,6 +526,7 @@ def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
     import tomllib
 
     from cslam_hil.config import parse_config
+    from cslam_hil.recording.estimate_record import estimate_document
     from cslam_hil.recording.reader import read_messages, read_metadata
 
     p = Path(path)
@@ -565,7 +566,7 @@ def read_mcap_laser(path: str | Path, *, sensor: str | None = None) -> LaserLog:
     for index, m in enumerate(messages, start=1):
         try:
             if m.topic == "/estimate" and m.schema_name == "cslam.Estimate":
-                doc = m.json()
+                doc = estimate_document(m.message_encoding, m.data)
                 pose = doc["pose_global"]
                 est_t.append(int(doc.get("time_utc_ns", m.log_time_ns)))
                 est_pose.append(_pose([str(v) for v in pose[:3]], "pose_global"))

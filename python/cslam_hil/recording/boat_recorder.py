@@ -11,11 +11,11 @@ how each becomes records, and nothing here feeds back into the core:
   (``cslam.MessageBatch``, JSON; a high-rate IMU's frames ``cslam.ImuBatch``, protobuf
   columns, imu_record.py): a 1 kHz FOG costs one record per 100 ms, not a thousand a
   second;
-- the estimates (``/estimate``, every publication) and the Foxglove views a person looks
-  at (the official Foxglove messages, protobuf: schemas.py): ``/pose`` and ``/tf`` at the
-  pose rate, ``/gps/<sensor>`` fixes, ``/laser/<sensor>`` scans, a lidar turn now and then
-  on ``/cloud/<sensor>``, the sub-map's features on ``/map``, ``/log`` lines and
-  ``/health``.
+- the estimates (``/estimate``, every publication, ``cslam.Estimate`` in protobuf:
+  estimate_record.py) and the Foxglove views a person looks at (the official Foxglove
+  messages, protobuf: schemas.py): ``/pose`` and ``/tf`` at the pose rate,
+  ``/gps/<sensor>`` fixes, ``/laser/<sensor>`` scans, a lidar turn now and then on
+  ``/cloud/<sensor>``, the sub-map's features on ``/map``, ``/log`` lines and ``/health``.
 """
 
 from __future__ import annotations
@@ -36,6 +36,8 @@ from cslam_hil.messages import (
     Stamp,
 )
 from cslam_hil.recording import schemas as fx
+from cslam_hil.recording.estimate_record import SCHEMA_NAME as ESTIMATE_SCHEMA_NAME
+from cslam_hil.recording.estimate_record import encode_estimate
 from cslam_hil.recording.imu_record import SCHEMA_NAME as IMU_SCHEMA_NAME
 from cslam_hil.recording.imu_record import encode_imu_batches
 from cslam_hil.recording.json_text import batch_json, field_names, jsonable
@@ -164,25 +166,12 @@ class BoatRecorder:
         """A publication: on ``/estimate`` always; the timer's (no trigger) also on the
         Foxglove views ``/pose`` and ``/tf``, which are for a person looking at the run."""
         log_ns = est.host_utc_ns
-        self.mcap.write_json(
+        self.mcap.write(
             "/estimate",
-            "cslam.Estimate",
-            {
-                "time_ns": est.time_ns,
-                "time_utc_ns": est.time_utc_ns,
-                "submap": est.submap,
-                # Tuples are JSON arrays (the encoder writes them as lists).
-                "pose_local": est.pose_local,
-                "covariance_local": est.covariance_local,
-                "pose_global": est.pose,
-                "covariance_pose": est.covariance,
-                "origin": est.origin,
-                "num_features": est.num_features,
-                "velocity_body_mps": est.velocity_body_mps,
-                "degraded": est.degraded,
-                "trigger": est.trigger_sensor,
-            },
+            ESTIMATE_SCHEMA_NAME,
+            encode_estimate(est),
             log_time_ns=log_ns,
+            message_encoding="protobuf",
         )
         if est.trigger_sensor:
             return

@@ -5,10 +5,10 @@ scans, point clouds, the map with covariance ellipses, log lines) are the offici
 messages as foxglove-sdk carries them: protobuf, encoded by the SDK's own classes
 (``foxglove.messages``), with the SDK's descriptor as the MCAP schema. Nothing of those
 schemas is written here, so the recording and the live view cannot drift from what Foxglove
-expects. The ``cslam.*`` schemas are ours, JSON with JSON schemas: decoded messages, the
-full estimate, ticks and health; a high-rate IMU's frames are protobuf columns
-(``cslam.ImuBatch``, recording/imu_record.py); the raw sensor bytes are binary,
-schemaless (recording/rawchunk.py).
+expects. The ``cslam.*`` schemas are ours, JSON with JSON schemas: decoded messages, ticks
+and health; the full estimate and a high-rate IMU's frames are protobuf (``cslam.Estimate``,
+recording/estimate_record.py; ``cslam.ImuBatch``, recording/imu_record.py); the raw sensor
+bytes are binary, schemaless (recording/rawchunk.py).
 
 One record, one encoding: the recorder writes these bytes to the MCAP file and hands the
 same bytes to the live view (recording/live.py).
@@ -25,6 +25,8 @@ import foxglove.messages as fm
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.recording.estimate_record import ESTIMATE_SCHEMA
+from cslam_hil.recording.estimate_record import SCHEMA_NAME as ESTIMATE_SCHEMA_NAME
 from cslam_hil.recording.imu_record import IMU_BATCH_SCHEMA
 from cslam_hil.recording.imu_record import SCHEMA_NAME as IMU_SCHEMA_NAME
 
@@ -58,19 +60,6 @@ SCHEMAS: dict[str, JsonObject] = {
         "cslam.Tick",
         {"host_mono_ns": {"type": "integer"}, "host_utc_ns": {"type": "integer"}},
     ),
-    "cslam.Estimate": _obj(
-        "cslam.Estimate",
-        {
-            "time_ns": {"type": "integer"},
-            "time_utc_ns": {"type": "integer"},
-            "submap": {"type": "integer"},
-            "pose_local": {"type": "array", "items": {"type": "number"}},
-            "pose_global": {"type": "array", "items": {"type": "number"}},
-            "covariance_pose": {"type": "array", "items": {"type": "number"}},
-            "num_features": {"type": "integer"},
-            "degraded": {"type": "boolean"},
-        },
-    ),
     "cslam.Health": _obj("cslam.Health", {"degraded": {"type": "boolean"}}),
     "cslam.LinkEvent": _obj(
         "cslam.LinkEvent",
@@ -99,13 +88,15 @@ SCHEMAS: dict[str, JsonObject] = {
 def schema_record(name: str) -> tuple[str, bytes]:
     """``(schema encoding, schema data)`` of a schema name for an MCAP Schema record or a
     live channel: the SDK's protobuf descriptor for ``foxglove.*``, ours for ``cslam.*``
-    (JSON schemas, and the protobuf descriptor of ``cslam.ImuBatch``, recording/
-    imu_record.py). ValueError for a name neither knows."""
+    (JSON schemas, and the protobuf descriptors of ``cslam.Estimate`` and ``cslam.ImuBatch``,
+    recording/estimate_record.py and imu_record.py). ValueError for a name neither knows."""
     record = _SCHEMA_RECORDS.get(name)
     if record is not None:
         return record
     if name == IMU_SCHEMA_NAME:
         record = ("protobuf", IMU_BATCH_SCHEMA)
+    elif name == ESTIMATE_SCHEMA_NAME:
+        record = ("protobuf", ESTIMATE_SCHEMA)
     elif name.startswith(FOXGLOVE_PREFIX):
         cls = getattr(fm, name[len(FOXGLOVE_PREFIX) :], None)
         if cls is None or not hasattr(cls, "get_schema"):
