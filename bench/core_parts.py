@@ -1,13 +1,14 @@
 """Where the boat core's CPU goes: a daemon recording's events fed in-process, part by part.
 
-The events of a recording (``bench_daemon.py --keep-mcap FILE`` writes one) are replayed
-through a fresh core recording to a temporary file and sending MAVLink to a local socket,
-as ``bench_daemon.py`` measures "the core alone"; here the core's methods are wrapped to
-add up the thread CPU time spent inside each (the wrappers' own cost, a microsecond a
-call, is in the figures). Parts nest: a publication triggered by an update is inside that
-sensor's read, the recording's parts inside both. The best of ``--repeat`` passes.
+Not a ``bench_*.py`` of ``make bench``: it needs a recording. The events of one
+(``bench_daemon.py --keep-mcap FILE`` writes it) are replayed through a fresh core
+recording to a temporary file and sending MAVLink to a local socket, as ``bench_daemon.py``
+measures "the core alone"; here the core's methods are wrapped to add up the thread CPU
+time spent inside each (the wrappers' own cost, a microsecond a call, is in the figures).
+Parts nest: a publication triggered by an update is inside that sensor's read, the
+recording's parts inside both. The best of ``--repeat`` passes.
 
-    .venv/bin/python bench/bench_core_parts.py FILE.mcap [--repeat 3]
+    .venv/bin/python bench/core_parts.py FILE.mcap [--repeat 3]
 """
 
 from __future__ import annotations
