@@ -39,6 +39,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -288,14 +289,11 @@ async def _daemon(
     return cpu, threads, daemon, received, wakeups
 
 
-def _core_alone(log: Path, out: Path) -> tuple[float, float]:
-    """CPU share of the fusion core alone: the recorded events of ``log`` fed in-process
-    (cslam_hil.runtime.replay) to a fresh core recording to ``out`` and sending MAVLink
-    to a local socket; best of 3. Returns (share of one core, span of the events in s)."""
-    from cslam_hil.recording import McapRecorder
-    from cslam_hil.runtime.mavlink_out import MavlinkOutput
-    from cslam_hil.runtime.replay import feed_events, recorded_config, recorded_events
-    from cslam_hil.runtime.wiring import build_core
+def core_replay_inputs(log: Path) -> tuple[Any, list[Any], float, socket.socket, Any]:
+    """What feeding ``log``'s events to a fresh core takes (here and in core_parts.py): its
+    recorded configuration, its events, their span in s, and a MAVLink output configuration
+    sending to a local socket (returned: the caller closes it)."""
+    from cslam_hil.runtime.replay import recorded_config, recorded_events
 
     cfg = recorded_config(log)
     events, _ = recorded_events(log)
@@ -306,6 +304,19 @@ def _core_alone(log: Path, out: Path) -> tuple[float, float]:
     mav_cfg = dataclasses.replace(
         cfg.outputs.mavlink, url=f"udpout:127.0.0.1:{sink.getsockname()[1]}"
     )
+    return cfg, events, span_s, sink, mav_cfg
+
+
+def _core_alone(log: Path, out: Path) -> tuple[float, float]:
+    """CPU share of the fusion core alone: the recorded events of ``log`` fed in-process
+    (cslam_hil.runtime.replay) to a fresh core recording to ``out`` and sending MAVLink
+    to a local socket; best of 3. Returns (share of one core, span of the events in s)."""
+    from cslam_hil.recording import McapRecorder
+    from cslam_hil.runtime.mavlink_out import MavlinkOutput
+    from cslam_hil.runtime.replay import feed_events
+    from cslam_hil.runtime.wiring import build_core
+
+    cfg, events, span_s, sink, mav_cfg = core_replay_inputs(log)
     best = math.inf
     for _ in range(3):
         rec = McapRecorder(out, metadata={})

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import argparse
 import collections
-import dataclasses
 import functools
-import socket
 import sys
 import tempfile
 import time
@@ -25,13 +23,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from bench_daemon import core_replay_inputs  # beside this file
+
 from cslam_drivers.source import SensorSource
 from cslam_hil.recording import McapRecorder
 from cslam_hil.recording.boat_recorder import BoatRecorder
 from cslam_hil.runtime.boat_core import BoatCore
 from cslam_hil.runtime.estimator import VehicleEstimator
 from cslam_hil.runtime.mavlink_out import MavlinkOutput
-from cslam_hil.runtime.replay import feed_events, recorded_config, recorded_events
+from cslam_hil.runtime.replay import feed_events
 from cslam_hil.runtime.wiring import build_core
 
 _SPENT: collections.Counter[str] = collections.Counter()
@@ -74,15 +74,7 @@ def main() -> int:
     parser.add_argument("mcap", type=Path)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    cfg = recorded_config(args.mcap)
-    events, _ = recorded_events(args.mcap)
-    stamps = [m.log_time_ns for m in events]
-    span_s = (max(stamps) - min(stamps)) / 1e9
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sink.bind(("127.0.0.1", 0))
-    mav_cfg = dataclasses.replace(
-        cfg.outputs.mavlink, url=f"udpout:127.0.0.1:{sink.getsockname()[1]}"
-    )
+    cfg, events, span_s, sink, mav_cfg = core_replay_inputs(args.mcap)
     _instrument()
     best: tuple[int, dict[str, int], dict[str, int]] | None = None
     with tempfile.TemporaryDirectory() as tmp:

@@ -23,15 +23,14 @@ import json
 import struct
 from typing import Any
 
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-
 from cslam_hil.messages import EstimateOut
+from cslam_hil.recording.proto_schema import FieldType, flat_message
 
 __all__ = ["ESTIMATE_SCHEMA", "SCHEMA_NAME", "encode_estimate", "estimate_document"]
 
 SCHEMA_NAME = "cslam.Estimate"
 
-_F = descriptor_pb2.FieldDescriptorProto
+_F = FieldType
 # (name, type, repeated), numbered from 1 in this order (the encoder's order too).
 _FIELDS = (
     ("time_ns", _F.TYPE_INT64, False),
@@ -50,26 +49,7 @@ _FIELDS = (
 _REPEATED = tuple(name for name, _, repeated in _FIELDS if repeated)
 
 
-def _file() -> descriptor_pb2.FileDescriptorProto:
-    f = descriptor_pb2.FileDescriptorProto(
-        name="cslam/Estimate.proto", package="cslam", syntax="proto3"
-    )
-    message = f.message_type.add(name="Estimate")
-    for number, (name, kind, repeated) in enumerate(_FIELDS, start=1):
-        message.field.add(
-            name=name,
-            number=number,
-            type=kind,
-            label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
-        )
-    return f
-
-
-_FILE = _file()
-ESTIMATE_SCHEMA: bytes = descriptor_pb2.FileDescriptorSet(file=[_FILE]).SerializeToString()
-_POOL = descriptor_pool.DescriptorPool()
-_POOL.Add(_FILE)
-_EstimateRecord: Any = message_factory.GetMessageClass(_POOL.FindMessageTypeByName(SCHEMA_NAME))
+ESTIMATE_SCHEMA, _EstimateRecord = flat_message(SCHEMA_NAME, _FIELDS)
 
 _DOUBLES = [struct.Struct(f"<{n}d") for n in range(10)]  # packed doubles, by count
 

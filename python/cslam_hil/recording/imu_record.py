@@ -23,16 +23,16 @@ from itertools import chain
 from typing import Any
 
 import numpy as np
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 from cslam_hil.messages import ImuBatch
 from cslam_hil.messages.imu import STANDARD_GRAVITY_MPS2
+from cslam_hil.recording.proto_schema import FieldType, flat_message
 
 __all__ = ["IMU_BATCH_SCHEMA", "SCHEMA_NAME", "encode_imu_batches"]
 
 SCHEMA_NAME = "cslam.ImuBatch"
 
-_F = descriptor_pb2.FieldDescriptorProto
+_F = FieldType
 _FIELDS = (
     ("sensor", _F.TYPE_STRING, False),
     ("source", _F.TYPE_STRING, False),
@@ -54,26 +54,7 @@ _FIELDS = (
 )
 
 
-def _file() -> descriptor_pb2.FileDescriptorProto:
-    f = descriptor_pb2.FileDescriptorProto(
-        name="cslam/ImuBatch.proto", package="cslam", syntax="proto3"
-    )
-    message = f.message_type.add(name="ImuBatch")
-    for number, (name, kind, repeated) in enumerate(_FIELDS, start=1):
-        message.field.add(
-            name=name,
-            number=number,
-            type=kind,
-            label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
-        )
-    return f
-
-
-_FILE = _file()
-IMU_BATCH_SCHEMA: bytes = descriptor_pb2.FileDescriptorSet(file=[_FILE]).SerializeToString()
-_POOL = descriptor_pool.DescriptorPool()
-_POOL.Add(_FILE)
-_ImuBatchRecord: Any = message_factory.GetMessageClass(_POOL.FindMessageTypeByName(SCHEMA_NAME))
+IMU_BATCH_SCHEMA, _ImuBatchRecord = flat_message(SCHEMA_NAME, _FIELDS)
 
 
 def _column(parts: Iterable[Sequence[Any]]) -> list[Any]:
