@@ -62,10 +62,13 @@ __all__ = [
     "GraphSlamOptions",
     "LoopOptions",
     "OdometryNoise",
+    "PlaceMatch",
     "ProximityCandidates",
     "SessionBackEnd",
+    "SessionSlam",
     "SessionState",
     "run_graph_slam",
+    "verify_place",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -318,6 +321,76 @@ class ProximityCandidates:
 # ---------------------------------------------------------------------------- pipeline
 
 
+@dataclass(frozen=True)
+class PlaceMatch:
+    """The verdict of :func:`verify_place`: ``transform`` is the scan's pose in the map's
+    frame as matched (zeros when nothing matched), ``information`` that of the ICP match."""
+
+    ok: bool
+    reason: str
+    transform: FloatArray
+    inliers: int = 0
+    fitness: float = 0.0
+    information: FloatArray = field(default_factory=lambda: np.zeros((3, 3)))
+
+
+def verify_place(
+    ref_pts: FloatArray,
+    ref_nrm: FloatArray,
+    scan: FloatArray,
+    guess: FloatArray,
+    window: CorrelativeOptions,
+    loops: LoopOptions,
+    map_cell_m: float,
+    gate_m: float = math.inf,
+) -> PlaceMatch:
+    """Is ``scan`` (points in its own frame) seen from near ``guess`` in the map ``ref_pts``
+    (with normals)? An exact correlative search over ``window`` around the guess, refined by
+    ICP, then every test of :class:`LoopOptions`: the score, no distinct look-alike pose, a
+    correction of the guess within ``gate_m``, ICP staying at the correlative optimum, the
+    fitness, the inlier count and the residual. Used within a session and between sessions.
+    """
+    lo = loops
+    zero = np.zeros(3)
+    if len(scan) < lo.min_inliers:
+        return PlaceMatch(False, "too few points in the scan", zero)
+    if len(ref_pts) < lo.min_inliers:
+        return PlaceMatch(False, "too few points in the candidate's map", zero)
+    c = correlative_search(ref_pts, scan, guess, window)
+    if c.score < lo.min_score:
+        return PlaceMatch(False, f"correlative score {c.score:.2f} < {lo.min_score}", c.pose)
+    m = match_scan(PointMap(ref_pts, ref_nrm, map_cell_m), scan, c.pose, lo.icp)
+    if not m.ok:
+        return PlaceMatch(False, f"ICP: {m.reason}", c.pose)
+    if c.second_score > 0.0:
+        # A look-alike pose is tolerated only where the match's own information already
+        # says it cannot tell the two apart (along a corridor); anywhere else it is a
+        # second place that fits, and the closure is ambiguous.
+        off = _between(m.pose, c.second_pose)
+        d2 = float(off @ m.information @ off)
+        if d2 > lo.max_ambiguity_chi2:
+            return PlaceMatch(
+                False,
+                f"ambiguous: a distinct pose scores {c.second_score:.2f} vs {c.score:.2f}",
+                c.pose,
+            )
+    failure = ""
+    correction = math.hypot(*_between(guess, m.pose)[:2])
+    if correction > gate_m:
+        failure = f"corrects the estimate by {correction:.2f} m > gate {gate_m:.2f} m"
+    elif math.hypot(*(m.pose[:2] - c.pose[:2])) > lo.max_refine_shift_m:
+        failure = "ICP left the correlative optimum"
+    elif m.fitness < lo.min_fitness:
+        failure = f"fitness {m.fitness:.2f} < {lo.min_fitness}"
+    elif m.inliers < lo.min_inliers:
+        failure = f"{m.inliers} inliers < {lo.min_inliers}"
+    elif m.rms_m > lo.max_rms_m:
+        failure = f"rms {m.rms_m:.3f} m > {lo.max_rms_m}"
+    if failure:
+        return PlaceMatch(False, failure, m.pose, m.inliers, m.fitness)
+    return PlaceMatch(True, "accepted", m.pose, m.inliers, m.fitness, m.information)
+
+
 def _robot_points(rec: LaserRecord, opts: GraphSlamOptions) -> FloatArray:
     r = rec.ranges_m
     a = rec.angles_rad
@@ -432,7 +505,9 @@ class SessionBackEnd:
         return self.graph.graph.poses()
 
 
-class _Session:
+class SessionSlam:
+    """One session's front end and back end, fed record by record (:meth:`offer`)."""
+
     def __init__(self, opts: GraphSlamOptions, sources: Sequence[CandidateSource] | None) -> None:
         self.o = opts
         self.state = SessionState()
@@ -448,6 +523,8 @@ class _Session:
         self.last_odo = np.zeros(3)
         self.last_pose = np.zeros(3)
         self.tracking_map: PointMap | None = None
+        # The newest keyframe's odometry edge (measurement, information); None at the first.
+        self.last_edge: tuple[FloatArray, FloatArray] | None = None
         self.rejected_at: dict[int, int] = {}  # candidate keyframe -> keyframe that rejected it
         self.stats: dict[str, float] = {
             "tracking_failures": 0.0,
@@ -495,6 +572,7 @@ class _Session:
         pose = _compose(prev, z)
         st.poses = np.vstack([st.poses, pose])
         self.backend.add_keyframe(pose, z, info)
+        self.last_edge = (z, info)
         t1 = time.perf_counter()
         self.stats["match_s"] += t1 - t0
         accepted = self._close_loops(k)
@@ -570,19 +648,19 @@ class _Session:
 
     # -- loop closures
 
-    def _reference(self, i: int) -> tuple[FloatArray, FloatArray]:
+    def reference_map(self, i: int) -> tuple[FloatArray, FloatArray]:
         """Keyframe i's map: its scan and its neighbours', in i's frame, with normals."""
         st = self.state
         r = self.o.loops.reference_keyframes
         pts, nrm = [], []
-        for j in range(max(0, i - r), min(st.num_keyframes - 1, i + r + 1)):
+        for j in range(max(0, i - r), min(st.num_keyframes, i + r + 1)):
             rel = _between(st.poses[i], st.poses[j])
             v = st.valid[j]
             pts.append(transform_point(rel, st.points[j][v]))
             nrm.append(_rotate(rel[2], st.normals[j][v]))
         return np.concatenate(pts), np.concatenate(nrm)
 
-    def _query(self, k: int) -> FloatArray:
+    def query_scan(self, k: int) -> FloatArray:
         """The newest keyframe k's scan with its predecessors', in k's frame."""
         st = self.state
         first = max(0, k - self.o.loops.query_keyframes)
@@ -595,17 +673,8 @@ class _Session:
     def _verify(self, i: int, k: int, source: str) -> tuple[Closure, FloatArray | None]:
         lo = self.o.loops
         st = self.state
-        zero = np.zeros(3)
-
-        def reject(reason: str, t: FloatArray = zero, inl: int = 0, fit: float = 0.0) -> Closure:
-            return Closure(i, k, t, inl, fit, False, reason, source)
-
-        scan = self._query(k)
-        if len(scan) < lo.min_inliers:
-            return reject("too few points in the scan"), None
-        ref_pts, ref_nrm = self._reference(i)
-        if len(ref_pts) < lo.min_inliers:
-            return reject("too few points in the candidate's map"), None
+        scan = self.query_scan(k)
+        ref_pts, ref_nrm = self.reference_map(i)
         guess = _between(st.poses[i], st.poses[k])
         gate = lo.gate_m + lo.gate_per_m * (st.travel_m[k] - st.travel_m[i])
         drift = self.backend.drift_covariance(i, k) if lo.gate_sigma > 0.0 else None
@@ -613,46 +682,10 @@ class _Session:
             sigma = math.sqrt(max(0.0, float(np.linalg.eigvalsh(drift[:2, :2])[-1])))
             gate = max(gate, lo.gate_sigma * sigma)
         window = replace(lo.correlative, window_xy_m=min(gate, lo.max_window_m))
-        c = correlative_search(ref_pts, scan, guess, window)
-        if c.score < lo.min_score:
-            return reject(f"correlative score {c.score:.2f} < {lo.min_score}", c.pose), None
-        m = match_scan(PointMap(ref_pts, ref_nrm, self.o.map_cell_m), scan, c.pose, lo.icp)
-        if not m.ok:
-            return reject(f"ICP: {m.reason}", c.pose), None
-        if c.second_score > 0.0:
-            # A look-alike pose is tolerated only where the match's own information already
-            # says it cannot tell the two apart (along a corridor); anywhere else it is a
-            # second place that fits, and the closure is ambiguous.
-            off = _between(m.pose, c.second_pose)
-            d2 = float(off @ m.information @ off)
-            if d2 > lo.max_ambiguity_chi2:
-                return reject(
-                    f"ambiguous: a distinct pose scores {c.second_score:.2f} vs {c.score:.2f}",
-                    c.pose,
-                ), None
-        correction = math.hypot(*_between(guess, m.pose)[:2])
-        if correction > gate:
-            return reject(
-                f"corrects the estimate by {correction:.2f} m > gate {gate:.2f} m",
-                m.pose,
-                m.inliers,
-                m.fitness,
-            ), None
-        if math.hypot(*(m.pose[:2] - c.pose[:2])) > lo.max_refine_shift_m:
-            return reject("ICP left the correlative optimum", m.pose, m.inliers, m.fitness), None
-        if m.fitness < lo.min_fitness:
-            return reject(
-                f"fitness {m.fitness:.2f} < {lo.min_fitness}", m.pose, m.inliers, m.fitness
-            ), None
-        if m.inliers < lo.min_inliers:
-            return reject(
-                f"{m.inliers} inliers < {lo.min_inliers}", m.pose, m.inliers, m.fitness
-            ), None
-        if m.rms_m > lo.max_rms_m:
-            return reject(
-                f"rms {m.rms_m:.3f} m > {lo.max_rms_m}", m.pose, m.inliers, m.fitness
-            ), None
-        return Closure(i, k, m.pose, m.inliers, m.fitness, True, "accepted", source), m.information
+        v = verify_place(ref_pts, ref_nrm, scan, guess, window, lo, self.o.map_cell_m, gate)
+        return Closure(i, k, v.transform, v.inliers, v.fitness, v.ok, v.reason, source), (
+            v.information if v.ok else None
+        )
 
     def _rejected_lately(self, i: int, k: int) -> bool:
         """Was candidate i, or a neighbour sharing its map, rejected too few keyframes ago?"""
@@ -727,6 +760,26 @@ class _Session:
         ]
         return g.poses(), edges
 
+    def result(
+        self, poses: FloatArray, edges: list[GraphEdge], runtime_s: float, log_duration_s: float
+    ) -> GraphSlamResult:
+        """The session's result from the poses and edges :meth:`finish` returned."""
+        st = self.state
+        return GraphSlamResult(
+            keyframe_times_s=np.asarray(st.times_s, dtype=np.float64),
+            keyframe_record_index=np.asarray(st.record_index, dtype=np.int64),
+            poses=np.asarray(poses, dtype=np.float64).reshape(-1, 3),
+            odometry_poses=np.asarray(st.odometry, dtype=np.float64).reshape(-1, 3),
+            keyframe_points=list(st.points),
+            edges=edges,
+            closures=self.closures,
+            runtime_s=runtime_s,
+            log_duration_s=log_duration_s,
+            stats=dict(self.stats),
+            record_keyframe=np.asarray(self.record_keyframe, dtype=np.int64),
+            record_offsets=np.asarray(self.record_offsets, dtype=np.float64).reshape(-1, 3),
+        )
+
 
 def run_graph_slam(
     log: LaserLog,
@@ -744,7 +797,7 @@ def run_graph_slam(
     opts.validate()
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    session = _Session(opts, candidate_sources)
+    session = SessionSlam(opts, candidate_sources)
     n = len(log.records)
     step = max(1, n // 200)
     for i, rec in enumerate(log.records):
@@ -753,21 +806,7 @@ def run_graph_slam(
             progress(i + 1, n)
     t_fin = time.perf_counter()
     poses, edges = session.finish()
-    st = session.state
     session.stats["final_solve_s"] = time.perf_counter() - t_fin
     # CPU time beside the wall time: on a shared machine the wall time overstates the cost.
     session.stats["cpu_s"] = time.process_time() - cpu0
-    return GraphSlamResult(
-        keyframe_times_s=np.asarray(st.times_s, dtype=np.float64),
-        keyframe_record_index=np.asarray(st.record_index, dtype=np.int64),
-        poses=np.asarray(poses, dtype=np.float64).reshape(-1, 3),
-        odometry_poses=np.asarray(st.odometry, dtype=np.float64).reshape(-1, 3),
-        keyframe_points=list(st.points),
-        edges=edges,
-        closures=session.closures,
-        runtime_s=time.perf_counter() - t0,
-        log_duration_s=log.duration_s,
-        stats=dict(session.stats),
-        record_keyframe=np.asarray(session.record_keyframe, dtype=np.int64),
-        record_offsets=np.asarray(session.record_offsets, dtype=np.float64).reshape(-1, 3),
-    )
+    return session.result(poses, edges, time.perf_counter() - t0, log.duration_s)
