@@ -63,6 +63,7 @@ __all__ = [
     "MultiSessionResult",
     "WrongClosureInjection",
     "move_log",
+    "random_frames",
     "run_multi_session",
     "split_log",
 ]
@@ -130,23 +131,31 @@ class MultiSessionOptions:
     # by chance; 3 asks for two such coincidences, while a single look-alike place (seen
     # by consecutive keyframes) counts once thanks to join_spread_m.
     loops_to_join: int = 3
-    # Closures count as distinct places when their keyframes are at least this far apart
-    # along both sessions' paths.
+    # Closures count as distinct views when, in both sessions, their keyframes are at least
+    # this far apart or this far turned (a 180-degree scanner turned by 30 degrees sees a
+    # sixth of its view anew).
     join_spread_m: float = 1.0
+    join_spread_rad: float = 0.5
     # The joint graph is optimized once this many believed closures link the group, and
-    # again each time as many more have arrived.
+    # again each time their number has doubled (a bounded number of joint solves).
     loops_to_optimize: int = 3
     # Descriptor: the Scan Context of the keyframe with this many predecessors.
     submap_keyframes: int = 10
     scan_context: ScanContextOptions = field(default_factory=ScanContextOptions)
     retrieval_k: int = 5  # candidates per query and other session
     max_descriptor_distance: float = 0.7  # candidates farther are not verified
+    # A query's verified candidates must place it within this of each other (a radian of
+    # heading counting 5 m), or the place is a look-alike and none is believed.
+    unique_place_m: float = 1.0
     # Verification window around the descriptor's guess (no translation, its heading).
     window_xy_m: float = 2.5
     window_theta_rad: float = 0.3
     # Joined sessions: candidates within this of the keyframe in the joint frame.
     proximity_radius_m: float = 3.0
     proximity_candidates: int = 2
+    # ... searched at every this many keyframes only: once joined, closures refine the
+    # joint graph, and one per few metres is plenty.
+    proximity_every: int = 5
     # A candidate rejected for a session is not verified again within this many keyframes.
     retry_keyframes: int = 3
     consistency: ConsistencyOptions = field(default_factory=ConsistencyOptions)
@@ -164,17 +173,24 @@ class MultiSessionOptions:
             raise ValueError(
                 "submap_keyframes >= 0, retrieval_k >= 1, proximity_candidates >= 0 required"
             )
-        for name in ("join_spread_m", "window_theta_rad"):
+        for name in ("join_spread_m", "join_spread_rad", "window_theta_rad"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"MultiSessionOptions.{name} must be >= 0")
-        for name in ("window_xy_m", "proximity_radius_m", "consistency_odometry_scale"):
+        for name in (
+            "window_xy_m",
+            "proximity_radius_m",
+            "consistency_odometry_scale",
+            "unique_place_m",
+        ):
             v = getattr(self, name)
             if not (v > 0.0 and math.isfinite(v)):
                 raise ValueError(f"MultiSessionOptions.{name} must be finite and > 0")
         if not 0.0 <= self.max_descriptor_distance <= 1.0:
             raise ValueError("MultiSessionOptions.max_descriptor_distance must be in [0, 1]")
-        if self.retry_keyframes < 1 or self.joint_solve_iterations < 1:
-            raise ValueError("retry_keyframes and joint_solve_iterations must be >= 1")
+        if min(self.retry_keyframes, self.joint_solve_iterations, self.proximity_every) < 1:
+            raise ValueError(
+                "retry_keyframes, joint_solve_iterations and proximity_every must be >= 1"
+            )
         if self.schedule not in ("time", "sequence"):
             raise ValueError(f"schedule must be 'time' or 'sequence', got {self.schedule!r}")
 
@@ -367,7 +383,8 @@ class _Multi:
             if t == s or self.sessions[t].state.num_keyframes == 0:
                 continue
             if self.root(t) == self.root(s):
-                self._proximity(s, k, t)
+                if k % self.o.proximity_every == 0:
+                    self._proximity(s, k, t)
             else:
                 self._descriptor(s, k, t, context)
         stamp = int(sess.state.times_s[k] * 1e9)
@@ -390,6 +407,7 @@ class _Multi:
         self.stats["descriptor_queries"] += 1
         stamp = int(self.sessions[s].state.times_s[k] * 1e9)
         sectors = self.o.scan_context.num_sectors
+        verified: list[tuple[int, FloatArray]] = []
         for cand in self.dbs[t].query(context, stamp):  # type: ignore[arg-type]
             self.stats["descriptor_candidates"] += 1
             if cand.distance > self.o.max_descriptor_distance:
@@ -410,8 +428,35 @@ class _Multi:
                 window_theta_rad=self.o.window_theta_rad,
             )
             self.stats["descriptor_verified"] += 1
-            ok = self._verify(s, k, t, i, guess, window, "scan-context", float(cand.distance))
-            self.stats["descriptor_accepted"] += ok
+            v = self._verify(s, k, t, i, guess, window, "scan-context", float(cand.distance))
+            if v is not None:
+                verified.append(v)
+        if not verified:
+            return
+        # Without a prior the query's place must be unique: candidates verified at distinct
+        # places of the other session (the query's pose in its frame differs) mean a
+        # look-alike, and none of them is believed.
+        t_poses = self.sessions[t].state.poses
+        where = [
+            se2.compose(t_poses[self.closures[ci].from_kf], self.closures[ci].transform)
+            for ci, _ in verified
+        ]
+        spread = max(
+            max(math.hypot(*(a[:2] - b[:2])), abs(float(se2.wrap_angle(a[2] - b[2]))) * 5.0)
+            for a in where
+            for b in where
+        )
+        if spread > self.o.unique_place_m:
+            for ci, _ in verified:
+                c = self.closures[ci]
+                self.closures[ci] = replace(
+                    c, accepted=False, reason=f"ambiguous: verified at places {spread:.1f} m apart"
+                )
+                self.rejected_at[(s, t, c.from_kf)] = k
+            return
+        for ci, info in verified:
+            self.stats["descriptor_accepted"] += 1
+            self._believe(ci, info)
 
     def _proximity(self, s: int, k: int, t: int) -> None:
         """Candidates near the keyframe in the joint frame (the two sessions are joined)."""
@@ -432,8 +477,10 @@ class _Multi:
         for i in picked:
             guess = se2.between(theirs[i], me)
             self.stats["proximity_verified"] += 1
-            ok = self._verify(s, k, t, i, guess, window, "proximity", math.nan)
-            self.stats["proximity_accepted"] += ok
+            v = self._verify(s, k, t, i, guess, window, "proximity", math.nan)
+            if v is not None:
+                self.stats["proximity_accepted"] += 1
+                self._believe(v[0], v[1])
 
     def _resting(self, s: int, t: int, i: int, k: int) -> bool:
         r = self.o.session.loops.reference_keyframes
@@ -453,7 +500,9 @@ class _Multi:
         window: object,
         source: str,
         distance: float,
-    ) -> bool:
+    ) -> tuple[int, FloatArray] | None:
+        """Verifies candidate keyframe i of session t for keyframe k of session s; records
+        the attempt and returns (its index, its information) when it passes."""
         qs, ts = self.sessions[s], self.sessions[t]
         ref_pts, ref_nrm = ts.reference_map(i)
         v = verify_place(
@@ -472,9 +521,8 @@ class _Multi:
         self.closures.append(c)
         if not v.ok:
             self.rejected_at[(s, t, i)] = k
-            return False
-        self._believe(c, v.information)
-        return True
+            return None
+        return len(self.closures) - 1, v.information
 
     def _inject(self, s: int, k: int, t: int) -> None:
         o = self.inject
@@ -495,12 +543,13 @@ class _Multi:
         )  # fmt: skip
         self.closures.append(c)
         self.stats["injected"] += 1
-        self._believe(c, info)
+        self._believe(len(self.closures) - 1, info)
 
     # -- consistency, joining, the joint graph
 
-    def _believe(self, c: InterClosure, info: FloatArray) -> None:
-        self.filter_closure.append(len(self.closures) - 1)
+    def _believe(self, ci: int, info: FloatArray) -> None:
+        c = self.closures[ci]
+        self.filter_closure.append(ci)
         self.info.append(np.asarray(info, dtype=np.float64))
         self.filter.add_closure(
             self.chain[c.from_session],
@@ -526,25 +575,29 @@ class _Multi:
         return out
 
     def _distinct(self, fs: list[int]) -> list[int]:
-        """A greedy subset of closures pairwise at distinct places (join_spread_m apart
-        along both sessions' paths)."""
-        spread = self.o.join_spread_m
+        """A greedy subset of closures that are pairwise distinct views: in both sessions
+        their keyframes differ by join_spread_m in position or join_spread_rad in heading."""
+        o = self.o
+
+        def apart(sess: int, i: int, j: int) -> bool:
+            p = self.sessions[sess].state.poses
+            d = math.hypot(*(p[i, :2] - p[j, :2]))
+            return d >= o.join_spread_m or abs(float(se2.wrap_angle(p[i, 2] - p[j, 2]))) >= (
+                o.join_spread_rad
+            )
+
         picked: list[InterClosure] = []
         keep = []
         for f in fs:
             c = self.closures[self.filter_closure[f]]
-            ta = self.sessions[c.from_session].state.travel_m[c.from_kf]
-            tb = self.sessions[c.to_session].state.travel_m[c.to_kf]
-            ok = True
-            for p in picked:
-                pa = self.sessions[p.from_session].state.travel_m[p.from_kf]
-                pb = self.sessions[p.to_session].state.travel_m[p.to_kf]
-                if p.from_session != c.from_session:  # the same pair, the other way round
-                    pa, pb = pb, pa
-                if abs(ta - pa) < spread or abs(tb - pb) < spread:
-                    ok = False
-                    break
-            if ok:
+            ends = {c.from_session: c.from_kf, c.to_session: c.to_kf}
+            if all(
+                apart(c.from_session, ends[c.from_session], {p.from_session: p.from_kf,
+                      p.to_session: p.to_kf}[c.from_session])
+                and apart(c.to_session, ends[c.to_session], {p.from_session: p.from_kf,
+                          p.to_session: p.to_kf}[c.to_session])
+                for p in picked
+            ):  # fmt: skip
                 picked.append(c)
                 keep.append(f)
         return keep
@@ -602,7 +655,7 @@ class _Multi:
     def _maybe_optimize(self, root: int, force: bool = False) -> None:
         n = len(self._group_closures(root))
         last = self.optimized_at.get(root, 0)
-        if n < self.o.loops_to_optimize or (not force and n - last < self.o.loops_to_optimize):
+        if n < self.o.loops_to_optimize or (not force and n < 2 * last):
             return
         self.optimized_at[root] = n
         poses = [x.state.poses for x in self.sessions]
