@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ from cslam_hil.graphslam.pipeline import (
 from cslam_hil.graphslam.relations import evaluate_relations, read_relations
 from cslam_hil.graphslam.result import GraphSlamResult
 from cslam_hil.graphslam.robustness import inject_wrong_closures
-from cslam_hil.graphslam.sources import LaserLog, read_carmen
+from cslam_hil.graphslam.sources import LaserLog
 
 
 def _rms_xy(a: np.ndarray, b: np.ndarray) -> float:
@@ -93,14 +92,6 @@ def test_proximity_candidates_skip_recent_and_far_keyframes() -> None:
     # A resting keyframe (its region rejected lately) gives its turn to the next nearest.
     st.resting = frozenset({0})
     assert src.candidates(4, st) == [1]
-
-
-@pytest.fixture(scope="module")
-def aces_segment(shared_data: Path) -> tuple[LaserLog, GraphSlamResult]:
-    log = read_carmen(shared_data / "carmen_laser_logs" / "aces.clf.bz2")
-    # The first 600 scans (about 110 s): the robot leaves the start room and comes back.
-    segment = replace(log, records=log.records[:600])
-    return segment, run_graph_slam(segment)
 
 
 def test_aces_segment_is_accurate_by_the_relations(

@@ -561,7 +561,7 @@ class _Multi:
         )
         a, b = self.root(c.from_session), self.root(c.to_session)
         if a != b:
-            self._try_join(c.from_session, c.to_session)
+            self._try_join(c.from_session, c.to_session, c.t_s)
         else:
             self._maybe_optimize(a)
 
@@ -613,7 +613,7 @@ class _Multi:
             cands.append(g if c.from_session == p else se2.inverse(g))
         return _mean_pose(np.asarray(cands))
 
-    def _try_join(self, p: int, q: int) -> None:
+    def _try_join(self, p: int, q: int, t_s: float) -> None:
         fs = self._believed_between(p, q)
         distinct = self._distinct(fs)
         if len(distinct) < self.o.loops_to_join:
@@ -628,10 +628,9 @@ class _Multi:
         for x in groups[1]:
             self.frame[x] = se2.compose(lift, self.frame[x])
             self.parent[x] = a
-        q_sess = self.sessions[q].state
         self.joins.append(
             JoinEvent(
-                t_s=float(q_sess.times_s[-1] if q_sess.times_s else 0.0),
+                t_s=float(t_s),
                 groups=groups,
                 via=(p, q),
                 closures=len(fs),
