@@ -150,12 +150,14 @@ class MultiSessionOptions:
     # Verification window around the descriptor's guess (no translation, its heading).
     window_xy_m: float = 2.5
     window_theta_rad: float = 0.3
-    # Joined sessions: candidates within this of the keyframe in the joint frame.
+    # Joined sessions: candidates within this of the keyframe in the joint frame, plus the
+    # session loops' gate_per_m for every metre either session travelled from a keyframe
+    # tied by a believed inter-session closure (at most loops.max_search_radius_m).
     proximity_radius_m: float = 3.0
     proximity_candidates: int = 2
     # ... searched at every this many keyframes only: once joined, closures refine the
     # joint graph, and one per few metres is plenty.
-    proximity_every: int = 5
+    proximity_every: int = 3
     # A candidate rejected for a session is not verified again within this many keyframes.
     retry_keyframes: int = 3
     consistency: ConsistencyOptions = field(default_factory=ConsistencyOptions)
@@ -324,6 +326,7 @@ class _Multi:
         self.frame = [np.zeros(3) for _ in range(n)]  # session frame in its group's
         self.optimized_at: dict[int, int] = {}  # group root -> closures at its last solve
         self.joins: list[JoinEvent] = []
+        self.anchors: dict[int, set[int]] = {}  # session -> keyframes in believed closures
         self.rejected_at: dict[tuple[int, int, int], int] = {}  # (query s, t, kf) -> k
         self.inject = inject
         self.rng = np.random.default_rng(inject.seed if inject else 0)
@@ -458,23 +461,43 @@ class _Multi:
             self.stats["descriptor_accepted"] += 1
             self._believe(ci, info)
 
+    def _anchor_travel(self, x: int) -> FloatArray:
+        """Per keyframe of session x, the path length to the nearest keyframe of x that a
+        believed inter-session closure holds (inf without any): how far the joint frame has
+        been carried by x's odometry alone."""
+        travel = np.asarray(self.sessions[x].state.travel_m)
+        anchors = self.anchors.get(x)
+        if not anchors:
+            return np.full(travel.shape, math.inf)
+        at = travel[np.fromiter(anchors, dtype=np.int64)]
+        return np.asarray(np.abs(travel[:, None] - at[None, :]).min(axis=1), dtype=np.float64)
+
     def _proximity(self, s: int, k: int, t: int) -> None:
-        """Candidates near the keyframe in the joint frame (the two sessions are joined)."""
+        """Candidates near the keyframe in the joint frame (the two sessions are joined).
+
+        As within a session, the search radius and the verification window grow with the
+        drift the guess may carry: here the path each session travelled from the nearest
+        keyframe a believed inter-session closure ties into the joint frame."""
+        lo = self.o.session.loops
         st, tt = self.sessions[s].state, self.sessions[t].state
         me = se2.compose(self.frame[s], st.poses[k])
         theirs = se2.compose(np.broadcast_to(self.frame[t], tt.poses.shape), tt.poses)
         d = np.hypot(*(theirs[:, :2] - me[:2]).T)
-        near = np.flatnonzero(d <= self.o.proximity_radius_m)
+        carried = self._anchor_travel(s)[k] + self._anchor_travel(t)
+        radius = np.minimum(
+            self.o.proximity_radius_m + lo.gate_per_m * carried, lo.max_search_radius_m
+        )
+        near = np.flatnonzero(d <= radius)
         picked: list[int] = []
-        r = self.o.session.loops.reference_keyframes
+        r = lo.reference_keyframes
         for i in near[np.argsort(d[near])]:
             if all(abs(int(i) - j) > 2 * r for j in picked) and not self._resting(s, t, int(i), k):
                 picked.append(int(i))
             if len(picked) >= self.o.proximity_candidates:
                 break
-        lo = self.o.session.loops
-        window = replace(lo.correlative, window_xy_m=min(lo.max_window_m, 1.0))
         for i in picked:
+            gate = min(lo.gate_m + lo.gate_per_m * float(carried[i]), lo.max_window_m)
+            window = replace(lo.correlative, window_xy_m=gate)
             guess = se2.between(theirs[i], me)
             self.stats["proximity_verified"] += 1
             v = self._verify(s, k, t, i, guess, window, "proximity", math.nan)
@@ -559,6 +582,12 @@ class _Multi:
             c.transform,
             info,
         )
+        self.anchors = {}
+        for f, cj in enumerate(self.filter_closure):
+            if self.filter.accepted(f):
+                cc = self.closures[cj]
+                self.anchors.setdefault(cc.from_session, set()).add(cc.from_kf)
+                self.anchors.setdefault(cc.to_session, set()).add(cc.to_kf)
         a, b = self.root(c.from_session), self.root(c.to_session)
         if a != b:
             self._try_join(c.from_session, c.to_session, c.t_s)
