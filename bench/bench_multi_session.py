@@ -6,8 +6,9 @@ the paper-style table, and the cost as sessions are added (docs/multi-session.md
     cslam-hil graph-slam LOG --out SINGLE
     .venv/bin/python bench/bench_multi_session.py judge OUT SINGLE/trajectory_scans.tum
 
-    # time per keyframe and descriptor memory, 2..8 sessions of a log
-    .venv/bin/python bench/bench_multi_session.py cost LOG --sessions 2 4 8
+    # time per keyframe and descriptor memory, 2..8 sessions of a log (the default, as
+    # `make bench` runs it: the first 3000 scans of intel)
+    .venv/bin/python bench/bench_multi_session.py cost [LOG] [--records 3000] --sessions 2 4 8
 
 A closure is wrong when its transform differs from the single-session solution's relative
 pose of the same two scans by more than 0.5 m or 5 degrees (a verified closure of a true
@@ -21,8 +22,10 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -111,7 +114,12 @@ def judge(out: Path, truth_path: Path) -> int:
     return 1 if wrong["believed"] else 0
 
 
-def cost(log_path: Path, counts: list[int], seed: int) -> int:
+DATA = Path(
+    os.environ.get("CSLAM_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
+)
+
+
+def cost(log_path: Path, counts: list[int], seed: int, records: int) -> int:
     from cslam_hil.graphslam.multisession import (
         MultiSessionOptions,
         move_log,
@@ -122,6 +130,9 @@ def cost(log_path: Path, counts: list[int], seed: int) -> int:
     from cslam_hil.graphslam.sources import open_laser_log
 
     log = open_laser_log(log_path)
+    if records > 0:
+        log = replace(log, records=log.records[:records])
+    print(f"{log_path.name}: {len(log.records)} scans over {log.duration_s:.0f} s")
     print("| sessions | keyframes | per keyframe median ms | p99 ms | descriptor MB | joined |")
     print("| --- | --- | --- | --- | --- | --- |")
     for n in counts:
@@ -146,18 +157,25 @@ def main() -> int:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    sub = p.add_subparsers(dest="cmd", required=True)
+    sub = p.add_subparsers(dest="cmd")
     j = sub.add_parser("judge")
     j.add_argument("out", type=Path)
     j.add_argument("truth", type=Path, help="trajectory_scans.tum of a single-session run")
     c = sub.add_parser("cost")
-    c.add_argument("log", type=Path)
+    intel = DATA / "carmen_laser_logs" / "intel.clf.bz2"
+    c.add_argument("log", type=Path, nargs="?", default=intel)
     c.add_argument("--sessions", type=int, nargs="+", default=[2, 4, 8])
     c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--records", type=int, default=3000, help="first N scans (0: all)")
     a = p.parse_args()
     if a.cmd == "judge":
         return judge(a.out, a.truth)
-    return cost(a.log, a.sessions, a.seed)
+    if a.cmd is None:
+        if not intel.is_file():
+            print(f"shared logs not found at {intel.parent} (set CSLAM_SHARED_DATA)")
+            return 2
+        return cost(intel, [2, 4, 8], 0, 3000)
+    return cost(a.log, a.sessions, a.seed, a.records)
 
 
 if __name__ == "__main__":

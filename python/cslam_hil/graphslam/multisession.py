@@ -813,11 +813,11 @@ class _Multi:
             ks = np.asarray(self.keyframe_s)
             stats["keyframe_median_s"] = float(np.median(ks))
             stats["keyframe_p99_s"] = float(np.percentile(ks, 99))
-        stats["descriptor_bytes"] = float(
-            sum(len(db) for db in self.dbs)
-            * 4
-            * (self.o.scan_context.num_rings * (self.o.scan_context.num_sectors + 1))
-        )
+        # The Scan Context databases: per keyframe its float cells and ring key, the ring key
+        # again in the database's matrix, its id and stamp.
+        sc = self.o.scan_context
+        per_keyframe = 4 * (sc.num_rings * sc.num_sectors + 2 * sc.num_rings) + 16
+        stats["descriptor_bytes"] = float(sum(len(db) for db in self.dbs) * per_keyframe)
         return MultiSessionResult(
             sessions=[r for r in results if r is not None],
             logs=self.logs,
