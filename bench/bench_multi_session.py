@@ -76,6 +76,24 @@ def judge(out: Path, truth_path: Path) -> int:
                 )
             )
             table.append((r, z, opt, t_rel, err_m, err_deg, bad))
+    # Retrieval alone: a verified Scan Context candidate is a true place when the two scans
+    # are within 1 m and 30 degrees by the truth (the issue-14 definition of a true loop),
+    # or near one within 3 m at any heading (the descriptor ignores the heading).
+    sc = [r for r in rows if r["source"] == "scan-context"]
+    true_place = 0
+    near_place = 0
+    queries_with_true: set[tuple[str, str]] = set()
+    queries: set[tuple[str, str]] = set()
+    for r in sc:
+        a, b = truth.get(r["from_t_s"]), truth.get(r["to_t_s"])
+        queries.add((r["to_session"], r["to_kf"]))
+        if a is None or b is None:
+            continue
+        d = se2.between(a, b)
+        near_place += math.hypot(d[0], d[1]) < 3.0
+        if math.hypot(d[0], d[1]) < 1.0 and abs(math.degrees(float(d[2]))) < 30.0:
+            true_place += 1
+            queries_with_true.add((r["to_session"], r["to_kf"]))
     print(f"{out}: components {doc['components']}")
     for e in doc["joins"]:
         print(
@@ -90,6 +108,11 @@ def judge(out: Path, truth_path: Path) -> int:
         f"{st['descriptor_verified']:.0f}, accepted {st['descriptor_accepted']:.0f}; "
         f"proximity verified {st['proximity_verified']:.0f}, accepted "
         f"{st['proximity_accepted']:.0f}"
+    )
+    print(
+        f"  Scan Context candidates verified {len(sc)}: {true_place} at a true place "
+        f"(1 m, 30 deg), {near_place} within 3 m; {len(queries_with_true)} of {len(queries)} "
+        "queries with a verified candidate had a true one"
     )
     print(
         f"  verified {len(verified)} ({wrong['verified']} wrong), believed {ic['believed']} "
