@@ -385,11 +385,12 @@ class _Multi:
         for t in range(len(self.sessions)):
             if t == s or self.sessions[t].state.num_keyframes == 0:
                 continue
-            if self.root(t) == self.root(s):
-                if k % self.o.proximity_every == 0:
-                    self._proximity(s, k, t)
-            else:
-                self._descriptor(s, k, t, context)
+            # The descriptors keep searching after a join: far from the closures that tied
+            # them the joint frame carries both sessions' drift, which proximity cannot see
+            # through, while a descriptor does not depend on any frame.
+            if self.root(t) == self.root(s) and k % self.o.proximity_every == 0:
+                self._proximity(s, k, t)
+            self._descriptor(s, k, t, context)
         stamp = int(sess.state.times_s[k] * 1e9)
         self.dbs[s].add(k, stamp, context)
         t2 = time.perf_counter()
