@@ -1,11 +1,6 @@
 #include "cslam/scan_matching.h"
 
-// The header's Levenberg-Marquardt leaves a member unset until its first evaluation, which
-// GCC's flow analysis cannot see through.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-#include <ceres/tiny_solver.h>
-#pragma GCC diagnostic pop
+#include <ceres/ceres.h>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -23,6 +18,52 @@ namespace {
 
 // (-p_y, p_x): d(R(w) p)/dw at w = 0.
 Point2 Perp(const Point2& p) { return Point2(-p.y(), p.x()); }
+
+// One point-to-line residual n^T (R(psi) p + t - q) on the raw (x, y, psi) block.
+class PointToLineCost final : public ceres::SizedCostFunction<1, 3> {
+ public:
+  PointToLineCost(const Point2& p, const Point2& q, const Point2& n) : p_(p), q_(q), n_(n) {}
+  bool Evaluate(double const* const* x, double* r, double** J) const override {
+    const double c = std::cos(x[0][2]);
+    const double s = std::sin(x[0][2]);
+    const Point2 rp(c * p_.x() - s * p_.y(), s * p_.x() + c * p_.y());
+    r[0] = n_.dot(rp + Point2(x[0][0], x[0][1]) - q_);
+    if (J != nullptr && J[0] != nullptr) {
+      J[0][0] = n_.x();
+      J[0][1] = n_.y();
+      J[0][2] = n_.dot(Perp(rp));
+    }
+    return true;
+  }
+
+ private:
+  Point2 p_, q_, n_;
+};
+
+// The odometry prior S Log(P^-1 T), S^T S = Omega_p, on the raw (x, y, psi) block.
+class PriorCost final : public ceres::SizedCostFunction<3, 3> {
+ public:
+  PriorCost(const Pose2& prior, const Matrix3& sqrt_information)
+      : prior_(prior), sqrt_information_(sqrt_information) {}
+  bool Evaluate(double const* const* x, double* r, double** J) const override {
+    const Pose2 t(x[0][0], x[0][1], x[0][2]);
+    Matrix3 J_between_t;
+    const Pose2 d = Between(prior_, t, nullptr, &J_between_t);
+    Matrix3 J_log_d;
+    const Tangent2 e = Log(d, &J_log_d);
+    Eigen::Map<Eigen::Vector3d> residual(r);
+    residual = sqrt_information_ * e;
+    if (J != nullptr && J[0] != nullptr) {
+      Eigen::Map<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> jacobian(J[0]);
+      jacobian = sqrt_information_ * J_log_d * J_between_t;
+    }
+    return true;
+  }
+
+ private:
+  Pose2 prior_;
+  Matrix3 sqrt_information_;
+};
 
 // d Log(P^-1 T Exp(d)) / dd at d = 0: the prior residual in the right-perturbation tangent.
 Matrix3 PriorTangentJacobian(const Pose2& prior, const Pose2& pose) {
@@ -61,84 +102,6 @@ std::vector<Pair> Associate(const PointMap& map, const Points2& scan, const Pose
   }
   return pairs;
 }
-
-// One ICP round's objective, 0.5 sum_i rho(r_i^2) + 0.5 |S Log(P^-1 T)|^2 with Huber's rho of
-// width a, on the raw (x, y, psi) block, for Ceres' TinySolver (a dense Levenberg-Marquardt
-// for problems this small: a full ceres::Problem per round cost more than the round's
-// arithmetic). Each robust term enters as the residual sign(r) sqrt(rho(r^2)), whose square
-// is the Huber term itself, so the solver minimizes exactly the objective above; it is C1
-// at |r| = a, where both branches have value a and slope 1.
-class IcpRound {
- public:
-  using Scalar = double;
-  enum { NUM_RESIDUALS = Eigen::Dynamic, NUM_PARAMETERS = 3 };
-
-  IcpRound(const PointMap& map, const Points2& scan, const std::vector<Pair>& pairs, double huber_m,
-           const Pose2& prior, const Matrix3* prior_sqrt)
-      : map_(map),
-        scan_(scan),
-        pairs_(pairs),
-        huber_m_(huber_m),
-        prior_(prior),
-        prior_sqrt_(prior_sqrt) {}
-
-  int NumResiduals() const {
-    return static_cast<int>(pairs_.size()) + (prior_sqrt_ != nullptr ? 3 : 0);
-  }
-
-  // J (if not null) is NumResiduals() x 3, column-major.
-  bool operator()(const double* x, double* r, double* J) const {
-    const int m = NumResiduals();
-    const double c = std::cos(x[2]);
-    const double s = std::sin(x[2]);
-    const double a = huber_m_;
-    for (std::size_t k = 0; k < pairs_.size(); ++k) {
-      const Pair& pr = pairs_[k];
-      const double px = scan_(pr.scan_index, 0);
-      const double py = scan_(pr.scan_index, 1);
-      const Point2 rp(c * px - s * py, s * px + c * py);
-      const Point2 n = map_.normals().row(pr.map_index).transpose();
-      const Point2 q = map_.points().row(pr.map_index).transpose();
-      const double e = n.dot(rp + Point2(x[0], x[1]) - q);
-      double slope = 1.0;  // d(robust residual) / de
-      if (std::abs(e) <= a) {
-        r[k] = e;
-      } else {
-        const double root = std::sqrt(2.0 * a * std::abs(e) - a * a);
-        r[k] = std::copysign(root, e);
-        slope = a / root;
-      }
-      if (J != nullptr) {
-        J[k] = slope * n.x();
-        J[m + k] = slope * n.y();
-        J[2 * m + k] = slope * n.dot(Perp(rp));
-      }
-    }
-    if (prior_sqrt_ != nullptr) {
-      Matrix3 J_between_t;
-      const Pose2 d = Between(prior_, Pose2(x[0], x[1], x[2]), nullptr, &J_between_t);
-      Matrix3 J_log_d;
-      const Tangent2 e = *prior_sqrt_ * Log(d, &J_log_d);
-      const Matrix3 Je = *prior_sqrt_ * J_log_d * J_between_t;
-      const auto base = static_cast<Eigen::Index>(pairs_.size());
-      for (int i = 0; i < 3; ++i) {
-        r[base + i] = e(i);
-        if (J != nullptr) {
-          for (int j = 0; j < 3; ++j) J[j * m + base + i] = Je(i, j);
-        }
-      }
-    }
-    return true;
-  }
-
- private:
-  const PointMap& map_;
-  const Points2& scan_;
-  const std::vector<Pair>& pairs_;
-  double huber_m_;
-  Pose2 prior_;
-  const Matrix3* prior_sqrt_;  // null: no prior term
-};
 
 }  // namespace
 
@@ -315,11 +278,17 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
 
   ScanMatch out;
   out.pose = guess;
-  Eigen::Vector3d x = guess;
+  double x[3] = {guess(0), guess(1), guess(2)};
   double radius = options.max_correspondence_m;
   std::vector<Pair> pairs;
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_QR;
+  so.max_num_iterations = options.solver_iterations;
+  so.logging_type = ceres::SILENT;
+  so.minimizer_progress_to_stdout = false;
+  so.num_threads = 1;
   for (int round = 0; round < options.max_rounds; ++round) {
-    const Pose2 before = x;
+    const Pose2 before(x[0], x[1], x[2]);
     pairs = Associate(map, scan, before, radius);
     out.rounds = round + 1;
     if (static_cast<int>(pairs.size()) < options.min_correspondences) {
@@ -328,7 +297,16 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
       out.correspondences = static_cast<int>(pairs.size());
       return out;
     }
-    Matrix3 scaled = Matrix3::Zero();
+    ceres::Problem::Options po;
+    po.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+    ceres::Problem problem(po);
+    ceres::HuberLoss huber(options.huber_m);
+    for (const Pair& pr : pairs) {
+      problem.AddResidualBlock(new PointToLineCost(scan.row(pr.scan_index).transpose(),
+                                                   map.points().row(pr.map_index).transpose(),
+                                                   map.normals().row(pr.map_index).transpose()),
+                               &huber, x);
+    }
     if (use_prior) {
       // The point residuals enter in metres, unwhitened; the prior must be weighed against
       // them as the reported information weighs them, each point worth
@@ -338,24 +316,19 @@ ScanMatch MatchScan(const PointMap& map, const Points2& scan, const Pose2& guess
       // match follows a biased odometry.
       const double sigma =
           ResidualSigma(Residuals(map, scan, pairs, before, options.huber_m), options);
-      scaled = prior_sqrt * (sigma * std::sqrt(options.correlated_points));
+      const Matrix3 scaled = prior_sqrt * (sigma * std::sqrt(options.correlated_points));
+      problem.AddResidualBlock(new PriorCost(prior, scaled), nullptr, x);
     }
-    const IcpRound objective(map, scan, pairs, options.huber_m, prior,
-                             use_prior ? &scaled : nullptr);
-    ceres::TinySolver<IcpRound> solver;
-    // TinySolver counts its first evaluation as an iteration; this keeps solver_iterations
-    // steps. Convergence is decided by the rounds below, not by its cost tolerance.
-    solver.options.max_num_iterations = options.solver_iterations + 1;
-    solver.options.function_tolerance = 1e-14;
-    solver.Solve(objective, &x);
-    x(2) = WrapAngle(x(2));
-    const Pose2 step = Between(before, x);
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &problem, &summary);
+    x[2] = WrapAngle(x[2]);
+    const Pose2 step = Between(before, Pose2(x[0], x[1], x[2]));
     const bool small = step.head<2>().norm() < options.convergence_m &&
                        std::abs(step(2)) < options.convergence_rad;
     if (small && radius <= options.min_correspondence_m) break;
     radius = std::max(options.min_correspondence_m, 0.6 * radius);
   }
-  out.pose = x;
+  out.pose = Pose2(x[0], x[1], x[2]);
 
   // The information of the final objective at its optimum, from the final association.
   pairs = Associate(map, scan, out.pose, options.min_correspondence_m);

@@ -5,9 +5,9 @@
 //    round associates every scan point with its nearest map point and minimizes
 //      0.5 sum_i rho(r_i^2 / sigma^2) + 0.5 (Log(P^-1 T))^T Omega_p Log(P^-1 T),
 //      r_i = n_j^T (T (+) p_i - q_j),
-//    with Ceres' TinySolver (Huber rho), the optional prior P (the odometry) weighting the
-//    motion along directions the scene does not constrain (a corridor). The information of the
-//    result is that of the final objective at its optimum, in the right-perturbation tangent space
+//    with Ceres (Huber rho), the optional prior P (the odometry) weighting the motion along
+//    directions the scene does not constrain (a corridor). The information of the result is
+//    that of the final objective at its optimum, in the right-perturbation tangent space
 //    T (+) d = T Exp(d) of the pose graph: H = sum_i w_i J_i^T J_i / s^2 + Omega_p, where
 //    J_i = dr_i/dd, w_i the Huber weight and s^2 the weighted residual variance of this very
 //    match (floored by the range noise), divided by the number of points whose errors are
