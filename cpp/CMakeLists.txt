@@ -50,7 +50,10 @@ if(CSLAM_BUILD_TESTS)
     add_executable(${test_name} ${test_source})
     target_include_directories(${test_name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
     target_link_libraries(${test_name} PRIVATE cslam_core Ceres::ceres GTest::gtest GTest::gtest_main)
-    target_compile_options(${test_name} PRIVATE -Wall -Wextra)
+    # The tests' own code is small arithmetic around calls into cslam_core (built -O3); most
+    # of their compile time is template instantiation and optimization of Eigen and gtest
+    # code that runs once, so they are optimized less.
+    target_compile_options(${test_name} PRIVATE -Wall -Wextra -O1)
     gtest_discover_tests(${test_name} DISCOVERY_TIMEOUT 60)
   endforeach()
 endif()
