@@ -64,13 +64,11 @@ test-cpp: setup
 
 # The CPU-bound tests first, spread over every core (a file's tests stay on one worker,
 # so its module fixtures are computed once); then the wall-clock ones (marked realtime by
-# tests/conftest.py), which mostly wait on their processes (about half a core in all), on
-# two workers that take one test folder at a time (tests/conftest.py groups them), so a
-# folder's shared fixtures, such as the link tests' fleet runs, run once and never beside
-# each other. pytest exits 5 when it collected nothing; make treats that like any failure.
+# tests/conftest.py) one at a time, so no other test competes with their rates and
+# timeouts. pytest exits 5 when it collected nothing; make treats that like any failure.
 test-py: setup
 	$(PY) -m pytest -m "not realtime" -n auto --dist loadfile
-	$(PY) -m pytest -m realtime -n 2 --dist loadgroup
+	$(PY) -m pytest -m realtime
 
 # --- quality ----------------------------------------------------------------------------
 

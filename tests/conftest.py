@@ -42,9 +42,8 @@ def test_data() -> Path:
 
 
 # Tests in these folders run processes, ptys and sockets against the wall clock (rates,
-# timeouts, "at most the last second lost"). `make test` runs them after the rest, which is
-# CPU-bound and runs on every core (pytest-xdist), on two workers that each take a whole
-# folder (its xdist_group), so a folder's session fixtures run once. A test there that only
+# timeouts, "at most the last second lost"). `make test` runs them one at a time after the
+# rest, which is CPU-bound and runs on every core (pytest-xdist). A test there that only
 # computes (decodes files, fuzzes parsers, simulates) is marked cpu_bound and runs with the
 # rest.
 REALTIME_DIRS = ("cli", "config", "drivers", "faults", "link", "recording", "runtime")
@@ -56,4 +55,3 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         relative = item.path.relative_to(tests_dir)
         if relative.parts[0] in REALTIME_DIRS and item.get_closest_marker("cpu_bound") is None:
             item.add_marker(pytest.mark.realtime)
-            item.add_marker(pytest.mark.xdist_group(relative.parts[0]))

@@ -26,7 +26,7 @@ from cslam_hil.recording.rawchunk import decode_raw
 from cslam_hil.runtime.daemon import Daemon
 from cslam_hil.sim import emulated_boat as eb
 
-RUN_S = 5.4  # the DVL plays 2.7 s after it is plugged back, time to reopen under load
+RUN_S = 4.6
 GYRO_SWAP_S = 1.2  # the gyrocompass's pty replaced at once
 DVL_OUT_S, DVL_BACK_S = 1.5, 2.7  # the DVL unplugged, plugged back
 
