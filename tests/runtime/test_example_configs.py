@@ -294,7 +294,7 @@ def test_example_config_runs_logs_and_replays(
         # One cloud per turn: the looped capture sweeps a turn and a third in 110 ms, so
         # two clouds per pass (18 Hz), not one per packet (754 Hz). The emulator plays the
         # 754 packets a second in real time, so on a busy machine the rate falls below 18
-        # (7-9 Hz measured at load 5-12); the bound tells turns from packets.
+        # (7.3 and 8.6 Hz measured); the bound still tells turns from packets.
         assert 5.0 < by_name[case.laser]["rate_hz"] < 25.0, by_name[case.laser]
 
     # The estimator used every sensor.
