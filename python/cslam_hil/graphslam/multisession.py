@@ -34,6 +34,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from cslam_hil.analysis.metrics import align_rigid_2d
 from cslam_hil.core import se2
 from cslam_hil.core.loop_consistency import ConsistencyOptions, LoopConsistencyFilter
 from cslam_hil.core.place_recognition import (
@@ -294,14 +295,8 @@ def _align(source: FloatArray, target: FloatArray) -> FloatArray:
     (one pose: the transform between the two)."""
     if len(source) < 2:
         return se2.compose(target[0], se2.inverse(source[0]))
-    a = source[:, :2]
-    b = target[:, :2]
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    h = (a - ca).T @ (b - cb)
-    th = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
-    c, s = math.cos(th), math.sin(th)
-    t = cb - np.array([[c, -s], [s, c]]) @ ca
-    return np.array([t[0], t[1], th])
+    fit = align_rigid_2d(source[:, :2], target[:, :2])
+    return np.array([fit.translation_m[0], fit.translation_m[1], fit.yaw_rad])
 
 
 class _Multi:
